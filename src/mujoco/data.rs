@@ -86,6 +86,14 @@ impl Data {
         self.check_warnings()
     }
 
+    /// `mj_step` `n` times with no warning checks: the bare loop benchmarks compare against.
+    pub fn step_unchecked(&mut self, n: usize) {
+        for _ in 0..n {
+            // SAFETY: model and data are live and belong together.
+            unsafe { sys::mj_step(self.model.as_ptr(), self.ptr.as_ptr()) }
+        }
+    }
+
     fn clear_warnings(&mut self) {
         // SAFETY: exclusive access through &mut self; warning is a plain array in mjData.
         let d = unsafe { self.ptr.as_mut() };

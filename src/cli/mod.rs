@@ -1,0 +1,49 @@
+//! Command-line interface: one module per subcommand (its `Args` and `run`).
+
+mod check_env;
+mod envs;
+mod rollout;
+
+use clap::{Parser, Subcommand};
+use std::process::ExitCode;
+
+/// ConTraIRL on MuJoCo: environments, contexts, training and benchmarks.
+#[derive(Parser, Debug)]
+#[command(name = "contrairl-gpu", version, about)]
+pub struct Cli {
+    /// More log output (-v info, -vv debug); RUST_LOG overrides.
+    #[arg(short, long, action = clap::ArgAction::Count, global = true)]
+    pub verbose: u8,
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+pub enum Command {
+    /// List environments, their dynamics and goal factors, and contexts with their splits.
+    Envs(envs::Args),
+    /// Run episodes of a random or zero policy in one context; print returns and reward terms.
+    Rollout(rollout::Args),
+    /// Replay Gymnasium reference rollouts (.npz) and report the largest errors.
+    CheckEnv(check_env::Args),
+}
+
+/// Runs the parsed command; the exit code says whether it succeeded.
+pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
+    match cli.command {
+        Command::Envs(a) => envs::run(&a).map(|_| ExitCode::SUCCESS),
+        Command::Rollout(a) => rollout::run(&a).map(|_| ExitCode::SUCCESS),
+        Command::CheckEnv(a) => check_env::run(&a),
+    }
+}
+
+/// Logs to stderr through `tracing`; `-v` raises the level, `RUST_LOG` overrides it.
+pub fn init_logging(verbose: u8) {
+    let level = match verbose {
+        0 => "warn",
+        1 => "info",
+        _ => "debug",
+    };
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(level));
+    let _ = tracing_subscriber::fmt().with_env_filter(filter).with_writer(std::io::stderr).try_init();
+}
