@@ -24,7 +24,12 @@ const SEQ: usize = 1000;
 fn env_vs_bare(c: &mut Criterion) {
     let mut group = c.benchmark_group("env_step");
     group.throughput(Throughput::Elements(1));
-    for kind in [EnvKind::HalfCheetah, EnvKind::Swimmer, EnvKind::Walker2d, EnvKind::Ant] {
+    for kind in [
+        EnvKind::HalfCheetah,
+        EnvKind::Swimmer,
+        EnvKind::Walker2d,
+        EnvKind::Ant,
+    ] {
         let a = actions(SEQ, kind.action_dim());
         let dim = kind.action_dim();
         // Where the env's episodes end on this action sequence, so the bare loop resets there too
@@ -59,7 +64,11 @@ fn env_vs_bare(c: &mut Criterion) {
             let mut data = Data::new(model);
             let fs = kind.frame_skip();
             let mut t = 0usize;
-            let name = if with_rne { "bare_mj_step+rne" } else { "bare_mj_step" };
+            let name = if with_rne {
+                "bare_mj_step+rne"
+            } else {
+                "bare_mj_step"
+            };
             group.bench_function(format!("{kind}/{name}"), |b| {
                 b.iter(|| {
                     let i = t % SEQ;
@@ -90,12 +99,18 @@ fn vec_env_threads(c: &mut Criterion) {
     let mut group = c.benchmark_group("vec_env_ant12");
     group.throughput(Throughput::Elements(n as u64));
     for threads in [1usize, 2] {
-        let envs = table.contexts[..n].iter().enumerate().map(|(i, ctx)| Env::for_context(&table, ctx, model.clone(), i as u64).unwrap()).collect();
+        let envs = table.contexts[..n]
+            .iter()
+            .enumerate()
+            .map(|(i, ctx)| Env::for_context(&table, ctx, model.clone(), i as u64).unwrap())
+            .collect();
         let mut v = VecEnv::new(envs, threads).unwrap();
         let mut t = 0usize;
         group.bench_function(format!("threads={threads}"), |b| {
             b.iter(|| {
-                let s = v.step(&a[(t % SEQ) * n * 8..(t % SEQ + 1) * n * 8]).unwrap();
+                let s = v
+                    .step(&a[(t % SEQ) * n * 8..(t % SEQ + 1) * n * 8])
+                    .unwrap();
                 t += 1;
                 s.outcomes.len()
             })

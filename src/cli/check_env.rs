@@ -17,8 +17,16 @@ pub struct Args {
 
 pub fn run(args: &Args) -> Result<ExitCode> {
     let mut failed = 0;
-    let w = args.files.iter().map(|f| f.display().to_string().len()).max().unwrap_or(4);
-    println!("{:<w$} {:>6} {:>12} {:>12}  result", "file", "steps", "max|obs|", "max|reward|");
+    let w = args
+        .files
+        .iter()
+        .map(|f| f.display().to_string().len())
+        .max()
+        .unwrap_or(4);
+    println!(
+        "{:<w$} {:>6} {:>12} {:>12}  result",
+        "file", "steps", "max|obs|", "max|reward|"
+    );
     for f in &args.files {
         let name = f.display().to_string();
         let result = ReferenceRollout::load(f).and_then(|r| replay(&r, &name).map(|rep| (r, rep)));
@@ -28,11 +36,17 @@ pub fn run(args: &Args) -> Result<ExitCode> {
                 let verdict = if ok {
                     "ok".to_string()
                 } else if rep.termination_mismatches > 0 {
-                    format!("FAIL ({} termination flags differ)", rep.termination_mismatches)
+                    format!(
+                        "FAIL ({} termination flags differ)",
+                        rep.termination_mismatches
+                    )
                 } else {
                     format!("FAIL (tolerance {:.0e})", args.tol)
                 };
-                println!("{name:<w$} {:>6} {:>12.3e} {:>12.3e}  {verdict}", rep.steps, rep.max_obs_error, rep.max_reward_error);
+                println!(
+                    "{name:<w$} {:>6} {:>12.3e} {:>12.3e}  {verdict}",
+                    rep.steps, rep.max_obs_error, rep.max_reward_error
+                );
                 failed += usize::from(!ok);
             }
             Err(e) => {

@@ -57,13 +57,21 @@ pub fn run(args: &Args) -> Result<()> {
         }
         None => {
             println!("{} (unmodified Gymnasium task)", kind.gym_id());
-            Env::with_task(kind, model.clone(), crate::envs::Task::gymnasium(), None, args.seed)?
+            Env::with_task(
+                kind,
+                model.clone(),
+                crate::envs::Task::gymnasium(),
+                None,
+                args.seed,
+            )?
         }
     };
     let ranges = model.ctrl_range();
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(args.seed ^ 0x9e37_79b9_7f4a_7c15);
     let bar = indicatif::ProgressBar::new((args.episodes * crate::envs::MAX_EPISODE_STEPS) as u64);
-    bar.set_style(indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} steps {elapsed}").unwrap());
+    bar.set_style(
+        indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} steps {elapsed}").unwrap(),
+    );
 
     let mut returns = Vec::with_capacity(args.episodes);
     let mut lines = Vec::new();
@@ -78,7 +86,9 @@ pub fn run(args: &Args) -> Result<()> {
                     Policy::Zero => 0.0,
                 };
             }
-            let out = env.step(&action).with_context(|| format!("episode {ep}, step {len}"))?;
+            let out = env
+                .step(&action)
+                .with_context(|| format!("episode {ep}, step {len}"))?;
             ret += out.reward;
             sum.forward += out.terms.forward;
             sum.ctrl += out.terms.ctrl;
@@ -87,7 +97,11 @@ pub fn run(args: &Args) -> Result<()> {
             len += 1;
             bar.inc(1);
             if out.terminated || out.truncated {
-                let how = if out.terminated { "terminated" } else { "truncated" };
+                let how = if out.terminated {
+                    "terminated"
+                } else {
+                    "truncated"
+                };
                 lines.push(format!(
                     "episode {ep:>3}: return {ret:>10.3}  length {len:>4} ({how})  forward {:>9.3}  ctrl {:>9.3}  contact {:>8.3}  survive {:>7.1}",
                     sum.forward, sum.ctrl, sum.contact, sum.survive
@@ -104,6 +118,9 @@ pub fn run(args: &Args) -> Result<()> {
     let n = returns.len() as f64;
     let mean = returns.iter().sum::<f64>() / n;
     let std = (returns.iter().map(|r| (r - mean).powi(2)).sum::<f64>() / n).sqrt();
-    println!("return over {} episodes: {mean:.3} ± {std:.3}", returns.len());
+    println!(
+        "return over {} episodes: {mean:.3} ± {std:.3}",
+        returns.len()
+    );
     Ok(())
 }

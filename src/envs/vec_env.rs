@@ -16,6 +16,9 @@ pub struct VecStep {
     pub final_obs: Vec<Option<Vec<f64>>>,
 }
 
+/// One env's outcome and, if its episode ended, the observation that ended it.
+type EnvStep = (StepOutcome, Option<Vec<f64>>);
+
 /// N environments stepped in parallel.
 pub struct VecEnv {
     envs: Vec<Env>,
@@ -79,24 +82,23 @@ impl VecEnv {
                 want: n * a,
             });
         }
-        let results: Vec<Result<(StepOutcome, Option<Vec<f64>>), EnvError>> =
-            self.pool.install(|| {
-                self.envs
-                    .par_iter_mut()
-                    .zip(actions.par_chunks(a))
-                    .map(|(env, act)| {
-                        let out = env.step(act)?;
-                        let final_obs = if out.terminated || out.truncated {
-                            let last = env.obs().to_vec();
-                            env.reset()?;
-                            Some(last)
-                        } else {
-                            None
-                        };
-                        Ok((out, final_obs))
-                    })
-                    .collect()
-            });
+        let results: Vec<Result<EnvStep, EnvError>> = self.pool.install(|| {
+            self.envs
+                .par_iter_mut()
+                .zip(actions.par_chunks(a))
+                .map(|(env, act)| {
+                    let out = env.step(act)?;
+                    let final_obs = if out.terminated || out.truncated {
+                        let last = env.obs().to_vec();
+                        env.reset()?;
+                        Some(last)
+                    } else {
+                        None
+                    };
+                    Ok((out, final_obs))
+                })
+                .collect()
+        });
         let mut step = VecStep {
             outcomes: Vec::with_capacity(n),
             final_obs: Vec::with_capacity(n),
