@@ -57,6 +57,8 @@ fn bad_input_is_a_clear_error() {
     std::fs::write(&bad_xml, "<mujoco><worldbody><body></mujoco>").unwrap();
     let bad_toml = dir.path().join("ctx.toml");
     std::fs::write(&bad_toml, "env = \"swimmer\"\n[[dynamics]]\nname = 1\n").unwrap();
+    let other_model =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/mjcf/half_cheetah.xml");
     let cases: Vec<(Vec<String>, &str)> = vec![
         (
             vec!["rollout".into(), "--env".into(), "hopper".into()],
@@ -99,6 +101,16 @@ fn bad_input_is_a_clear_error() {
                 bad_toml.display().to_string(),
             ],
             "ctx.toml",
+        ),
+        (
+            vec![
+                "rollout".into(),
+                "--env".into(),
+                "swimmer".into(),
+                "--mjcf".into(),
+                other_model.display().to_string(),
+            ],
+            "does not fit swimmer",
         ),
     ];
     for (args, needle) in cases {

@@ -24,6 +24,8 @@ pub enum EnvError {
     },
     #[error("action contains a non-finite value ({value}) at index {index}")]
     ActionNotFinite { index: usize, value: f32 },
+    #[error("the model does not fit {env}: {message}")]
+    ModelMismatch { env: EnvKind, message: String },
     #[error("step called after the episode ended; call reset first")]
     EpisodeOver,
 }
@@ -104,12 +106,16 @@ impl Env {
         tag: Option<ContextTag>,
         seed: u64,
     ) -> Result<Self, EnvError> {
-        if model.nu() != kind.action_dim() {
-            return Err(EnvError::ActionShape {
-                env: kind,
-                got: model.nu(),
-                want: kind.action_dim(),
-            });
+        let obs_dim = task::obs_dim_of(kind, &model);
+        if model.nu() != kind.action_dim() || obs_dim != kind.obs_dim() {
+            let message = format!(
+                "it has {} actuators and gives {obs_dim} observation dims; {} needs {} and {}",
+                model.nu(),
+                kind.gym_id(),
+                kind.action_dim(),
+                kind.obs_dim()
+            );
+            return Err(EnvError::ModelMismatch { env: kind, message });
         }
         let main_body = match kind {
             EnvKind::Ant => Some(model.body_id("torso")?),

@@ -129,14 +129,29 @@ const WALKER_HEALTHY_ANGLE: (f64, f64) = (-1.0, 1.0);
 const WALKER_QVEL_CLIP: f64 = 10.0;
 const PENDULUM_MAX_ANGLE: f64 = 0.2;
 
-/// Writes the v5 observation of `data` into `out` (length `kind.obs_dim()`).
-pub(super) fn observe(kind: EnvKind, data: &Data, out: &mut [f64]) {
-    let (qpos, qvel) = (data.qpos(), data.qvel());
-    let skip = match kind {
+/// Leading qpos entries left out of the observation (the root x, or x and y).
+fn skipped_qpos(kind: EnvKind) -> usize {
+    match kind {
         EnvKind::Ant | EnvKind::Swimmer => 2,
         EnvKind::HalfCheetah | EnvKind::Walker2d => 1,
         EnvKind::InvertedPendulum => 0,
+    }
+}
+
+/// Observation size that `observe` produces on `model` (equals `kind.obs_dim()` for ours).
+pub(super) fn obs_dim_of(kind: EnvKind, model: &Model) -> usize {
+    let contact = if kind == EnvKind::Ant {
+        6 * (model.nbody() - 1)
+    } else {
+        0
     };
+    (model.nq() - skipped_qpos(kind).min(model.nq())) + model.nv() + contact
+}
+
+/// Writes the v5 observation of `data` into `out` (length `kind.obs_dim()`).
+pub(super) fn observe(kind: EnvKind, data: &Data, out: &mut [f64]) {
+    let (qpos, qvel) = (data.qpos(), data.qvel());
+    let skip = skipped_qpos(kind);
     let np = qpos.len() - skip;
     out[..np].copy_from_slice(&qpos[skip..]);
     let vel = &mut out[np..np + qvel.len()];
