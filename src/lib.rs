@@ -1,6 +1,8 @@
 //! contrairl-gpu: ConTraIRL (factorized contrastive abstractions for transferable inverse RL)
 //! on MuJoCo locomotion, with the environments, contexts and tooling it needs.
 
+pub mod algo;
 pub mod cli;
+pub mod data;
 pub mod envs;
 pub mod mujoco;

@@ -2,6 +2,8 @@
 
 mod check_env;
 mod envs;
+mod eval;
+mod expert;
 mod rollout;
 
 use clap::{Parser, Subcommand};
@@ -26,6 +28,10 @@ pub enum Command {
     Rollout(rollout::Args),
     /// Replay Gymnasium reference rollouts (.npz) and report the largest errors.
     CheckEnv(check_env::Args),
+    /// Train an expert per context (ARS), evaluate it and write its demo set. Resumable.
+    Expert(expert::Args),
+    /// Ground-truth return of a policy checkpoint in a context.
+    Eval(eval::Args),
 }
 
 /// Runs the parsed command; the exit code says whether it succeeded.
@@ -34,6 +40,8 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         Command::Envs(a) => envs::run(&a).map(|_| ExitCode::SUCCESS),
         Command::Rollout(a) => rollout::run(&a).map(|_| ExitCode::SUCCESS),
         Command::CheckEnv(a) => check_env::run(&a),
+        Command::Expert(a) => expert::run(&a).map(|_| ExitCode::SUCCESS),
+        Command::Eval(a) => eval::run(&a).map(|_| ExitCode::SUCCESS),
     }
 }
 

@@ -2,21 +2,16 @@
 //! replay: set the recorded initial state, replay the actions, compare obs/reward/termination.
 
 use super::{Env, EnvError, EnvKind};
+use crate::data::npz::{NpzError, NpzIn};
 use std::path::Path;
 
 /// Why a reference file could not be used.
 #[derive(Debug, thiserror::Error)]
 pub enum ReferenceError {
-    #[error("{path}: cannot open as .npz: {err}")]
-    Open { path: String, err: std::io::Error },
-    #[error("{path}: missing array `{key}` (expected keys: env_id, qpos0, qvel0, actions, obs, reward, terminated)")]
-    Missing { path: String, key: String },
-    #[error("{path}: array `{key}` is malformed: {message}")]
-    Malformed {
-        path: String,
-        key: String,
-        message: String,
-    },
+    #[error(
+        "{0} (a reference rollout holds env_id, qpos0, qvel0, actions, obs, reward, terminated)"
+    )]
+    Npz(#[from] NpzError),
     #[error("{path}: {message}")]
     Mismatch { path: String, message: String },
     #[error("{path}: {err}")]
@@ -40,82 +35,23 @@ pub struct ReferenceRollout {
     pub steps: usize,
 }
 
-struct Npz<'p> {
-    archive: npyz::npz::NpzArchive<std::io::BufReader<std::fs::File>>,
-    path: &'p str,
-}
-
-impl Npz<'_> {
-    fn array<T: npyz::Deserialize>(
-        &mut self,
-        key: &str,
-    ) -> Result<(Vec<u64>, Vec<T>), ReferenceError> {
-        let malformed = |message: String| ReferenceError::Malformed {
-            path: self.path.into(),
-            key: key.into(),
-            message,
-        };
-        let npy = self
-            .archive
-            .by_name(key)
-            .map_err(|e| malformed(e.to_string()))?
-            .ok_or_else(|| ReferenceError::Missing {
-                path: self.path.into(),
-                key: key.into(),
-            })?;
-        let shape = npy.shape().to_vec();
-        let dtype = npy.dtype().descr();
-        let data = npy
-            .into_vec::<T>()
-            .map_err(|e| malformed(format!("{e} (dtype {dtype})")))?;
-        Ok((shape, data))
-    }
-
-    /// A numeric array as f64, whatever its stored numeric dtype (f64, f32 or i64).
-    fn array_f64(&mut self, key: &str) -> Result<(Vec<u64>, Vec<f64>), ReferenceError> {
-        match self.array::<f64>(key) {
-            Ok(v) => Ok(v),
-            Err(ReferenceError::Malformed { .. }) => self
-                .array::<i64>(key)
-                .map(|(s, v)| (s, v.into_iter().map(|x| x as f64).collect()))
-                .or_else(|_| {
-                    self.array::<f32>(key)
-                        .map(|(s, v)| (s, v.into_iter().map(f64::from).collect()))
-                }),
-            Err(e) => Err(e),
-        }
-    }
-}
-
 impl ReferenceRollout {
     /// Reads and validates one reference file.
     pub fn load(path: &Path) -> Result<Self, ReferenceError> {
         let p = path.display().to_string();
-        let archive = npyz::npz::NpzArchive::open(path).map_err(|err| ReferenceError::Open {
-            path: p.clone(),
-            err,
-        })?;
-        let mut npz = Npz { archive, path: &p };
-        let malformed = |key: &str, message: String| ReferenceError::Malformed {
-            path: p.clone(),
-            key: key.into(),
-            message,
-        };
-
-        let (_, id) = npz.array::<String>("env_id")?;
-        let id = id
-            .first()
-            .cloned()
-            .ok_or_else(|| malformed("env_id", "empty".into()))?;
+        let mut npz = NpzIn::open(path)?;
+        let id = npz.string("env_id")?;
         let env: EnvKind = id
             .parse()
-            .map_err(|e: super::UnknownEnv| malformed("env_id", e.to_string()))?;
+            .map_err(|e: super::UnknownEnv| npz.malformed("env_id", e.to_string()))?;
         let (_, qpos0) = npz.array::<f64>("qpos0")?;
         let (_, qvel0) = npz.array::<f64>("qvel0")?;
         let (ashape, actions) = npz.array::<f32>("actions")?;
         let (oshape, obs) = npz.array::<f64>("obs")?;
         let (_, reward) = npz.array_f64("reward")?;
         let (_, terminated) = npz.array::<bool>("terminated")?;
+        let malformed =
+            |key: &str, message: String| ReferenceError::Npz(npz.malformed(key, message));
 
         let steps = reward.len();
         let want_a = [steps as u64, env.action_dim() as u64];
@@ -138,8 +74,8 @@ impl ReferenceRollout {
                 format!("length {}, expected {steps}", terminated.len()),
             ));
         }
-        if let Ok((_, fs)) = npz.array::<i64>("frame_skip") {
-            if fs.first().copied() != Some(env.frame_skip() as i64) {
+        if let Ok(fs) = npz.int("frame_skip") {
+            if fs != env.frame_skip() as i64 {
                 return Err(ReferenceError::Mismatch {
                     path: p.clone(),
                     message: format!(

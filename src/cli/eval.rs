@@ -1,0 +1,47 @@
+//! `contrairl-gpu eval`: ground-truth return of a policy checkpoint in one context.
+
+use crate::algo::episodes::{mean_std, record};
+use crate::envs::{ContextTable, Env};
+use anyhow::{bail, Result};
+use std::path::PathBuf;
+
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    /// Policy checkpoint (`*.policy.safetensors` written by `expert`).
+    #[arg(long)]
+    pub policy: PathBuf,
+    /// Context to evaluate in (may differ from the one it was trained in).
+    #[arg(long)]
+    pub context: String,
+    #[arg(long, default_value_t = 10)]
+    pub episodes: usize,
+    #[arg(long, default_value_t = 12345)]
+    pub seed: u64,
+}
+
+pub fn run(args: &Args) -> Result<()> {
+    if args.episodes == 0 {
+        bail!("--episodes must be at least 1");
+    }
+    let (kind, policy, ck) = super::expert::load_policy(&args.policy)?;
+    let table = ContextTable::builtin(kind)?;
+    let c = table.find(&args.context)?;
+    let model = Env::load_model(kind)?;
+    let make_env = |seed: u64| Env::for_context(&table, c, model.clone(), seed);
+    let act = |obs: &[f64], a: &mut [f32]| policy.act(obs, a);
+    let trajectories = record(&make_env, &act, args.episodes, args.seed)?;
+    let returns: Vec<f64> = trajectories.iter().map(|t| t.ret()).collect();
+    let (mean, std) = mean_std(&returns);
+    let trained = ck
+        .metadata
+        .get("context")
+        .map(String::as_str)
+        .unwrap_or("?");
+    println!(
+        "policy {} (trained on {trained}) in {}: return {mean:.2} ± {std:.2} over {} episodes",
+        args.policy.display(),
+        c.name,
+        returns.len()
+    );
+    Ok(())
+}

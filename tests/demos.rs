@@ -1,0 +1,178 @@
+//! Demo sets and checkpoints: round trips, NumPy compatibility, clean failures on bad files,
+//! and ARS runs that resume and parallelise without changing the result.
+
+use contrairl_gpu::algo::ars::{Ars, ArsConfig};
+use contrairl_gpu::data::checkpoint::Checkpoint;
+use contrairl_gpu::data::demos::{demo_path, load_dir, DemoSet, Trajectory};
+use contrairl_gpu::data::npz::NpzOut;
+use contrairl_gpu::envs::{ContextTable, Env, EnvKind};
+
+fn sample_set(table: &ContextTable, name: &str) -> DemoSet {
+    let c = table.find(name).unwrap().clone();
+    let (od, ad) = (EnvKind::Swimmer.obs_dim(), EnvKind::Swimmer.action_dim());
+    let traj = |t: usize, k: f32| Trajectory {
+        obs: (0..(t + 1) * od).map(|i| i as f32 * 0.01 + k).collect(),
+        actions: (0..t * ad).map(|i| (i % 3) as f32 - 1.0).collect(),
+        rewards: (0..t).map(|i| i as f64 * 0.5).collect(),
+    };
+    DemoSet {
+        env: EnvKind::Swimmer,
+        context: c,
+        trajectories: vec![traj(7, 0.0), traj(3, 1.0)],
+    }
+}
+
+#[test]
+fn demo_sets_round_trip() {
+    let table = ContextTable::builtin(EnvKind::Swimmer).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let set = sample_set(&table, "swimmer/joint-2/backward");
+    let path = demo_path(dir.path(), &table, &set.context);
+    assert!(path.ends_with("joint-2/backward.npz"));
+    set.save(&path, &table).unwrap();
+    let back = DemoSet::load(&path, &table).unwrap();
+    assert_eq!(back.trajectories, set.trajectories);
+    assert_eq!(back.context.name, set.context.name);
+    assert!(!path.with_extension("npz.partial").exists());
+}
+
+#[test]
+fn demo_files_load_in_numpy() {
+    let ok = std::process::Command::new("python3")
+        .args(["-c", "import numpy"])
+        .status()
+        .map(|s| s.success())
+        .unwrap_or(false);
+    if !ok {
+        eprintln!("SKIP: python3 with numpy is not available");
+        return;
+    }
+    let table = ContextTable::builtin(EnvKind::Swimmer).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let set = sample_set(&table, "swimmer/joint-1/forward");
+    let path = dir.path().join("d.npz");
+    set.save(&path, &table).unwrap();
+    let script = "import numpy as np, sys\n\
+        d = np.load(sys.argv[1])\n\
+        assert d['obs'].shape == (12, 8) and d['obs'].dtype == np.float32\n\
+        assert str(d['context']) == 'swimmer/joint-1/forward' and str(d['split']) == 'target'\n\
+        assert list(d['lengths']) == [7, 3] and d['phase'][7] == 1.0 and d['phase'][8] == 0.0\n\
+        assert d['returns'][0] == sum(0.5 * i for i in range(7))\n";
+    let out = std::process::Command::new("python3")
+        .args(["-c", script, path.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+#[test]
+fn malformed_demo_files_fail_cleanly() {
+    let table = ContextTable::builtin(EnvKind::Swimmer).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    // NaN in the states.
+    let mut set = sample_set(&table, "swimmer/joint-1/forward");
+    set.trajectories[0].obs[5] = f32::NAN;
+    let p = dir.path().join("nan.npz");
+    set.save(&p, &table).unwrap();
+    let e = DemoSet::load(&p, &table).unwrap_err().to_string();
+    assert!(e.contains("non-finite") && e.contains("nan.npz"), "{e}");
+    // A context the table does not have.
+    let p = dir.path().join("ctx.npz");
+    let mut out = NpzOut::create(&p).unwrap();
+    out.string("env_id", "Swimmer-v5").unwrap();
+    out.string("context", "swimmer/joint-7/forward").unwrap();
+    out.finish().unwrap();
+    let e = DemoSet::load(&p, &table).unwrap_err().to_string();
+    assert!(
+        e.contains("unknown context") && e.contains("swimmer/joint-1/forward"),
+        "{e}"
+    );
+    // Lengths that disagree with the arrays.
+    let set = sample_set(&table, "swimmer/joint-1/forward");
+    let p = dir.path().join("ok.npz");
+    set.save(&p, &table).unwrap();
+    let other = ContextTable::builtin(EnvKind::HalfCheetah).unwrap();
+    let e = DemoSet::load(&p, &other).unwrap_err().to_string();
+    assert!(e.contains("expected HalfCheetah-v5"), "{e}");
+    // Truncated file.
+    let bytes = std::fs::read(&p).unwrap();
+    let t = dir.path().join("trunc.npz");
+    std::fs::write(&t, &bytes[..bytes.len() - 40]).unwrap();
+    assert!(DemoSet::load(&t, &table)
+        .unwrap_err()
+        .to_string()
+        .contains("trunc.npz"));
+    // A directory missing contexts names the missing file.
+    let e = load_dir(dir.path(), &table).unwrap_err().to_string();
+    assert!(
+        e.contains("missing") && e.contains("swimmer/joint-1/forward"),
+        "{e}"
+    );
+}
+
+#[test]
+fn checkpoints_round_trip_and_reject_garbage() {
+    let dir = tempfile::tempdir().unwrap();
+    let ars = Ars::new(EnvKind::Swimmer, ArsConfig::for_env(EnvKind::Swimmer), 42);
+    let p = dir.path().join("a.safetensors");
+    ars.to_checkpoint().save(&p).unwrap();
+    let back = Ars::from_checkpoint(&Checkpoint::load(&p).unwrap(), &p, EnvKind::Swimmer).unwrap();
+    assert_eq!(back.policy, ars.policy);
+    assert_eq!(back.config, ars.config);
+    let e = Ars::from_checkpoint(&Checkpoint::load(&p).unwrap(), &p, EnvKind::HalfCheetah)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("shape"), "{e}");
+    std::fs::write(&p, b"garbage").unwrap();
+    assert!(Checkpoint::load(&p)
+        .unwrap_err()
+        .to_string()
+        .contains("not a valid safetensors"));
+}
+
+fn small_ars() -> Ars {
+    let mut cfg = ArsConfig::for_env(EnvKind::Swimmer);
+    cfg.directions = 3;
+    cfg.top = 2;
+    Ars::new(EnvKind::Swimmer, cfg, 7)
+}
+
+#[test]
+fn ars_resume_and_thread_count_do_not_change_the_run() {
+    let table = ContextTable::builtin(EnvKind::Swimmer).unwrap();
+    let model = Env::load_model(EnvKind::Swimmer).unwrap();
+    let c = table.find("swimmer/all-joints/forward").unwrap();
+    let make_env = |s: u64| Env::for_context(&table, c, model.clone(), s);
+    let run = |threads: usize, split: bool| {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
+        pool.install(|| {
+            let mut a = small_ars();
+            a.iterate(&make_env).unwrap();
+            if split {
+                let dir = tempfile::tempdir().unwrap();
+                let p = dir.path().join("s.safetensors");
+                a.to_checkpoint().save(&p).unwrap();
+                a = Ars::from_checkpoint(&Checkpoint::load(&p).unwrap(), &p, EnvKind::Swimmer)
+                    .unwrap();
+            }
+            a.iterate(&make_env).unwrap();
+            a
+        })
+    };
+    let base = run(1, false);
+    assert!(
+        base.policy.weights.iter().any(|w| *w != 0.0),
+        "ARS moved the weights"
+    );
+    for other in [run(2, false), run(1, true)] {
+        assert_eq!(other.policy, base.policy);
+        assert_eq!(other.env_steps, base.env_steps);
+    }
+}
