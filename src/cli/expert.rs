@@ -124,12 +124,19 @@ pub fn run(args: &Args) -> Result<()> {
     for c in &contexts {
         let o = outputs(&args.out, &table, c);
         if o.demo.is_file() && o.policy.is_file() {
-            println!(
-                "{}: done already ({}); delete it to redo",
-                c.name,
-                o.demo.display()
-            );
-            continue;
+            let ck = Checkpoint::load(&o.policy)?;
+            let trained: u64 = ck
+                .get_meta(&o.policy, "train_env_steps")?
+                .parse()
+                .unwrap_or(0);
+            if trained >= args.steps {
+                println!(
+                    "{}: done already ({trained} env steps; {}); delete it to redo",
+                    c.name,
+                    o.demo.display()
+                );
+                continue;
+            }
         }
         let make_env = |seed: u64| Env::for_context(&table, c, model.clone(), seed);
         let context_seed = args.seed.wrapping_mul(1_000_003).wrapping_add(c.id as u64);
