@@ -1,0 +1,234 @@
+//! The `Backend` trait: every kernel of the engine, with forward and backward, batched over M.
+//!
+//! Buffers live on the backend (`Buf` for f32, `Idx` for u32). Inputs are taken by `&`,
+//! outputs by `&mut`, so Rust's borrow rules guarantee that a kernel never reads and writes the
+//! same buffer. On the GPU backend a call records a dispatch; nothing runs until `read` or
+//! `sync`, so a whole update is one command buffer submitted once.
+
+use super::error::Result;
+use super::shapes::{
+    Act, AdamStep, CrossSpec, GatherDims, LinearDims, PairwiseSpec, ParamAt, PolicyDims, PolicyDraw,
+};
+
+/// A compute backend: the CPU reference or wgpu.
+pub trait Backend {
+    /// A device buffer of f32.
+    type Buf;
+    /// A device buffer of u32 (factor ids, group ids).
+    type Idx;
+
+    /// Human-readable name, e.g. `cpu (2 threads)` or `wgpu Vulkan: llvmpipe`.
+    fn name(&self) -> String;
+
+    fn upload(&self, data: &[f32]) -> Result<Self::Buf>;
+    fn upload_u32(&self, data: &[u32]) -> Result<Self::Idx>;
+    fn zeros(&self, len: usize) -> Result<Self::Buf>;
+    /// Overwrites `buf` with `data` (same length).
+    fn write(&self, buf: &mut Self::Buf, data: &[f32]) -> Result<()>;
+    /// Copies a buffer back to the host, waiting (with a timeout) for pending work.
+    fn read(&self, buf: &Self::Buf) -> Result<Vec<f32>>;
+    fn len(&self, buf: &Self::Buf) -> usize;
+    fn idx_len(&self, idx: &Self::Idx) -> usize;
+    /// Submits recorded work and waits for it (with a timeout). No-op on the CPU.
+    fn sync(&self) -> Result<()>;
+    /// `dst[dst_at..dst_at+len] = src[src_at..src_at+len]`.
+    fn copy(
+        &self,
+        src: &Self::Buf,
+        src_at: usize,
+        dst: &mut Self::Buf,
+        dst_at: usize,
+        len: usize,
+    ) -> Result<()>;
+    /// `buf[..] = 0`.
+    fn fill_zero(&self, buf: &mut Self::Buf) -> Result<()>;
+
+    /// `y = act(x W^T + b)` per model. `x: (M, B, in)`, params at `at`, `y: (M, B, out)`.
+    fn linear_forward(
+        &self,
+        d: LinearDims,
+        act: Act,
+        x: &Self::Buf,
+        params: &Self::Buf,
+        at: ParamAt,
+        y: &mut Self::Buf,
+    ) -> Result<()>;
+
+    /// Backward of [`Backend::linear_forward`]. `dy: (M, B, out)` holds dL/dy on entry and is
+    /// overwritten with dL/dz (`z` the pre-activation); `y` is the forward output. Writes
+    /// (replaces) dL/dW, dL/db into `grads` at the same offsets `at`, and dL/dx `(M, B, in)`
+    /// into `dx` when given.
+    #[allow(clippy::too_many_arguments)]
+    fn linear_backward(
+        &self,
+        d: LinearDims,
+        act: Act,
+        x: &Self::Buf,
+        params: &Self::Buf,
+        at: ParamAt,
+        y: &Self::Buf,
+        dy: &mut Self::Buf,
+        grads: &mut Self::Buf,
+        dx: Option<&mut Self::Buf>,
+    ) -> Result<()>;
+
+    /// Gathered linear layer (context-modulated input layer, Sec. 4.1):
+    /// `y[n] = act(W[g(n)] x[n] + b[g(n)])`. `x: (N, in)`, `groups: (N,)`,
+    /// `table: (G, out*in + out)`, `y: (N, out)`.
+    fn gather_linear_forward(
+        &self,
+        d: GatherDims,
+        act: Act,
+        x: &Self::Buf,
+        groups: &Self::Idx,
+        table: &Self::Buf,
+        y: &mut Self::Buf,
+    ) -> Result<()>;
+
+    /// Backward of the gathered layer: `dy: (N, out)` is overwritten with dL/dz; writes
+    /// `dtable: (G, out*in + out)` (the per-sample gradients scatter-added per group) and
+    /// `dx: (N, in)` when given.
+    #[allow(clippy::too_many_arguments)]
+    fn gather_linear_backward(
+        &self,
+        d: GatherDims,
+        act: Act,
+        x: &Self::Buf,
+        groups: &Self::Idx,
+        table: &Self::Buf,
+        y: &Self::Buf,
+        dy: &mut Self::Buf,
+        dtable: &mut Self::Buf,
+        dx: Option<&mut Self::Buf>,
+    ) -> Result<()>;
+
+    /// Row-wise L2 normalisation `u = z / max(‖z‖, 1e-12)`. `z, u: (rows, dim)`, `norms: (rows,)`.
+    fn l2_normalize(
+        &self,
+        rows: usize,
+        dim: usize,
+        z: &Self::Buf,
+        u: &mut Self::Buf,
+        norms: &mut Self::Buf,
+    ) -> Result<()>;
+
+    /// Backward of [`Backend::l2_normalize`]: `dz = (du − u (u·du)) / ‖z‖`.
+    fn l2_normalize_backward(
+        &self,
+        rows: usize,
+        dim: usize,
+        u: &Self::Buf,
+        norms: &Self::Buf,
+        du: &Self::Buf,
+        dz: &mut Self::Buf,
+    ) -> Result<()>;
+
+    /// Row-wise cosine similarity of unit vectors, `sim[i] = u_a[i] · u_b[i]`. `(rows, dim)` → `(rows,)`.
+    fn rowwise_dot(
+        &self,
+        rows: usize,
+        dim: usize,
+        a: &Self::Buf,
+        b: &Self::Buf,
+        out: &mut Self::Buf,
+    ) -> Result<()>;
+
+    /// Fused pairwise margin loss over all pairs of one batch (Eq. 8 per pair, mean over the
+    /// `N(N−1)/2` pairs as in Eq. 9), on **unit** vectors `u: (N, d)` (see
+    /// [`Backend::l2_normalize`]), so `sim = u_i · u_j` (Eq. 7). `factor: (N,)`, `phase: (N,)`.
+    /// Writes `du: (N, d)` = dL/du and `loss[loss_at]` = mean loss. Never materialises N×N.
+    #[allow(clippy::too_many_arguments)]
+    fn pairwise_margin(
+        &self,
+        spec: &PairwiseSpec,
+        u: &Self::Buf,
+        factor: &Self::Idx,
+        phase: &Self::Buf,
+        du: &mut Self::Buf,
+        loss: &mut Self::Buf,
+        loss_at: usize,
+    ) -> Result<()>;
+
+    /// Cross form over `A × B`: every pair negative, `max(0, u_a·u_b − margin)`, mean over
+    /// `|A|·|B|` pairs. `ua: (na, d)`, `ub: (nb, d)`; writes `dua`, `dub` and `loss[loss_at]`.
+    #[allow(clippy::too_many_arguments)]
+    fn cross_margin(
+        &self,
+        spec: &CrossSpec,
+        ua: &Self::Buf,
+        ub: &Self::Buf,
+        dua: &mut Self::Buf,
+        dub: &mut Self::Buf,
+        loss: &mut Self::Buf,
+        loss_at: usize,
+    ) -> Result<()>;
+
+    /// Mean squared error `mean((pred − target)²)` over `n` elements; writes `dpred` and `loss[loss_at]`.
+    fn mse(
+        &self,
+        n: usize,
+        pred: &Self::Buf,
+        target: &Self::Buf,
+        dpred: &mut Self::Buf,
+        loss: &mut Self::Buf,
+        loss_at: usize,
+    ) -> Result<()>;
+
+    /// Binary cross-entropy on logits, mean over `n`: `softplus(x) − y x` (stable form);
+    /// `labels` in [0, 1]. Writes `dlogits = (σ(x) − y)/n` and `loss[loss_at]`.
+    fn bce_logits(
+        &self,
+        n: usize,
+        logits: &Self::Buf,
+        labels: &Self::Buf,
+        dlogits: &mut Self::Buf,
+        loss: &mut Self::Buf,
+        loss_at: usize,
+    ) -> Result<()>;
+
+    /// Mean of `x` over `n` elements into `out[out_at]`.
+    fn mean(&self, n: usize, x: &Self::Buf, out: &mut Self::Buf, out_at: usize) -> Result<()>;
+
+    /// One AdamW step over a whole flat parameter buffer (one dispatch). `params, grads, m, v`
+    /// have equal lengths.
+    fn adam(
+        &self,
+        step: &AdamStep,
+        params: &mut Self::Buf,
+        grads: &Self::Buf,
+        m: &mut Self::Buf,
+        v: &mut Self::Buf,
+    ) -> Result<()>;
+
+    /// Polyak averaging of a target network: `target ← (1 − tau) target + tau source`.
+    fn polyak(&self, tau: f32, source: &Self::Buf, target: &mut Self::Buf) -> Result<()>;
+
+    /// Tanh-squashed Gaussian policy head (SB3 `SquashedDiagGaussianDistribution`):
+    /// `log_std = clamp(head_std, −20, 2)`, `u = mean + exp(log_std) ε`, `a = tanh(u)`,
+    /// `log π = Σ_k [−ε_k²/2 − log_std_k − ln(2π)/2 − ln(1 − a_k² + 1e−6)]`.
+    /// `head: (M, B, 2A)`, writes `actions, noise: (M, B, A)` and `log_prob: (M, B)`.
+    #[allow(clippy::too_many_arguments)]
+    fn policy_sample(
+        &self,
+        d: PolicyDims,
+        draw: PolicyDraw,
+        head: &Self::Buf,
+        actions: &mut Self::Buf,
+        noise: &mut Self::Buf,
+        log_prob: &mut Self::Buf,
+    ) -> Result<()>;
+
+    /// Backward of [`Backend::policy_sample`] (reparameterised): given dL/da `(M, B, A)` and
+    /// dL/dlogπ `(M, B)`, writes dL/dhead `(M, B, 2A)`.
+    #[allow(clippy::too_many_arguments)]
+    fn policy_backward(
+        &self,
+        d: PolicyDims,
+        head: &Self::Buf,
+        actions: &Self::Buf,
+        noise: &Self::Buf,
+        dactions: &Self::Buf,
+        dlog_prob: &Self::Buf,
+        dhead: &mut Self::Buf,
+    ) -> Result<()>;
+}

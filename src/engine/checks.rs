@@ -1,0 +1,177 @@
+//! Shape validation shared by every backend: each kernel checks its buffers here first, so a
+//! mismatch is the same clear error on the CPU and on the GPU.
+
+use super::error::{check_len, EngineError, Result};
+use super::shapes::{
+    check_linear_io, CrossSpec, GatherDims, LinearDims, PairwiseSpec, ParamAt, PolicyDims,
+};
+
+fn nonzero(kernel: &'static str, what: &str, dims: &[usize]) -> Result<()> {
+    if dims.contains(&0) {
+        return Err(EngineError::Invalid {
+            kernel,
+            message: format!("zero-sized dimension in {what}"),
+        });
+    }
+    Ok(())
+}
+
+pub fn linear_forward(
+    d: &LinearDims,
+    x: usize,
+    params: usize,
+    at: ParamAt,
+    y: usize,
+) -> Result<()> {
+    let k = "linear_forward";
+    nonzero(k, &d.describe(), &[d.models, d.batch, d.inp, d.out])?;
+    check_linear_io(k, d, x, y)?;
+    at.check(k, "params", params, d)
+}
+
+#[allow(clippy::too_many_arguments)]
+pub fn linear_backward(
+    d: &LinearDims,
+    x: usize,
+    params: usize,
+    at: ParamAt,
+    y: usize,
+    dy: usize,
+    grads: usize,
+    dx: Option<usize>,
+) -> Result<()> {
+    let k = "linear_backward";
+    nonzero(k, &d.describe(), &[d.models, d.batch, d.inp, d.out])?;
+    check_linear_io(k, d, x, y)?;
+    at.check(k, "params", params, d)?;
+    at.check(k, "grads", grads, d)?;
+    check_len(k, "dy", dy, d.y_len(), || d.describe())?;
+    if let Some(dx) = dx {
+        check_len(k, "dx", dx, d.x_len(), || d.describe())?;
+    }
+    let (w0, w1, b0, b1) = (at.w, at.w + d.w_len(), at.b, at.b + d.b_len());
+    if w0 < b1 && b0 < w1 {
+        return Err(EngineError::Invalid {
+            kernel: k,
+            message: format!("weights {w0}..{w1} and bias {b0}..{b1} overlap"),
+        });
+    }
+    Ok(())
+}
+
+pub fn gather(
+    kernel: &'static str,
+    d: &GatherDims,
+    x: usize,
+    groups: usize,
+    table: usize,
+    y: usize,
+) -> Result<()> {
+    nonzero(kernel, &d.describe(), &[d.groups, d.batch, d.inp, d.out])?;
+    let s = || d.describe();
+    check_len(kernel, "x (N, in)", x, d.batch * d.inp, s)?;
+    check_len(kernel, "groups (N,)", groups, d.batch, s)?;
+    check_len(
+        kernel,
+        "table (G, out*in+out)",
+        table,
+        d.groups * d.row_len(),
+        s,
+    )?;
+    check_len(kernel, "y (N, out)", y, d.batch * d.out, s)
+}
+
+pub fn group_ids(kernel: &'static str, groups: &[u32], n_groups: usize) -> Result<()> {
+    if let Some((i, &g)) = groups
+        .iter()
+        .enumerate()
+        .find(|(_, &g)| g as usize >= n_groups)
+    {
+        return Err(EngineError::Invalid {
+            kernel,
+            message: format!("group id {g} at sample {i} is not below the group count {n_groups}"),
+        });
+    }
+    Ok(())
+}
+
+pub fn rows(
+    kernel: &'static str,
+    rows: usize,
+    dim: usize,
+    bufs: &[(&'static str, usize, usize)],
+) -> Result<()> {
+    nonzero(kernel, "(rows, dim)", &[rows, dim])?;
+    for &(what, len, per_row) in bufs {
+        check_len(kernel, what, len, rows * per_row, || {
+            format!("(rows={rows}, dim={dim})")
+        })?;
+    }
+    Ok(())
+}
+
+pub fn loss_slot(kernel: &'static str, loss: usize, at: usize) -> Result<()> {
+    if at >= loss {
+        return Err(EngineError::Shape {
+            kernel,
+            what: "loss",
+            given: loss,
+            expected: at + 1,
+            shape: format!("loss written at index {at}"),
+        });
+    }
+    Ok(())
+}
+
+pub fn pairwise(
+    spec: &PairwiseSpec,
+    u: usize,
+    factor: usize,
+    phase: usize,
+    du: usize,
+) -> Result<()> {
+    let k = "pairwise_margin";
+    spec.validate(k)?;
+    let s = || format!("(N={}, d={})", spec.n, spec.dim);
+    check_len(k, "u (N, d)", u, spec.n * spec.dim, s)?;
+    check_len(k, "du (N, d)", du, spec.n * spec.dim, s)?;
+    check_len(k, "factor (N,)", factor, spec.n, s)?;
+    check_len(k, "phase (N,)", phase, spec.n, s)
+}
+
+pub fn cross(spec: &CrossSpec, ua: usize, ub: usize, dua: usize, dub: usize) -> Result<()> {
+    let k = "cross_margin";
+    spec.validate(k)?;
+    let s = || format!("(|A|={}, |B|={}, d={})", spec.na, spec.nb, spec.dim);
+    check_len(k, "ua (|A|, d)", ua, spec.na * spec.dim, s)?;
+    check_len(k, "dua (|A|, d)", dua, spec.na * spec.dim, s)?;
+    check_len(k, "ub (|B|, d)", ub, spec.nb * spec.dim, s)?;
+    check_len(k, "dub (|B|, d)", dub, spec.nb * spec.dim, s)
+}
+
+pub fn same_len(kernel: &'static str, n: usize, bufs: &[(&'static str, usize)]) -> Result<()> {
+    nonzero(kernel, "n", &[n])?;
+    for &(what, len) in bufs {
+        check_len(kernel, what, len, n, || format!("(n={n},)"))?;
+    }
+    Ok(())
+}
+
+pub fn policy(
+    kernel: &'static str,
+    d: &PolicyDims,
+    head: usize,
+    per_act: &[(&'static str, usize)],
+    per_row: &[(&'static str, usize)],
+) -> Result<()> {
+    nonzero(kernel, &d.describe(), &[d.models, d.batch, d.act_dim])?;
+    let s = || d.describe();
+    check_len(kernel, "head (M, B, 2A)", head, d.rows() * 2 * d.act_dim, s)?;
+    for &(what, len) in per_act {
+        check_len(kernel, what, len, d.rows() * d.act_dim, s)?;
+    }
+    for &(what, len) in per_row {
+        check_len(kernel, what, len, d.rows(), s)?;
+    }
+    Ok(())
+}

@@ -1,0 +1,195 @@
+//! CPU linear layer batched over models: faer GEMM for wide layers, a hand loop for skinny heads.
+
+use faer::linalg::matmul::matmul;
+use faer::{Accum, MatMut, MatRef, Par};
+use rayon::prelude::*;
+
+use crate::engine::shapes::{Act, LinearDims, ParamAt};
+
+/// Outputs this narrow or narrower use the hand-written loop (GEMM libraries are slow there).
+const SKINNY_OUT: usize = 4;
+
+fn par_for(models: usize) -> Par {
+    if models == 1 {
+        Par::rayon(0)
+    } else {
+        Par::Seq
+    }
+}
+
+/// `y = act(x W^T + b)`. `x: (M, B, in)`, `w: (M, out, in)`, `b: (M, out)`, `y: (M, B, out)`.
+pub fn forward(d: LinearDims, act: Act, x: &[f32], params: &[f32], at: ParamAt, y: &mut [f32]) {
+    let (nb, ni, no) = (d.batch, d.inp, d.out);
+    let w_all = &params[at.w..at.w + d.w_len()];
+    let b_all = &params[at.b..at.b + d.b_len()];
+    let par = par_for(d.models);
+    let one = |m: usize, ym: &mut [f32]| {
+        let xm = &x[m * nb * ni..(m + 1) * nb * ni]; // (B, in)
+        let wm = &w_all[m * no * ni..(m + 1) * no * ni]; // (out, in)
+        let bm = &b_all[m * no..(m + 1) * no]; // (out,)
+        for row in ym.chunks_exact_mut(no) {
+            row.copy_from_slice(bm);
+        }
+        if no <= SKINNY_OUT {
+            skinny_forward(xm, wm, ym, ni, no);
+        } else {
+            matmul(
+                MatMut::from_row_major_slice_mut(ym, nb, no),
+                Accum::Add,
+                MatRef::from_row_major_slice(xm, nb, ni),
+                MatRef::from_row_major_slice(wm, no, ni).transpose(),
+                1.0f32,
+                par,
+            );
+        }
+        if act != Act::Identity {
+            for v in ym.iter_mut() {
+                *v = act.apply(*v);
+            }
+        }
+    };
+    if d.models == 1 {
+        one(0, y);
+    } else {
+        y.par_chunks_mut(nb * no)
+            .enumerate()
+            .for_each(|(m, ym)| one(m, ym));
+    }
+}
+
+/// `y[b, o] += x[b, :] · w[o, :]` for a few outputs, rows in parallel.
+fn skinny_forward(x: &[f32], w: &[f32], y: &mut [f32], ni: usize, no: usize) {
+    y.par_chunks_mut(no * 64)
+        .zip(x.par_chunks(ni * 64))
+        .for_each(|(yc, xc)| {
+            for (yr, xr) in yc.chunks_exact_mut(no).zip(xc.chunks_exact(ni)) {
+                for (o, yo) in yr.iter_mut().enumerate() {
+                    *yo += dot(xr, &w[o * ni..(o + 1) * ni]);
+                }
+            }
+        });
+}
+
+/// Dot product with 8 independent accumulators (vectorises).
+#[inline]
+pub fn dot(a: &[f32], b: &[f32]) -> f32 {
+    let mut acc = [0.0f32; 8];
+    let ca = a.chunks_exact(8);
+    let cb = b.chunks_exact(8);
+    let (ra, rb) = (ca.remainder(), cb.remainder());
+    for (x, y) in ca.zip(cb) {
+        for l in 0..8 {
+            acc[l] += x[l] * y[l];
+        }
+    }
+    let mut s: f32 = acc.iter().sum();
+    for (x, y) in ra.iter().zip(rb) {
+        s += x * y;
+    }
+    s
+}
+
+/// Backward of [`forward`]. `dy: (M, B, out)` becomes dL/dz; writes `dw: (M, out, in)`,
+/// `db: (M, out)` and, if given, `dx: (M, B, in)`.
+#[allow(clippy::too_many_arguments)]
+pub fn backward(
+    d: LinearDims,
+    act: Act,
+    x: &[f32],
+    params: &[f32],
+    at: ParamAt,
+    y: &[f32],
+    dy: &mut [f32],
+    dw: &mut [f32],
+    db: &mut [f32],
+    dx: Option<&mut [f32]>,
+) {
+    let (nb, ni, no) = (d.batch, d.inp, d.out);
+    if act != Act::Identity {
+        dy.par_chunks_mut(4096)
+            .zip(y.par_chunks(4096))
+            .for_each(|(g, yv)| {
+                for (g, &yv) in g.iter_mut().zip(yv) {
+                    *g *= act.grad_from_output(yv);
+                }
+            });
+    }
+    let dz: &[f32] = dy;
+    let w_all = &params[at.w..at.w + d.w_len()];
+    let par = par_for(d.models);
+    let grads = |m: usize, dwm: &mut [f32], dbm: &mut [f32]| {
+        let xm = &x[m * nb * ni..(m + 1) * nb * ni]; // (B, in)
+        let dzm = &dz[m * nb * no..(m + 1) * nb * no]; // (B, out)
+        dbm.fill(0.0);
+        for row in dzm.chunks_exact(no) {
+            for (b, g) in dbm.iter_mut().zip(row) {
+                *b += g;
+            }
+        }
+        if no <= SKINNY_OUT {
+            dwm.fill(0.0);
+            for (zr, xr) in dzm.chunks_exact(no).zip(xm.chunks_exact(ni)) {
+                for (o, &g) in zr.iter().enumerate() {
+                    for (w, &xv) in dwm[o * ni..(o + 1) * ni].iter_mut().zip(xr) {
+                        *w += g * xv;
+                    }
+                }
+            }
+        } else {
+            // dW (out, in) = dz^T (out, B) · x (B, in)
+            matmul(
+                MatMut::from_row_major_slice_mut(dwm, no, ni),
+                Accum::Replace,
+                MatRef::from_row_major_slice(dzm, nb, no).transpose(),
+                MatRef::from_row_major_slice(xm, nb, ni),
+                1.0f32,
+                par,
+            );
+        }
+    };
+    if d.models == 1 {
+        grads(0, dw, db);
+    } else {
+        dw.par_chunks_mut(no * ni)
+            .zip(db.par_chunks_mut(no))
+            .enumerate()
+            .for_each(|(m, (dwm, dbm))| grads(m, dwm, dbm));
+    }
+    if let Some(dx) = dx {
+        let one = |m: usize, dxm: &mut [f32]| {
+            let dzm = &dz[m * nb * no..(m + 1) * nb * no];
+            let wm = &w_all[m * no * ni..(m + 1) * no * ni];
+            if no <= SKINNY_OUT {
+                dxm.par_chunks_mut(ni * 64)
+                    .zip(dzm.par_chunks(no * 64))
+                    .for_each(|(xc, zc)| {
+                        for (xr, zr) in xc.chunks_exact_mut(ni).zip(zc.chunks_exact(no)) {
+                            xr.fill(0.0);
+                            for (o, &g) in zr.iter().enumerate() {
+                                for (xv, &w) in xr.iter_mut().zip(&wm[o * ni..(o + 1) * ni]) {
+                                    *xv += g * w;
+                                }
+                            }
+                        }
+                    });
+            } else {
+                // dx (B, in) = dz (B, out) · W (out, in)
+                matmul(
+                    MatMut::from_row_major_slice_mut(dxm, nb, ni),
+                    Accum::Replace,
+                    MatRef::from_row_major_slice(dzm, nb, no),
+                    MatRef::from_row_major_slice(wm, no, ni),
+                    1.0f32,
+                    par,
+                );
+            }
+        };
+        if d.models == 1 {
+            one(0, dx);
+        } else {
+            dx.par_chunks_mut(nb * ni)
+                .enumerate()
+                .for_each(|(m, dxm)| one(m, dxm));
+        }
+    }
+}

@@ -1,0 +1,443 @@
+//! The CPU backend: the reference for every kernel and the fallback when there is no GPU.
+//! Buffers are plain `Vec`s; work runs on rayon's global pool.
+
+mod elementwise;
+mod gather;
+mod linear;
+mod pairwise;
+mod policy;
+
+pub use elementwise::{sigmoid, softplus, NORM_EPS};
+pub use linear::dot;
+
+use super::backend::Backend;
+use super::checks;
+use super::error::{check_len, Result};
+use super::shapes::{
+    Act, AdamStep, CrossSpec, GatherDims, LinearDims, PairwiseSpec, ParamAt, PolicyDims, PolicyDraw,
+};
+
+/// The native multi-threaded backend.
+#[derive(Clone, Debug, Default)]
+pub struct CpuBackend;
+
+impl CpuBackend {
+    pub fn new() -> Self {
+        CpuBackend
+    }
+}
+
+/// Two disjoint mutable regions of one buffer: `[a, a+la)` and `[b, b+lb)` (non-overlapping).
+fn two_regions(
+    buf: &mut [f32],
+    a: usize,
+    la: usize,
+    b: usize,
+    lb: usize,
+) -> (&mut [f32], &mut [f32]) {
+    if a < b {
+        let (lo, hi) = buf.split_at_mut(b);
+        (&mut lo[a..a + la], &mut hi[..lb])
+    } else {
+        let (lo, hi) = buf.split_at_mut(a);
+        let (rb, ra) = (&mut lo[b..b + lb], &mut hi[..la]);
+        (ra, rb)
+    }
+}
+
+impl Backend for CpuBackend {
+    type Buf = Vec<f32>;
+    type Idx = Vec<u32>;
+
+    fn name(&self) -> String {
+        format!("cpu ({} threads)", rayon::current_num_threads())
+    }
+    fn upload(&self, data: &[f32]) -> Result<Vec<f32>> {
+        Ok(data.to_vec())
+    }
+    fn upload_u32(&self, data: &[u32]) -> Result<Vec<u32>> {
+        Ok(data.to_vec())
+    }
+    fn zeros(&self, len: usize) -> Result<Vec<f32>> {
+        Ok(vec![0.0; len])
+    }
+    fn write(&self, buf: &mut Vec<f32>, data: &[f32]) -> Result<()> {
+        check_len("write", "data", data.len(), buf.len(), || {
+            "buffer length".into()
+        })?;
+        buf.copy_from_slice(data);
+        Ok(())
+    }
+    fn read(&self, buf: &Vec<f32>) -> Result<Vec<f32>> {
+        Ok(buf.clone())
+    }
+    fn len(&self, buf: &Vec<f32>) -> usize {
+        buf.len()
+    }
+    fn idx_len(&self, idx: &Vec<u32>) -> usize {
+        idx.len()
+    }
+    fn sync(&self) -> Result<()> {
+        Ok(())
+    }
+    fn copy(
+        &self,
+        src: &Vec<f32>,
+        src_at: usize,
+        dst: &mut Vec<f32>,
+        dst_at: usize,
+        len: usize,
+    ) -> Result<()> {
+        super::error::check_min_len("copy", "src", src.len(), src_at + len, || {
+            format!("{len} from {src_at}")
+        })?;
+        super::error::check_min_len("copy", "dst", dst.len(), dst_at + len, || {
+            format!("{len} at {dst_at}")
+        })?;
+        dst[dst_at..dst_at + len].copy_from_slice(&src[src_at..src_at + len]);
+        Ok(())
+    }
+    fn fill_zero(&self, buf: &mut Vec<f32>) -> Result<()> {
+        buf.fill(0.0);
+        Ok(())
+    }
+
+    fn linear_forward(
+        &self,
+        d: LinearDims,
+        act: Act,
+        x: &Vec<f32>,
+        params: &Vec<f32>,
+        at: ParamAt,
+        y: &mut Vec<f32>,
+    ) -> Result<()> {
+        checks::linear_forward(&d, x.len(), params.len(), at, y.len())?;
+        linear::forward(d, act, x, params, at, y);
+        Ok(())
+    }
+
+    fn linear_backward(
+        &self,
+        d: LinearDims,
+        act: Act,
+        x: &Vec<f32>,
+        params: &Vec<f32>,
+        at: ParamAt,
+        y: &Vec<f32>,
+        dy: &mut Vec<f32>,
+        grads: &mut Vec<f32>,
+        dx: Option<&mut Vec<f32>>,
+    ) -> Result<()> {
+        checks::linear_backward(
+            &d,
+            x.len(),
+            params.len(),
+            at,
+            y.len(),
+            dy.len(),
+            grads.len(),
+            dx.as_ref().map(|v| v.len()),
+        )?;
+        let (dw, db) = two_regions(grads, at.w, d.w_len(), at.b, d.b_len());
+        linear::backward(
+            d,
+            act,
+            x,
+            params,
+            at,
+            y,
+            dy,
+            dw,
+            db,
+            dx.map(|v| v.as_mut_slice()),
+        );
+        Ok(())
+    }
+
+    fn gather_linear_forward(
+        &self,
+        d: GatherDims,
+        act: Act,
+        x: &Vec<f32>,
+        groups: &Vec<u32>,
+        table: &Vec<f32>,
+        y: &mut Vec<f32>,
+    ) -> Result<()> {
+        checks::gather(
+            "gather_linear_forward",
+            &d,
+            x.len(),
+            groups.len(),
+            table.len(),
+            y.len(),
+        )?;
+        checks::group_ids("gather_linear_forward", groups, d.groups)?;
+        gather::forward(d, act, x, groups, table, y);
+        Ok(())
+    }
+
+    fn gather_linear_backward(
+        &self,
+        d: GatherDims,
+        act: Act,
+        x: &Vec<f32>,
+        groups: &Vec<u32>,
+        table: &Vec<f32>,
+        y: &Vec<f32>,
+        dy: &mut Vec<f32>,
+        dtable: &mut Vec<f32>,
+        dx: Option<&mut Vec<f32>>,
+    ) -> Result<()> {
+        let k = "gather_linear_backward";
+        checks::gather(k, &d, x.len(), groups.len(), table.len(), y.len())?;
+        checks::group_ids(k, groups, d.groups)?;
+        check_len(k, "dy (N, out)", dy.len(), y.len(), || d.describe())?;
+        check_len(k, "dtable", dtable.len(), table.len(), || d.describe())?;
+        if let Some(dx) = dx.as_ref() {
+            check_len(k, "dx (N, in)", dx.len(), x.len(), || d.describe())?;
+        }
+        gather::backward(
+            d,
+            act,
+            x,
+            groups,
+            table,
+            y,
+            dy,
+            dtable,
+            dx.map(|v| v.as_mut_slice()),
+        );
+        Ok(())
+    }
+
+    fn l2_normalize(
+        &self,
+        rows: usize,
+        dim: usize,
+        z: &Vec<f32>,
+        u: &mut Vec<f32>,
+        norms: &mut Vec<f32>,
+    ) -> Result<()> {
+        checks::rows(
+            "l2_normalize",
+            rows,
+            dim,
+            &[
+                ("z", z.len(), dim),
+                ("u", u.len(), dim),
+                ("norms", norms.len(), 1),
+            ],
+        )?;
+        elementwise::l2_normalize(dim, z, u, norms);
+        Ok(())
+    }
+
+    fn l2_normalize_backward(
+        &self,
+        rows: usize,
+        dim: usize,
+        u: &Vec<f32>,
+        norms: &Vec<f32>,
+        du: &Vec<f32>,
+        dz: &mut Vec<f32>,
+    ) -> Result<()> {
+        checks::rows(
+            "l2_normalize_backward",
+            rows,
+            dim,
+            &[
+                ("u", u.len(), dim),
+                ("norms", norms.len(), 1),
+                ("du", du.len(), dim),
+                ("dz", dz.len(), dim),
+            ],
+        )?;
+        elementwise::l2_normalize_backward(dim, u, norms, du, dz);
+        Ok(())
+    }
+
+    fn rowwise_dot(
+        &self,
+        rows: usize,
+        dim: usize,
+        a: &Vec<f32>,
+        b: &Vec<f32>,
+        out: &mut Vec<f32>,
+    ) -> Result<()> {
+        checks::rows(
+            "rowwise_dot",
+            rows,
+            dim,
+            &[
+                ("a", a.len(), dim),
+                ("b", b.len(), dim),
+                ("out", out.len(), 1),
+            ],
+        )?;
+        elementwise::rowwise_dot(dim, a, b, out);
+        Ok(())
+    }
+
+    fn pairwise_margin(
+        &self,
+        spec: &PairwiseSpec,
+        u: &Vec<f32>,
+        factor: &Vec<u32>,
+        phase: &Vec<f32>,
+        du: &mut Vec<f32>,
+        loss: &mut Vec<f32>,
+        loss_at: usize,
+    ) -> Result<()> {
+        checks::pairwise(spec, u.len(), factor.len(), phase.len(), du.len())?;
+        checks::loss_slot("pairwise_margin", loss.len(), loss_at)?;
+        loss[loss_at] = pairwise::pairwise(spec, u, factor, phase, du);
+        Ok(())
+    }
+
+    fn cross_margin(
+        &self,
+        spec: &CrossSpec,
+        ua: &Vec<f32>,
+        ub: &Vec<f32>,
+        dua: &mut Vec<f32>,
+        dub: &mut Vec<f32>,
+        loss: &mut Vec<f32>,
+        loss_at: usize,
+    ) -> Result<()> {
+        checks::cross(spec, ua.len(), ub.len(), dua.len(), dub.len())?;
+        checks::loss_slot("cross_margin", loss.len(), loss_at)?;
+        loss[loss_at] = pairwise::cross(spec, ua, ub, dua, dub);
+        Ok(())
+    }
+
+    fn mse(
+        &self,
+        n: usize,
+        pred: &Vec<f32>,
+        target: &Vec<f32>,
+        dpred: &mut Vec<f32>,
+        loss: &mut Vec<f32>,
+        loss_at: usize,
+    ) -> Result<()> {
+        checks::same_len(
+            "mse",
+            n,
+            &[
+                ("pred", pred.len()),
+                ("target", target.len()),
+                ("dpred", dpred.len()),
+            ],
+        )?;
+        checks::loss_slot("mse", loss.len(), loss_at)?;
+        loss[loss_at] = elementwise::mse(pred, target, dpred);
+        Ok(())
+    }
+
+    fn bce_logits(
+        &self,
+        n: usize,
+        logits: &Vec<f32>,
+        labels: &Vec<f32>,
+        dlogits: &mut Vec<f32>,
+        loss: &mut Vec<f32>,
+        loss_at: usize,
+    ) -> Result<()> {
+        checks::same_len(
+            "bce_logits",
+            n,
+            &[
+                ("logits", logits.len()),
+                ("labels", labels.len()),
+                ("dlogits", dlogits.len()),
+            ],
+        )?;
+        checks::loss_slot("bce_logits", loss.len(), loss_at)?;
+        loss[loss_at] = elementwise::bce_logits(logits, labels, dlogits);
+        Ok(())
+    }
+
+    fn mean(&self, n: usize, x: &Vec<f32>, out: &mut Vec<f32>, out_at: usize) -> Result<()> {
+        checks::same_len("mean", n, &[("x", x.len())])?;
+        checks::loss_slot("mean", out.len(), out_at)?;
+        out[out_at] = elementwise::mean(x);
+        Ok(())
+    }
+
+    fn adam(
+        &self,
+        step: &AdamStep,
+        params: &mut Vec<f32>,
+        grads: &Vec<f32>,
+        m: &mut Vec<f32>,
+        v: &mut Vec<f32>,
+    ) -> Result<()> {
+        checks::same_len(
+            "adam",
+            params.len(),
+            &[("grads", grads.len()), ("m", m.len()), ("v", v.len())],
+        )?;
+        elementwise::adam(step, params, grads, m, v);
+        Ok(())
+    }
+
+    fn polyak(&self, tau: f32, source: &Vec<f32>, target: &mut Vec<f32>) -> Result<()> {
+        checks::same_len("polyak", target.len(), &[("source", source.len())])?;
+        elementwise::polyak(tau, source, target);
+        Ok(())
+    }
+
+    fn policy_sample(
+        &self,
+        d: PolicyDims,
+        draw: PolicyDraw,
+        head: &Vec<f32>,
+        actions: &mut Vec<f32>,
+        noise: &mut Vec<f32>,
+        log_prob: &mut Vec<f32>,
+    ) -> Result<()> {
+        checks::policy(
+            "policy_sample",
+            &d,
+            head.len(),
+            &[
+                ("actions (M, B, A)", actions.len()),
+                ("noise (M, B, A)", noise.len()),
+            ],
+            &[("log_prob (M, B)", log_prob.len())],
+        )?;
+        policy::sample(d, draw, head, actions, noise, log_prob);
+        Ok(())
+    }
+
+    fn policy_backward(
+        &self,
+        d: PolicyDims,
+        head: &Vec<f32>,
+        actions: &Vec<f32>,
+        noise: &Vec<f32>,
+        dactions: &Vec<f32>,
+        dlog_prob: &Vec<f32>,
+        dhead: &mut Vec<f32>,
+    ) -> Result<()> {
+        checks::policy(
+            "policy_backward",
+            &d,
+            head.len(),
+            &[
+                ("actions", actions.len()),
+                ("noise", noise.len()),
+                ("dactions", dactions.len()),
+            ],
+            &[("dlog_prob", dlog_prob.len())],
+        )?;
+        check_len(
+            "policy_backward",
+            "dhead (M, B, 2A)",
+            dhead.len(),
+            head.len(),
+            || d.describe(),
+        )?;
+        policy::backward(d, head, actions, noise, dactions, dlog_prob, dhead);
+        Ok(())
+    }
+}

@@ -1,0 +1,257 @@
+//! CPU fused pairwise margin loss (Eq. 8–9): a blocked, vectorised loop over the upper
+//! triangle of pairs with 16 independent lanes, rows in parallel, never materialising N×N.
+//!
+//! Layout: the unit vectors are transposed to structure-of-arrays columns (`d` columns of
+//! length N) so the inner loop over `j` reads contiguous memory. Each row `i` visits
+//! `j > i` once, accumulates `dL/du_i` in registers and scatters `dL/du_j` into a per-thread
+//! accumulator, which rayon's `fold`/`reduce` sums at the end.
+
+use rayon::prelude::*;
+
+use crate::engine::shapes::{CrossSpec, PairwiseSpec};
+
+const L: usize = 16;
+
+/// Per-thread accumulator: gradient columns `(d, N)` and the loss sum.
+struct Acc {
+    g: Vec<f32>,
+    loss: f64,
+}
+
+/// Mean loss over the `N(N−1)/2` pairs; writes `du: (N, d)` = dL/du.
+pub fn pairwise(
+    spec: &PairwiseSpec,
+    u: &[f32],
+    factor: &[u32],
+    phase: &[f32],
+    du: &mut [f32],
+) -> f32 {
+    match spec.dim {
+        1 => pairwise_d::<1>(spec, u, factor, phase, du),
+        2 => pairwise_d::<2>(spec, u, factor, phase, du),
+        3 => pairwise_d::<3>(spec, u, factor, phase, du),
+        4 => pairwise_d::<4>(spec, u, factor, phase, du),
+        5 => pairwise_d::<5>(spec, u, factor, phase, du),
+        6 => pairwise_d::<6>(spec, u, factor, phase, du),
+        7 => pairwise_d::<7>(spec, u, factor, phase, du),
+        _ => pairwise_d::<8>(spec, u, factor, phase, du),
+    }
+}
+
+/// `(N, d)` row-major → `d` columns of length N.
+fn to_columns<const D: usize>(u: &[f32], n: usize) -> Vec<f32> {
+    let mut cols = vec![0.0f32; D * n];
+    for (i, row) in u.chunks_exact(D).enumerate() {
+        for k in 0..D {
+            cols[k * n + i] = row[k];
+        }
+    }
+    cols
+}
+
+fn pairwise_d<const D: usize>(
+    spec: &PairwiseSpec,
+    u: &[f32],
+    factor: &[u32],
+    phase: &[f32],
+    du: &mut [f32],
+) -> f32 {
+    let n = spec.n;
+    let cols = to_columns::<D>(u, n);
+    let avx = avx2_available();
+    // Row i and row n-1-i together cost n-1 pair visits: balanced tasks.
+    let tasks = n.div_ceil(2);
+    let acc = (0..tasks)
+        .into_par_iter()
+        .with_min_len(16)
+        .fold(
+            || Acc {
+                g: vec![0.0; D * n],
+                loss: 0.0,
+            },
+            |mut acc, t| {
+                let (a, b) = (t, n - 1 - t);
+                let l = row_dispatch::<D>(avx, spec, a, &cols, factor, phase, &mut acc.g);
+                acc.loss += l as f64;
+                if b != a {
+                    let l = row_dispatch::<D>(avx, spec, b, &cols, factor, phase, &mut acc.g);
+                    acc.loss += l as f64;
+                }
+                acc
+            },
+        )
+        .reduce_with(|mut a, b| {
+            for (x, y) in a.g.iter_mut().zip(&b.g) {
+                *x += y;
+            }
+            a.loss += b.loss;
+            a
+        })
+        .expect("n >= 2 gives at least one task");
+    let inv_p = 1.0 / spec.pairs() as f64;
+    for i in 0..n {
+        for k in 0..D {
+            du[i * D + k] = (acc.g[k * n + i] as f64 * inv_p) as f32;
+        }
+    }
+    (acc.loss * inv_p) as f32
+}
+
+fn avx2_available() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
+#[allow(clippy::too_many_arguments)]
+fn row_dispatch<const D: usize>(
+    avx: bool,
+    spec: &PairwiseSpec,
+    i: usize,
+    cols: &[f32],
+    factor: &[u32],
+    phase: &[f32],
+    g: &mut [f32],
+) -> f32 {
+    #[cfg(target_arch = "x86_64")]
+    if avx {
+        // SAFETY: the CPU supports AVX2 and FMA (checked at run time just above the loop).
+        return unsafe { row_avx2::<D>(spec, i, cols, factor, phase, g) };
+    }
+    let _ = avx;
+    row::<D>(spec, i, cols, factor, phase, g)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn row_avx2<const D: usize>(
+    spec: &PairwiseSpec,
+    i: usize,
+    cols: &[f32],
+    factor: &[u32],
+    phase: &[f32],
+    g: &mut [f32],
+) -> f32 {
+    row::<D>(spec, i, cols, factor, phase, g)
+}
+
+/// All pairs `(i, j > i)` of row `i`: returns the summed loss, adds dl/du to `g` (columns).
+#[inline(always)]
+fn row<const D: usize>(
+    spec: &PairwiseSpec,
+    i: usize,
+    cols: &[f32],
+    factor: &[u32],
+    phase: &[f32],
+    g: &mut [f32],
+) -> f32 {
+    let n = factor.len();
+    let mut ui = [0.0f32; D];
+    for k in 0..D {
+        ui[k] = cols[k * n + i];
+    }
+    let (fi, pi) = (factor[i], phase[i]);
+    let delta = spec.delta;
+    let inv_span = 1.0 / (1.0 - delta);
+    let (hi, drop, diff) = (
+        spec.margin_hi,
+        spec.margin_hi - spec.margin_lo,
+        spec.diff_margin,
+    );
+    let mut acc_l = [0.0f32; L];
+    let mut acc_g = [[0.0f32; L]; D];
+    let mut j = i + 1;
+    while j + L <= n {
+        let f: &[u32; L] = factor[j..j + L].try_into().unwrap();
+        let p: &[f32; L] = phase[j..j + L].try_into().unwrap();
+        let mut c = [[0.0f32; L]; D];
+        for k in 0..D {
+            c[k].copy_from_slice(&cols[k * n + j..k * n + j + L]);
+        }
+        let mut sim = [0.0f32; L];
+        for k in 0..D {
+            for l in 0..L {
+                sim[l] += ui[k] * c[k][l];
+            }
+        }
+        let mut gg = [0.0f32; L];
+        for l in 0..L {
+            let same = f[l] == fi;
+            let dp = (p[l] - pi).abs();
+            let pos = same & (dp < delta);
+            let t = ((dp - delta) * inv_span).clamp(0.0, 1.0);
+            let eps = if same { hi - drop * t } else { diff };
+            let neg = (sim[l] - eps).max(0.0);
+            let neg_g = if sim[l] > eps { 1.0 } else { 0.0 };
+            acc_l[l] += if pos { 1.0 - sim[l] } else { neg };
+            gg[l] = if pos { -1.0 } else { neg_g };
+        }
+        for k in 0..D {
+            let gk: &mut [f32] = &mut g[k * n + j..k * n + j + L];
+            for l in 0..L {
+                acc_g[k][l] += gg[l] * c[k][l];
+                gk[l] += gg[l] * ui[k];
+            }
+        }
+        j += L;
+    }
+    let mut loss: f32 = acc_l.iter().sum();
+    let mut gi = [0.0f32; D];
+    for k in 0..D {
+        gi[k] = acc_g[k].iter().sum();
+    }
+    while j < n {
+        let mut sim = 0.0;
+        for k in 0..D {
+            sim += ui[k] * cols[k * n + j];
+        }
+        let (l, gs) = spec.pair_loss(sim, factor[j] == fi, (phase[j] - pi).abs());
+        loss += l;
+        for k in 0..D {
+            gi[k] += gs * cols[k * n + j];
+            g[k * n + j] += gs * ui[k];
+        }
+        j += 1;
+    }
+    for k in 0..D {
+        g[k * n + i] += gi[k];
+    }
+    loss
+}
+
+/// Cross form: mean over `na·nb` negative pairs of `max(0, u_a·u_b − margin)`; writes
+/// `dua: (na, d)`, `dub: (nb, d)`. Two passes (rows of A, then rows of B), no scatter.
+pub fn cross(spec: &CrossSpec, ua: &[f32], ub: &[f32], dua: &mut [f32], dub: &mut [f32]) -> f32 {
+    let d = spec.dim;
+    let inv_p = 1.0 / spec.pairs() as f64;
+    let side = |rows: &[f32], others: &[f32], out: &mut [f32]| -> f64 {
+        out.par_chunks_mut(d)
+            .zip(rows.par_chunks(d))
+            .map(|(o, r)| {
+                let mut loss = 0.0f64;
+                let mut acc = [0.0f64; 8];
+                for other in others.chunks_exact(d) {
+                    let sim: f32 = r.iter().zip(other).map(|(a, b)| a * b).sum();
+                    if sim > spec.margin {
+                        loss += (sim - spec.margin) as f64;
+                        for k in 0..d {
+                            acc[k] += other[k] as f64;
+                        }
+                    }
+                }
+                for k in 0..d {
+                    o[k] = (acc[k] * inv_p) as f32;
+                }
+                loss
+            })
+            .sum()
+    };
+    let loss = side(ua, ub, dua);
+    side(ub, ua, dub);
+    (loss * inv_p) as f32
+}

@@ -1,0 +1,747 @@
+//! The kernels of the wgpu backend: shape checks, uniform parameters and dispatches.
+
+use super::kernels::Kernel;
+use super::{GpuBackend, GpuBuf, GpuIdx};
+use crate::engine::checks;
+use crate::engine::error::{check_len, EngineError, Result};
+use crate::engine::shapes::{
+    Act, AdamStep, CrossSpec, GatherDims, LinearDims, PairwiseSpec, ParamAt, PolicyDims, PolicyDraw,
+};
+
+fn f(x: f32) -> u32 {
+    x.to_bits()
+}
+
+fn u(x: usize, what: &'static str) -> Result<u32> {
+    u32::try_from(x).map_err(|_| EngineError::Invalid {
+        kernel: "wgpu",
+        message: format!("{what} = {x} does not fit the kernels' 32-bit indices"),
+    })
+}
+
+/// Strided GEMM description (see `shaders/linear.wgsl`).
+struct Gemm {
+    models: usize,
+    rows: usize,
+    cols: usize,
+    depth: usize,
+    act: Act,
+    a: (usize, usize, usize, usize), // off, si, sp, sm
+    b: (usize, usize, usize, usize), // off, sp, sj, sm
+    c_off: usize,
+    bias_off: Option<usize>,
+}
+
+fn gemm(
+    g: &GpuBackend,
+    p: Gemm,
+    a: &wgpu::Buffer,
+    b: &wgpu::Buffer,
+    bias: &wgpu::Buffer,
+    c: &wgpu::Buffer,
+) -> Result<()> {
+    let params = [
+        u(p.rows, "rows")?,
+        u(p.cols, "cols")?,
+        u(p.depth, "depth")?,
+        p.act.code(),
+        u(p.a.0, "offset")?,
+        u(p.a.1, "stride")?,
+        u(p.a.2, "stride")?,
+        u(p.a.3, "stride")?,
+        u(p.b.0, "offset")?,
+        u(p.b.1, "stride")?,
+        u(p.b.2, "stride")?,
+        u(p.b.3, "stride")?,
+        u(p.c_off, "offset")?,
+        u(p.bias_off.unwrap_or(0), "offset")?,
+        p.bias_off.is_some() as u32,
+        0,
+    ];
+    let groups = [
+        u(p.cols.div_ceil(64), "groups")?,
+        u(p.rows.div_ceil(64), "groups")?,
+        u(p.models, "models")?,
+    ];
+    g.dispatch(Kernel::Gemm, &params, &[a, b, bias, c], groups)
+}
+
+pub fn linear_forward(
+    g: &GpuBackend,
+    d: LinearDims,
+    act: Act,
+    x: &GpuBuf,
+    params: &GpuBuf,
+    at: ParamAt,
+    y: &mut GpuBuf,
+) -> Result<()> {
+    checks::linear_forward(&d, x.len, params.len, at, y.len)?;
+    let (nb, ni, no) = (d.batch, d.inp, d.out);
+    gemm(
+        g,
+        Gemm {
+            models: d.models,
+            rows: nb,
+            cols: no,
+            depth: ni,
+            act,
+            a: (0, ni, 1, nb * ni),
+            b: (at.w, 1, ni, no * ni),
+            c_off: 0,
+            bias_off: Some(at.b),
+        },
+        &x.buffer,
+        &params.buffer,
+        &params.buffer,
+        &y.buffer,
+    )
+}
+
+#[allow(clippy::too_many_arguments)]
+pub fn linear_backward(
+    g: &GpuBackend,
+    d: LinearDims,
+    act: Act,
+    x: &GpuBuf,
+    params: &GpuBuf,
+    at: ParamAt,
+    y: &GpuBuf,
+    dy: &mut GpuBuf,
+    grads: &mut GpuBuf,
+    dx: Option<&mut GpuBuf>,
+) -> Result<()> {
+    checks::linear_backward(
+        &d,
+        x.len,
+        params.len,
+        at,
+        y.len,
+        dy.len,
+        grads.len,
+        dx.as_ref().map(|b| b.len),
+    )?;
+    let (nb, ni, no, m) = (d.batch, d.inp, d.out, d.models);
+    if act != Act::Identity {
+        act_backward(g, act, y, dy)?;
+    }
+    let (ro, _) = g.dummies();
+    // db[m, o] = sum_b dz[m, b, o]
+    let params_bg = [
+        u(d.y_len(), "n")?,
+        0,
+        u(nb, "batch")?,
+        u(no, "out")?,
+        u(m, "models")?,
+        u(at.b, "offset")?,
+        0,
+        0,
+    ];
+    g.dispatch(
+        Kernel::BiasGrad,
+        &params_bg,
+        &[&dy.buffer, &grads.buffer],
+        g.grid(m * no, 256),
+    )?;
+    // dW (out, in) = dz^T (out, B) x (B, in)
+    gemm(
+        g,
+        Gemm {
+            models: m,
+            rows: no,
+            cols: ni,
+            depth: nb,
+            act: Act::Identity,
+            a: (0, 1, no, nb * no),
+            b: (0, ni, 1, nb * ni),
+            c_off: at.w,
+            bias_off: None,
+        },
+        &dy.buffer,
+        &x.buffer,
+        ro,
+        &grads.buffer,
+    )?;
+    if let Some(dx) = dx {
+        // dx (B, in) = dz (B, out) W (out, in)
+        gemm(
+            g,
+            Gemm {
+                models: m,
+                rows: nb,
+                cols: ni,
+                depth: no,
+                act: Act::Identity,
+                a: (0, no, 1, nb * no),
+                b: (at.w, ni, 1, no * ni),
+                c_off: 0,
+                bias_off: None,
+            },
+            &dy.buffer,
+            &params.buffer,
+            ro,
+            &dx.buffer,
+        )?;
+    }
+    Ok(())
+}
+
+/// `dy ← dy · act'(y)` in place.
+fn act_backward(g: &GpuBackend, act: Act, y: &GpuBuf, dy: &mut GpuBuf) -> Result<()> {
+    let p = [u(y.len, "n")?, act.code(), 0, 0, 0, 0, 0, 0];
+    g.dispatch(
+        Kernel::ActBackward,
+        &p,
+        &[&y.buffer, &dy.buffer],
+        g.grid(y.len, 256),
+    )
+}
+
+fn gather_params(d: &GatherDims, act: Act) -> Result<[u32; 8]> {
+    Ok([
+        u(d.batch, "N")?,
+        u(d.inp, "in")?,
+        u(d.out, "out")?,
+        u(d.groups, "groups")?,
+        act.code(),
+        0,
+        0,
+        0,
+    ])
+}
+
+pub fn gather_linear_forward(
+    g: &GpuBackend,
+    d: GatherDims,
+    act: Act,
+    x: &GpuBuf,
+    groups: &GpuIdx,
+    table: &GpuBuf,
+    y: &mut GpuBuf,
+) -> Result<()> {
+    checks::gather(
+        "gather_linear_forward",
+        &d,
+        x.len,
+        groups.len,
+        table.len,
+        y.len,
+    )?;
+    let p = gather_params(&d, act)?;
+    g.dispatch(
+        Kernel::GatherForward,
+        &p,
+        &[&x.buffer, &groups.buffer, &table.buffer, &y.buffer],
+        g.grid(d.batch * d.out, 256),
+    )
+}
+
+#[allow(clippy::too_many_arguments)]
+pub fn gather_linear_backward(
+    g: &GpuBackend,
+    d: GatherDims,
+    act: Act,
+    x: &GpuBuf,
+    groups: &GpuIdx,
+    table: &GpuBuf,
+    y: &GpuBuf,
+    dy: &mut GpuBuf,
+    dtable: &mut GpuBuf,
+    dx: Option<&mut GpuBuf>,
+) -> Result<()> {
+    let k = "gather_linear_backward";
+    checks::gather(k, &d, x.len, groups.len, table.len, y.len)?;
+    check_len(k, "dy (N, out)", dy.len, y.len, || d.describe())?;
+    check_len(k, "dtable", dtable.len, table.len, || d.describe())?;
+    if let Some(dx) = dx.as_ref() {
+        check_len(k, "dx (N, in)", dx.len, x.len, || d.describe())?;
+    }
+    if act != Act::Identity {
+        act_backward(g, act, y, dy)?;
+    }
+    let p = gather_params(&d, act)?;
+    g.dispatch(
+        Kernel::GatherDtable,
+        &p,
+        &[&dy.buffer, &groups.buffer, &x.buffer, &dtable.buffer],
+        g.grid(d.groups * d.row_len(), 256),
+    )?;
+    if let Some(dx) = dx {
+        g.dispatch(
+            Kernel::GatherDx,
+            &p,
+            &[&dy.buffer, &groups.buffer, &table.buffer, &dx.buffer],
+            g.grid(d.batch * d.inp, 256),
+        )?;
+    }
+    Ok(())
+}
+
+pub fn l2_normalize(
+    g: &GpuBackend,
+    rows: usize,
+    dim: usize,
+    z: &GpuBuf,
+    un: &mut GpuBuf,
+    norms: &mut GpuBuf,
+) -> Result<()> {
+    checks::rows(
+        "l2_normalize",
+        rows,
+        dim,
+        &[
+            ("z", z.len, dim),
+            ("u", un.len, dim),
+            ("norms", norms.len, 1),
+        ],
+    )?;
+    let p = [u(rows, "rows")?, u(dim, "dim")?, 0, 0];
+    g.dispatch(
+        Kernel::L2Normalize,
+        &p,
+        &[&z.buffer, &un.buffer, &norms.buffer],
+        g.grid(rows, 256),
+    )
+}
+
+pub fn l2_normalize_backward(
+    g: &GpuBackend,
+    rows: usize,
+    dim: usize,
+    un: &GpuBuf,
+    norms: &GpuBuf,
+    du: &GpuBuf,
+    dz: &mut GpuBuf,
+) -> Result<()> {
+    checks::rows(
+        "l2_normalize_backward",
+        rows,
+        dim,
+        &[
+            ("u", un.len, dim),
+            ("norms", norms.len, 1),
+            ("du", du.len, dim),
+            ("dz", dz.len, dim),
+        ],
+    )?;
+    let p = [u(rows, "rows")?, u(dim, "dim")?, 0, 0];
+    g.dispatch(
+        Kernel::L2NormalizeBackward,
+        &p,
+        &[&un.buffer, &norms.buffer, &du.buffer, &dz.buffer],
+        g.grid(rows, 256),
+    )
+}
+
+pub fn rowwise_dot(
+    g: &GpuBackend,
+    rows: usize,
+    dim: usize,
+    a: &GpuBuf,
+    b: &GpuBuf,
+    out: &mut GpuBuf,
+) -> Result<()> {
+    checks::rows(
+        "rowwise_dot",
+        rows,
+        dim,
+        &[("a", a.len, dim), ("b", b.len, dim), ("out", out.len, 1)],
+    )?;
+    let p = [u(rows, "rows")?, u(dim, "dim")?, 0, 0];
+    let (ro, _) = g.dummies();
+    g.dispatch(
+        Kernel::RowwiseDot,
+        &p,
+        &[&a.buffer, &b.buffer, ro, &out.buffer],
+        g.grid(rows, 256),
+    )
+}
+
+/// `dst[at] = scale · Σ src[..n]`.
+fn reduce(
+    g: &GpuBackend,
+    n: usize,
+    src: &wgpu::Buffer,
+    scale: f64,
+    dst: &wgpu::Buffer,
+    at: usize,
+) -> Result<()> {
+    let p = [u(n, "n")?, u(at, "index")?, f(scale as f32), 0];
+    g.dispatch(Kernel::ReduceFinal, &p, &[src, dst], [1, 1, 1])
+}
+
+#[allow(clippy::too_many_arguments)]
+fn pair_pass(
+    g: &GpuBackend,
+    mode_cross: bool,
+    n_rows: usize,
+    n_cols: usize,
+    dim: usize,
+    spec: Option<&PairwiseSpec>,
+    margin: f32,
+    inv_pairs: f64,
+    bufs: [&wgpu::Buffer; 8],
+    write_loss: bool,
+) -> Result<usize> {
+    let groups = n_rows.div_ceil(64);
+    if groups > g.max_groups as usize {
+        return Err(EngineError::Invalid {
+            kernel: "pairwise_margin",
+            message: format!(
+                "{n_rows} rows need {groups} workgroups, the device allows {}",
+                g.max_groups
+            ),
+        });
+    }
+    let (delta, diff, hi, drop) = spec.map_or((0.0, 0.0, 0.0, 0.0), |s| {
+        (
+            s.delta,
+            s.diff_margin,
+            s.margin_hi,
+            s.margin_hi - s.margin_lo,
+        )
+    });
+    let p = [
+        u(n_rows, "rows")?,
+        u(n_cols, "cols")?,
+        u(dim, "dim")?,
+        mode_cross as u32,
+        f(delta),
+        f(diff),
+        f(hi),
+        f(drop),
+        f(inv_pairs as f32),
+        write_loss as u32,
+        f(margin),
+        0,
+    ];
+    g.dispatch(Kernel::PairwiseRows, &p, &bufs, [groups as u32, 1, 1])?;
+    Ok(groups)
+}
+
+#[allow(clippy::too_many_arguments)]
+pub fn pairwise_margin(
+    g: &GpuBackend,
+    spec: &PairwiseSpec,
+    un: &GpuBuf,
+    factor: &GpuIdx,
+    phase: &GpuBuf,
+    du: &mut GpuBuf,
+    loss: &mut GpuBuf,
+    loss_at: usize,
+) -> Result<()> {
+    checks::pairwise(spec, un.len, factor.len, phase.len, du.len)?;
+    checks::loss_slot("pairwise_margin", loss.len, loss_at)?;
+    let pairs = spec.pairs() as f64;
+    let partials = g.scratch(spec.n.div_ceil(64));
+    let bufs = [
+        &un.buffer,
+        &un.buffer,
+        &factor.buffer,
+        &factor.buffer,
+        &phase.buffer,
+        &phase.buffer,
+        &du.buffer,
+        &partials,
+    ];
+    let groups = pair_pass(
+        g,
+        false,
+        spec.n,
+        spec.n,
+        spec.dim,
+        Some(spec),
+        0.0,
+        1.0 / pairs,
+        bufs,
+        true,
+    )?;
+    // every pair was summed from both ends
+    reduce(g, groups, &partials, 0.5 / pairs, &loss.buffer, loss_at)
+}
+
+#[allow(clippy::too_many_arguments)]
+pub fn cross_margin(
+    g: &GpuBackend,
+    spec: &CrossSpec,
+    ua: &GpuBuf,
+    ub: &GpuBuf,
+    dua: &mut GpuBuf,
+    dub: &mut GpuBuf,
+    loss: &mut GpuBuf,
+    loss_at: usize,
+) -> Result<()> {
+    checks::cross(spec, ua.len, ub.len, dua.len, dub.len)?;
+    checks::loss_slot("cross_margin", loss.len, loss_at)?;
+    let inv = 1.0 / spec.pairs() as f64;
+    let (ro, rw) = g.dummies();
+    let partials = g.scratch(spec.na.div_ceil(64));
+    let groups = pair_pass(
+        g,
+        true,
+        spec.na,
+        spec.nb,
+        spec.dim,
+        None,
+        spec.margin,
+        inv,
+        [
+            &ua.buffer,
+            &ub.buffer,
+            ro,
+            ro,
+            ro,
+            ro,
+            &dua.buffer,
+            &partials,
+        ],
+        true,
+    )?;
+    pair_pass(
+        g,
+        true,
+        spec.nb,
+        spec.na,
+        spec.dim,
+        None,
+        spec.margin,
+        inv,
+        [&ub.buffer, &ua.buffer, ro, ro, ro, ro, &dub.buffer, rw],
+        false,
+    )?;
+    reduce(g, groups, &partials, inv, &loss.buffer, loss_at)
+}
+
+#[allow(clippy::too_many_arguments)]
+fn loss_kernel(
+    g: &GpuBackend,
+    kernel: Kernel,
+    n: usize,
+    x: &wgpu::Buffer,
+    y: &wgpu::Buffer,
+    grad: &wgpu::Buffer,
+    out: &wgpu::Buffer,
+    at: usize,
+) -> Result<()> {
+    let grid = g.grid(n, 256);
+    let groups = (grid[0] * grid[1]) as usize;
+    let partials = g.scratch(groups);
+    g.dispatch(
+        kernel,
+        &[u(n, "n")?, 0, 0, 0],
+        &[x, y, grad, &partials],
+        grid,
+    )?;
+    reduce(g, groups, &partials, 1.0 / n as f64, out, at)
+}
+
+pub fn mse(
+    g: &GpuBackend,
+    n: usize,
+    pred: &GpuBuf,
+    target: &GpuBuf,
+    dpred: &mut GpuBuf,
+    loss: &mut GpuBuf,
+    at: usize,
+) -> Result<()> {
+    checks::same_len(
+        "mse",
+        n,
+        &[
+            ("pred", pred.len),
+            ("target", target.len),
+            ("dpred", dpred.len),
+        ],
+    )?;
+    checks::loss_slot("mse", loss.len, at)?;
+    loss_kernel(
+        g,
+        Kernel::MsePartial,
+        n,
+        &pred.buffer,
+        &target.buffer,
+        &dpred.buffer,
+        &loss.buffer,
+        at,
+    )
+}
+
+pub fn bce_logits(
+    g: &GpuBackend,
+    n: usize,
+    logits: &GpuBuf,
+    labels: &GpuBuf,
+    dlogits: &mut GpuBuf,
+    loss: &mut GpuBuf,
+    at: usize,
+) -> Result<()> {
+    checks::same_len(
+        "bce_logits",
+        n,
+        &[
+            ("logits", logits.len),
+            ("labels", labels.len),
+            ("dlogits", dlogits.len),
+        ],
+    )?;
+    checks::loss_slot("bce_logits", loss.len, at)?;
+    loss_kernel(
+        g,
+        Kernel::BcePartial,
+        n,
+        &logits.buffer,
+        &labels.buffer,
+        &dlogits.buffer,
+        &loss.buffer,
+        at,
+    )
+}
+
+pub fn mean(g: &GpuBackend, n: usize, x: &GpuBuf, out: &mut GpuBuf, at: usize) -> Result<()> {
+    checks::same_len("mean", n, &[("x", x.len)])?;
+    checks::loss_slot("mean", out.len, at)?;
+    let (ro, rw) = g.dummies();
+    loss_kernel(
+        g,
+        Kernel::MeanPartial,
+        n,
+        &x.buffer,
+        ro,
+        rw,
+        &out.buffer,
+        at,
+    )
+}
+
+pub fn adam(
+    g: &GpuBackend,
+    s: &AdamStep,
+    params: &mut GpuBuf,
+    grads: &GpuBuf,
+    m: &mut GpuBuf,
+    v: &mut GpuBuf,
+) -> Result<()> {
+    checks::same_len(
+        "adam",
+        params.len,
+        &[("grads", grads.len), ("m", m.len), ("v", v.len)],
+    )?;
+    let (c1, c2) = s.corrections();
+    let p = [
+        u(params.len, "n")?,
+        0,
+        0,
+        0,
+        f(s.lr),
+        f(s.beta1),
+        f(s.beta2),
+        f(s.eps),
+        f(s.weight_decay),
+        f(c1),
+        f(c2),
+        0,
+    ];
+    g.dispatch(
+        Kernel::Adam,
+        &p,
+        &[&params.buffer, &grads.buffer, &m.buffer, &v.buffer],
+        g.grid(params.len, 256),
+    )
+}
+
+pub fn polyak(g: &GpuBackend, tau: f32, source: &GpuBuf, target: &mut GpuBuf) -> Result<()> {
+    checks::same_len("polyak", target.len, &[("source", source.len)])?;
+    let p = [u(target.len, "n")?, 0, 0, 0, 0, 0, f(tau), 0];
+    g.dispatch(
+        Kernel::Polyak,
+        &p,
+        &[&source.buffer, &target.buffer],
+        g.grid(target.len, 256),
+    )
+}
+
+pub fn policy_sample(
+    g: &GpuBackend,
+    d: PolicyDims,
+    draw: PolicyDraw,
+    head: &GpuBuf,
+    actions: &mut GpuBuf,
+    noise: &mut GpuBuf,
+    log_prob: &mut GpuBuf,
+) -> Result<()> {
+    checks::policy(
+        "policy_sample",
+        &d,
+        head.len,
+        &[
+            ("actions (M, B, A)", actions.len),
+            ("noise (M, B, A)", noise.len),
+        ],
+        &[("log_prob (M, B)", log_prob.len)],
+    )?;
+    let p = [
+        u(d.rows(), "rows")?,
+        u(d.act_dim, "A")?,
+        draw.seed,
+        draw.counter,
+        draw.deterministic as u32,
+        0,
+        0,
+        0,
+    ];
+    g.dispatch(
+        Kernel::PolicySample,
+        &p,
+        &[
+            &head.buffer,
+            &actions.buffer,
+            &noise.buffer,
+            &log_prob.buffer,
+        ],
+        g.grid(d.rows(), 256),
+    )
+}
+
+#[allow(clippy::too_many_arguments)]
+pub fn policy_backward(
+    g: &GpuBackend,
+    d: PolicyDims,
+    head: &GpuBuf,
+    actions: &GpuBuf,
+    noise: &GpuBuf,
+    dactions: &GpuBuf,
+    dlog_prob: &GpuBuf,
+    dhead: &mut GpuBuf,
+) -> Result<()> {
+    checks::policy(
+        "policy_backward",
+        &d,
+        head.len,
+        &[
+            ("actions", actions.len),
+            ("noise", noise.len),
+            ("dactions", dactions.len),
+        ],
+        &[("dlog_prob", dlog_prob.len)],
+    )?;
+    check_len(
+        "policy_backward",
+        "dhead (M, B, 2A)",
+        dhead.len,
+        head.len,
+        || d.describe(),
+    )?;
+    let p = [u(d.rows(), "rows")?, u(d.act_dim, "A")?, 0, 0];
+    g.dispatch(
+        Kernel::PolicyBackward,
+        &p,
+        &[
+            &head.buffer,
+            &actions.buffer,
+            &noise.buffer,
+            &dactions.buffer,
+            &dlog_prob.buffer,
+            &dhead.buffer,
+        ],
+        g.grid(d.rows() * d.act_dim, 256),
+    )
+}

@@ -1,0 +1,625 @@
+//! Every kernel of every backend against the naive f64 references of `engine::testing`, on
+//! shapes that break tiling (1, primes, not multiples of the workgroup size). One test body
+//! per kernel, stamped out per backend by `backend_tests!`; the `software` instance runs the
+//! WGSL kernels on Mesa lavapipe (set `CONTRAIRL_SKIP_GPU_TESTS=1` where none is installed).
+
+use contrairl_gpu::engine::devices::software;
+use contrairl_gpu::engine::testing::*;
+use contrairl_gpu::engine::{
+    rng, Act, AdamStep, Backend, CpuBackend, CrossSpec, EngineError, GatherDims, LinearDims,
+    PairwiseSpec, ParamAt, PolicyDims, PolicyDraw,
+};
+
+/// The software adapter, or `None` when the skip variable is set; panics if it is missing.
+fn software_or_skip() -> Option<contrairl_gpu::engine::GpuBackend> {
+    if std::env::var_os("CONTRAIRL_SKIP_GPU_TESTS").is_some() {
+        return None;
+    }
+    Some(software().expect(
+        "no software adapter (install mesa-vulkan-drivers) — or set CONTRAIRL_SKIP_GPU_TESTS=1",
+    ))
+}
+
+const ACTS: [Act; 3] = [Act::Identity, Act::Relu, Act::Tanh];
+
+fn linear_matches_reference<B: Backend>(b: &B) {
+    let shapes = [
+        LinearDims {
+            models: 1,
+            batch: 1,
+            inp: 1,
+            out: 1,
+        },
+        LinearDims {
+            models: 2,
+            batch: 67,
+            inp: 13,
+            out: 70,
+        },
+        LinearDims {
+            models: 3,
+            batch: 129,
+            inp: 65,
+            out: 3,
+        },
+        LinearDims {
+            models: 1,
+            batch: 5,
+            inp: 131,
+            out: 17,
+        },
+    ];
+    for (s, d) in shapes.into_iter().enumerate() {
+        for act in ACTS {
+            let seed = 10 * s as u64;
+            // params: some padding, then bias, then weights (any layout must work)
+            let at = ParamAt {
+                w: 3 + d.b_len(),
+                b: 3,
+            };
+            let plen = at.w + d.w_len() + 2;
+            let p = uniform(seed, plen, -0.5, 0.5);
+            let x = uniform(seed + 1, d.x_len(), -1.0, 1.0);
+            let dyv = uniform(seed + 2, d.y_len(), -1.0, 1.0);
+            let y_ref = ref_linear_forward(d, act, &x, &p, at);
+            let (dw, db, dx_ref) = ref_linear_backward(d, act, &x, &p, at, &y_ref, &dyv);
+
+            let (xb, pb) = (b.upload(&x).unwrap(), b.upload(&p).unwrap());
+            let mut y = b.zeros(d.y_len()).unwrap();
+            b.linear_forward(d, act, &xb, &pb, at, &mut y).unwrap();
+            let what = format!("{} {act:?}", d.describe());
+            assert_close(&format!("y {what}"), &b.read(&y).unwrap(), &y_ref, TOL_GEMM);
+
+            let mut dy = b.upload(&dyv).unwrap();
+            let mut g = b.upload(&vec![7.0; plen]).unwrap();
+            let mut dx = b.zeros(d.x_len()).unwrap();
+            b.linear_backward(d, act, &xb, &pb, at, &y, &mut dy, &mut g, Some(&mut dx))
+                .unwrap();
+            let gv = b.read(&g).unwrap();
+            assert_close(
+                &format!("dW {what}"),
+                &gv[at.w..at.w + d.w_len()],
+                &dw,
+                TOL_GEMM,
+            );
+            assert_close(
+                &format!("db {what}"),
+                &gv[at.b..at.b + d.b_len()],
+                &db,
+                TOL_GEMM,
+            );
+            assert_eq!(gv[0], 7.0, "grads outside the layer must be untouched");
+            assert_eq!(
+                gv[plen - 1],
+                7.0,
+                "grads outside the layer must be untouched"
+            );
+            assert_close(
+                &format!("dx {what}"),
+                &b.read(&dx).unwrap(),
+                &dx_ref,
+                TOL_GEMM,
+            );
+        }
+    }
+}
+
+fn gather_matches_reference<B: Backend>(b: &B) {
+    for (s, d) in [
+        GatherDims {
+            groups: 1,
+            batch: 1,
+            inp: 1,
+            out: 1,
+        },
+        GatherDims {
+            groups: 5,
+            batch: 263,
+            inp: 17,
+            out: 32,
+        },
+        GatherDims {
+            groups: 3,
+            batch: 70,
+            inp: 7,
+            out: 8,
+        },
+    ]
+    .into_iter()
+    .enumerate()
+    {
+        for act in ACTS {
+            let seed = 100 + s as u64;
+            let x = uniform(seed, d.batch * d.inp, -1.0, 1.0);
+            let ids = ints(seed + 1, d.batch, d.groups as u32);
+            let t = uniform(seed + 2, d.groups * d.row_len(), -0.5, 0.5);
+            let dyv = uniform(seed + 3, d.batch * d.out, -1.0, 1.0);
+            let y_ref = ref_gather_forward(d, act, &x, &ids, &t);
+            let (dt_ref, dx_ref) = ref_gather_backward(d, act, &x, &ids, &t, &y_ref, &dyv);
+            let (xb, ib, tb) = (
+                b.upload(&x).unwrap(),
+                b.upload_u32(&ids).unwrap(),
+                b.upload(&t).unwrap(),
+            );
+            let mut y = b.zeros(d.batch * d.out).unwrap();
+            b.gather_linear_forward(d, act, &xb, &ib, &tb, &mut y)
+                .unwrap();
+            let what = format!("{} {act:?}", d.describe());
+            assert_close(&format!("y {what}"), &b.read(&y).unwrap(), &y_ref, TOL_GEMM);
+            let mut dy = b.upload(&dyv).unwrap();
+            let mut dt = b.zeros(t.len()).unwrap();
+            let mut dx = b.zeros(x.len()).unwrap();
+            b.gather_linear_backward(d, act, &xb, &ib, &tb, &y, &mut dy, &mut dt, Some(&mut dx))
+                .unwrap();
+            assert_close(
+                &format!("dtable {what}"),
+                &b.read(&dt).unwrap(),
+                &dt_ref,
+                TOL_GEMM,
+            );
+            assert_close(
+                &format!("dx {what}"),
+                &b.read(&dx).unwrap(),
+                &dx_ref,
+                TOL_GEMM,
+            );
+        }
+    }
+}
+
+fn norm_and_cosine_match_reference<B: Backend>(b: &B) {
+    for (rows, dim) in [(1, 1), (257, 4), (300, 2), (3, 8)] {
+        let z = uniform(rows as u64, rows * dim, -2.0, 2.0);
+        let z2 = uniform(rows as u64 + 9, rows * dim, -2.0, 2.0);
+        let du = uniform(rows as u64 + 1, rows * dim, -1.0, 1.0);
+        let mut u_ref = vec![0.0f64; rows * dim];
+        let mut n_ref = vec![0.0f64; rows];
+        let mut dz_ref = vec![0.0f64; rows * dim];
+        for r in 0..rows {
+            let zr: Vec<f64> = z[r * dim..(r + 1) * dim]
+                .iter()
+                .map(|&v| v as f64)
+                .collect();
+            let n = zr.iter().map(|v| v * v).sum::<f64>().sqrt();
+            n_ref[r] = n;
+            let proj: f64 = (0..dim).map(|k| zr[k] / n * du[r * dim + k] as f64).sum();
+            for k in 0..dim {
+                u_ref[r * dim + k] = zr[k] / n;
+                dz_ref[r * dim + k] = (du[r * dim + k] as f64 - zr[k] / n * proj) / n;
+            }
+        }
+        let zb = b.upload(&z).unwrap();
+        let (mut u, mut nb) = (b.zeros(rows * dim).unwrap(), b.zeros(rows).unwrap());
+        b.l2_normalize(rows, dim, &zb, &mut u, &mut nb).unwrap();
+        assert_close("u", &b.read(&u).unwrap(), &u_ref, TOL_ELEM);
+        assert_close("norms", &b.read(&nb).unwrap(), &n_ref, TOL_ELEM);
+        let dub = b.upload(&du).unwrap();
+        let mut dz = b.zeros(rows * dim).unwrap();
+        b.l2_normalize_backward(rows, dim, &u, &nb, &dub, &mut dz)
+            .unwrap();
+        assert_close("dz", &b.read(&dz).unwrap(), &dz_ref, TOL_GEMM);
+        let z2b = b.upload(&z2).unwrap();
+        let mut sim = b.zeros(rows).unwrap();
+        b.rowwise_dot(rows, dim, &zb, &z2b, &mut sim).unwrap();
+        let sim_ref: Vec<f64> = (0..rows)
+            .map(|r| {
+                (0..dim)
+                    .map(|k| z[r * dim + k] as f64 * z2[r * dim + k] as f64)
+                    .sum()
+            })
+            .collect();
+        assert_close("rowwise dot", &b.read(&sim).unwrap(), &sim_ref, TOL_GEMM);
+    }
+}
+
+/// Labels with many positives and same-factor negatives: few factors, phases on a grid.
+fn pair_inputs(n: usize, d: usize, seed: u64) -> (Vec<f32>, Vec<u32>, Vec<f32>) {
+    let u = unit_rows(seed, n, d);
+    let factor = ints(seed + 1, n, 3);
+    let phase: Vec<f32> = ints(seed + 2, n, 40)
+        .iter()
+        .map(|&k| k as f32 / 39.0)
+        .collect();
+    (u, factor, phase)
+}
+
+fn check_pairwise<B: Backend>(b: &B, n: usize, d: usize) {
+    let spec = PairwiseSpec::paper(n, d);
+    let (u, factor, phase) = pair_inputs(n, d, n as u64 * 31 + d as u64);
+    let (loss_ref, du_ref) = ref_pairwise(&spec, &u, &factor, &phase);
+    let (ub, fb, pb) = (
+        b.upload(&u).unwrap(),
+        b.upload_u32(&factor).unwrap(),
+        b.upload(&phase).unwrap(),
+    );
+    let mut du = b.zeros(n * d).unwrap();
+    let mut loss = b.upload(&[5.0, 5.0, 5.0]).unwrap();
+    b.pairwise_margin(&spec, &ub, &fb, &pb, &mut du, &mut loss, 1)
+        .unwrap();
+    let l = b.read(&loss).unwrap();
+    assert_close(
+        &format!("pairwise loss N={n} d={d}"),
+        &l[1..2],
+        &[loss_ref],
+        TOL_REDUCE,
+    );
+    assert_eq!((l[0], l[2]), (5.0, 5.0), "only loss[1] is written");
+    // gradient entries are O(1/N): tolerance relative to the largest
+    let scale = du_ref.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    let tol = Tol {
+        rel: 1e-4,
+        abs: 1e-5 * scale,
+    };
+    assert_close(
+        &format!("pairwise du N={n} d={d}"),
+        &b.read(&du).unwrap(),
+        &du_ref,
+        tol,
+    );
+}
+
+fn pairwise_matches_naive<B: Backend>(b: &B) {
+    for (n, d) in [
+        (2, 1),
+        (17, 2),
+        (67, 4),
+        (130, 3),
+        (777, 4),
+        (777, 2),
+        (65, 8),
+    ] {
+        check_pairwise(b, n, d);
+    }
+}
+
+fn cross_matches_naive<B: Backend>(b: &B) {
+    for (na, nb, d) in [(1, 1, 2), (65, 130, 4), (200, 7, 2)] {
+        let spec = CrossSpec {
+            na,
+            nb,
+            dim: d,
+            margin: 0.5,
+        };
+        let ua = unit_rows(na as u64, na * d, 1)
+            .chunks(1)
+            .flatten()
+            .copied()
+            .collect::<Vec<_>>();
+        let ua = if d > 1 {
+            unit_rows(na as u64 + 3, na, d)
+        } else {
+            ua
+        };
+        let ubv = unit_rows(nb as u64 + 7, nb, d);
+        let (l_ref, da_ref, db_ref) = ref_cross(&spec, &ua, &ubv);
+        let (uab, ubb) = (b.upload(&ua).unwrap(), b.upload(&ubv).unwrap());
+        let (mut da, mut db) = (b.zeros(na * d).unwrap(), b.zeros(nb * d).unwrap());
+        let mut loss = b.zeros(1).unwrap();
+        b.cross_margin(&spec, &uab, &ubb, &mut da, &mut db, &mut loss, 0)
+            .unwrap();
+        let what = format!("cross {na}x{nb} d={d}");
+        assert_close(
+            &format!("{what} loss"),
+            &b.read(&loss).unwrap(),
+            &[l_ref],
+            TOL_REDUCE,
+        );
+        assert_close(
+            &format!("{what} dua"),
+            &b.read(&da).unwrap(),
+            &da_ref,
+            TOL_GEMM,
+        );
+        assert_close(
+            &format!("{what} dub"),
+            &b.read(&db).unwrap(),
+            &db_ref,
+            TOL_GEMM,
+        );
+    }
+}
+
+fn losses_match_reference<B: Backend>(b: &B) {
+    for n in [1usize, 1000, 70_001] {
+        let x = uniform(n as u64, n, -30.0, 30.0);
+        let y = uniform(n as u64 + 1, n, 0.0, 1.0);
+        let (xb, yb) = (b.upload(&x).unwrap(), b.upload(&y).unwrap());
+        let mut g = b.zeros(n).unwrap();
+        let mut out = b.zeros(3).unwrap();
+        b.mse(n, &xb, &yb, &mut g, &mut out, 0).unwrap();
+        let mse_ref = x
+            .iter()
+            .zip(&y)
+            .map(|(&a, &t)| (a as f64 - t as f64).powi(2))
+            .sum::<f64>()
+            / n as f64;
+        let dmse: Vec<f64> = x
+            .iter()
+            .zip(&y)
+            .map(|(&a, &t)| 2.0 * (a as f64 - t as f64) / n as f64)
+            .collect();
+        assert_close("dmse", &b.read(&g).unwrap(), &dmse, TOL_ELEM);
+        b.bce_logits(n, &xb, &yb, &mut g, &mut out, 1).unwrap();
+        let sp = |z: f64| z.max(0.0) + (-z.abs()).exp().ln_1p();
+        let bce_ref = x
+            .iter()
+            .zip(&y)
+            .map(|(&z, &t)| sp(z as f64) - t as f64 * z as f64)
+            .sum::<f64>()
+            / n as f64;
+        let dbce: Vec<f64> = x
+            .iter()
+            .zip(&y)
+            .map(|(&z, &t)| (1.0 / (1.0 + (-(z as f64)).exp()) - t as f64) / n as f64)
+            .collect();
+        assert_close(
+            "dbce",
+            &b.read(&g).unwrap(),
+            &dbce,
+            Tol {
+                rel: 1e-5,
+                abs: 1e-6 / n as f64,
+            },
+        );
+        b.mean(n, &xb, &mut out, 2).unwrap();
+        let mean_ref = x.iter().map(|&v| v as f64).sum::<f64>() / n as f64;
+        let o = b.read(&out).unwrap();
+        assert_close(
+            &format!("losses n={n}"),
+            &o,
+            &[mse_ref, bce_ref, mean_ref],
+            Tol {
+                rel: 1e-4,
+                abs: 1e-4,
+            },
+        );
+    }
+}
+
+fn adam_and_polyak_match_reference<B: Backend>(b: &B) {
+    let n = 70_001;
+    let p0 = uniform(1, n, -1.0, 1.0);
+    let grads: Vec<Vec<f32>> = (0..3).map(|s| uniform(10 + s, n, -1.0, 1.0)).collect();
+    let mut pb = b.upload(&p0).unwrap();
+    let (mut m, mut v) = (b.zeros(n).unwrap(), b.zeros(n).unwrap());
+    let (mut pr, mut mr, mut vr) = (to64(&p0), vec![0.0f64; n], vec![0.0f64; n]);
+    for (t, g) in grads.iter().enumerate() {
+        let step = AdamStep {
+            lr: 1e-3,
+            beta1: 0.9,
+            beta2: 0.999,
+            eps: 1e-8,
+            weight_decay: 5e-4,
+            t: t as u32 + 1,
+        };
+        let gb = b.upload(g).unwrap();
+        b.adam(&step, &mut pb, &gb, &mut m, &mut v).unwrap();
+        let (c1, c2) = (
+            1.0 - 0.9f64.powi(t as i32 + 1),
+            1.0 - 0.999f64.powi(t as i32 + 1),
+        );
+        for i in 0..n {
+            let gi = g[i] as f64;
+            pr[i] -= 1e-3 * 5e-4 * pr[i];
+            mr[i] = 0.9 * mr[i] + 0.1 * gi;
+            vr[i] = 0.999 * vr[i] + 0.001 * gi * gi;
+            pr[i] -= 1e-3 * (mr[i] / c1) / ((vr[i] / c2).sqrt() + 1e-8);
+        }
+    }
+    assert_close("adam params", &b.read(&pb).unwrap(), &pr, TOL_GEMM);
+    assert_close("adam m", &b.read(&m).unwrap(), &mr, TOL_GEMM);
+    let target0 = uniform(5, n, -1.0, 1.0);
+    let mut tb = b.upload(&target0).unwrap();
+    b.polyak(0.01, &pb, &mut tb).unwrap();
+    let want: Vec<f64> = target0
+        .iter()
+        .zip(&pr)
+        .map(|(&t, &s)| 0.99 * t as f64 + 0.01 * s)
+        .collect();
+    assert_close("polyak", &b.read(&tb).unwrap(), &want, TOL_GEMM);
+}
+
+fn policy_matches_reference<B: Backend>(b: &B) {
+    let d = PolicyDims {
+        models: 3,
+        batch: 101,
+        act_dim: 6,
+    };
+    let mut head = uniform(3, d.rows() * 2 * d.act_dim, -3.0, 3.0);
+    head[d.act_dim] = -25.0; // log_std below the clamp
+    head[d.act_dim + 1] = 4.0; // above
+    let draw = PolicyDraw {
+        seed: 42,
+        counter: 7,
+        deterministic: false,
+    };
+    let a = d.act_dim;
+    let (mut act_ref, mut noise_ref, mut lp_ref) = (vec![], vec![], vec![]);
+    for r in 0..d.rows() {
+        let mut lp = 0.0f64;
+        for k in 0..a {
+            let eps = rng::normal(draw.seed, draw.counter, (r * a + k) as u32) as f64;
+            let ls = (head[r * 2 * a + a + k] as f64).clamp(-20.0, 2.0);
+            let u = head[r * 2 * a + k] as f64 + ls.exp() * eps;
+            act_ref.push(u.tanh());
+            noise_ref.push(eps);
+            let sech2 = 1.0 / u.cosh().powi(2);
+            lp += -0.5 * eps * eps
+                - ls
+                - 0.5 * (2.0 * std::f64::consts::PI).ln()
+                - (sech2 + 1e-6).ln();
+        }
+        lp_ref.push(lp);
+    }
+    let hb = b.upload(&head).unwrap();
+    let mut acts = b.zeros(d.rows() * a).unwrap();
+    let mut noise = b.zeros(d.rows() * a).unwrap();
+    let mut lp = b.zeros(d.rows()).unwrap();
+    b.policy_sample(d, draw, &hb, &mut acts, &mut noise, &mut lp)
+        .unwrap();
+    assert_close(
+        "policy noise",
+        &b.read(&noise).unwrap(),
+        &noise_ref,
+        TOL_RNG,
+    );
+    let acts_v = b.read(&acts).unwrap();
+    assert_close(
+        "policy actions",
+        &acts_v,
+        &act_ref,
+        Tol {
+            rel: 1e-4,
+            abs: 1e-5,
+        },
+    );
+    assert_close(
+        "policy log_prob",
+        &b.read(&lp).unwrap(),
+        &lp_ref,
+        Tol {
+            rel: 1e-4,
+            abs: 1e-4,
+        },
+    );
+
+    let da = uniform(8, d.rows() * a, -1.0, 1.0);
+    let dl = uniform(9, d.rows(), -1.0, 1.0);
+    let noise_v = b.read(&noise).unwrap();
+    let mut dh_ref = vec![0.0f64; head.len()];
+    for r in 0..d.rows() {
+        for k in 0..a {
+            let i = r * a + k;
+            let act = acts_v[i] as f64;
+            let raw = head[r * 2 * a + a + k] as f64;
+            let u = head[r * 2 * a + k] as f64 + raw.clamp(-20.0, 2.0).exp() * noise_v[i] as f64;
+            let om = 1.0 / u.cosh().powi(2);
+            let du = da[i] as f64 * om + dl[r] as f64 * 2.0 * act * om / (om + 1e-6);
+            dh_ref[r * 2 * a + k] = du;
+            dh_ref[r * 2 * a + a + k] = if (-20.0..=2.0).contains(&raw) {
+                du * raw.exp() * noise_v[i] as f64 - dl[r] as f64
+            } else {
+                0.0
+            };
+        }
+    }
+    let (dab, dlb) = (b.upload(&da).unwrap(), b.upload(&dl).unwrap());
+    let mut dh = b.zeros(head.len()).unwrap();
+    b.policy_backward(d, &hb, &acts, &noise, &dab, &dlb, &mut dh)
+        .unwrap();
+    assert_close(
+        "policy dhead",
+        &b.read(&dh).unwrap(),
+        &dh_ref,
+        Tol {
+            rel: 1e-4,
+            abs: 1e-5,
+        },
+    );
+
+    let det = PolicyDraw {
+        deterministic: true,
+        ..draw
+    };
+    b.policy_sample(d, det, &hb, &mut acts, &mut noise, &mut lp)
+        .unwrap();
+    let means: Vec<f64> = (0..d.rows() * a)
+        .map(|i| (head[(i / a) * 2 * a + i % a] as f64).tanh())
+        .collect();
+    assert_close(
+        "deterministic actions",
+        &b.read(&acts).unwrap(),
+        &means,
+        Tol {
+            rel: 1e-5,
+            abs: 1e-6,
+        },
+    );
+}
+
+fn shape_mismatch_is_a_clear_error<B: Backend>(b: &B) {
+    let d = LinearDims {
+        models: 2,
+        batch: 3,
+        inp: 4,
+        out: 5,
+    };
+    let x = b.zeros(23).unwrap();
+    let p = b.zeros(100).unwrap();
+    let mut y = b.zeros(30).unwrap();
+    let err = b
+        .linear_forward(d, Act::Relu, &x, &p, ParamAt { w: 0, b: 40 }, &mut y)
+        .unwrap_err();
+    match &err {
+        EngineError::Shape {
+            what,
+            given,
+            expected,
+            ..
+        } => {
+            assert_eq!((*what, *given, *expected), ("x", 23, 24));
+        }
+        other => panic!("expected a shape error, got {other}"),
+    }
+    let msg = err.to_string();
+    assert!(
+        msg.contains("23") && msg.contains("24") && msg.contains("M=2"),
+        "{msg}"
+    );
+    let spec = PairwiseSpec::paper(10, 9);
+    let u = b.zeros(90).unwrap();
+    let f = b.upload_u32(&[0; 10]).unwrap();
+    let ph = b.zeros(10).unwrap();
+    let (mut du, mut l) = (b.zeros(90).unwrap(), b.zeros(1).unwrap());
+    let err = b
+        .pairwise_margin(&spec, &u, &f, &ph, &mut du, &mut l, 0)
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("latent dim 9"), "{err}");
+    let err = b
+        .pairwise_margin(&PairwiseSpec::paper(10, 8), &u, &f, &ph, &mut du, &mut l, 1)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("u (N, d)") && err.contains("90") && err.contains("80"),
+        "{err}"
+    );
+}
+
+macro_rules! backend_tests {
+    ($name:ident, $make:expr) => {
+        mod $name {
+            use super::*;
+
+            macro_rules! case {
+                ($test:ident, $body:ident) => {
+                    #[test]
+                    fn $test() {
+                        if let Some(b) = $make {
+                            $body(&b);
+                        }
+                    }
+                };
+            }
+
+            case!(linear, linear_matches_reference);
+            case!(gather, gather_matches_reference);
+            case!(norm_and_cosine, norm_and_cosine_match_reference);
+            case!(pairwise, pairwise_matches_naive);
+            case!(cross, cross_matches_naive);
+            case!(losses, losses_match_reference);
+            case!(adam_polyak, adam_and_polyak_match_reference);
+            case!(policy, policy_matches_reference);
+            case!(shape_errors, shape_mismatch_is_a_clear_error);
+        }
+    };
+}
+
+backend_tests!(cpu, Some(CpuBackend::new()));
+backend_tests!(software, software_or_skip());
+
+/// The full-size batch of the paper (N = 4800) on the CPU backend against the naive loop.
+#[test]
+fn cpu_pairwise_at_paper_size() {
+    check_pairwise(&CpuBackend::new(), 4800, 4);
+}
