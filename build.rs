@@ -48,10 +48,7 @@ fn main() {
         install.origin,
         install.lib_file.display()
     );
-    println!(
-        "cargo:rustc-env=CONTRAIRL_MUJOCO_HEADER_VERSION={}",
-        install.version
-    );
+    println!("cargo:rustc-env=CONTRAIRL_MUJOCO_HEADER_VERSION={}", install.version);
 }
 
 fn find_mujoco(notes: &mut Vec<String>) -> Option<MujocoInstall> {
@@ -62,9 +59,7 @@ fn find_mujoco(notes: &mut Vec<String>) -> Option<MujocoInstall> {
     if let Some(dir) = python_mujoco_dir() {
         candidates.push((dir, "Python package `mujoco`".into()));
     } else {
-        notes.push(
-            "no Python `mujoco` package found (python3 -m pip install mujoco==3.17.0)".into(),
-        );
+        notes.push("no Python `mujoco` package found (python3 -m pip install mujoco==3.17.0)".into());
     }
     for sys in ["/usr/local", "/usr"] {
         candidates.push((PathBuf::from(sys), format!("system install under {sys}")));
@@ -78,10 +73,7 @@ fn find_mujoco(notes: &mut Vec<String>) -> Option<MujocoInstall> {
             continue;
         }
         let Some(version) = header_version(&header) else {
-            notes.push(format!(
-                "{origin}: cannot read mjVERSION_HEADER from {}",
-                header.display()
-            ));
+            notes.push(format!("{origin}: cannot read mjVERSION_HEADER from {}", header.display()));
             continue;
         };
         if version / 1000 != WANT_MAJOR_MINOR {
@@ -91,24 +83,13 @@ fn find_mujoco(notes: &mut Vec<String>) -> Option<MujocoInstall> {
             ));
             continue;
         }
-        let lib_dirs = [
-            dir.clone(),
-            dir.join("lib"),
-            dir.join("lib/x86_64-linux-gnu"),
-        ];
+        let lib_dirs = [dir.clone(), dir.join("lib"), dir.join("lib/x86_64-linux-gnu")];
         let lib_file = lib_dirs.iter().find_map(|d| find_lib(d));
         let Some(lib_file) = lib_file else {
-            notes.push(format!(
-                "{origin}: header found but no libmujoco.so* beside it"
-            ));
+            notes.push(format!("{origin}: header found but no libmujoco.so* beside it"));
             continue;
         };
-        return Some(MujocoInstall {
-            include_dir,
-            lib_file,
-            version,
-            origin,
-        });
+        return Some(MujocoInstall { include_dir, lib_file, version, origin });
     }
     None
 }
@@ -190,12 +171,7 @@ fn generate_bindings(install: &MujocoInstall, out_dir: &Path) {
         .generate_comments(false)
         .generate()
         .unwrap_or_else(|e| {
-            panic!(
-                "bindgen failed on {}: {e}. Is libclang installed (apt-get install libclang-dev)?",
-                header.display()
-            )
+            panic!("bindgen failed on {}: {e}. Is libclang installed (apt-get install libclang-dev)?", header.display())
         });
-    bindings
-        .write_to_file(out_dir.join("mujoco_bindings.rs"))
-        .expect("write bindings");
+    bindings.write_to_file(out_dir.join("mujoco_bindings.rs")).expect("write bindings");
 }

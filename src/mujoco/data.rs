@@ -15,11 +15,7 @@ pub enum SimulationError {
     #[error("non-finite value in {what}")]
     NonFinite { what: &'static str },
     #[error("{what} has length {got}, expected {want}")]
-    Shape {
-        what: &'static str,
-        got: usize,
-        want: usize,
-    },
+    Shape { what: &'static str, got: usize, want: usize },
 }
 
 /// Simulation data bound to a shared `Model`.
@@ -97,10 +93,7 @@ impl Data {
     fn check_warnings(&self) -> Result<(), SimulationError> {
         for (w, name) in FATAL_WARNINGS {
             if self.raw().warning[w as usize].number > 0 {
-                return Err(SimulationError::Unstable {
-                    warning: name,
-                    time: self.time(),
-                });
+                return Err(SimulationError::Unstable { warning: name, time: self.time() });
             }
         }
         Ok(())
@@ -148,18 +141,10 @@ impl Data {
     pub fn set_state(&mut self, qpos: &[f64], qvel: &[f64]) -> Result<(), SimulationError> {
         let (nq, nv) = (self.model.nq(), self.model.nv());
         if qpos.len() != nq {
-            return Err(SimulationError::Shape {
-                what: "qpos",
-                got: qpos.len(),
-                want: nq,
-            });
+            return Err(SimulationError::Shape { what: "qpos", got: qpos.len(), want: nq });
         }
         if qvel.len() != nv {
-            return Err(SimulationError::Shape {
-                what: "qvel",
-                got: qvel.len(),
-                want: nv,
-            });
+            return Err(SimulationError::Shape { what: "qvel", got: qvel.len(), want: nv });
         }
         if !qpos.iter().chain(qvel).all(|v| v.is_finite()) {
             return Err(SimulationError::NonFinite { what: "qpos/qvel" });

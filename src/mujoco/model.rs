@@ -11,10 +11,7 @@ pub enum ModelError {
     #[error("MuJoCo model file {path} does not exist")]
     Missing { path: String },
     #[error("MuJoCo could not load {source_name}: {message}")]
-    Load {
-        source_name: String,
-        message: String,
-    },
+    Load { source_name: String, message: String },
     #[error(
         "linked libmujoco is version {library} but the headers are {header}; \
          rebuild against one MuJoCo 3.17 install (see README, Setup)"
@@ -42,25 +39,17 @@ impl Model {
     pub fn from_xml_file(path: &Path) -> Result<Self, ModelError> {
         super::init()?;
         if !path.is_file() {
-            return Err(ModelError::Missing {
-                path: path.display().to_string(),
-            });
+            return Err(ModelError::Missing { path: path.display().to_string() });
         }
-        let c_path =
-            CString::new(path.to_string_lossy().as_bytes()).map_err(|_| ModelError::Load {
-                source_name: path.display().to_string(),
-                message: "path contains a NUL byte".into(),
-            })?;
+        let c_path = CString::new(path.to_string_lossy().as_bytes()).map_err(|_| ModelError::Load {
+            source_name: path.display().to_string(),
+            message: "path contains a NUL byte".into(),
+        })?;
         let mut err = vec![0 as std::os::raw::c_char; ERR_LEN];
         // SAFETY: c_path is NUL-terminated; err is a writable buffer of ERR_LEN bytes; a null
         // VFS means "read from disk".
         let raw = unsafe {
-            sys::mj_loadXML(
-                c_path.as_ptr(),
-                std::ptr::null(),
-                err.as_mut_ptr(),
-                ERR_LEN as i32,
-            )
+            sys::mj_loadXML(c_path.as_ptr(), std::ptr::null(), err.as_mut_ptr(), ERR_LEN as i32)
         };
         Self::from_raw(raw, &err, &path.display().to_string())
     }
@@ -100,17 +89,10 @@ impl Model {
     ) -> Result<Self, ModelError> {
         NonNull::new(raw).map(|ptr| Model { ptr }).ok_or_else(|| {
             // SAFETY: MuJoCo writes a NUL-terminated message into the zeroed buffer.
-            let message = unsafe { CStr::from_ptr(err.as_ptr()) }
-                .to_string_lossy()
-                .trim()
-                .to_string();
+            let message = unsafe { CStr::from_ptr(err.as_ptr()) }.to_string_lossy().trim().to_string();
             ModelError::Load {
                 source_name: source_name.to_string(),
-                message: if message.is_empty() {
-                    "unknown error".into()
-                } else {
-                    message
-                },
+                message: if message.is_empty() { "unknown error".into() } else { message },
             }
         })
     }
@@ -173,23 +155,12 @@ impl Model {
     }
 
     /// Id of the named object of `kind`.
-    fn name2id(
-        &self,
-        kind: sys::mjtObj,
-        kind_name: &'static str,
-        name: &str,
-    ) -> Result<usize, ModelError> {
-        let c = CString::new(name).map_err(|_| ModelError::UnknownName {
-            kind: kind_name,
-            name: name.into(),
-        })?;
+    fn name2id(&self, kind: sys::mjtObj, kind_name: &'static str, name: &str) -> Result<usize, ModelError> {
+        let c = CString::new(name).map_err(|_| ModelError::UnknownName { kind: kind_name, name: name.into() })?;
         // SAFETY: the model is live and c is NUL-terminated.
         let id = unsafe { sys::mj_name2id(self.as_ptr(), kind as i32, c.as_ptr()) };
         if id < 0 {
-            Err(ModelError::UnknownName {
-                kind: kind_name,
-                name: name.into(),
-            })
+            Err(ModelError::UnknownName { kind: kind_name, name: name.into() })
         } else {
             Ok(id as usize)
         }
