@@ -12,6 +12,7 @@ pub mod cpu;
 pub mod devices;
 pub mod error;
 pub mod gpu;
+pub mod nn;
 pub mod rng;
 pub mod shapes;
 

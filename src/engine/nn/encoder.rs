@@ -1,0 +1,123 @@
+//! The ConTraIRL encoder Φ(s, c) → z (Sec. 4.1): the context-modulated input layer, then a
+//! ReLU trunk to the latent. (Normalisation and the losses are separate kernels.)
+
+use crate::engine::error::Result;
+use crate::engine::shapes::Act;
+use crate::engine::Backend;
+
+use super::hyper::HyperLayer;
+use super::mlp::{Mlp, MlpSpec};
+
+/// Sizes of one encoder.
+#[derive(Clone, Debug, PartialEq)]
+pub struct EncoderSpec {
+    pub state_dim: usize,
+    /// Factor values (rows of the descriptor table).
+    pub groups: usize,
+    pub descriptor_dim: usize,
+    /// Hidden sizes of the descriptor MLP that generates `W(c), b(c)`.
+    pub hyper_hidden: Vec<usize>,
+    /// Encoder hidden sizes; the first is the context-modulated layer's width.
+    pub hidden: Vec<usize>,
+    pub latent: usize,
+}
+
+impl EncoderSpec {
+    /// The paper's dynamics encoder: hidden [32, 32, 32, 32], latent 4 (appendix table).
+    pub fn paper_dynamics(state_dim: usize, groups: usize) -> Self {
+        EncoderSpec {
+            state_dim,
+            groups,
+            descriptor_dim: groups,
+            hyper_hidden: vec![32],
+            hidden: vec![32, 32, 32, 32],
+            latent: 4,
+        }
+    }
+
+    /// The paper's goal encoder: hidden [8, 8, 8], latent 2 (appendix table).
+    pub fn paper_goal(state_dim: usize, groups: usize) -> Self {
+        EncoderSpec {
+            state_dim,
+            groups,
+            descriptor_dim: groups,
+            hyper_hidden: vec![32],
+            hidden: vec![8, 8, 8],
+            latent: 2,
+        }
+    }
+}
+
+pub struct Encoder<B: Backend> {
+    pub spec: EncoderSpec,
+    pub input: HyperLayer<B>,
+    pub trunk: Mlp<B>,
+    dh: B::Buf,
+}
+
+impl<B: Backend> Encoder<B> {
+    pub fn new(b: &B, spec: EncoderSpec, batch: usize, seed: u64) -> Result<Self> {
+        let h0 = spec.hidden[0];
+        let input = HyperLayer::new(
+            b,
+            spec.groups,
+            spec.descriptor_dim,
+            &spec.hyper_hidden,
+            spec.state_dim,
+            h0,
+            Act::Relu,
+            batch,
+            seed,
+        )?;
+        let mut sizes = spec.hidden.clone();
+        sizes.push(spec.latent);
+        let trunk = Mlp::new(
+            b,
+            MlpSpec {
+                models: 1,
+                sizes,
+                hidden: Act::Relu,
+                output: Act::Identity,
+            },
+            batch,
+            seed.wrapping_add(1),
+        )?;
+        Ok(Encoder {
+            dh: b.zeros(batch * h0)?,
+            spec,
+            input,
+            trunk,
+        })
+    }
+
+    /// `descriptors: (G, c_dim)`, `states: (N, state_dim)`, `groups: (N,)` → `z: (N, latent)`.
+    pub fn forward(
+        &mut self,
+        b: &B,
+        descriptors: &B::Buf,
+        states: &B::Buf,
+        groups: &B::Idx,
+    ) -> Result<()> {
+        self.input.forward(b, descriptors, states, groups)?;
+        self.trunk.forward(b, self.input.output())
+    }
+
+    pub fn output(&self) -> &B::Buf {
+        self.trunk.output()
+    }
+
+    /// From dL/dz `(N, latent)`: writes `input.ctx.grads` and `trunk.grads`.
+    pub fn backward(
+        &mut self,
+        b: &B,
+        descriptors: &B::Buf,
+        states: &B::Buf,
+        groups: &B::Idx,
+        dz: &B::Buf,
+    ) -> Result<()> {
+        self.trunk
+            .backward(b, self.input.output(), dz, Some(&mut self.dh))?;
+        self.input
+            .backward(b, descriptors, states, groups, &self.dh, None)
+    }
+}
