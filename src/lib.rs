@@ -4,5 +4,6 @@
 pub mod algo;
 pub mod cli;
 pub mod data;
+pub mod engine;
 pub mod envs;
 pub mod mujoco;
