@@ -1,1 +1,83 @@
-fn main() {}
+//! Criterion benches of the CPU backend's hot kernels at the paper's sizes: the pairwise margin
+//! loss (N = 4800, d = 4 and 2, with its normalisation), the dynamics encoder at 4800, and
+//! SAC-sized MLPs (in → 256 → 256 → out, batch 1024) for M = 1 and 12. The `bench` subcommand
+//! times the same cases on every backend side by side.
+
+use criterion::{criterion_group, criterion_main, Criterion};
+
+use contrairl_gpu::engine::nn::{Encoder, EncoderSpec, Mlp, MlpSpec};
+use contrairl_gpu::engine::testing::{ints, uniform, unit_rows};
+use contrairl_gpu::engine::{Act, Backend, CpuBackend, PairwiseSpec};
+
+fn pairwise(c: &mut Criterion) {
+    let b = CpuBackend::new();
+    let n = 4800;
+    let factor = ints(1, n, 4);
+    let phase = uniform(2, n, 0.0, 1.0);
+    for d in [4usize, 2] {
+        let spec = PairwiseSpec::paper(n, d);
+        let z = unit_rows(d as u64, n, d);
+        let (mut u, mut norms, mut du, mut dz) = (
+            vec![0.0; n * d],
+            vec![0.0; n],
+            vec![0.0; n * d],
+            vec![0.0; n * d],
+        );
+        let mut loss = vec![0.0; 1];
+        c.bench_function(&format!("pairwise fwd+bwd N=4800 d={d}"), |bench| {
+            bench.iter(|| {
+                b.l2_normalize(n, d, &z, &mut u, &mut norms).unwrap();
+                b.pairwise_margin(&spec, &u, &factor, &phase, &mut du, &mut loss, 0)
+                    .unwrap();
+                b.l2_normalize_backward(n, d, &u, &norms, &du, &mut dz)
+                    .unwrap();
+            })
+        });
+    }
+}
+
+fn encoder(c: &mut Criterion) {
+    let b = CpuBackend::new();
+    let n = 4800;
+    let spec = EncoderSpec::paper_dynamics(17, 4);
+    let desc: Vec<f32> = (0..16).map(|i| (i % 5 == 0) as u8 as f32).collect();
+    let s = uniform(3, n * 17, -1.0, 1.0);
+    let ids = ints(4, n, 4);
+    let dz = uniform(5, n * 4, -1.0, 1.0);
+    let mut enc = Encoder::new(&b, spec, n, 1).unwrap();
+    c.bench_function("dynamics encoder fwd+bwd N=4800", |bench| {
+        bench.iter(|| {
+            enc.forward(&b, &desc, &s, &ids).unwrap();
+            enc.backward(&b, &desc, &s, &ids, &dz).unwrap();
+        })
+    });
+}
+
+fn mlp(c: &mut Criterion) {
+    let b = CpuBackend::new();
+    let batch = 1024;
+    for m in [1usize, 12] {
+        let spec = MlpSpec {
+            models: m,
+            sizes: vec![23, 256, 256, 1],
+            hidden: Act::Relu,
+            output: Act::Identity,
+        };
+        let x = uniform(6, m * batch * 23, -1.0, 1.0);
+        let dout = uniform(7, m * batch, -1.0, 1.0);
+        let mut net = Mlp::new(&b, spec, batch, 1).unwrap();
+        c.bench_function(&format!("SAC critic MLP fwd+bwd M={m} B=1024"), |bench| {
+            bench.iter(|| {
+                net.forward(&b, &x).unwrap();
+                net.backward(&b, &x, &dout, None).unwrap();
+            })
+        });
+    }
+}
+
+criterion_group! {
+    name = benches;
+    config = Criterion::default().sample_size(20);
+    targets = pairwise, encoder, mlp
+}
+criterion_main!(benches);

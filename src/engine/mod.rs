@@ -7,6 +7,7 @@
 //! Adam dispatch updates them all); a layer finds its weights and bias by [`ParamAt`].
 
 pub mod backend;
+pub mod bench;
 pub mod checks;
 pub mod cpu;
 pub mod devices;

@@ -1,0 +1,409 @@
+//! The `bench` subcommand's work: the paper's hot kernels timed on each backend side by side
+//! (pairwise loss at N = 4800, the encoders at 4800, SAC-sized MLPs at batch 1024 for M = 1
+//! and 12), with GFLOP/s or pairs/s and the speed-up over the CPU backend.
+
+use std::time::{Duration, Instant};
+
+use faer::linalg::matmul::matmul;
+use faer::{Accum, Mat, Par};
+
+use super::devices::{select, DeviceRequest, SelectedBackend};
+use super::error::Result;
+use super::nn::{Encoder, EncoderSpec, Mlp, MlpSpec};
+use super::shapes::{Act, PairwiseSpec};
+use super::testing::{ints, uniform, unit_rows};
+use super::{Backend, CpuBackend};
+
+/// What to run.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct BenchConfig {
+    /// The backend timed next to the CPU backend (`cpu` times the CPU alone; `auto` adds a
+    /// hardware GPU when there is one).
+    pub device: DeviceRequest,
+    /// Smaller sizes (pairwise N = 1000, encoders N = 1000, MLP batch 256) so the software
+    /// adapter finishes quickly. Applies to every backend of the run, so speed-ups stay fair.
+    pub quick: bool,
+    /// Minimum measured time per case.
+    pub min_time: Duration,
+}
+
+impl Default for BenchConfig {
+    fn default() -> Self {
+        BenchConfig {
+            device: DeviceRequest::Auto,
+            quick: false,
+            min_time: Duration::from_millis(500),
+        }
+    }
+}
+
+/// One timed case on one backend.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct BenchCase {
+    pub case: String,
+    pub size: String,
+    pub backend: String,
+    pub calls: usize,
+    pub ms_per_call: f64,
+    /// Work per second in `unit`.
+    pub rate: f64,
+    pub unit: &'static str,
+    /// CPU time / this backend's time for the same case (1 for the CPU itself).
+    pub speedup_vs_cpu: Option<f64>,
+}
+
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct BenchReport {
+    pub config: BenchConfig,
+    pub cpu_threads: usize,
+    pub backends: Vec<String>,
+    pub cases: Vec<BenchCase>,
+}
+
+impl BenchReport {
+    /// A plain-text table, one line per case and backend.
+    pub fn to_table(&self) -> String {
+        let mut s = format!(
+            "backends: {}\ncpu threads: {}{}\n",
+            self.backends.join(" | "),
+            self.cpu_threads,
+            if self.config.quick {
+                "\nQUICK sizes (--quick): not the paper's sizes"
+            } else {
+                ""
+            }
+        );
+        s += &format!(
+            "{:<34} {:<26} {:<40} {:>10} {:>12} {:>9} {:>8}\n",
+            "case", "size", "backend", "ms/call", "rate", "unit", "vs cpu"
+        );
+        for c in &self.cases {
+            s += &format!(
+                "{:<34} {:<26} {:<40} {:>10.3} {:>12.2} {:>9} {:>8}\n",
+                c.case,
+                c.size,
+                truncate(&c.backend, 40),
+                c.ms_per_call,
+                c.rate,
+                c.unit,
+                c.speedup_vs_cpu.map_or("-".into(), |v| format!("{v:.2}x")),
+            );
+        }
+        s
+    }
+}
+
+fn truncate(s: &str, n: usize) -> String {
+    if s.chars().count() <= n {
+        s.to_string()
+    } else {
+        s.chars().take(n - 1).collect::<String>() + "…"
+    }
+}
+
+/// Times `f` (which must finish its device work, e.g. by reading back a loss) until
+/// `min_time` has passed (at least 3 calls, after one warm-up call).
+fn time(min_time: Duration, mut f: impl FnMut() -> Result<()>) -> Result<(usize, f64)> {
+    f()?;
+    let start = Instant::now();
+    let mut calls = 0;
+    while calls < 3 || start.elapsed() < min_time {
+        f()?;
+        calls += 1;
+        if calls >= 10_000 {
+            break;
+        }
+    }
+    Ok((calls, start.elapsed().as_secs_f64() / calls as f64))
+}
+
+struct Timed {
+    case: String,
+    size: String,
+    calls: usize,
+    secs: f64,
+    work: f64,
+    unit: &'static str,
+}
+
+/// Pairwise loss fwd+bwd, both spaces' pipelines: normalise, fused loss, normalise backward.
+fn pairwise_case<B: Backend>(b: &B, n: usize, dims: &[usize], min_time: Duration) -> Result<Timed> {
+    struct Space<B: Backend> {
+        spec: PairwiseSpec,
+        z: B::Buf,
+        u: B::Buf,
+        norms: B::Buf,
+        du: B::Buf,
+        dz: B::Buf,
+    }
+    let factor = b.upload_u32(&ints(1, n, 4))?;
+    let phase = b.upload(&uniform(2, n, 0.0, 1.0))?;
+    let mut spaces: Vec<Space<B>> = dims
+        .iter()
+        .map(|&d| {
+            Ok(Space {
+                spec: PairwiseSpec::paper(n, d),
+                z: b.upload(&unit_rows(d as u64, n, d))?,
+                u: b.zeros(n * d)?,
+                norms: b.zeros(n)?,
+                du: b.zeros(n * d)?,
+                dz: b.zeros(n * d)?,
+            })
+        })
+        .collect::<Result<_>>()?;
+    let mut loss = b.zeros(dims.len())?;
+    let (calls, secs) = time(min_time, || {
+        for (i, s) in spaces.iter_mut().enumerate() {
+            let d = s.spec.dim;
+            b.l2_normalize(n, d, &s.z, &mut s.u, &mut s.norms)?;
+            b.pairwise_margin(&s.spec, &s.u, &factor, &phase, &mut s.du, &mut loss, i)?;
+            b.l2_normalize_backward(n, d, &s.u, &s.norms, &s.du, &mut s.dz)?;
+        }
+        b.read(&loss).map(|_| ())
+    })?;
+    let ds: Vec<String> = dims.iter().map(|d| d.to_string()).collect();
+    Ok(Timed {
+        case: format!("pairwise loss fwd+bwd d={}", ds.join("+")),
+        size: format!("N={n}, {} pairs/space", n * (n - 1) / 2),
+        calls,
+        secs,
+        work: (dims.len() * n * (n - 1) / 2) as f64 / 1e6,
+        unit: "Mpairs/s",
+    })
+}
+
+/// Encoder (context-modulated layer + trunk) fwd+bwd.
+fn encoder_case<B: Backend>(
+    b: &B,
+    spec: EncoderSpec,
+    name: &str,
+    n: usize,
+    min_time: Duration,
+) -> Result<Timed> {
+    let g = spec.groups;
+    let desc: Vec<f32> = (0..g * g)
+        .map(|i| (i % (g + 1) == 0) as u8 as f32)
+        .collect();
+    let d = b.upload(&desc)?;
+    let s = b.upload(&uniform(3, n * spec.state_dim, -1.0, 1.0))?;
+    let ids = b.upload_u32(&ints(4, n, g as u32))?;
+    let dz = b.upload(&uniform(5, n * spec.latent, -1.0, 1.0))?;
+    let size = format!(
+        "N={n}, s={}, hidden {:?}→{}",
+        spec.state_dim, spec.hidden, spec.latent
+    );
+    let mut enc = Encoder::new(b, spec, n, 1)?;
+    let (calls, secs) = time(min_time, || {
+        enc.forward(b, &d, &s, &ids)?;
+        enc.backward(b, &d, &s, &ids, &dz)?;
+        b.read(&enc.input.ctx.grads).map(|_| ())
+    })?;
+    Ok(Timed {
+        case: format!("encoder fwd+bwd ({name})"),
+        size,
+        calls,
+        secs,
+        work: n as f64 / 1e6,
+        unit: "Msamples/s",
+    })
+}
+
+/// Flops of an MLP fwd+bwd without dx of the first layer.
+fn mlp_flops(spec: &MlpSpec, batch: usize) -> f64 {
+    let layers = spec.layers(batch);
+    layers
+        .iter()
+        .enumerate()
+        .map(|(l, (d, _, _))| d.forward_flops() * if l == 0 { 2.0 } else { 3.0 })
+        .sum()
+}
+
+fn mlp_case<B: Backend>(
+    b: &B,
+    name: &str,
+    spec: MlpSpec,
+    batch: usize,
+    min_time: Duration,
+) -> Result<Timed> {
+    let m = spec.models;
+    let (inp, out) = (spec.sizes[0], *spec.sizes.last().expect("sizes"));
+    let x = b.upload(&uniform(6, m * batch * inp, -1.0, 1.0))?;
+    let dout = b.upload(&uniform(7, m * batch * out, -1.0, 1.0))?;
+    let flops = mlp_flops(&spec, batch);
+    let size = format!("M={m}, B={batch}, {:?}", spec.sizes);
+    let mut net = Mlp::new(b, spec, batch, 1)?;
+    let mut probe = b.zeros(1)?;
+    let (calls, secs) = time(min_time, || {
+        net.forward(b, &x)?;
+        net.backward(b, &x, &dout, None)?;
+        b.copy(&net.grads, 0, &mut probe, 0, 1)?;
+        b.read(&probe).map(|_| ())
+    })?;
+    Ok(Timed {
+        case: format!("MLP fwd+bwd ({name})"),
+        size,
+        calls,
+        secs,
+        work: flops / 1e9,
+        unit: "GFLOP/s",
+    })
+}
+
+/// `(x, W, y, dW, dx)` of one layer for the faer reference.
+type LayerMats = (Mat<f32>, Mat<f32>, Mat<f32>, Mat<f32>, Mat<f32>);
+
+/// faer alone on the GEMMs of the same MLP fwd+bwd (the target's reference figure).
+fn faer_reference(spec: &MlpSpec, batch: usize, min_time: Duration) -> Result<Timed> {
+    let par = if spec.models == 1 {
+        Par::rayon(0)
+    } else {
+        Par::Seq
+    };
+    let layers = spec.layers(batch);
+    let mats: Vec<_> = layers
+        .iter()
+        .map(|(d, _, _)| {
+            (
+                Mat::<f32>::from_fn(batch, d.inp, |i, j| ((i + j) % 7) as f32 * 0.1), // x
+                Mat::<f32>::from_fn(d.out, d.inp, |i, j| ((i * j) % 5) as f32 * 0.1), // W
+                Mat::<f32>::zeros(batch, d.out),
+                Mat::<f32>::zeros(d.out, d.inp),
+                Mat::<f32>::zeros(batch, d.inp),
+            )
+        })
+        .collect();
+    let mut per_model: Vec<_> = (0..spec.models).map(|_| mats.clone()).collect();
+    let one = |ms: &mut Vec<LayerMats>| {
+        for (l, (x, w, y, dw, dx)) in ms.iter_mut().enumerate() {
+            matmul(
+                y.as_mut(),
+                Accum::Replace,
+                x.as_ref(),
+                w.transpose(),
+                1.0,
+                par,
+            );
+            matmul(
+                dw.as_mut(),
+                Accum::Replace,
+                y.transpose(),
+                x.as_ref(),
+                1.0,
+                par,
+            );
+            if l > 0 {
+                matmul(
+                    dx.as_mut(),
+                    Accum::Replace,
+                    y.as_ref(),
+                    w.as_ref(),
+                    1.0,
+                    par,
+                );
+            }
+        }
+    };
+    let (calls, secs) = time(min_time, || {
+        use rayon::prelude::*;
+        if spec.models == 1 {
+            one(&mut per_model[0]);
+        } else {
+            per_model.par_iter_mut().for_each(one);
+        }
+        Ok(())
+    })?;
+    Ok(Timed {
+        case: "faer GEMMs alone (same shapes)".into(),
+        size: format!("M={}, B={batch}, {:?}", spec.models, spec.sizes),
+        calls,
+        secs,
+        work: mlp_flops(spec, batch) / 1e9,
+        unit: "GFLOP/s",
+    })
+}
+
+/// SAC-sized networks: critic (obs 17 + act 6 → 256 → 256 → 1) and actor (17 → 256 → 256 → 12).
+fn sac_specs() -> Vec<(&'static str, MlpSpec)> {
+    let mk = |m, sizes: Vec<usize>| MlpSpec {
+        models: m,
+        sizes,
+        hidden: Act::Relu,
+        output: Act::Identity,
+    };
+    vec![
+        ("SAC critic", mk(1, vec![23, 256, 256, 1])),
+        ("SAC critic", mk(12, vec![23, 256, 256, 1])),
+        ("SAC actor", mk(1, vec![17, 256, 256, 12])),
+        ("SAC actor", mk(12, vec![17, 256, 256, 12])),
+    ]
+}
+
+fn all_cases<B: Backend>(b: &B, cfg: &BenchConfig, with_faer: bool) -> Result<Vec<Timed>> {
+    let n = if cfg.quick { 1000 } else { 4800 };
+    let batch = if cfg.quick { 256 } else { 1024 };
+    let t = cfg.min_time;
+    let mut out = vec![
+        pairwise_case(b, n, &[4], t)?,
+        pairwise_case(b, n, &[2], t)?,
+        pairwise_case(b, n, &[4, 2], t)?,
+        encoder_case(b, EncoderSpec::paper_dynamics(17, 4), "dynamics", n, t)?,
+        encoder_case(b, EncoderSpec::paper_goal(17, 4), "goal", n, t)?,
+    ];
+    for (name, spec) in sac_specs() {
+        out.push(mlp_case(b, name, spec.clone(), batch, t)?);
+        if with_faer {
+            out.push(faer_reference(&spec, batch, t)?);
+        }
+    }
+    Ok(out)
+}
+
+fn rows(timed: Vec<Timed>, backend: &str, cpu: Option<&[BenchCase]>) -> Vec<BenchCase> {
+    timed
+        .into_iter()
+        .map(|t| {
+            let ms = t.secs * 1e3;
+            let speedup = match cpu {
+                None => Some(1.0),
+                Some(cpu) => cpu
+                    .iter()
+                    .find(|c| c.case == t.case && c.size == t.size)
+                    .map(|c| c.ms_per_call / ms),
+            };
+            BenchCase {
+                case: t.case,
+                size: t.size,
+                backend: backend.to_string(),
+                calls: t.calls,
+                ms_per_call: ms,
+                rate: t.work / t.secs,
+                unit: t.unit,
+                speedup_vs_cpu: speedup,
+            }
+        })
+        .collect()
+}
+
+/// Runs every case on the CPU backend and, unless `cpu` was asked for, on the selected device.
+pub fn run_bench(cfg: &BenchConfig) -> Result<BenchReport> {
+    let cpu = CpuBackend::new();
+    let mut backends = vec![cpu.name()];
+    let mut cases = rows(all_cases(&cpu, cfg, true)?, &cpu.name(), None);
+    if cfg.device != DeviceRequest::Cpu {
+        if let SelectedBackend::Gpu(g) = select(cfg.device)? {
+            backends.push(g.name());
+            let cpu_rows = cases.clone();
+            cases.extend(rows(
+                all_cases(g.as_ref(), cfg, false)?,
+                &g.name(),
+                Some(&cpu_rows),
+            ));
+        }
+    }
+    Ok(BenchReport {
+        config: cfg.clone(),
+        cpu_threads: rayon::current_num_threads(),
+        backends,
+        cases,
+    })
+}
