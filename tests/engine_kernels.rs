@@ -623,3 +623,11 @@ backend_tests!(software, software_or_skip());
 fn cpu_pairwise_at_paper_size() {
     check_pairwise(&CpuBackend::new(), 4800, 4);
 }
+
+/// The paper's N = 4800 through the WGSL kernel on the software adapter (≈ 1 s on lavapipe).
+#[test]
+fn software_pairwise_at_paper_size() {
+    if let Some(b) = software_or_skip() {
+        check_pairwise(&b, 4800, 4);
+    }
+}

@@ -22,6 +22,9 @@ pub struct Args {
     /// Minimum measured time per case, in milliseconds.
     #[arg(long, default_value_t = 500)]
     pub min_time_ms: u64,
+    /// Run only these groups of cases: pairwise, encoder, mlp (repeatable; default all).
+    #[arg(long, value_parser = ["pairwise", "encoder", "mlp"])]
+    pub only: Vec<String>,
 }
 
 pub fn run(args: &Args) -> anyhow::Result<()> {
@@ -29,6 +32,7 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         device: args.device.parse::<DeviceRequest>()?,
         quick: args.quick,
         min_time: Duration::from_millis(args.min_time_ms),
+        only: args.only.clone(),
     };
     let report = run_bench(&cfg).context("running the engine benchmark")?;
     if args.json {

@@ -25,6 +25,8 @@ pub struct BenchConfig {
     pub quick: bool,
     /// Minimum measured time per case.
     pub min_time: Duration,
+    /// Run only the cases of these groups (`pairwise`, `encoder`, `mlp`); empty = all.
+    pub only: Vec<String>,
 }
 
 impl Default for BenchConfig {
@@ -33,6 +35,7 @@ impl Default for BenchConfig {
             device: DeviceRequest::Auto,
             quick: false,
             min_time: Duration::from_millis(500),
+            only: Vec::new(),
         }
     }
 }
@@ -44,7 +47,10 @@ pub struct BenchCase {
     pub size: String,
     pub backend: String,
     pub calls: usize,
+    /// Median time per call.
     pub ms_per_call: f64,
+    /// Fastest call.
+    pub ms_best: f64,
     /// Work per second in `unit`.
     pub rate: f64,
     pub unit: &'static str,
@@ -64,7 +70,7 @@ impl BenchReport {
     /// A plain-text table, one line per case and backend.
     pub fn to_table(&self) -> String {
         let mut s = format!(
-            "backends: {}\ncpu threads: {}{}\n",
+            "backends: {}\ncpu threads: {}{}\nms/call is the median call, rate uses it\n",
             self.backends.join(" | "),
             self.cpu_threads,
             if self.config.quick {
@@ -74,16 +80,17 @@ impl BenchReport {
             }
         );
         s += &format!(
-            "{:<34} {:<26} {:<40} {:>10} {:>12} {:>9} {:>8}\n",
-            "case", "size", "backend", "ms/call", "rate", "unit", "vs cpu"
+            "{:<34} {:<34} {:<28} {:>10} {:>9} {:>10} {:>10} {:>8}\n",
+            "case", "size", "backend", "ms/call", "best ms", "rate", "unit", "vs cpu"
         );
         for c in &self.cases {
             s += &format!(
-                "{:<34} {:<26} {:<40} {:>10.3} {:>12.2} {:>9} {:>8}\n",
+                "{:<34} {:<34} {:<28} {:>10.3} {:>9.3} {:>10.2} {:>10} {:>8}\n",
                 c.case,
                 c.size,
-                truncate(&c.backend, 40),
+                truncate(&c.backend, 28),
                 c.ms_per_call,
+                c.ms_best,
                 c.rate,
                 c.unit,
                 c.speedup_vs_cpu.map_or("-".into(), |v| format!("{v:.2}x")),
@@ -101,20 +108,23 @@ fn truncate(s: &str, n: usize) -> String {
     }
 }
 
-/// Times `f` (which must finish its device work, e.g. by reading back a loss) until
-/// `min_time` has passed (at least 3 calls, after one warm-up call).
-fn time(min_time: Duration, mut f: impl FnMut() -> Result<()>) -> Result<(usize, f64)> {
+/// Times `f` (which must finish its device work, e.g. by reading back a loss) call by call
+/// until `min_time` has passed (at least 5 calls, after one warm-up call); returns
+/// `(calls, median seconds, fastest seconds)`. The median resists other load on the machine.
+fn time(min_time: Duration, mut f: impl FnMut() -> Result<()>) -> Result<(usize, f64, f64)> {
     f()?;
     let start = Instant::now();
-    let mut calls = 0;
-    while calls < 3 || start.elapsed() < min_time {
+    let mut samples = Vec::new();
+    while samples.len() < 5 || start.elapsed() < min_time {
+        let t = Instant::now();
         f()?;
-        calls += 1;
-        if calls >= 10_000 {
+        samples.push(t.elapsed().as_secs_f64());
+        if samples.len() >= 10_000 {
             break;
         }
     }
-    Ok((calls, start.elapsed().as_secs_f64() / calls as f64))
+    samples.sort_by(f64::total_cmp);
+    Ok((samples.len(), samples[samples.len() / 2], samples[0]))
 }
 
 struct Timed {
@@ -122,6 +132,7 @@ struct Timed {
     size: String,
     calls: usize,
     secs: f64,
+    best: f64,
     work: f64,
     unit: &'static str,
 }
@@ -152,7 +163,7 @@ fn pairwise_case<B: Backend>(b: &B, n: usize, dims: &[usize], min_time: Duration
         })
         .collect::<Result<_>>()?;
     let mut loss = b.zeros(dims.len())?;
-    let (calls, secs) = time(min_time, || {
+    let (calls, secs, best) = time(min_time, || {
         for (i, s) in spaces.iter_mut().enumerate() {
             let d = s.spec.dim;
             b.l2_normalize(n, d, &s.z, &mut s.u, &mut s.norms)?;
@@ -167,6 +178,7 @@ fn pairwise_case<B: Backend>(b: &B, n: usize, dims: &[usize], min_time: Duration
         size: format!("N={n}, {} pairs/space", n * (n - 1) / 2),
         calls,
         secs,
+        best,
         work: (dims.len() * n * (n - 1) / 2) as f64 / 1e6,
         unit: "Mpairs/s",
     })
@@ -193,7 +205,7 @@ fn encoder_case<B: Backend>(
         spec.state_dim, spec.hidden, spec.latent
     );
     let mut enc = Encoder::new(b, spec, n, 1)?;
-    let (calls, secs) = time(min_time, || {
+    let (calls, secs, best) = time(min_time, || {
         enc.forward(b, &d, &s, &ids)?;
         enc.backward(b, &d, &s, &ids, &dz)?;
         b.read(&enc.input.ctx.grads).map(|_| ())
@@ -203,6 +215,7 @@ fn encoder_case<B: Backend>(
         size,
         calls,
         secs,
+        best,
         work: n as f64 / 1e6,
         unit: "Msamples/s",
     })
@@ -233,7 +246,7 @@ fn mlp_case<B: Backend>(
     let size = format!("M={m}, B={batch}, {:?}", spec.sizes);
     let mut net = Mlp::new(b, spec, batch, 1)?;
     let mut probe = b.zeros(1)?;
-    let (calls, secs) = time(min_time, || {
+    let (calls, secs, best) = time(min_time, || {
         net.forward(b, &x)?;
         net.backward(b, &x, &dout, None)?;
         b.copy(&net.grads, 0, &mut probe, 0, 1)?;
@@ -244,6 +257,7 @@ fn mlp_case<B: Backend>(
         size,
         calls,
         secs,
+        best,
         work: flops / 1e9,
         unit: "GFLOP/s",
     })
@@ -303,7 +317,7 @@ fn faer_reference(spec: &MlpSpec, batch: usize, min_time: Duration) -> Result<Ti
             }
         }
     };
-    let (calls, secs) = time(min_time, || {
+    let (calls, secs, best) = time(min_time, || {
         use rayon::prelude::*;
         if spec.models == 1 {
             one(&mut per_model[0]);
@@ -317,6 +331,7 @@ fn faer_reference(spec: &MlpSpec, batch: usize, min_time: Duration) -> Result<Ti
         size: format!("M={}, B={batch}, {:?}", spec.models, spec.sizes),
         calls,
         secs,
+        best,
         work: mlp_flops(spec, batch) / 1e9,
         unit: "GFLOP/s",
     })
@@ -342,17 +357,35 @@ fn all_cases<B: Backend>(b: &B, cfg: &BenchConfig, with_faer: bool) -> Result<Ve
     let n = if cfg.quick { 1000 } else { 4800 };
     let batch = if cfg.quick { 256 } else { 1024 };
     let t = cfg.min_time;
-    let mut out = vec![
-        pairwise_case(b, n, &[4], t)?,
-        pairwise_case(b, n, &[2], t)?,
-        pairwise_case(b, n, &[4, 2], t)?,
-        encoder_case(b, EncoderSpec::paper_dynamics(17, 4), "dynamics", n, t)?,
-        encoder_case(b, EncoderSpec::paper_goal(17, 4), "goal", n, t)?,
-    ];
-    for (name, spec) in sac_specs() {
-        out.push(mlp_case(b, name, spec.clone(), batch, t)?);
-        if with_faer {
-            out.push(faer_reference(&spec, batch, t)?);
+    let wants = |group: &str| cfg.only.is_empty() || cfg.only.iter().any(|o| o == group);
+    let mut out = Vec::new();
+    if wants("pairwise") {
+        out.push(pairwise_case(b, n, &[4], t)?);
+        out.push(pairwise_case(b, n, &[2], t)?);
+        out.push(pairwise_case(b, n, &[4, 2], t)?);
+    }
+    if wants("encoder") {
+        out.push(encoder_case(
+            b,
+            EncoderSpec::paper_dynamics(17, 4),
+            "dynamics",
+            n,
+            t,
+        )?);
+        out.push(encoder_case(
+            b,
+            EncoderSpec::paper_goal(17, 4),
+            "goal",
+            n,
+            t,
+        )?);
+    }
+    if wants("mlp") {
+        for (name, spec) in sac_specs() {
+            out.push(mlp_case(b, name, spec.clone(), batch, t)?);
+            if with_faer {
+                out.push(faer_reference(&spec, batch, t)?);
+            }
         }
     }
     Ok(out)
@@ -376,6 +409,7 @@ fn rows(timed: Vec<Timed>, backend: &str, cpu: Option<&[BenchCase]>) -> Vec<Benc
                 backend: backend.to_string(),
                 calls: t.calls,
                 ms_per_call: ms,
+                ms_best: t.best * 1e3,
                 rate: t.work / t.secs,
                 unit: t.unit,
                 speedup_vs_cpu: speedup,

@@ -10,8 +10,6 @@ use rayon::prelude::*;
 
 use crate::engine::shapes::{CrossSpec, PairwiseSpec};
 
-const L: usize = 16;
-
 /// Per-thread accumulator: gradient columns `(d, N)` and the loss sum.
 struct Acc {
     g: Vec<f32>,
@@ -19,6 +17,9 @@ struct Acc {
 }
 
 /// Mean loss over the `N(N−1)/2` pairs; writes `du: (N, d)` = dL/du.
+///
+/// Dimensions below 4 run the 4-wide kernel on zero-padded columns (zeros change no
+/// similarity): LLVM vectorises the 2-wide kernel poorly (measured 2.5× slower than 4-wide).
 pub fn pairwise(
     spec: &PairwiseSpec,
     u: &[f32],
@@ -27,23 +28,17 @@ pub fn pairwise(
     du: &mut [f32],
 ) -> f32 {
     match spec.dim {
-        1 => pairwise_d::<1>(spec, u, factor, phase, du),
-        2 => pairwise_d::<2>(spec, u, factor, phase, du),
-        3 => pairwise_d::<3>(spec, u, factor, phase, du),
-        4 => pairwise_d::<4>(spec, u, factor, phase, du),
-        5 => pairwise_d::<5>(spec, u, factor, phase, du),
-        6 => pairwise_d::<6>(spec, u, factor, phase, du),
-        7 => pairwise_d::<7>(spec, u, factor, phase, du),
+        1..=4 => pairwise_d::<4>(spec, u, factor, phase, du),
         _ => pairwise_d::<8>(spec, u, factor, phase, du),
     }
 }
 
-/// `(N, d)` row-major → `d` columns of length N.
-fn to_columns<const D: usize>(u: &[f32], n: usize) -> Vec<f32> {
+/// `(N, d)` row-major → `D >= d` columns of length N (columns `d..D` zero).
+fn to_columns<const D: usize>(u: &[f32], n: usize, d: usize) -> Vec<f32> {
     let mut cols = vec![0.0f32; D * n];
-    for (i, row) in u.chunks_exact(D).enumerate() {
-        for k in 0..D {
-            cols[k * n + i] = row[k];
+    for (i, row) in u.chunks_exact(d).enumerate() {
+        for (k, &v) in row.iter().enumerate() {
+            cols[k * n + i] = v;
         }
     }
     cols
@@ -57,8 +52,9 @@ fn pairwise_d<const D: usize>(
     du: &mut [f32],
 ) -> f32 {
     let n = spec.n;
-    let cols = to_columns::<D>(u, n);
-    let avx = avx2_available();
+    let d = spec.dim;
+    let cols = to_columns::<D>(u, n, d);
+    let simd = Simd::detect();
     // Row i and row n-1-i together cost n-1 pair visits: balanced tasks.
     let tasks = n.div_ceil(2);
     let acc = (0..tasks)
@@ -71,10 +67,10 @@ fn pairwise_d<const D: usize>(
             },
             |mut acc, t| {
                 let (a, b) = (t, n - 1 - t);
-                let l = row_dispatch::<D>(avx, spec, a, &cols, factor, phase, &mut acc.g);
+                let l = row_dispatch::<D>(simd, spec, a, &cols, factor, phase, &mut acc.g);
                 acc.loss += l as f64;
                 if b != a {
-                    let l = row_dispatch::<D>(avx, spec, b, &cols, factor, phase, &mut acc.g);
+                    let l = row_dispatch::<D>(simd, spec, b, &cols, factor, phase, &mut acc.g);
                     acc.loss += l as f64;
                 }
                 acc
@@ -90,27 +86,43 @@ fn pairwise_d<const D: usize>(
         .expect("n >= 2 gives at least one task");
     let inv_p = 1.0 / spec.pairs() as f64;
     for i in 0..n {
-        for k in 0..D {
-            du[i * D + k] = (acc.g[k * n + i] as f64 * inv_p) as f32;
+        for k in 0..d {
+            du[i * d + k] = (acc.g[k * n + i] as f64 * inv_p) as f32;
         }
     }
     (acc.loss * inv_p) as f32
 }
 
-fn avx2_available() -> bool {
-    #[cfg(target_arch = "x86_64")]
-    {
-        std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    {
-        false
+/// The widest vector instruction set of this CPU that the row kernel is compiled for.
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum Simd {
+    Avx512,
+    Avx2,
+    Baseline,
+}
+
+impl Simd {
+    fn detect() -> Simd {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::arch::is_x86_feature_detected!("avx512f") {
+                return Simd::Avx512;
+            }
+            if std::arch::is_x86_feature_detected!("avx2")
+                && std::arch::is_x86_feature_detected!("fma")
+            {
+                return Simd::Avx2;
+            }
+        }
+        Simd::Baseline
     }
 }
 
+/// Runs [`row`] compiled for the detected instruction set, with as many lanes as fit the
+/// vector registers (16 with AVX-512's 32 registers, 8 otherwise) so nothing spills.
 #[allow(clippy::too_many_arguments)]
 fn row_dispatch<const D: usize>(
-    avx: bool,
+    simd: Simd,
     spec: &PairwiseSpec,
     i: usize,
     cols: &[f32],
@@ -119,12 +131,28 @@ fn row_dispatch<const D: usize>(
     g: &mut [f32],
 ) -> f32 {
     #[cfg(target_arch = "x86_64")]
-    if avx {
-        // SAFETY: the CPU supports AVX2 and FMA (checked at run time just above the loop).
-        return unsafe { row_avx2::<D>(spec, i, cols, factor, phase, g) };
+    match simd {
+        // SAFETY: `Simd::detect` checked at run time that the CPU supports these features.
+        Simd::Avx512 => return unsafe { row_avx512::<D>(spec, i, cols, factor, phase, g) },
+        // SAFETY: as above.
+        Simd::Avx2 => return unsafe { row_avx2::<D>(spec, i, cols, factor, phase, g) },
+        Simd::Baseline => {}
     }
-    let _ = avx;
-    row::<D>(spec, i, cols, factor, phase, g)
+    let _ = simd;
+    row::<D, 8>(spec, i, cols, factor, phase, g)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx2,fma")]
+unsafe fn row_avx512<const D: usize>(
+    spec: &PairwiseSpec,
+    i: usize,
+    cols: &[f32],
+    factor: &[u32],
+    phase: &[f32],
+    g: &mut [f32],
+) -> f32 {
+    row::<D, 16>(spec, i, cols, factor, phase, g)
 }
 
 #[cfg(target_arch = "x86_64")]
@@ -137,12 +165,12 @@ unsafe fn row_avx2<const D: usize>(
     phase: &[f32],
     g: &mut [f32],
 ) -> f32 {
-    row::<D>(spec, i, cols, factor, phase, g)
+    row::<D, 8>(spec, i, cols, factor, phase, g)
 }
 
 /// All pairs `(i, j > i)` of row `i`: returns the summed loss, adds dl/du to `g` (columns).
 #[inline(always)]
-fn row<const D: usize>(
+fn row<const D: usize, const L: usize>(
     spec: &PairwiseSpec,
     i: usize,
     cols: &[f32],
