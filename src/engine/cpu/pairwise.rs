@@ -55,22 +55,25 @@ fn pairwise_d<const D: usize>(
     let d = spec.dim;
     let cols = to_columns::<D>(u, n, d);
     let simd = Simd::detect();
-    // Row i and row n-1-i together cost n-1 pair visits: balanced tasks.
-    let tasks = n.div_ceil(2);
+    // Rows come in blocks of R = 2 (sharing every load of the j sweep); block t and block
+    // nb-1-t together cost about the same as any other pair of blocks: balanced tasks. With N
+    // odd the last row starts no pairs of its own (all of its pairs have smaller rows).
+    let nb = n / 2;
+    let tasks = nb.div_ceil(2);
     let acc = (0..tasks)
         .into_par_iter()
-        .with_min_len(16)
+        .with_min_len(8)
         .fold(
             || Acc {
                 g: vec![0.0; D * n],
                 loss: 0.0,
             },
             |mut acc, t| {
-                let (a, b) = (t, n - 1 - t);
-                let l = row_dispatch::<D>(simd, spec, a, &cols, factor, phase, &mut acc.g);
+                let (a, b) = (t, nb - 1 - t);
+                let l = block_dispatch::<D>(simd, spec, 2 * a, &cols, factor, phase, &mut acc.g);
                 acc.loss += l as f64;
                 if b != a {
-                    let l = row_dispatch::<D>(simd, spec, b, &cols, factor, phase, &mut acc.g);
+                    let l = block_dispatch::<D>(simd, spec, 2 * b, &cols, factor, phase, &mut acc.g);
                     acc.loss += l as f64;
                 }
                 acc
@@ -118,10 +121,10 @@ impl Simd {
     }
 }
 
-/// Runs [`row`] compiled for the detected instruction set, with as many lanes as fit the
+/// Runs [`block`] compiled for the detected instruction set, with as many lanes as fit the
 /// vector registers (16 with AVX-512's 32 registers, 8 otherwise) so nothing spills.
 #[allow(clippy::too_many_arguments)]
-fn row_dispatch<const D: usize>(
+fn block_dispatch<const D: usize>(
     simd: Simd,
     spec: &PairwiseSpec,
     i: usize,
@@ -133,18 +136,18 @@ fn row_dispatch<const D: usize>(
     #[cfg(target_arch = "x86_64")]
     match simd {
         // SAFETY: `Simd::detect` checked at run time that the CPU supports these features.
-        Simd::Avx512 => return unsafe { row_avx512::<D>(spec, i, cols, factor, phase, g) },
+        Simd::Avx512 => return unsafe { block_avx512::<D>(spec, i, cols, factor, phase, g) },
         // SAFETY: as above.
-        Simd::Avx2 => return unsafe { row_avx2::<D>(spec, i, cols, factor, phase, g) },
+        Simd::Avx2 => return unsafe { block_avx2::<D>(spec, i, cols, factor, phase, g) },
         Simd::Baseline => {}
     }
     let _ = simd;
-    row::<D, 8>(spec, i, cols, factor, phase, g)
+    block::<D, 8>(spec, i, cols, factor, phase, g)
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f,avx2,fma")]
-unsafe fn row_avx512<const D: usize>(
+unsafe fn block_avx512<const D: usize>(
     spec: &PairwiseSpec,
     i: usize,
     cols: &[f32],
@@ -152,12 +155,12 @@ unsafe fn row_avx512<const D: usize>(
     phase: &[f32],
     g: &mut [f32],
 ) -> f32 {
-    row::<D, 16>(spec, i, cols, factor, phase, g)
+    block::<D, 16>(spec, i, cols, factor, phase, g)
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-unsafe fn row_avx2<const D: usize>(
+unsafe fn block_avx2<const D: usize>(
     spec: &PairwiseSpec,
     i: usize,
     cols: &[f32],
@@ -165,25 +168,45 @@ unsafe fn row_avx2<const D: usize>(
     phase: &[f32],
     g: &mut [f32],
 ) -> f32 {
-    row::<D, 8>(spec, i, cols, factor, phase, g)
+    block::<D, 8>(spec, i, cols, factor, phase, g)
 }
 
-/// All pairs `(i, j > i)` of row `i`: returns the summed loss, adds dl/du to `g` (columns).
+/// Rows per block of the sweep.
+const R: usize = 2;
+
+/// All pairs `(i, j > i)` of the rows `i0, i0+1`: returns the summed loss and adds dl/du to
+/// `g` (columns). The pair inside the block is done first; the sweep over `j >= i0 + 2`
+/// loads each column chunk once for both rows and stores each `dl/du_j` chunk once.
 #[inline(always)]
-fn row<const D: usize, const L: usize>(
+fn block<const D: usize, const L: usize>(
     spec: &PairwiseSpec,
-    i: usize,
+    i0: usize,
     cols: &[f32],
     factor: &[u32],
     phase: &[f32],
     g: &mut [f32],
 ) -> f32 {
     let n = factor.len();
-    let mut ui = [0.0f32; D];
-    for k in 0..D {
-        ui[k] = cols[k * n + i];
+    let mut ui = [[0.0f32; D]; R];
+    let (mut fi, mut pi) = ([0u32; R], [0.0f32; R]);
+    for r in 0..R {
+        for k in 0..D {
+            ui[r][k] = cols[k * n + i0 + r];
+        }
+        fi[r] = factor[i0 + r];
+        pi[r] = phase[i0 + r];
     }
-    let (fi, pi) = (factor[i], phase[i]);
+    let mut gi = [[0.0f32; D]; R];
+    // the pair (i0, i0 + 1)
+    let mut loss = {
+        let sim: f32 = (0..D).map(|k| ui[0][k] * ui[1][k]).sum();
+        let (l, gs) = spec.pair_loss(sim, fi[0] == fi[1], (pi[0] - pi[1]).abs());
+        for k in 0..D {
+            gi[0][k] += gs * ui[1][k];
+            gi[1][k] += gs * ui[0][k];
+        }
+        l
+    };
     let delta = spec.delta;
     let inv_span = 1.0 / (1.0 - delta);
     let (hi, drop, diff) = (
@@ -192,8 +215,8 @@ fn row<const D: usize, const L: usize>(
         spec.diff_margin,
     );
     let mut acc_l = [0.0f32; L];
-    let mut acc_g = [[0.0f32; L]; D];
-    let mut j = i + 1;
+    let mut acc_g = [[[0.0f32; L]; D]; R];
+    let mut j = i0 + R;
     while j + L <= n {
         let f: &[u32; L] = factor[j..j + L].try_into().unwrap();
         let p: &[f32; L] = phase[j..j + L].try_into().unwrap();
@@ -201,53 +224,64 @@ fn row<const D: usize, const L: usize>(
         for k in 0..D {
             c[k].copy_from_slice(&cols[k * n + j..k * n + j + L]);
         }
-        let mut sim = [0.0f32; L];
-        for k in 0..D {
-            for l in 0..L {
-                sim[l] += ui[k] * c[k][l];
+        let mut gg = [[0.0f32; L]; R];
+        for r in 0..R {
+            let mut sim = [0.0f32; L];
+            for k in 0..D {
+                for l in 0..L {
+                    sim[l] += ui[r][k] * c[k][l];
+                }
             }
-        }
-        let mut gg = [0.0f32; L];
-        for l in 0..L {
-            let same = f[l] == fi;
-            let dp = (p[l] - pi).abs();
-            let pos = same & (dp < delta);
-            let t = ((dp - delta) * inv_span).clamp(0.0, 1.0);
-            let eps = if same { hi - drop * t } else { diff };
-            let neg = (sim[l] - eps).max(0.0);
-            let neg_g = if sim[l] > eps { 1.0 } else { 0.0 };
-            acc_l[l] += if pos { 1.0 - sim[l] } else { neg };
-            gg[l] = if pos { -1.0 } else { neg_g };
+            for l in 0..L {
+                let same = f[l] == fi[r];
+                let dp = (p[l] - pi[r]).abs();
+                let pos = same & (dp < delta);
+                let t = ((dp - delta) * inv_span).clamp(0.0, 1.0);
+                let eps = if same { hi - drop * t } else { diff };
+                let neg = (sim[l] - eps).max(0.0);
+                let neg_g = if sim[l] > eps { 1.0 } else { 0.0 };
+                acc_l[l] += if pos { 1.0 - sim[l] } else { neg };
+                gg[r][l] = if pos { -1.0 } else { neg_g };
+            }
         }
         for k in 0..D {
             let gk: &mut [f32] = &mut g[k * n + j..k * n + j + L];
             for l in 0..L {
-                acc_g[k][l] += gg[l] * c[k][l];
-                gk[l] += gg[l] * ui[k];
+                let mut add = gk[l];
+                for r in 0..R {
+                    acc_g[r][k][l] += gg[r][l] * c[k][l];
+                    add += gg[r][l] * ui[r][k];
+                }
+                gk[l] = add;
             }
         }
         j += L;
     }
-    let mut loss: f32 = acc_l.iter().sum();
-    let mut gi = [0.0f32; D];
-    for k in 0..D {
-        gi[k] = acc_g[k].iter().sum();
+    loss += acc_l.iter().sum::<f32>();
+    for r in 0..R {
+        for k in 0..D {
+            gi[r][k] += acc_g[r][k].iter().sum::<f32>();
+        }
     }
     while j < n {
-        let mut sim = 0.0;
-        for k in 0..D {
-            sim += ui[k] * cols[k * n + j];
-        }
-        let (l, gs) = spec.pair_loss(sim, factor[j] == fi, (phase[j] - pi).abs());
-        loss += l;
-        for k in 0..D {
-            gi[k] += gs * cols[k * n + j];
-            g[k * n + j] += gs * ui[k];
+        for r in 0..R {
+            let mut sim = 0.0;
+            for k in 0..D {
+                sim += ui[r][k] * cols[k * n + j];
+            }
+            let (l, gs) = spec.pair_loss(sim, factor[j] == fi[r], (phase[j] - pi[r]).abs());
+            loss += l;
+            for k in 0..D {
+                gi[r][k] += gs * cols[k * n + j];
+                g[k * n + j] += gs * ui[r][k];
+            }
         }
         j += 1;
     }
-    for k in 0..D {
-        g[k * n + i] += gi[k];
+    for r in 0..R {
+        for k in 0..D {
+            g[k * n + i0 + r] += gi[r][k];
+        }
     }
     loss
 }
