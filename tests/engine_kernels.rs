@@ -261,6 +261,9 @@ fn check_pairwise<B: Backend>(b: &B, n: usize, d: usize) {
 fn pairwise_matches_naive<B: Backend>(b: &B) {
     for (n, d) in [
         (2, 1),
+        (3, 4),
+        (4, 2),
+        (5, 5),
         (17, 2),
         (67, 4),
         (130, 3),
