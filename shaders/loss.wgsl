@@ -1,5 +1,6 @@
-// loss.wgsl: MSE, BCE on logits and plain means; each writes the elementwise gradient and
-// one partial sum per workgroup (finished by reduce.wgsl).
+// loss.wgsl: MSE, BCE on logits and plain means, per model: grid y is the model m, whose
+// n elements start at m*n; each kernel writes the elementwise gradient (scaled by 1/n, the
+// model's own mean) and one partial sum per workgroup (finished by reduce.wgsl).
 
 struct Loss {
     n: u32, _p0: u32, _p1: u32, _p2: u32,
@@ -35,9 +36,10 @@ fn mse_partial(
     @builtin(local_invocation_index) li: u32,
 ) {
     let slot = wg.y * nwg.x + wg.x;
-    let i = slot * 256u + li;
+    let k = wg.x * 256u + li;
+    let i = wg.y * P.n + k;
     var v = 0.0;
-    if (i < P.n) {
+    if (k < P.n) {
         let e = x[i] - y[i];
         v = e * e;
         grad[i] = 2.0 * e / f32(P.n);
@@ -65,9 +67,10 @@ fn bce_partial(
     @builtin(local_invocation_index) li: u32,
 ) {
     let slot = wg.y * nwg.x + wg.x;
-    let i = slot * 256u + li;
+    let k = wg.x * 256u + li;
+    let i = wg.y * P.n + k;
     var v = 0.0;
-    if (i < P.n) {
+    if (k < P.n) {
         let z = x[i];
         v = softplus(z) - y[i] * z;
         grad[i] = (sigmoid(z) - y[i]) / f32(P.n);
@@ -83,9 +86,10 @@ fn mean_partial(
     @builtin(local_invocation_index) li: u32,
 ) {
     let slot = wg.y * nwg.x + wg.x;
-    let i = slot * 256u + li;
+    let k = wg.x * 256u + li;
+    let i = wg.y * P.n + k;
     var v = 0.0;
-    if (i < P.n) {
+    if (k < P.n) {
         v = x[i];
     }
     finish(v, li, slot);

@@ -1,4 +1,5 @@
-// reduce.wgsl: final sum of per-workgroup partials, dst[out_at] = scale * sum(src[0..n]).
+// reduce.wgsl: final sum of per-workgroup partials, one workgroup per block m (grid y):
+// dst[out_at + m] = scale * sum(src[m*n .. (m+1)*n]).
 
 struct Red {
     n: u32, out_at: u32, scale: f32, _pad: u32,
@@ -11,10 +12,14 @@ struct Red {
 var<workgroup> red: array<f32, 256>;
 
 @compute @workgroup_size(256)
-fn reduce_final(@builtin(local_invocation_index) li: u32) {
+fn reduce_final(
+    @builtin(workgroup_id) wg: vec3<u32>,
+    @builtin(local_invocation_index) li: u32,
+) {
+    let base = wg.y * P.n;
     var s = 0.0;
     for (var i = li; i < P.n; i = i + 256u) {
-        s = s + src[i];
+        s = s + src[base + i];
     }
     red[li] = s;
     workgroupBarrier();
@@ -25,6 +30,6 @@ fn reduce_final(@builtin(local_invocation_index) li: u32) {
         workgroupBarrier();
     }
     if (li == 0u) {
-        dst[P.out_at] = red[0] * P.scale;
+        dst[P.out_at + wg.y] = red[0] * P.scale;
     }
 }

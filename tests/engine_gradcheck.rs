@@ -218,18 +218,19 @@ fn mse_and_bce_backward_match_finite_differences() {
     let y = uniform(16, n, 0.0, 1.0);
     let mse = |x: &[f32]| {
         let (mut g, mut l) = (vec![0.0; n], vec![0.0]);
-        b.mse(n, &x.to_vec(), &y, &mut g, &mut l, 0).unwrap();
+        b.mse(1, n, &x.to_vec(), &y, &mut g, &mut l, 0).unwrap();
         l[0] as f64
     };
     let bce = |x: &[f32]| {
         let (mut g, mut l) = (vec![0.0; n], vec![0.0]);
-        b.bce_logits(n, &x.to_vec(), &y, &mut g, &mut l, 0).unwrap();
+        b.bce_logits(1, n, &x.to_vec(), &y, &mut g, &mut l, 0)
+            .unwrap();
         l[0] as f64
     };
     let (mut g, mut l) = (vec![0.0; n], vec![0.0]);
-    b.mse(n, &x, &y, &mut g, &mut l, 0).unwrap();
+    b.mse(1, n, &x, &y, &mut g, &mut l, 0).unwrap();
     check("dmse", &g, &mse, &x, 1e-2);
-    b.bce_logits(n, &x, &y, &mut g, &mut l, 0).unwrap();
+    b.bce_logits(1, n, &x, &y, &mut g, &mut l, 0).unwrap();
     check("dbce", &g, &bce, &x, 1e-2);
 }
 

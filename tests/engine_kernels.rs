@@ -322,34 +322,40 @@ fn cross_matches_naive<B: Backend>(b: &B) {
     }
 }
 
+/// Per-model means: `models` blocks of `n` elements, each reduced on its own.
 fn losses_match_reference<B: Backend>(b: &B) {
-    for n in [1usize, 1000, 70_001] {
-        let x = uniform(n as u64, n, -30.0, 30.0);
-        let y = uniform(n as u64 + 1, n, 0.0, 1.0);
+    for (models, n) in [(1usize, 1usize), (1, 70_001), (3, 1000), (2, 257)] {
+        let len = models * n;
+        let x = uniform(n as u64, len, -30.0, 30.0);
+        let y = uniform(n as u64 + 1, len, 0.0, 1.0);
         let (xb, yb) = (b.upload(&x).unwrap(), b.upload(&y).unwrap());
-        let mut g = b.zeros(n).unwrap();
-        let mut out = b.zeros(3).unwrap();
-        b.mse(n, &xb, &yb, &mut g, &mut out, 0).unwrap();
-        let mse_ref = x
-            .iter()
-            .zip(&y)
-            .map(|(&a, &t)| (a as f64 - t as f64).powi(2))
-            .sum::<f64>()
-            / n as f64;
+        let mut g = b.zeros(len).unwrap();
+        let mut out = b.upload(&vec![9.0; 3 * models + 1]).unwrap();
+        let per = |f: &dyn Fn(f64, f64) -> f64| -> Vec<f64> {
+            (0..models)
+                .map(|m| {
+                    (m * n..(m + 1) * n)
+                        .map(|i| f(x[i] as f64, y[i] as f64))
+                        .sum::<f64>()
+                        / n as f64
+                })
+                .collect()
+        };
+        let sp = |z: f64| z.max(0.0) + (-z.abs()).exp().ln_1p();
+        let mut want = per(&|a, t| (a - t).powi(2));
+        want.extend(per(&|z, t| sp(z) - t * z));
+        want.extend(per(&|z, _| z));
+        want.push(9.0);
+
+        b.mse(models, n, &xb, &yb, &mut g, &mut out, 0).unwrap();
         let dmse: Vec<f64> = x
             .iter()
             .zip(&y)
             .map(|(&a, &t)| 2.0 * (a as f64 - t as f64) / n as f64)
             .collect();
         assert_close("dmse", &b.read(&g).unwrap(), &dmse, TOL_ELEM);
-        b.bce_logits(n, &xb, &yb, &mut g, &mut out, 1).unwrap();
-        let sp = |z: f64| z.max(0.0) + (-z.abs()).exp().ln_1p();
-        let bce_ref = x
-            .iter()
-            .zip(&y)
-            .map(|(&z, &t)| sp(z as f64) - t as f64 * z as f64)
-            .sum::<f64>()
-            / n as f64;
+        b.bce_logits(models, n, &xb, &yb, &mut g, &mut out, models)
+            .unwrap();
         let dbce: Vec<f64> = x
             .iter()
             .zip(&y)
@@ -364,13 +370,12 @@ fn losses_match_reference<B: Backend>(b: &B) {
                 abs: 1e-6 / n as f64,
             },
         );
-        b.mean(n, &xb, &mut out, 2).unwrap();
-        let mean_ref = x.iter().map(|&v| v as f64).sum::<f64>() / n as f64;
-        let o = b.read(&out).unwrap();
+        b.mean(models, n, &xb, &mut out, 2 * models).unwrap();
+        let what = format!("mse | bce | mean per model, M={models} n={n}");
         assert_close(
-            &format!("losses n={n}"),
-            &o,
-            &[mse_ref, bce_ref, mean_ref],
+            &what,
+            &b.read(&out).unwrap(),
+            &want,
             Tol {
                 rel: 1e-4,
                 abs: 1e-4,

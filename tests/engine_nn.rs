@@ -16,7 +16,8 @@ fn software_or_skip() -> Option<contrairl_gpu::engine::GpuBackend> {
     ))
 }
 
-/// Trains `steps` AdamW steps of an MSE regression; returns (losses, final params).
+/// Trains `steps` AdamW steps of an MSE regression, 3 models side by side each with its own
+/// mean loss; returns (losses `(steps, 3)`, final params).
 fn train<B: Backend>(b: &B, steps: usize) -> (Vec<f32>, Vec<f32>) {
     let spec = MlpSpec {
         models: 3,
@@ -37,12 +38,12 @@ fn train<B: Backend>(b: &B, steps: usize) -> (Vec<f32>, Vec<f32>) {
         spec.param_count(),
     )
     .unwrap();
-    let n = 3 * batch * 2;
-    let mut dout = b.zeros(n).unwrap();
-    let mut losses = b.zeros(steps).unwrap();
+    let n = batch * 2; // per model
+    let mut dout = b.zeros(3 * n).unwrap();
+    let mut losses = b.zeros(3 * steps).unwrap();
     for s in 0..steps {
         net.forward(b, &x).unwrap();
-        b.mse(n, net.output(), &target, &mut dout, &mut losses, s)
+        b.mse(3, n, net.output(), &target, &mut dout, &mut losses, 3 * s)
             .unwrap();
         net.backward(b, &x, &dout, None).unwrap();
         opt.step(b, &mut net.params, &net.grads).unwrap();
@@ -53,10 +54,12 @@ fn train<B: Backend>(b: &B, steps: usize) -> (Vec<f32>, Vec<f32>) {
 #[test]
 fn mlp_adam_training_learns_on_cpu() {
     let (losses, _) = train(&CpuBackend::new(), 30);
-    assert!(
-        losses[29] < 0.5 * losses[0],
-        "loss did not fall: {losses:?}"
-    );
+    for m in 0..3 {
+        assert!(
+            losses[29 * 3 + m] < 0.5 * losses[m],
+            "model {m}: loss did not fall: {losses:?}"
+        );
+    }
 }
 
 #[test]

@@ -163,9 +163,13 @@ pub trait Backend {
         loss_at: usize,
     ) -> Result<()>;
 
-    /// Mean squared error `mean((pred − target)²)` over `n` elements; writes `dpred` and `loss[loss_at]`.
+    /// Mean squared error per model: buffers hold `models` blocks of `n` elements `(M, n)`;
+    /// `loss[loss_at + m] = mean_i (pred − target)²` of block `m` and `dpred = 2 (pred − target)/n`
+    /// (each model's own mean, as if it were trained alone).
+    #[allow(clippy::too_many_arguments)]
     fn mse(
         &self,
+        models: usize,
         n: usize,
         pred: &Self::Buf,
         target: &Self::Buf,
@@ -174,10 +178,13 @@ pub trait Backend {
         loss_at: usize,
     ) -> Result<()>;
 
-    /// Binary cross-entropy on logits, mean over `n`: `softplus(x) − y x` (stable form);
-    /// `labels` in [0, 1]. Writes `dlogits = (σ(x) − y)/n` and `loss[loss_at]`.
+    /// Binary cross-entropy on logits per model, mean over each block of `n`:
+    /// `softplus(x) − y x` (stable form), `labels` in [0, 1]. Writes `dlogits = (σ(x) − y)/n`
+    /// and `loss[loss_at + m]`.
+    #[allow(clippy::too_many_arguments)]
     fn bce_logits(
         &self,
+        models: usize,
         n: usize,
         logits: &Self::Buf,
         labels: &Self::Buf,
@@ -186,8 +193,15 @@ pub trait Backend {
         loss_at: usize,
     ) -> Result<()>;
 
-    /// Mean of `x` over `n` elements into `out[out_at]`.
-    fn mean(&self, n: usize, x: &Self::Buf, out: &mut Self::Buf, out_at: usize) -> Result<()>;
+    /// Mean of each block of `n` elements of `x: (M, n)` into `out[out_at + m]`.
+    fn mean(
+        &self,
+        models: usize,
+        n: usize,
+        x: &Self::Buf,
+        out: &mut Self::Buf,
+        out_at: usize,
+    ) -> Result<()>;
 
     /// One AdamW step over a whole flat parameter buffer (one dispatch). `params, grads, m, v`
     /// have equal lengths.

@@ -312,6 +312,7 @@ impl Backend for CpuBackend {
 
     fn mse(
         &self,
+        models: usize,
         n: usize,
         pred: &Vec<f32>,
         target: &Vec<f32>,
@@ -321,20 +322,28 @@ impl Backend for CpuBackend {
     ) -> Result<()> {
         checks::same_len(
             "mse",
-            n,
+            models * n,
             &[
                 ("pred", pred.len()),
                 ("target", target.len()),
                 ("dpred", dpred.len()),
             ],
         )?;
-        checks::loss_slot("mse", loss.len(), loss_at)?;
-        loss[loss_at] = elementwise::mse(pred, target, dpred);
+        checks::loss_slot("mse", loss.len(), loss_at + models - 1)?;
+        for (m, ((p, t), g)) in pred
+            .chunks(n)
+            .zip(target.chunks(n))
+            .zip(dpred.chunks_mut(n))
+            .enumerate()
+        {
+            loss[loss_at + m] = elementwise::mse(p, t, g);
+        }
         Ok(())
     }
 
     fn bce_logits(
         &self,
+        models: usize,
         n: usize,
         logits: &Vec<f32>,
         labels: &Vec<f32>,
@@ -344,22 +353,38 @@ impl Backend for CpuBackend {
     ) -> Result<()> {
         checks::same_len(
             "bce_logits",
-            n,
+            models * n,
             &[
                 ("logits", logits.len()),
                 ("labels", labels.len()),
                 ("dlogits", dlogits.len()),
             ],
         )?;
-        checks::loss_slot("bce_logits", loss.len(), loss_at)?;
-        loss[loss_at] = elementwise::bce_logits(logits, labels, dlogits);
+        checks::loss_slot("bce_logits", loss.len(), loss_at + models - 1)?;
+        for (m, ((x, y), g)) in logits
+            .chunks(n)
+            .zip(labels.chunks(n))
+            .zip(dlogits.chunks_mut(n))
+            .enumerate()
+        {
+            loss[loss_at + m] = elementwise::bce_logits(x, y, g);
+        }
         Ok(())
     }
 
-    fn mean(&self, n: usize, x: &Vec<f32>, out: &mut Vec<f32>, out_at: usize) -> Result<()> {
-        checks::same_len("mean", n, &[("x", x.len())])?;
-        checks::loss_slot("mean", out.len(), out_at)?;
-        out[out_at] = elementwise::mean(x);
+    fn mean(
+        &self,
+        models: usize,
+        n: usize,
+        x: &Vec<f32>,
+        out: &mut Vec<f32>,
+        out_at: usize,
+    ) -> Result<()> {
+        checks::same_len("mean", models * n, &[("x", x.len())])?;
+        checks::loss_slot("mean", out.len(), out_at + models - 1)?;
+        for (m, xm) in x.chunks(n).enumerate() {
+            out[out_at + m] = elementwise::mean(xm);
+        }
         Ok(())
     }
 

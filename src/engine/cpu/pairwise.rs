@@ -73,7 +73,8 @@ fn pairwise_d<const D: usize>(
                 let l = block_dispatch::<D>(simd, spec, 2 * a, &cols, factor, phase, &mut acc.g);
                 acc.loss += l as f64;
                 if b != a {
-                    let l = block_dispatch::<D>(simd, spec, 2 * b, &cols, factor, phase, &mut acc.g);
+                    let l =
+                        block_dispatch::<D>(simd, spec, 2 * b, &cols, factor, phase, &mut acc.g);
                     acc.loss += l as f64;
                 }
                 acc

@@ -465,6 +465,7 @@ impl crate::engine::Backend for GpuBackend {
     }
     fn mse(
         &self,
+        models: usize,
         n: usize,
         pred: &GpuBuf,
         target: &GpuBuf,
@@ -472,10 +473,11 @@ impl crate::engine::Backend for GpuBackend {
         loss: &mut GpuBuf,
         loss_at: usize,
     ) -> Result<()> {
-        ops::mse(self, n, pred, target, dpred, loss, loss_at)
+        ops::mse(self, models, n, pred, target, dpred, loss, loss_at)
     }
     fn bce_logits(
         &self,
+        models: usize,
         n: usize,
         logits: &GpuBuf,
         labels: &GpuBuf,
@@ -483,10 +485,17 @@ impl crate::engine::Backend for GpuBackend {
         loss: &mut GpuBuf,
         loss_at: usize,
     ) -> Result<()> {
-        ops::bce_logits(self, n, logits, labels, dlogits, loss, loss_at)
+        ops::bce_logits(self, models, n, logits, labels, dlogits, loss, loss_at)
     }
-    fn mean(&self, n: usize, x: &GpuBuf, out: &mut GpuBuf, out_at: usize) -> Result<()> {
-        ops::mean(self, n, x, out, out_at)
+    fn mean(
+        &self,
+        models: usize,
+        n: usize,
+        x: &GpuBuf,
+        out: &mut GpuBuf,
+        out_at: usize,
+    ) -> Result<()> {
+        ops::mean(self, models, n, x, out, out_at)
     }
     fn adam(
         &self,

@@ -356,9 +356,11 @@ pub fn rowwise_dot(
     )
 }
 
-/// `dst[at] = scale · Σ src[..n]`.
+/// `dst[at + m] = scale · Σ src[m n..(m + 1) n]` for each of `models` blocks.
+#[allow(clippy::too_many_arguments)]
 fn reduce(
     g: &GpuBackend,
+    models: usize,
     n: usize,
     src: &wgpu::Buffer,
     scale: f64,
@@ -366,7 +368,12 @@ fn reduce(
     at: usize,
 ) -> Result<()> {
     let p = [u(n, "n")?, u(at, "index")?, f(scale as f32), 0];
-    g.dispatch(Kernel::ReduceFinal, &p, &[src, dst], [1, 1, 1])
+    g.dispatch(
+        Kernel::ReduceFinal,
+        &p,
+        &[src, dst],
+        [1, u(models, "models")?, 1],
+    )
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -456,7 +463,7 @@ pub fn pairwise_margin(
         true,
     )?;
     // every pair was summed from both ends
-    reduce(g, groups, &partials, 0.5 / pairs, &loss.buffer, loss_at)
+    reduce(g, 1, groups, &partials, 0.5 / pairs, &loss.buffer, loss_at)
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -508,13 +515,16 @@ pub fn cross_margin(
         [&ub.buffer, &ua.buffer, ro, ro, ro, ro, &dub.buffer, rw],
         false,
     )?;
-    reduce(g, groups, &partials, inv, &loss.buffer, loss_at)
+    reduce(g, 1, groups, &partials, inv, &loss.buffer, loss_at)
 }
 
+/// Per-model mean losses: one row of workgroups per model (grid y), partial sums per
+/// workgroup, then one reduction workgroup per model.
 #[allow(clippy::too_many_arguments)]
 fn loss_kernel(
     g: &GpuBackend,
     kernel: Kernel,
+    models: usize,
     n: usize,
     x: &wgpu::Buffer,
     y: &wgpu::Buffer,
@@ -522,20 +532,42 @@ fn loss_kernel(
     out: &wgpu::Buffer,
     at: usize,
 ) -> Result<()> {
-    let grid = g.grid(n, 256);
-    let groups = (grid[0] * grid[1]) as usize;
-    let partials = g.scratch(groups);
+    let per_model = n.div_ceil(256);
+    if per_model > g.max_groups as usize || models > g.max_groups as usize {
+        return Err(EngineError::Invalid {
+            kernel: kernel.entry(),
+            message: format!(
+                "{models} models of {n} elements exceed {} workgroups per dimension",
+                g.max_groups
+            ),
+        });
+    }
+    let partials = g.scratch(models * per_model);
     g.dispatch(
         kernel,
         &[u(n, "n")?, 0, 0, 0],
         &[x, y, grad, &partials],
-        grid,
+        [per_model as u32, models as u32, 1],
     )?;
-    reduce(g, groups, &partials, 1.0 / n as f64, out, at)
+    reduce(g, models, per_model, &partials, 1.0 / n as f64, out, at)
 }
 
+fn loss_checks(
+    kernel: &'static str,
+    models: usize,
+    n: usize,
+    bufs: &[(&'static str, usize)],
+    out: usize,
+    at: usize,
+) -> Result<()> {
+    checks::same_len(kernel, models * n, bufs)?;
+    checks::loss_slot(kernel, out, at + models - 1)
+}
+
+#[allow(clippy::too_many_arguments)]
 pub fn mse(
     g: &GpuBackend,
+    models: usize,
     n: usize,
     pred: &GpuBuf,
     target: &GpuBuf,
@@ -543,19 +575,22 @@ pub fn mse(
     loss: &mut GpuBuf,
     at: usize,
 ) -> Result<()> {
-    checks::same_len(
+    loss_checks(
         "mse",
+        models,
         n,
         &[
             ("pred", pred.len),
             ("target", target.len),
             ("dpred", dpred.len),
         ],
+        loss.len,
+        at,
     )?;
-    checks::loss_slot("mse", loss.len, at)?;
     loss_kernel(
         g,
         Kernel::MsePartial,
+        models,
         n,
         &pred.buffer,
         &target.buffer,
@@ -565,8 +600,10 @@ pub fn mse(
     )
 }
 
+#[allow(clippy::too_many_arguments)]
 pub fn bce_logits(
     g: &GpuBackend,
+    models: usize,
     n: usize,
     logits: &GpuBuf,
     labels: &GpuBuf,
@@ -574,19 +611,22 @@ pub fn bce_logits(
     loss: &mut GpuBuf,
     at: usize,
 ) -> Result<()> {
-    checks::same_len(
+    loss_checks(
         "bce_logits",
+        models,
         n,
         &[
             ("logits", logits.len),
             ("labels", labels.len),
             ("dlogits", dlogits.len),
         ],
+        loss.len,
+        at,
     )?;
-    checks::loss_slot("bce_logits", loss.len, at)?;
     loss_kernel(
         g,
         Kernel::BcePartial,
+        models,
         n,
         &logits.buffer,
         &labels.buffer,
@@ -596,13 +636,20 @@ pub fn bce_logits(
     )
 }
 
-pub fn mean(g: &GpuBackend, n: usize, x: &GpuBuf, out: &mut GpuBuf, at: usize) -> Result<()> {
-    checks::same_len("mean", n, &[("x", x.len)])?;
-    checks::loss_slot("mean", out.len, at)?;
+pub fn mean(
+    g: &GpuBackend,
+    models: usize,
+    n: usize,
+    x: &GpuBuf,
+    out: &mut GpuBuf,
+    at: usize,
+) -> Result<()> {
+    loss_checks("mean", models, n, &[("x", x.len)], out.len, at)?;
     let (ro, rw) = g.dummies();
     loss_kernel(
         g,
         Kernel::MeanPartial,
+        models,
         n,
         &x.buffer,
         ro,
