@@ -48,6 +48,13 @@ fn linear_matches_reference<B: Backend>(b: &B) {
             inp: 131,
             out: 17,
         },
+        // exact multiples of the 64×64 tile, many depth tiles (SAC's hidden layer shape)
+        LinearDims {
+            models: 2,
+            batch: 128,
+            inp: 256,
+            out: 64,
+        },
     ];
     for (s, d) in shapes.into_iter().enumerate() {
         for act in ACTS {
@@ -545,6 +552,31 @@ fn policy_matches_reference<B: Backend>(b: &B) {
     );
 }
 
+fn concat_and_split_are_inverse<B: Backend>(b: &B) {
+    for (rows, da, db) in [(1, 1, 1), (301, 17, 6), (5, 3, 130)] {
+        let a = uniform(rows as u64, rows * da, -1.0, 1.0);
+        let c = uniform(rows as u64 + 1, rows * db, -1.0, 1.0);
+        let mut want = Vec::new();
+        for r in 0..rows {
+            want.extend_from_slice(&a[r * da..(r + 1) * da]);
+            want.extend_from_slice(&c[r * db..(r + 1) * db]);
+        }
+        let (ab, cb) = (b.upload(&a).unwrap(), b.upload(&c).unwrap());
+        let mut joined = b.zeros(rows * (da + db)).unwrap();
+        b.concat_cols(rows, da, db, &ab, &cb, &mut joined).unwrap();
+        assert_eq!(
+            b.read(&joined).unwrap(),
+            want,
+            "concat ({rows}, {da} + {db})"
+        );
+        let (mut ga, mut gc) = (b.zeros(rows * da).unwrap(), b.zeros(rows * db).unwrap());
+        b.split_cols(rows, da, db, &joined, &mut ga, &mut gc)
+            .unwrap();
+        assert_eq!(b.read(&ga).unwrap(), a, "split left ({rows}, {da})");
+        assert_eq!(b.read(&gc).unwrap(), c, "split right ({rows}, {db})");
+    }
+}
+
 fn shape_mismatch_is_a_clear_error<B: Backend>(b: &B) {
     let d = LinearDims {
         models: 2,
@@ -618,6 +650,7 @@ macro_rules! backend_tests {
             case!(losses, losses_match_reference);
             case!(adam_polyak, adam_and_polyak_match_reference);
             case!(policy, policy_matches_reference);
+            case!(concat_split, concat_and_split_are_inverse);
             case!(shape_errors, shape_mismatch_is_a_clear_error);
         }
     };

@@ -163,6 +163,32 @@ pub trait Backend {
         loss_at: usize,
     ) -> Result<()>;
 
+    /// Row-wise concatenation `out = [a | b]`: `a: (rows, da)`, `b: (rows, db)`,
+    /// `out: (rows, da + db)` (e.g. a critic's input `[obs | act]`).
+    #[allow(clippy::too_many_arguments)]
+    fn concat_cols(
+        &self,
+        rows: usize,
+        da: usize,
+        db: usize,
+        a: &Self::Buf,
+        b: &Self::Buf,
+        out: &mut Self::Buf,
+    ) -> Result<()>;
+
+    /// Backward of [`Backend::concat_cols`]: splits `dout: (rows, da + db)` into
+    /// `grad_a: (rows, da)` and `grad_b: (rows, db)`.
+    #[allow(clippy::too_many_arguments)]
+    fn split_cols(
+        &self,
+        rows: usize,
+        da: usize,
+        db: usize,
+        dout: &Self::Buf,
+        grad_a: &mut Self::Buf,
+        grad_b: &mut Self::Buf,
+    ) -> Result<()>;
+
     /// Mean squared error per model: buffers hold `models` blocks of `n` elements `(M, n)`;
     /// `loss[loss_at + m] = mean_i (pred − target)²` of block `m` and `dpred = 2 (pred − target)/n`
     /// (each model's own mean, as if it were trained alone).

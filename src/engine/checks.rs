@@ -175,3 +175,25 @@ pub fn policy(
     }
     Ok(())
 }
+
+pub fn concat(
+    kernel: &'static str,
+    rows: usize,
+    da: usize,
+    db: usize,
+    a: usize,
+    b: usize,
+    joined: usize,
+) -> Result<()> {
+    nonzero(kernel, "(rows, da, db)", &[rows, da, db])?;
+    let s = || format!("(rows={rows}, da={da}, db={db})");
+    check_len(kernel, "a (rows, da)", a, rows * da, s)?;
+    check_len(kernel, "b (rows, db)", b, rows * db, s)?;
+    check_len(
+        kernel,
+        "joined (rows, da + db)",
+        joined,
+        rows * (da + db),
+        s,
+    )
+}

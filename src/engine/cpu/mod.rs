@@ -310,6 +310,56 @@ impl Backend for CpuBackend {
         Ok(())
     }
 
+    fn concat_cols(
+        &self,
+        rows: usize,
+        da: usize,
+        db: usize,
+        a: &Vec<f32>,
+        b: &Vec<f32>,
+        out: &mut Vec<f32>,
+    ) -> Result<()> {
+        checks::concat("concat_cols", rows, da, db, a.len(), b.len(), out.len())?;
+        for ((o, ra), rb) in out
+            .chunks_exact_mut(da + db)
+            .zip(a.chunks_exact(da))
+            .zip(b.chunks_exact(db))
+        {
+            o[..da].copy_from_slice(ra);
+            o[da..].copy_from_slice(rb);
+        }
+        Ok(())
+    }
+
+    fn split_cols(
+        &self,
+        rows: usize,
+        da: usize,
+        db: usize,
+        dout: &Vec<f32>,
+        grad_a: &mut Vec<f32>,
+        grad_b: &mut Vec<f32>,
+    ) -> Result<()> {
+        checks::concat(
+            "split_cols",
+            rows,
+            da,
+            db,
+            grad_a.len(),
+            grad_b.len(),
+            dout.len(),
+        )?;
+        for ((o, ra), rb) in dout
+            .chunks_exact(da + db)
+            .zip(grad_a.chunks_exact_mut(da))
+            .zip(grad_b.chunks_exact_mut(db))
+        {
+            ra.copy_from_slice(&o[..da]);
+            rb.copy_from_slice(&o[da..]);
+        }
+        Ok(())
+    }
+
     fn mse(
         &self,
         models: usize,

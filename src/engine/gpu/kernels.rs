@@ -16,10 +16,11 @@ pub enum Shader {
     Gather,
     PolicySample,
     PolicyBackward,
+    Layout,
 }
 
 impl Shader {
-    pub const ALL: [Shader; 11] = [
+    pub const ALL: [Shader; 12] = [
         Shader::Linear,
         Shader::Elementwise,
         Shader::Optim,
@@ -31,6 +32,7 @@ impl Shader {
         Shader::Gather,
         Shader::PolicySample,
         Shader::PolicyBackward,
+        Shader::Layout,
     ];
 
     pub fn file(self) -> &'static str {
@@ -46,6 +48,7 @@ impl Shader {
             Shader::Gather => "gather.wgsl",
             Shader::PolicySample => "policy_sample.wgsl",
             Shader::PolicyBackward => "policy_backward.wgsl",
+            Shader::Layout => "layout.wgsl",
         }
     }
 
@@ -70,6 +73,7 @@ impl Shader {
                 format!("{}\n{}", wgsl!("rng.wgsl"), wgsl!("policy_sample.wgsl")).into()
             }
             Shader::PolicyBackward => wgsl!("policy_backward.wgsl").into(),
+            Shader::Layout => wgsl!("layout.wgsl").into(),
         }
     }
 
@@ -87,6 +91,7 @@ impl Shader {
             Shader::Gather => &[true, true, true, false],
             Shader::PolicySample => &[true, false, false, false],
             Shader::PolicyBackward => &[true, true, true, true, true, false],
+            Shader::Layout => &[true, true, false, false],
         }
     }
 }
@@ -112,6 +117,8 @@ pub enum Kernel {
     GatherDtable,
     PolicySample,
     PolicyBackward,
+    ConcatCols,
+    SplitCols,
 }
 
 impl Kernel {
@@ -128,6 +135,7 @@ impl Kernel {
             Kernel::GatherForward | Kernel::GatherDx | Kernel::GatherDtable => Shader::Gather,
             Kernel::PolicySample => Shader::PolicySample,
             Kernel::PolicyBackward => Shader::PolicyBackward,
+            Kernel::ConcatCols | Kernel::SplitCols => Shader::Layout,
         }
     }
 
@@ -151,6 +159,8 @@ impl Kernel {
             Kernel::GatherDtable => "gather_dtable",
             Kernel::PolicySample => "policy_sample",
             Kernel::PolicyBackward => "policy_backward",
+            Kernel::ConcatCols => "concat_cols",
+            Kernel::SplitCols => "split_cols",
         }
     }
 }
@@ -207,6 +217,8 @@ mod tests {
             GatherDtable,
             PolicySample,
             PolicyBackward,
+            ConcatCols,
+            SplitCols,
         ] {
             let src = k.shader().source();
             let module = naga::front::wgsl::parse_str(&src).unwrap();

@@ -463,6 +463,28 @@ impl crate::engine::Backend for GpuBackend {
     ) -> Result<()> {
         ops::cross_margin(self, spec, ua, ub, dua, dub, loss, loss_at)
     }
+    fn concat_cols(
+        &self,
+        rows: usize,
+        da: usize,
+        db: usize,
+        a: &GpuBuf,
+        b: &GpuBuf,
+        out: &mut GpuBuf,
+    ) -> Result<()> {
+        ops::concat_cols(self, rows, da, db, a, b, out)
+    }
+    fn split_cols(
+        &self,
+        rows: usize,
+        da: usize,
+        db: usize,
+        dout: &GpuBuf,
+        grad_a: &mut GpuBuf,
+        grad_b: &mut GpuBuf,
+    ) -> Result<()> {
+        ops::split_cols(self, rows, da, db, dout, grad_a, grad_b)
+    }
     fn mse(
         &self,
         models: usize,

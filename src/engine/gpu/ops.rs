@@ -792,3 +792,43 @@ pub fn policy_backward(
         g.grid(d.rows() * d.act_dim, 256),
     )
 }
+
+pub fn concat_cols(
+    g: &GpuBackend,
+    rows: usize,
+    da: usize,
+    db: usize,
+    a: &GpuBuf,
+    b: &GpuBuf,
+    out: &mut GpuBuf,
+) -> Result<()> {
+    checks::concat("concat_cols", rows, da, db, a.len, b.len, out.len)?;
+    let (_, rw) = g.dummies();
+    let p = [u(rows, "rows")?, u(da, "da")?, u(db, "db")?, 0];
+    g.dispatch(
+        Kernel::ConcatCols,
+        &p,
+        &[&a.buffer, &b.buffer, &out.buffer, rw],
+        g.grid(rows * (da + db), 256),
+    )
+}
+
+pub fn split_cols(
+    g: &GpuBackend,
+    rows: usize,
+    da: usize,
+    db: usize,
+    dout: &GpuBuf,
+    grad_a: &mut GpuBuf,
+    grad_b: &mut GpuBuf,
+) -> Result<()> {
+    checks::concat("split_cols", rows, da, db, grad_a.len, grad_b.len, dout.len)?;
+    let (ro, _) = g.dummies();
+    let p = [u(rows, "rows")?, u(da, "da")?, u(db, "db")?, 0];
+    g.dispatch(
+        Kernel::SplitCols,
+        &p,
+        &[&dout.buffer, ro, &grad_a.buffer, &grad_b.buffer],
+        g.grid(rows * (da + db), 256),
+    )
+}
