@@ -54,20 +54,30 @@ fn gemm(
         let p0 = t * TK;
         for (var r = 0u; r < 4u; r = r + 1u) {
             let e = li + r * 256u;
-            let pa = e / TM;
-            let ia = e % TM;
+            // Neighbouring threads read neighbouring addresses: along the depth when it is
+            // the contiguous axis (x W^T), else along rows / columns (dz^T x, dz W).
+            var pa = e / TM;
+            var ia = e % TM;
+            if (P.a_sp == 1u) {
+                pa = e % TK;
+                ia = e / TK;
+            }
             var va = 0.0;
             if (i0 + ia < P.rows && p0 + pa < P.depth) {
                 va = a[a_base + (i0 + ia) * P.a_si + (p0 + pa) * P.a_sp];
             }
-            As[e] = va;
-            let pb = e / TN;
-            let jb = e % TN;
+            As[pa * TM + ia] = va;
+            var pb = e / TN;
+            var jb = e % TN;
+            if (P.b_sp == 1u) {
+                pb = e % TK;
+                jb = e / TK;
+            }
             var vb = 0.0;
             if (j0 + jb < P.cols && p0 + pb < P.depth) {
                 vb = b[b_base + (p0 + pb) * P.b_sp + (j0 + jb) * P.b_sj];
             }
-            Bs[e] = vb;
+            Bs[pb * TN + jb] = vb;
         }
         workgroupBarrier();
         for (var p = 0u; p < TK; p = p + 1u) {
