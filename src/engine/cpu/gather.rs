@@ -1,23 +1,48 @@
 //! CPU gathered linear layer of the context-modulated encoder input (Sec. 4.1): each sample
 //! uses the weights of its group; the backward scatter-adds per-sample gradients per group.
+//!
+//! The inner loops run along the output features (contiguous after transposing each group's
+//! `W (out, in)` to `(in, out)` once per call), so they vectorise.
 
 use rayon::prelude::*;
 
 use crate::engine::shapes::{Act, GatherDims};
 
+/// `W(c_v)^T` of every group: `(G, in, out)`.
+fn transposed_weights(d: &GatherDims, table: &[f32]) -> Vec<f32> {
+    let (ni, no, row) = (d.inp, d.out, d.row_len());
+    let mut wt = vec![0.0f32; d.groups * ni * no];
+    for g in 0..d.groups {
+        for o in 0..no {
+            for k in 0..ni {
+                wt[(g * ni + k) * no + o] = table[g * row + o * ni + k];
+            }
+        }
+    }
+    wt
+}
+
 /// `y[n] = act(W[g(n)] x[n] + b[g(n)])`. `x: (N, in)`, `table: (G, out*in + out)`, `y: (N, out)`.
 pub fn forward(d: GatherDims, act: Act, x: &[f32], groups: &[u32], table: &[f32], y: &mut [f32]) {
     let (ni, no, row) = (d.inp, d.out, d.row_len());
+    let wt = transposed_weights(&d, table);
     y.par_chunks_mut(no)
         .zip(x.par_chunks(ni))
         .zip(groups.par_iter())
         .with_min_len(64)
         .for_each(|((yr, xr), &g)| {
-            let t = &table[g as usize * row..(g as usize + 1) * row];
-            for (o, yo) in yr.iter_mut().enumerate() {
-                let w = &t[o * ni..(o + 1) * ni];
-                let z: f32 = w.iter().zip(xr).map(|(a, b)| a * b).sum::<f32>() + t[no * ni + o];
-                *yo = act.apply(z);
+            let g = g as usize;
+            yr.copy_from_slice(&table[g * row + no * ni..(g + 1) * row]);
+            for (k, &xv) in xr.iter().enumerate() {
+                let w = &wt[(g * ni + k) * no..(g * ni + k + 1) * no];
+                for (yo, &wv) in yr.iter_mut().zip(w) {
+                    *yo += wv * xv;
+                }
+            }
+            if act != Act::Identity {
+                for yo in yr.iter_mut() {
+                    *yo = act.apply(*yo);
+                }
             }
         });
 }
@@ -37,30 +62,37 @@ pub fn backward(
     dx: Option<&mut [f32]>,
 ) {
     let (ni, no, row) = (d.inp, d.out, d.row_len());
-    for (g, &yv) in dy.iter_mut().zip(y) {
-        *g *= act.grad_from_output(yv);
+    if act != Act::Identity {
+        for (g, &yv) in dy.iter_mut().zip(y) {
+            *g *= act.grad_from_output(yv);
+        }
     }
     let dz: &[f32] = dy;
+    // per group: dW^T (in, out) then db (out), accumulated per thread
+    let per_group = ni * no + no;
     let total = dz
         .par_chunks(no)
         .zip(x.par_chunks(ni))
         .zip(groups.par_iter())
         .with_min_len(256)
         .fold(
-            || vec![0.0f32; d.groups * row],
+            || vec![0.0f32; d.groups * per_group],
             |mut acc, ((zr, xr), &g)| {
-                let t = &mut acc[g as usize * row..(g as usize + 1) * row];
-                for (o, &gz) in zr.iter().enumerate() {
-                    for (w, &xv) in t[o * ni..(o + 1) * ni].iter_mut().zip(xr) {
+                let t = &mut acc[g as usize * per_group..(g as usize + 1) * per_group];
+                let (wt, b) = t.split_at_mut(ni * no);
+                for (k, &xv) in xr.iter().enumerate() {
+                    for (w, &gz) in wt[k * no..(k + 1) * no].iter_mut().zip(zr) {
                         *w += gz * xv;
                     }
-                    t[no * ni + o] += gz;
+                }
+                for (bo, &gz) in b.iter_mut().zip(zr) {
+                    *bo += gz;
                 }
                 acc
             },
         )
         .reduce(
-            || vec![0.0f32; d.groups * row],
+            || vec![0.0f32; d.groups * per_group],
             |mut a, b| {
                 for (x, y) in a.iter_mut().zip(&b) {
                     *x += y;
@@ -68,19 +100,26 @@ pub fn backward(
                 a
             },
         );
-    dtable.copy_from_slice(&total);
+    for g in 0..d.groups {
+        let t = &total[g * per_group..(g + 1) * per_group];
+        let out = &mut dtable[g * row..(g + 1) * row];
+        for o in 0..no {
+            for k in 0..ni {
+                out[o * ni + k] = t[k * no + o];
+            }
+        }
+        out[no * ni..].copy_from_slice(&t[ni * no..]);
+    }
     if let Some(dx) = dx {
+        let wt = transposed_weights(&d, table);
         dx.par_chunks_mut(ni)
             .zip(dz.par_chunks(no))
             .zip(groups.par_iter())
             .with_min_len(64)
             .for_each(|((xr, zr), &g)| {
-                let t = &table[g as usize * row..(g as usize + 1) * row];
-                xr.fill(0.0);
-                for (o, &gz) in zr.iter().enumerate() {
-                    for (xv, &w) in xr.iter_mut().zip(&t[o * ni..(o + 1) * ni]) {
-                        *xv += gz * w;
-                    }
+                let g = g as usize;
+                for (k, xv) in xr.iter_mut().enumerate() {
+                    *xv = super::dot(zr, &wt[(g * ni + k) * no..(g * ni + k + 1) * no]);
                 }
             });
     }
