@@ -73,3 +73,52 @@ fn a_wait_past_the_timeout_is_an_error() {
         other => panic!("expected a timeout, got {other:?}"),
     }
 }
+
+/// More dispatches than the uniform arena holds between two reads: the backend submits in
+/// the middle and reuses the arena; the result must equal the closed form.
+#[test]
+fn long_recordings_submit_midway_and_stay_correct() {
+    if std::env::var_os("CONTRAIRL_SKIP_GPU_TESTS").is_some() {
+        return;
+    }
+    let b = software().expect("software adapter");
+    let n = 1000;
+    let (t0, s) = (uniform(1, n, -1.0, 1.0), uniform(2, n, -1.0, 1.0));
+    let source = b.upload(&s).unwrap();
+    let mut target = b.upload(&t0).unwrap();
+    let (tau, k) = (0.01f32, 2500);
+    for _ in 0..k {
+        b.polyak(tau, &source, &mut target).unwrap();
+    }
+    let decay = (1.0 - tau as f64).powi(k);
+    let want: Vec<f64> = t0
+        .iter()
+        .zip(&s)
+        .map(|(&t, &s)| decay * t as f64 + (1.0 - decay) * s as f64)
+        .collect();
+    let got = b.read(&target).unwrap();
+    contrairl_gpu::engine::testing::assert_close(
+        "2500 recorded Polyak steps",
+        &got,
+        &want,
+        contrairl_gpu::engine::testing::Tol {
+            rel: 1e-4,
+            abs: 1e-4,
+        },
+    );
+}
+
+/// `write` after recorded work: the recorded kernels see the old contents.
+#[test]
+fn writes_do_not_overtake_recorded_work() {
+    if std::env::var_os("CONTRAIRL_SKIP_GPU_TESTS").is_some() {
+        return;
+    }
+    let b = software().expect("software adapter");
+    let mut source = b.upload(&[1.0; 8]).unwrap();
+    let mut target = b.upload(&[0.0; 8]).unwrap();
+    b.polyak(1.0, &source, &mut target).unwrap(); // target = source (recorded, not run)
+    b.write(&mut source, &[5.0; 8]).unwrap();
+    assert_eq!(b.read(&target).unwrap(), vec![1.0; 8]);
+    assert_eq!(b.read(&source).unwrap(), vec![5.0; 8]);
+}
