@@ -290,16 +290,7 @@ fn cross_matches_naive<B: Backend>(b: &B) {
             dim: d,
             margin: 0.5,
         };
-        let ua = unit_rows(na as u64, na * d, 1)
-            .chunks(1)
-            .flatten()
-            .copied()
-            .collect::<Vec<_>>();
-        let ua = if d > 1 {
-            unit_rows(na as u64 + 3, na, d)
-        } else {
-            ua
-        };
+        let ua = unit_rows(na as u64 + 3, na, d);
         let ubv = unit_rows(nb as u64 + 7, nb, d);
         let (l_ref, da_ref, db_ref) = ref_cross(&spec, &ua, &ubv);
         let (uab, ubb) = (b.upload(&ua).unwrap(), b.upload(&ubv).unwrap());

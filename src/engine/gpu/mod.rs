@@ -121,7 +121,7 @@ impl GpuBackend {
         }
     }
 
-    fn buffer(&self, bytes: &[u8], len: usize) -> wgpu::Buffer {
+    fn buffer(&self, bytes: &[u8]) -> wgpu::Buffer {
         if bytes.is_empty() {
             return self.device.create_buffer(&wgpu::BufferDescriptor {
                 label: None,
@@ -130,7 +130,6 @@ impl GpuBackend {
                 mapped_at_creation: false,
             });
         }
-        let _ = len;
         self.device
             .create_buffer_init(&wgpu::util::BufferInitDescriptor {
                 label: None,
@@ -278,13 +277,13 @@ impl crate::engine::Backend for GpuBackend {
     }
     fn upload(&self, data: &[f32]) -> Result<GpuBuf> {
         Ok(GpuBuf {
-            buffer: self.buffer(bytemuck::cast_slice(data), data.len()),
+            buffer: self.buffer(bytemuck::cast_slice(data)),
             len: data.len(),
         })
     }
     fn upload_u32(&self, data: &[u32]) -> Result<GpuIdx> {
         Ok(GpuIdx {
-            buffer: self.buffer(bytemuck::cast_slice(data), data.len()),
+            buffer: self.buffer(bytemuck::cast_slice(data)),
             len: data.len(),
         })
     }
