@@ -1,4 +1,5 @@
-// elementwise.wgsl: activation backward, bias gradient (column sums), Polyak averaging.
+// elementwise.wgsl: activation backward, bias gradient (column sums), Polyak averaging,
+// sums of stacked blocks.
 // One binding layout for all three: `src` (read) and `dst` (read_write).
 
 struct Elem {
@@ -67,4 +68,22 @@ fn polyak(
         return;
     }
     dst[i] = (1.0 - P.tau) * dst[i] + P.tau * src[i];
+}
+
+// dst[i] = tau * sum_c src[c*n + i] for i < n, c < rows   (partial results of `rows` chunks)
+@compute @workgroup_size(256)
+fn sum_blocks(
+    @builtin(workgroup_id) wg: vec3<u32>,
+    @builtin(num_workgroups) nwg: vec3<u32>,
+    @builtin(local_invocation_index) li: u32,
+) {
+    let i = flat_id(wg, nwg, li);
+    if (i >= P.n) {
+        return;
+    }
+    var s = 0.0;
+    for (var c = 0u; c < P.rows; c = c + 1u) {
+        s = s + src[c * P.n + i];
+    }
+    dst[i] = P.tau * s;
 }

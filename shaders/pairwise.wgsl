@@ -1,8 +1,10 @@
 // pairwise.wgsl: fused pairwise margin loss (ConTraIRL Eq. 8-9) on unit vectors, never
-// materialising N x N. One thread per row i of `rows_u`; the workgroup stages 64 columns j
-// of `cols_u` (with their factor ids and phases) in workgroup memory and every thread sweeps
-// them, accumulating dl/du_i in registers and its loss; a tree reduction gives one partial
-// loss per workgroup (finished by reduce.wgsl).
+// materialising N x N. Grid x: blocks of 64 rows i of `rows_u`, one thread per row; grid y:
+// chunks of `col_chunk` columns j (so N = 4800 fills a large GPU with ~10^5 threads). The
+// workgroup stages 64 columns (with their factor ids and phases) in workgroup memory and
+// every thread sweeps them, accumulating sum_j dl/dsim_ij u_j in registers and its loss. Each
+// chunk writes its partial gradient to du_part[chunk][i] (summed and scaled by 1/P in
+// elementwise.wgsl `sum_blocks`) and one partial loss per workgroup (finished by reduce.wgsl).
 //
 // mode 0 (self, rows = cols = the batch): for j != i, sim = u_i . u_j;
 //   positive (same factor and |dpsi| < delta): l = 1 - sim, dl/dsim = -1;
@@ -15,7 +17,7 @@
 struct Pair {
     n_rows: u32, n_cols: u32, dim: u32, mode: u32,
     delta: f32, diff: f32, hi: f32, drop: f32,
-    inv_pairs: f32, write_loss: u32, margin: f32, _pad: u32,
+    col_chunk: u32, write_loss: u32, margin: f32, _pad: u32,
 }
 
 @group(0) @binding(0) var<uniform> P: Pair;
@@ -25,7 +27,7 @@ struct Pair {
 @group(0) @binding(4) var<storage, read> cols_f: array<u32>;
 @group(0) @binding(5) var<storage, read> rows_p: array<f32>;
 @group(0) @binding(6) var<storage, read> cols_p: array<f32>;
-@group(0) @binding(7) var<storage, read_write> du: array<f32>;
+@group(0) @binding(7) var<storage, read_write> du_part: array<f32>;
 @group(0) @binding(8) var<storage, read_write> partials: array<f32>;
 
 const WG: u32 = 64u;
@@ -39,6 +41,7 @@ var<workgroup> red: array<f32, 64>;
 @compute @workgroup_size(64)
 fn pairwise_rows(
     @builtin(workgroup_id) wg: vec3<u32>,
+    @builtin(num_workgroups) nwg: vec3<u32>,
     @builtin(local_invocation_index) li: u32,
 ) {
     let i = wg.x * WG + li;
@@ -58,10 +61,12 @@ fn pairwise_rows(
         }
     }
     var loss = 0.0;
-    let ntiles = (P.n_cols + WG - 1u) / WG;
+    let c0 = wg.y * P.col_chunk;
+    let c1 = min(P.n_cols, c0 + P.col_chunk);
+    let ntiles = (c1 - c0 + WG - 1u) / WG;
     for (var t = 0u; t < ntiles; t = t + 1u) {
-        let j = t * WG + li;
-        if (j < P.n_cols) {
+        let j = c0 + t * WG + li;
+        if (j < c1) {
             for (var k = 0u; k < d; k = k + 1u) {
                 tu[li * MAXD + k] = cols_u[j * d + k];
             }
@@ -71,7 +76,7 @@ fn pairwise_rows(
             }
         }
         workgroupBarrier();
-        let cnt = min(WG, P.n_cols - t * WG);
+        let cnt = min(WG, c1 - (c0 + t * WG));
         if (live) {
             for (var l = 0u; l < cnt; l = l + 1u) {
                 var sim = 0.0;
@@ -81,7 +86,7 @@ fn pairwise_rows(
                 var lv = 0.0;
                 var g = 0.0;
                 if (P.mode == 0u) {
-                    if (t * WG + l != i) {
+                    if (c0 + t * WG + l != i) {
                         let same = tf[l] == fi;
                         let dp = abs(tp[l] - pi);
                         if (same && dp < P.delta) {
@@ -112,7 +117,7 @@ fn pairwise_rows(
     }
     if (live) {
         for (var k = 0u; k < d; k = k + 1u) {
-            du[i * d + k] = gi[k] * P.inv_pairs;
+            du_part[(wg.y * P.n_rows + i) * d + k] = gi[k];
         }
     }
     red[li] = select(0.0, loss, live);
@@ -124,6 +129,6 @@ fn pairwise_rows(
         workgroupBarrier();
     }
     if (li == 0u && P.write_loss == 1u) {
-        partials[wg.x] = red[0];
+        partials[wg.y * nwg.x + wg.x] = red[0];
     }
 }

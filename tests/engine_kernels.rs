@@ -283,7 +283,7 @@ fn pairwise_matches_naive<B: Backend>(b: &B) {
 }
 
 fn cross_matches_naive<B: Backend>(b: &B) {
-    for (na, nb, d) in [(1, 1, 2), (65, 130, 4), (200, 7, 2)] {
+    for (na, nb, d) in [(1, 1, 2), (65, 130, 4), (200, 7, 2), (70, 1100, 4)] {
         let spec = CrossSpec {
             na,
             nb,

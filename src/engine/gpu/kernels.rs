@@ -103,6 +103,7 @@ pub enum Kernel {
     ActBackward,
     BiasGrad,
     Polyak,
+    SumBlocks,
     Adam,
     ReduceFinal,
     MsePartial,
@@ -125,7 +126,9 @@ impl Kernel {
     pub fn shader(self) -> Shader {
         match self {
             Kernel::Gemm => Shader::Linear,
-            Kernel::ActBackward | Kernel::BiasGrad | Kernel::Polyak => Shader::Elementwise,
+            Kernel::ActBackward | Kernel::BiasGrad | Kernel::Polyak | Kernel::SumBlocks => {
+                Shader::Elementwise
+            }
             Kernel::Adam => Shader::Optim,
             Kernel::ReduceFinal => Shader::Reduce,
             Kernel::MsePartial | Kernel::BcePartial | Kernel::MeanPartial => Shader::Loss,
@@ -145,6 +148,7 @@ impl Kernel {
             Kernel::ActBackward => "act_backward",
             Kernel::BiasGrad => "bias_grad",
             Kernel::Polyak => "polyak",
+            Kernel::SumBlocks => "sum_blocks",
             Kernel::Adam => "adam",
             Kernel::ReduceFinal => "reduce_final",
             Kernel::MsePartial => "mse_partial",
@@ -203,6 +207,7 @@ mod tests {
             ActBackward,
             BiasGrad,
             Polyak,
+            SumBlocks,
             Adam,
             ReduceFinal,
             MsePartial,

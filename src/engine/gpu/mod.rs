@@ -50,8 +50,8 @@ pub struct GpuBackend {
     max_groups: u32,
     cache: RefCell<PipelineCache>,
     rec: RefCell<Recorder>,
-    /// Scratch for per-workgroup partial sums (grown on demand, reused).
-    scratch: RefCell<Option<GpuBuf>>,
+    /// Scratch buffers for partial results, by slot (grown on demand, reused).
+    scratch: RefCell<[Option<GpuBuf>; 2]>,
     /// Staging buffer for readbacks (grown on demand, reused).
     staging: RefCell<Option<(wgpu::Buffer, u64)>>,
     dummy_ro: wgpu::Buffer,
@@ -86,7 +86,7 @@ impl GpuBackend {
             timeout: DEFAULT_TIMEOUT,
             cache: RefCell::new(PipelineCache::default()),
             rec,
-            scratch: RefCell::new(None),
+            scratch: RefCell::new([None, None]),
             staging: RefCell::new(None),
             dummy_ro,
             dummy_rw,
@@ -167,9 +167,11 @@ impl GpuBackend {
         Ok(())
     }
 
-    /// A scratch buffer of at least `len` f32 for partial sums.
-    pub(crate) fn scratch(&self, len: usize) -> wgpu::Buffer {
-        let mut s = self.scratch.borrow_mut();
+    /// Scratch buffer `slot` (0: partial losses, 1: partial gradients) of at least `len` f32.
+    /// Work recorded earlier keeps a replaced buffer alive, so growing is always safe.
+    pub(crate) fn scratch(&self, slot: usize, len: usize) -> wgpu::Buffer {
+        let mut all = self.scratch.borrow_mut();
+        let s = &mut all[slot];
         if s.as_ref().is_none_or(|b| b.len < len) {
             let len = len.next_power_of_two().max(256);
             *s = Some(GpuBuf {

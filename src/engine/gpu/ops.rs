@@ -376,6 +376,24 @@ fn reduce(
     )
 }
 
+/// Columns per workgroup row of the pairwise grid (grid y = column chunks).
+const COL_CHUNK: usize = 512;
+/// Most column chunks of one pass.
+const MAX_CHUNKS: usize = 64;
+
+/// The buffers of one pairwise pass: rows, columns (and their labels), the gradient output.
+struct PairBufs<'a> {
+    rows_u: &'a wgpu::Buffer,
+    cols_u: &'a wgpu::Buffer,
+    rows_f: &'a wgpu::Buffer,
+    cols_f: &'a wgpu::Buffer,
+    rows_p: &'a wgpu::Buffer,
+    cols_p: &'a wgpu::Buffer,
+    du: &'a wgpu::Buffer,
+}
+
+/// One pass of `pairwise.wgsl` (rows against all columns), then the chunk sums into
+/// `du = inv_pairs · Σ_chunks` and, if `loss` is given, `dst[at] = scale · Σ partial losses`.
 #[allow(clippy::too_many_arguments)]
 fn pair_pass(
     g: &GpuBackend,
@@ -386,9 +404,9 @@ fn pair_pass(
     spec: Option<&PairwiseSpec>,
     margin: f32,
     inv_pairs: f64,
-    bufs: [&wgpu::Buffer; 8],
-    write_loss: bool,
-) -> Result<usize> {
+    bufs: PairBufs<'_>,
+    loss: Option<(&wgpu::Buffer, usize, f64)>,
+) -> Result<()> {
     let groups = n_rows.div_ceil(64);
     if groups > g.max_groups as usize {
         return Err(EngineError::Invalid {
@@ -399,6 +417,8 @@ fn pair_pass(
             ),
         });
     }
+    let chunks = n_cols.div_ceil(COL_CHUNK).clamp(1, MAX_CHUNKS);
+    let col_chunk = n_cols.div_ceil(chunks);
     let (delta, diff, hi, drop) = spec.map_or((0.0, 0.0, 0.0, 0.0), |s| {
         (
             s.delta,
@@ -416,13 +436,49 @@ fn pair_pass(
         f(diff),
         f(hi),
         f(drop),
-        f(inv_pairs as f32),
-        write_loss as u32,
+        u(col_chunk, "chunk")?,
+        loss.is_some() as u32,
         f(margin),
         0,
     ];
-    g.dispatch(Kernel::PairwiseRows, &p, &bufs, [groups as u32, 1, 1])?;
-    Ok(groups)
+    let partials = g.scratch(0, groups * chunks);
+    let du_part = g.scratch(1, chunks * n_rows * dim);
+    g.dispatch(
+        Kernel::PairwiseRows,
+        &p,
+        &[
+            bufs.rows_u,
+            bufs.cols_u,
+            bufs.rows_f,
+            bufs.cols_f,
+            bufs.rows_p,
+            bufs.cols_p,
+            &du_part,
+            &partials,
+        ],
+        [groups as u32, chunks as u32, 1],
+    )?;
+    let n = n_rows * dim;
+    let sum = [
+        u(n, "n")?,
+        0,
+        u(chunks, "chunks")?,
+        0,
+        0,
+        0,
+        f(inv_pairs as f32),
+        0,
+    ];
+    g.dispatch(
+        Kernel::SumBlocks,
+        &sum,
+        &[&du_part, bufs.du],
+        g.grid(n, 256),
+    )?;
+    if let Some((dst, at, scale)) = loss {
+        reduce(g, 1, groups * chunks, &partials, scale, dst, at)?;
+    }
+    Ok(())
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -439,18 +495,18 @@ pub fn pairwise_margin(
     checks::pairwise(spec, un.len, factor.len, phase.len, du.len)?;
     checks::loss_slot("pairwise_margin", loss.len, loss_at)?;
     let pairs = spec.pairs() as f64;
-    let partials = g.scratch(spec.n.div_ceil(64));
-    let bufs = [
-        &un.buffer,
-        &un.buffer,
-        &factor.buffer,
-        &factor.buffer,
-        &phase.buffer,
-        &phase.buffer,
-        &du.buffer,
-        &partials,
-    ];
-    let groups = pair_pass(
+    let bufs = PairBufs {
+        rows_u: &un.buffer,
+        cols_u: &un.buffer,
+        rows_f: &factor.buffer,
+        cols_f: &factor.buffer,
+        rows_p: &phase.buffer,
+        cols_p: &phase.buffer,
+        du: &du.buffer,
+    };
+    // every pair is summed from both ends: the loss scale is 1 / 2P
+    let l = Some((&loss.buffer, loss_at, 0.5 / pairs));
+    pair_pass(
         g,
         false,
         spec.n,
@@ -460,10 +516,8 @@ pub fn pairwise_margin(
         0.0,
         1.0 / pairs,
         bufs,
-        true,
-    )?;
-    // every pair was summed from both ends
-    reduce(g, 1, groups, &partials, 0.5 / pairs, &loss.buffer, loss_at)
+        l,
+    )
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -480,42 +534,38 @@ pub fn cross_margin(
     checks::cross(spec, ua.len, ub.len, dua.len, dub.len)?;
     checks::loss_slot("cross_margin", loss.len, loss_at)?;
     let inv = 1.0 / spec.pairs() as f64;
-    let (ro, rw) = g.dummies();
-    let partials = g.scratch(spec.na.div_ceil(64));
-    let groups = pair_pass(
-        g,
-        true,
-        spec.na,
-        spec.nb,
-        spec.dim,
-        None,
-        spec.margin,
-        inv,
-        [
-            &ua.buffer,
-            &ub.buffer,
-            ro,
-            ro,
-            ro,
-            ro,
-            &dua.buffer,
-            &partials,
-        ],
-        true,
-    )?;
+    let (ro, _) = g.dummies();
+    fn side<'a>(
+        ro: &'a wgpu::Buffer,
+        rows: &'a GpuBuf,
+        cols: &'a GpuBuf,
+        du: &'a GpuBuf,
+    ) -> PairBufs<'a> {
+        PairBufs {
+            rows_u: &rows.buffer,
+            cols_u: &cols.buffer,
+            rows_f: ro,
+            cols_f: ro,
+            rows_p: ro,
+            cols_p: ro,
+            du: &du.buffer,
+        }
+    }
+    let (na, nb, d, m) = (spec.na, spec.nb, spec.dim, spec.margin);
+    let l = Some((&loss.buffer, loss_at, inv));
+    pair_pass(g, true, na, nb, d, None, m, inv, side(ro, ua, ub, dua), l)?;
     pair_pass(
         g,
         true,
-        spec.nb,
-        spec.na,
-        spec.dim,
+        nb,
+        na,
+        d,
         None,
-        spec.margin,
+        m,
         inv,
-        [&ub.buffer, &ua.buffer, ro, ro, ro, ro, &dub.buffer, rw],
-        false,
-    )?;
-    reduce(g, 1, groups, &partials, inv, &loss.buffer, loss_at)
+        side(ro, ub, ua, dub),
+        None,
+    )
 }
 
 /// Per-model mean losses: one row of workgroups per model (grid y), partial sums per
@@ -542,7 +592,7 @@ fn loss_kernel(
             ),
         });
     }
-    let partials = g.scratch(models * per_model);
+    let partials = g.scratch(0, models * per_model);
     g.dispatch(
         kernel,
         &[u(n, "n")?, 0, 0, 0],
