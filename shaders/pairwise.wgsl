@@ -1,6 +1,6 @@
 // pairwise.wgsl: fused pairwise margin loss (ConTraIRL Eq. 8-9) on unit vectors, never
 // materialising N x N. Grid x: blocks of 64 rows i of `rows_u`, one thread per row; grid y:
-// chunks of `col_chunk` columns j (so N = 4800 fills a large GPU with ~10^5 threads). The
+// chunks of `col_chunk` columns j (N = 4800: 75 x 10 workgroups, 48 000 threads). The
 // workgroup stages 64 columns (with their factor ids and phases) in workgroup memory and
 // every thread sweeps them, accumulating sum_j dl/dsim_ij u_j in registers and its loss. Each
 // chunk writes its partial gradient to du_part[chunk][i] (summed and scaled by 1/P in
