@@ -23,28 +23,37 @@ pub fn forward(d: LinearDims, act: Act, x: &[f32], params: &[f32], at: ParamAt, 
     let w_all = &params[at.w..at.w + d.w_len()];
     let b_all = &params[at.b..at.b + d.b_len()];
     let par = par_for(d.models);
+    // With several models each runs single-threaded: work in row blocks so the bias, the GEMM
+    // and the activation of a block happen while it is in cache.
+    let rows_per_block = if d.models == 1 { nb } else { 128 };
     let one = |m: usize, ym: &mut [f32]| {
         let xm = &x[m * nb * ni..(m + 1) * nb * ni]; // (B, in)
         let wm = &w_all[m * no * ni..(m + 1) * no * ni]; // (out, in)
         let bm = &b_all[m * no..(m + 1) * no]; // (out,)
-        for row in ym.chunks_exact_mut(no) {
-            row.copy_from_slice(bm);
-        }
-        if no <= SKINNY_OUT {
-            skinny_forward(xm, wm, ym, ni, no);
-        } else {
-            matmul(
-                MatMut::from_row_major_slice_mut(ym, nb, no),
-                Accum::Add,
-                MatRef::from_row_major_slice(xm, nb, ni),
-                MatRef::from_row_major_slice(wm, no, ni).transpose(),
-                1.0f32,
-                par,
-            );
-        }
-        if act != Act::Identity {
-            for v in ym.iter_mut() {
-                *v = act.apply(*v);
+        for (yb, xb) in ym
+            .chunks_mut(rows_per_block * no)
+            .zip(xm.chunks(rows_per_block * ni))
+        {
+            let rows = yb.len() / no;
+            for row in yb.chunks_exact_mut(no) {
+                row.copy_from_slice(bm);
+            }
+            if no <= SKINNY_OUT {
+                skinny_forward(xb, wm, yb, ni, no);
+            } else {
+                matmul(
+                    MatMut::from_row_major_slice_mut(yb, rows, no),
+                    Accum::Add,
+                    MatRef::from_row_major_slice(xb, rows, ni),
+                    MatRef::from_row_major_slice(wm, no, ni).transpose(),
+                    1.0f32,
+                    par,
+                );
+            }
+            if act != Act::Identity {
+                for v in yb.iter_mut() {
+                    *v = act.apply(*v);
+                }
             }
         }
     };
@@ -105,7 +114,9 @@ pub fn backward(
     dx: Option<&mut [f32]>,
 ) {
     let (nb, ni, no) = (d.batch, d.inp, d.out);
-    if act != Act::Identity {
+    // One model: a parallel pass for act'. Several: each model fuses act' with its bias sum.
+    let fused = d.models > 1;
+    if act != Act::Identity && !fused {
         dy.par_chunks_mut(4096)
             .zip(y.par_chunks(4096))
             .for_each(|(g, yv)| {
@@ -114,18 +125,27 @@ pub fn backward(
                 }
             });
     }
-    let dz: &[f32] = dy;
     let w_all = &params[at.w..at.w + d.w_len()];
     let par = par_for(d.models);
-    let grads = |m: usize, dwm: &mut [f32], dbm: &mut [f32]| {
+    let grads = |m: usize, dzm: &mut [f32], dwm: &mut [f32], dbm: &mut [f32]| {
         let xm = &x[m * nb * ni..(m + 1) * nb * ni]; // (B, in)
-        let dzm = &dz[m * nb * no..(m + 1) * nb * no]; // (B, out)
+        let ym = &y[m * nb * no..(m + 1) * nb * no]; // (B, out)
         dbm.fill(0.0);
-        for row in dzm.chunks_exact(no) {
-            for (b, g) in dbm.iter_mut().zip(row) {
-                *b += g;
+        if fused && act != Act::Identity {
+            for (row, yr) in dzm.chunks_exact_mut(no).zip(ym.chunks_exact(no)) {
+                for ((g, b), &yv) in row.iter_mut().zip(dbm.iter_mut()).zip(yr) {
+                    *g *= act.grad_from_output(yv);
+                    *b += *g;
+                }
+            }
+        } else {
+            for row in dzm.chunks_exact(no) {
+                for (b, g) in dbm.iter_mut().zip(row) {
+                    *b += g;
+                }
             }
         }
+        let dzm: &[f32] = dzm; // (B, out)
         if no <= SKINNY_OUT {
             dwm.fill(0.0);
             for (zr, xr) in dzm.chunks_exact(no).zip(xm.chunks_exact(ni)) {
@@ -148,13 +168,15 @@ pub fn backward(
         }
     };
     if d.models == 1 {
-        grads(0, dw, db);
+        grads(0, dy, dw, db);
     } else {
-        dw.par_chunks_mut(no * ni)
+        dy.par_chunks_mut(nb * no)
+            .zip(dw.par_chunks_mut(no * ni))
             .zip(db.par_chunks_mut(no))
             .enumerate()
-            .for_each(|(m, (dwm, dbm))| grads(m, dwm, dbm));
+            .for_each(|(m, ((dzm, dwm), dbm))| grads(m, dzm, dwm, dbm));
     }
+    let dz: &[f32] = dy;
     if let Some(dx) = dx {
         let one = |m: usize, dxm: &mut [f32]| {
             let dzm = &dz[m * nb * no..(m + 1) * nb * no];
