@@ -39,39 +39,49 @@ fn pairwise(c: &mut Criterion) {
 fn encoder(c: &mut Criterion) {
     let b = CpuBackend::new();
     let n = 4800;
-    let spec = EncoderSpec::paper_dynamics(17, 4);
     let desc: Vec<f32> = (0..16).map(|i| (i % 5 == 0) as u8 as f32).collect();
     let s = uniform(3, n * 17, -1.0, 1.0);
     let ids = ints(4, n, 4);
-    let dz = uniform(5, n * 4, -1.0, 1.0);
-    let mut enc = Encoder::new(&b, spec, n, 1).unwrap();
-    c.bench_function("dynamics encoder fwd+bwd N=4800", |bench| {
-        bench.iter(|| {
-            enc.forward(&b, &desc, &s, &ids).unwrap();
-            enc.backward(&b, &desc, &s, &ids, &dz).unwrap();
-        })
-    });
+    for (name, spec) in [
+        ("dynamics", EncoderSpec::paper_dynamics(17, 4)),
+        ("goal", EncoderSpec::paper_goal(17, 4)),
+    ] {
+        let dz = uniform(5, n * spec.latent, -1.0, 1.0);
+        let mut enc = Encoder::new(&b, spec, n, 1).unwrap();
+        c.bench_function(&format!("{name} encoder fwd+bwd N=4800"), |bench| {
+            bench.iter(|| {
+                enc.forward(&b, &desc, &s, &ids).unwrap();
+                enc.backward(&b, &desc, &s, &ids, &dz).unwrap();
+            })
+        });
+    }
 }
 
 fn mlp(c: &mut Criterion) {
     let b = CpuBackend::new();
     let batch = 1024;
-    for m in [1usize, 12] {
-        let spec = MlpSpec {
-            models: m,
-            sizes: vec![23, 256, 256, 1],
-            hidden: Act::Relu,
-            output: Act::Identity,
-        };
-        let x = uniform(6, m * batch * 23, -1.0, 1.0);
-        let dout = uniform(7, m * batch, -1.0, 1.0);
-        let mut net = Mlp::new(&b, spec, batch, 1).unwrap();
-        c.bench_function(&format!("SAC critic MLP fwd+bwd M={m} B=1024"), |bench| {
-            bench.iter(|| {
-                net.forward(&b, &x).unwrap();
-                net.backward(&b, &x, &dout, None).unwrap();
-            })
-        });
+    for (name, sizes) in [
+        ("critic", vec![23, 256, 256, 1]),
+        ("actor", vec![17, 256, 256, 12]),
+    ] {
+        for m in [1usize, 12] {
+            let (inp, out) = (sizes[0], sizes[3]);
+            let spec = MlpSpec {
+                models: m,
+                sizes: sizes.clone(),
+                hidden: Act::Relu,
+                output: Act::Identity,
+            };
+            let x = uniform(6, m * batch * inp, -1.0, 1.0);
+            let dout = uniform(7, m * batch * out, -1.0, 1.0);
+            let mut net = Mlp::new(&b, spec, batch, 1).unwrap();
+            c.bench_function(&format!("SAC {name} MLP fwd+bwd M={m} B=1024"), |bench| {
+                bench.iter(|| {
+                    net.forward(&b, &x).unwrap();
+                    net.backward(&b, &x, &dout, None).unwrap();
+                })
+            });
+        }
     }
 }
 
