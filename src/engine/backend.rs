@@ -137,6 +137,10 @@ pub trait Backend {
     /// `N(N−1)/2` pairs as in Eq. 9), on **unit** vectors `u: (N, d)` (see
     /// [`Backend::l2_normalize`]), so `sim = u_i · u_j` (Eq. 7). `factor: (N,)`, `phase: (N,)`.
     /// Writes `du: (N, d)` = dL/du and `loss[loss_at]` = mean loss. Never materialises N×N.
+    ///
+    /// The normalisation is a separate kernel with its own backward, so the full pipeline
+    /// on raw encoder outputs `z` is: `l2_normalize(z) → u`, `pairwise_margin(u) → dL/du`,
+    /// `l2_normalize_backward(u, ‖z‖, dL/du) → dL/dz`. Labels and margins: [`PairwiseSpec`].
     #[allow(clippy::too_many_arguments)]
     fn pairwise_margin(
         &self,
