@@ -1,5 +1,5 @@
 // norm_backward.wgsl: backward of the L2 normalisation, dz = (du - u (u . du)) / |z|,
-// and the row-wise dot product (cosine similarity of unit rows). One thread per row.
+// the row-wise dot product (cosine similarity of unit rows) and its backward. One thread per row.
 
 struct NormB {
     rows: u32, dim: u32, _p0: u32, _p1: u32,
@@ -53,4 +53,21 @@ fn rowwise_dot(
         s = s + ua[r * P.dim + k] * ub[r * P.dim + k];
     }
     out[r] = s;
+}
+
+// out[r, k] = ub[r] * ua[r, k]: the backward of rowwise_dot, d(a . b)/da = b (du unused)
+@compute @workgroup_size(256)
+fn rowwise_scale(
+    @builtin(workgroup_id) wg: vec3<u32>,
+    @builtin(num_workgroups) nwg: vec3<u32>,
+    @builtin(local_invocation_index) li: u32,
+) {
+    let r = row_id(wg, nwg, li);
+    if (r >= P.rows) {
+        return;
+    }
+    let g = ub[r];
+    for (var k = 0u; k < P.dim; k = k + 1u) {
+        out[r * P.dim + k] = g * ua[r * P.dim + k];
+    }
 }

@@ -97,6 +97,26 @@ fn gather_backward_matches_finite_differences() {
 }
 
 #[test]
+fn rowwise_dot_backward_matches_finite_differences() {
+    let b = CpuBackend::new();
+    let (rows, dim) = (5, 3);
+    let x = uniform(20, rows * dim, -1.0, 1.0);
+    let y = uniform(21, rows * dim, -1.0, 1.0);
+    let r = uniform(22, rows, -1.0, 1.0);
+    let f = |x: &[f32], y: &[f32]| {
+        let mut s = vec![0.0; rows];
+        b.rowwise_dot(rows, dim, &x.to_vec(), &y.to_vec(), &mut s)
+            .unwrap();
+        project(&r, &s)
+    };
+    let (mut dx, mut dy) = (vec![0.0; rows * dim], vec![0.0; rows * dim]);
+    b.rowwise_dot_backward(rows, dim, &x, &y, &r, &mut dx, &mut dy)
+        .unwrap();
+    check("rowwise dot da", &dx, &|xv| f(xv, &y), &x, 1e-3);
+    check("rowwise dot db", &dy, &|yv| f(&x, yv), &y, 1e-3);
+}
+
+#[test]
 fn l2_normalize_backward_matches_finite_differences() {
     let b = CpuBackend::new();
     let (rows, dim) = (7, 4);

@@ -216,6 +216,19 @@ fn norm_and_cosine_match_reference<B: Backend>(b: &B) {
             })
             .collect();
         assert_close("rowwise dot", &b.read(&sim).unwrap(), &sim_ref, TOL_GEMM);
+        let gout = uniform(rows as u64 + 5, rows, -1.0, 1.0);
+        let gb = b.upload(&gout).unwrap();
+        let (mut da, mut db) = (b.zeros(rows * dim).unwrap(), b.zeros(rows * dim).unwrap());
+        b.rowwise_dot_backward(rows, dim, &zb, &z2b, &gb, &mut da, &mut db)
+            .unwrap();
+        let da_ref: Vec<f64> = (0..rows * dim)
+            .map(|i| gout[i / dim] as f64 * z2[i] as f64)
+            .collect();
+        let db_ref: Vec<f64> = (0..rows * dim)
+            .map(|i| gout[i / dim] as f64 * z[i] as f64)
+            .collect();
+        assert_close("rowwise dot da", &b.read(&da).unwrap(), &da_ref, TOL_ELEM);
+        assert_close("rowwise dot db", &b.read(&db).unwrap(), &db_ref, TOL_ELEM);
     }
 }
 

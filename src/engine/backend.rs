@@ -133,6 +133,21 @@ pub trait Backend {
         out: &mut Self::Buf,
     ) -> Result<()>;
 
+    /// Backward of [`Backend::rowwise_dot`]: from `dout: (rows,)` writes `da = dout · b` and
+    /// `db = dout · a`, both `(rows, dim)` (e.g. through the reward's similarities, Eq. 4, into
+    /// the calibration loss, Eq. 10).
+    #[allow(clippy::too_many_arguments)]
+    fn rowwise_dot_backward(
+        &self,
+        rows: usize,
+        dim: usize,
+        a: &Self::Buf,
+        b: &Self::Buf,
+        dout: &Self::Buf,
+        da: &mut Self::Buf,
+        db: &mut Self::Buf,
+    ) -> Result<()>;
+
     /// Fused pairwise margin loss over all pairs of one batch (Eq. 8 per pair, mean over the
     /// `N(N−1)/2` pairs as in Eq. 9), on **unit** vectors `u: (N, d)` (see
     /// [`Backend::l2_normalize`]), so `sim = u_i · u_j` (Eq. 7). `factor: (N,)`, `phase: (N,)`.

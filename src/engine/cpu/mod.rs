@@ -278,6 +278,37 @@ impl Backend for CpuBackend {
         Ok(())
     }
 
+    fn rowwise_dot_backward(
+        &self,
+        rows: usize,
+        dim: usize,
+        a: &Vec<f32>,
+        b: &Vec<f32>,
+        dout: &Vec<f32>,
+        da: &mut Vec<f32>,
+        db: &mut Vec<f32>,
+    ) -> Result<()> {
+        checks::rows(
+            "rowwise_dot_backward",
+            rows,
+            dim,
+            &[
+                ("a", a.len(), dim),
+                ("b", b.len(), dim),
+                ("dout", dout.len(), 1),
+                ("da", da.len(), dim),
+                ("db", db.len(), dim),
+            ],
+        )?;
+        for r in 0..rows {
+            for k in 0..dim {
+                da[r * dim + k] = dout[r] * b[r * dim + k];
+                db[r * dim + k] = dout[r] * a[r * dim + k];
+            }
+        }
+        Ok(())
+    }
+
     fn pairwise_margin(
         &self,
         spec: &PairwiseSpec,

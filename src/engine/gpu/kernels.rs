@@ -112,6 +112,7 @@ pub enum Kernel {
     L2Normalize,
     L2NormalizeBackward,
     RowwiseDot,
+    RowwiseScale,
     PairwiseRows,
     GatherForward,
     GatherDx,
@@ -133,7 +134,9 @@ impl Kernel {
             Kernel::ReduceFinal => Shader::Reduce,
             Kernel::MsePartial | Kernel::BcePartial | Kernel::MeanPartial => Shader::Loss,
             Kernel::L2Normalize => Shader::Norm,
-            Kernel::L2NormalizeBackward | Kernel::RowwiseDot => Shader::NormBackward,
+            Kernel::L2NormalizeBackward | Kernel::RowwiseDot | Kernel::RowwiseScale => {
+                Shader::NormBackward
+            }
             Kernel::PairwiseRows => Shader::Pairwise,
             Kernel::GatherForward | Kernel::GatherDx | Kernel::GatherDtable => Shader::Gather,
             Kernel::PolicySample => Shader::PolicySample,
@@ -157,6 +160,7 @@ impl Kernel {
             Kernel::L2Normalize => "l2_normalize",
             Kernel::L2NormalizeBackward => "l2_normalize_backward",
             Kernel::RowwiseDot => "rowwise_dot",
+            Kernel::RowwiseScale => "rowwise_scale",
             Kernel::PairwiseRows => "pairwise_rows",
             Kernel::GatherForward => "gather_forward",
             Kernel::GatherDx => "gather_dx",
@@ -216,6 +220,7 @@ mod tests {
             L2Normalize,
             L2NormalizeBackward,
             RowwiseDot,
+            RowwiseScale,
             PairwiseRows,
             GatherForward,
             GatherDx,

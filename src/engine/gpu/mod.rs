@@ -440,6 +440,18 @@ impl crate::engine::Backend for GpuBackend {
     ) -> Result<()> {
         ops::rowwise_dot(self, rows, dim, a, b, out)
     }
+    fn rowwise_dot_backward(
+        &self,
+        rows: usize,
+        dim: usize,
+        a: &GpuBuf,
+        b: &GpuBuf,
+        dout: &GpuBuf,
+        da: &mut GpuBuf,
+        db: &mut GpuBuf,
+    ) -> Result<()> {
+        ops::rowwise_dot_backward(self, rows, dim, a, b, dout, da, db)
+    }
     fn pairwise_margin(
         &self,
         spec: &PairwiseSpec,

@@ -882,3 +882,43 @@ pub fn split_cols(
         g.grid(rows * (da + db), 256),
     )
 }
+
+#[allow(clippy::too_many_arguments)]
+pub fn rowwise_dot_backward(
+    g: &GpuBackend,
+    rows: usize,
+    dim: usize,
+    a: &GpuBuf,
+    b: &GpuBuf,
+    dout: &GpuBuf,
+    da: &mut GpuBuf,
+    db: &mut GpuBuf,
+) -> Result<()> {
+    checks::rows(
+        "rowwise_dot_backward",
+        rows,
+        dim,
+        &[
+            ("a", a.len, dim),
+            ("b", b.len, dim),
+            ("dout", dout.len, 1),
+            ("da", da.len, dim),
+            ("db", db.len, dim),
+        ],
+    )?;
+    let p = [u(rows, "rows")?, u(dim, "dim")?, 0, 0];
+    let (ro, _) = g.dummies();
+    let grid = g.grid(rows, 256);
+    g.dispatch(
+        Kernel::RowwiseScale,
+        &p,
+        &[&b.buffer, &dout.buffer, ro, &da.buffer],
+        grid,
+    )?;
+    g.dispatch(
+        Kernel::RowwiseScale,
+        &p,
+        &[&a.buffer, &dout.buffer, ro, &db.buffer],
+        grid,
+    )
+}
