@@ -48,6 +48,13 @@ fn linear_matches_reference<B: Backend>(b: &B) {
             inp: 131,
             out: 17,
         },
+        // exact multiples of the 64×64 tile, many depth tiles (SAC's hidden layer shape)
+        LinearDims {
+            models: 2,
+            batch: 128,
+            inp: 256,
+            out: 64,
+        },
     ];
     for (s, d) in shapes.into_iter().enumerate() {
         for act in ACTS {
@@ -209,6 +216,19 @@ fn norm_and_cosine_match_reference<B: Backend>(b: &B) {
             })
             .collect();
         assert_close("rowwise dot", &b.read(&sim).unwrap(), &sim_ref, TOL_GEMM);
+        let gout = uniform(rows as u64 + 5, rows, -1.0, 1.0);
+        let gb = b.upload(&gout).unwrap();
+        let (mut da, mut db) = (b.zeros(rows * dim).unwrap(), b.zeros(rows * dim).unwrap());
+        b.rowwise_dot_backward(rows, dim, &zb, &z2b, &gb, &mut da, &mut db)
+            .unwrap();
+        let da_ref: Vec<f64> = (0..rows * dim)
+            .map(|i| gout[i / dim] as f64 * z2[i] as f64)
+            .collect();
+        let db_ref: Vec<f64> = (0..rows * dim)
+            .map(|i| gout[i / dim] as f64 * z[i] as f64)
+            .collect();
+        assert_close("rowwise dot da", &b.read(&da).unwrap(), &da_ref, TOL_ELEM);
+        assert_close("rowwise dot db", &b.read(&db).unwrap(), &db_ref, TOL_ELEM);
     }
 }
 
@@ -261,6 +281,9 @@ fn check_pairwise<B: Backend>(b: &B, n: usize, d: usize) {
 fn pairwise_matches_naive<B: Backend>(b: &B) {
     for (n, d) in [
         (2, 1),
+        (3, 4),
+        (4, 2),
+        (5, 5),
         (17, 2),
         (67, 4),
         (130, 3),
@@ -273,23 +296,14 @@ fn pairwise_matches_naive<B: Backend>(b: &B) {
 }
 
 fn cross_matches_naive<B: Backend>(b: &B) {
-    for (na, nb, d) in [(1, 1, 2), (65, 130, 4), (200, 7, 2)] {
+    for (na, nb, d) in [(1, 1, 2), (65, 130, 4), (200, 7, 2), (70, 1100, 4)] {
         let spec = CrossSpec {
             na,
             nb,
             dim: d,
             margin: 0.5,
         };
-        let ua = unit_rows(na as u64, na * d, 1)
-            .chunks(1)
-            .flatten()
-            .copied()
-            .collect::<Vec<_>>();
-        let ua = if d > 1 {
-            unit_rows(na as u64 + 3, na, d)
-        } else {
-            ua
-        };
+        let ua = unit_rows(na as u64 + 3, na, d);
         let ubv = unit_rows(nb as u64 + 7, nb, d);
         let (l_ref, da_ref, db_ref) = ref_cross(&spec, &ua, &ubv);
         let (uab, ubb) = (b.upload(&ua).unwrap(), b.upload(&ubv).unwrap());
@@ -319,34 +333,40 @@ fn cross_matches_naive<B: Backend>(b: &B) {
     }
 }
 
+/// Per-model means: `models` blocks of `n` elements, each reduced on its own.
 fn losses_match_reference<B: Backend>(b: &B) {
-    for n in [1usize, 1000, 70_001] {
-        let x = uniform(n as u64, n, -30.0, 30.0);
-        let y = uniform(n as u64 + 1, n, 0.0, 1.0);
+    for (models, n) in [(1usize, 1usize), (1, 70_001), (3, 1000), (2, 257)] {
+        let len = models * n;
+        let x = uniform(n as u64, len, -30.0, 30.0);
+        let y = uniform(n as u64 + 1, len, 0.0, 1.0);
         let (xb, yb) = (b.upload(&x).unwrap(), b.upload(&y).unwrap());
-        let mut g = b.zeros(n).unwrap();
-        let mut out = b.zeros(3).unwrap();
-        b.mse(n, &xb, &yb, &mut g, &mut out, 0).unwrap();
-        let mse_ref = x
-            .iter()
-            .zip(&y)
-            .map(|(&a, &t)| (a as f64 - t as f64).powi(2))
-            .sum::<f64>()
-            / n as f64;
+        let mut g = b.zeros(len).unwrap();
+        let mut out = b.upload(&vec![9.0; 3 * models + 1]).unwrap();
+        let per = |f: &dyn Fn(f64, f64) -> f64| -> Vec<f64> {
+            (0..models)
+                .map(|m| {
+                    (m * n..(m + 1) * n)
+                        .map(|i| f(x[i] as f64, y[i] as f64))
+                        .sum::<f64>()
+                        / n as f64
+                })
+                .collect()
+        };
+        let sp = |z: f64| z.max(0.0) + (-z.abs()).exp().ln_1p();
+        let mut want = per(&|a, t| (a - t).powi(2));
+        want.extend(per(&|z, t| sp(z) - t * z));
+        want.extend(per(&|z, _| z));
+        want.push(9.0);
+
+        b.mse(models, n, &xb, &yb, &mut g, &mut out, 0).unwrap();
         let dmse: Vec<f64> = x
             .iter()
             .zip(&y)
             .map(|(&a, &t)| 2.0 * (a as f64 - t as f64) / n as f64)
             .collect();
         assert_close("dmse", &b.read(&g).unwrap(), &dmse, TOL_ELEM);
-        b.bce_logits(n, &xb, &yb, &mut g, &mut out, 1).unwrap();
-        let sp = |z: f64| z.max(0.0) + (-z.abs()).exp().ln_1p();
-        let bce_ref = x
-            .iter()
-            .zip(&y)
-            .map(|(&z, &t)| sp(z as f64) - t as f64 * z as f64)
-            .sum::<f64>()
-            / n as f64;
+        b.bce_logits(models, n, &xb, &yb, &mut g, &mut out, models)
+            .unwrap();
         let dbce: Vec<f64> = x
             .iter()
             .zip(&y)
@@ -361,13 +381,12 @@ fn losses_match_reference<B: Backend>(b: &B) {
                 abs: 1e-6 / n as f64,
             },
         );
-        b.mean(n, &xb, &mut out, 2).unwrap();
-        let mean_ref = x.iter().map(|&v| v as f64).sum::<f64>() / n as f64;
-        let o = b.read(&out).unwrap();
+        b.mean(models, n, &xb, &mut out, 2 * models).unwrap();
+        let what = format!("mse | bce | mean per model, M={models} n={n}");
         assert_close(
-            &format!("losses n={n}"),
-            &o,
-            &[mse_ref, bce_ref, mean_ref],
+            &what,
+            &b.read(&out).unwrap(),
+            &want,
             Tol {
                 rel: 1e-4,
                 abs: 1e-4,
@@ -537,6 +556,31 @@ fn policy_matches_reference<B: Backend>(b: &B) {
     );
 }
 
+fn concat_and_split_are_inverse<B: Backend>(b: &B) {
+    for (rows, da, db) in [(1, 1, 1), (301, 17, 6), (5, 3, 130)] {
+        let a = uniform(rows as u64, rows * da, -1.0, 1.0);
+        let c = uniform(rows as u64 + 1, rows * db, -1.0, 1.0);
+        let mut want = Vec::new();
+        for r in 0..rows {
+            want.extend_from_slice(&a[r * da..(r + 1) * da]);
+            want.extend_from_slice(&c[r * db..(r + 1) * db]);
+        }
+        let (ab, cb) = (b.upload(&a).unwrap(), b.upload(&c).unwrap());
+        let mut joined = b.zeros(rows * (da + db)).unwrap();
+        b.concat_cols(rows, da, db, &ab, &cb, &mut joined).unwrap();
+        assert_eq!(
+            b.read(&joined).unwrap(),
+            want,
+            "concat ({rows}, {da} + {db})"
+        );
+        let (mut ga, mut gc) = (b.zeros(rows * da).unwrap(), b.zeros(rows * db).unwrap());
+        b.split_cols(rows, da, db, &joined, &mut ga, &mut gc)
+            .unwrap();
+        assert_eq!(b.read(&ga).unwrap(), a, "split left ({rows}, {da})");
+        assert_eq!(b.read(&gc).unwrap(), c, "split right ({rows}, {db})");
+    }
+}
+
 fn shape_mismatch_is_a_clear_error<B: Backend>(b: &B) {
     let d = LinearDims {
         models: 2,
@@ -610,6 +654,7 @@ macro_rules! backend_tests {
             case!(losses, losses_match_reference);
             case!(adam_polyak, adam_and_polyak_match_reference);
             case!(policy, policy_matches_reference);
+            case!(concat_split, concat_and_split_are_inverse);
             case!(shape_errors, shape_mismatch_is_a_clear_error);
         }
     };
@@ -622,4 +667,12 @@ backend_tests!(software, software_or_skip());
 #[test]
 fn cpu_pairwise_at_paper_size() {
     check_pairwise(&CpuBackend::new(), 4800, 4);
+}
+
+/// The paper's N = 4800 through the WGSL kernel on the software adapter (≈ 1 s on lavapipe).
+#[test]
+fn software_pairwise_at_paper_size() {
+    if let Some(b) = software_or_skip() {
+        check_pairwise(&b, 4800, 4);
+    }
 }

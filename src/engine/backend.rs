@@ -133,10 +133,29 @@ pub trait Backend {
         out: &mut Self::Buf,
     ) -> Result<()>;
 
+    /// Backward of [`Backend::rowwise_dot`]: from `dout: (rows,)` writes `da = dout · b` and
+    /// `db = dout · a`, both `(rows, dim)` (e.g. through the reward's similarities, Eq. 4, into
+    /// the calibration loss, Eq. 10).
+    #[allow(clippy::too_many_arguments)]
+    fn rowwise_dot_backward(
+        &self,
+        rows: usize,
+        dim: usize,
+        a: &Self::Buf,
+        b: &Self::Buf,
+        dout: &Self::Buf,
+        da: &mut Self::Buf,
+        db: &mut Self::Buf,
+    ) -> Result<()>;
+
     /// Fused pairwise margin loss over all pairs of one batch (Eq. 8 per pair, mean over the
     /// `N(N−1)/2` pairs as in Eq. 9), on **unit** vectors `u: (N, d)` (see
     /// [`Backend::l2_normalize`]), so `sim = u_i · u_j` (Eq. 7). `factor: (N,)`, `phase: (N,)`.
     /// Writes `du: (N, d)` = dL/du and `loss[loss_at]` = mean loss. Never materialises N×N.
+    ///
+    /// The normalisation is a separate kernel with its own backward, so the full pipeline
+    /// on raw encoder outputs `z` is: `l2_normalize(z) → u`, `pairwise_margin(u) → dL/du`,
+    /// `l2_normalize_backward(u, ‖z‖, dL/du) → dL/dz`. Labels and margins: [`PairwiseSpec`].
     #[allow(clippy::too_many_arguments)]
     fn pairwise_margin(
         &self,
@@ -163,9 +182,39 @@ pub trait Backend {
         loss_at: usize,
     ) -> Result<()>;
 
-    /// Mean squared error `mean((pred − target)²)` over `n` elements; writes `dpred` and `loss[loss_at]`.
+    /// Row-wise concatenation `out = [a | b]`: `a: (rows, da)`, `b: (rows, db)`,
+    /// `out: (rows, da + db)` (e.g. a critic's input `[obs | act]`).
+    #[allow(clippy::too_many_arguments)]
+    fn concat_cols(
+        &self,
+        rows: usize,
+        da: usize,
+        db: usize,
+        a: &Self::Buf,
+        b: &Self::Buf,
+        out: &mut Self::Buf,
+    ) -> Result<()>;
+
+    /// Backward of [`Backend::concat_cols`]: splits `dout: (rows, da + db)` into
+    /// `grad_a: (rows, da)` and `grad_b: (rows, db)`.
+    #[allow(clippy::too_many_arguments)]
+    fn split_cols(
+        &self,
+        rows: usize,
+        da: usize,
+        db: usize,
+        dout: &Self::Buf,
+        grad_a: &mut Self::Buf,
+        grad_b: &mut Self::Buf,
+    ) -> Result<()>;
+
+    /// Mean squared error per model: buffers hold `models` blocks of `n` elements `(M, n)`;
+    /// `loss[loss_at + m] = mean_i (pred − target)²` of block `m` and `dpred = 2 (pred − target)/n`
+    /// (each model's own mean, as if it were trained alone).
+    #[allow(clippy::too_many_arguments)]
     fn mse(
         &self,
+        models: usize,
         n: usize,
         pred: &Self::Buf,
         target: &Self::Buf,
@@ -174,10 +223,13 @@ pub trait Backend {
         loss_at: usize,
     ) -> Result<()>;
 
-    /// Binary cross-entropy on logits, mean over `n`: `softplus(x) − y x` (stable form);
-    /// `labels` in [0, 1]. Writes `dlogits = (σ(x) − y)/n` and `loss[loss_at]`.
+    /// Binary cross-entropy on logits per model, mean over each block of `n`:
+    /// `softplus(x) − y x` (stable form), `labels` in [0, 1]. Writes `dlogits = (σ(x) − y)/n`
+    /// and `loss[loss_at + m]`.
+    #[allow(clippy::too_many_arguments)]
     fn bce_logits(
         &self,
+        models: usize,
         n: usize,
         logits: &Self::Buf,
         labels: &Self::Buf,
@@ -186,8 +238,15 @@ pub trait Backend {
         loss_at: usize,
     ) -> Result<()>;
 
-    /// Mean of `x` over `n` elements into `out[out_at]`.
-    fn mean(&self, n: usize, x: &Self::Buf, out: &mut Self::Buf, out_at: usize) -> Result<()>;
+    /// Mean of each block of `n` elements of `x: (M, n)` into `out[out_at + m]`.
+    fn mean(
+        &self,
+        models: usize,
+        n: usize,
+        x: &Self::Buf,
+        out: &mut Self::Buf,
+        out_at: usize,
+    ) -> Result<()>;
 
     /// One AdamW step over a whole flat parameter buffer (one dispatch). `params, grads, m, v`
     /// have equal lengths.

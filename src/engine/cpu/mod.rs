@@ -278,6 +278,37 @@ impl Backend for CpuBackend {
         Ok(())
     }
 
+    fn rowwise_dot_backward(
+        &self,
+        rows: usize,
+        dim: usize,
+        a: &Vec<f32>,
+        b: &Vec<f32>,
+        dout: &Vec<f32>,
+        da: &mut Vec<f32>,
+        db: &mut Vec<f32>,
+    ) -> Result<()> {
+        checks::rows(
+            "rowwise_dot_backward",
+            rows,
+            dim,
+            &[
+                ("a", a.len(), dim),
+                ("b", b.len(), dim),
+                ("dout", dout.len(), 1),
+                ("da", da.len(), dim),
+                ("db", db.len(), dim),
+            ],
+        )?;
+        for r in 0..rows {
+            for k in 0..dim {
+                da[r * dim + k] = dout[r] * b[r * dim + k];
+                db[r * dim + k] = dout[r] * a[r * dim + k];
+            }
+        }
+        Ok(())
+    }
+
     fn pairwise_margin(
         &self,
         spec: &PairwiseSpec,
@@ -310,8 +341,59 @@ impl Backend for CpuBackend {
         Ok(())
     }
 
+    fn concat_cols(
+        &self,
+        rows: usize,
+        da: usize,
+        db: usize,
+        a: &Vec<f32>,
+        b: &Vec<f32>,
+        out: &mut Vec<f32>,
+    ) -> Result<()> {
+        checks::concat("concat_cols", rows, da, db, a.len(), b.len(), out.len())?;
+        for ((o, ra), rb) in out
+            .chunks_exact_mut(da + db)
+            .zip(a.chunks_exact(da))
+            .zip(b.chunks_exact(db))
+        {
+            o[..da].copy_from_slice(ra);
+            o[da..].copy_from_slice(rb);
+        }
+        Ok(())
+    }
+
+    fn split_cols(
+        &self,
+        rows: usize,
+        da: usize,
+        db: usize,
+        dout: &Vec<f32>,
+        grad_a: &mut Vec<f32>,
+        grad_b: &mut Vec<f32>,
+    ) -> Result<()> {
+        checks::concat(
+            "split_cols",
+            rows,
+            da,
+            db,
+            grad_a.len(),
+            grad_b.len(),
+            dout.len(),
+        )?;
+        for ((o, ra), rb) in dout
+            .chunks_exact(da + db)
+            .zip(grad_a.chunks_exact_mut(da))
+            .zip(grad_b.chunks_exact_mut(db))
+        {
+            ra.copy_from_slice(&o[..da]);
+            rb.copy_from_slice(&o[da..]);
+        }
+        Ok(())
+    }
+
     fn mse(
         &self,
+        models: usize,
         n: usize,
         pred: &Vec<f32>,
         target: &Vec<f32>,
@@ -321,20 +403,28 @@ impl Backend for CpuBackend {
     ) -> Result<()> {
         checks::same_len(
             "mse",
-            n,
+            models * n,
             &[
                 ("pred", pred.len()),
                 ("target", target.len()),
                 ("dpred", dpred.len()),
             ],
         )?;
-        checks::loss_slot("mse", loss.len(), loss_at)?;
-        loss[loss_at] = elementwise::mse(pred, target, dpred);
+        checks::loss_slot("mse", loss.len(), loss_at + models - 1)?;
+        for (m, ((p, t), g)) in pred
+            .chunks(n)
+            .zip(target.chunks(n))
+            .zip(dpred.chunks_mut(n))
+            .enumerate()
+        {
+            loss[loss_at + m] = elementwise::mse(p, t, g);
+        }
         Ok(())
     }
 
     fn bce_logits(
         &self,
+        models: usize,
         n: usize,
         logits: &Vec<f32>,
         labels: &Vec<f32>,
@@ -344,22 +434,38 @@ impl Backend for CpuBackend {
     ) -> Result<()> {
         checks::same_len(
             "bce_logits",
-            n,
+            models * n,
             &[
                 ("logits", logits.len()),
                 ("labels", labels.len()),
                 ("dlogits", dlogits.len()),
             ],
         )?;
-        checks::loss_slot("bce_logits", loss.len(), loss_at)?;
-        loss[loss_at] = elementwise::bce_logits(logits, labels, dlogits);
+        checks::loss_slot("bce_logits", loss.len(), loss_at + models - 1)?;
+        for (m, ((x, y), g)) in logits
+            .chunks(n)
+            .zip(labels.chunks(n))
+            .zip(dlogits.chunks_mut(n))
+            .enumerate()
+        {
+            loss[loss_at + m] = elementwise::bce_logits(x, y, g);
+        }
         Ok(())
     }
 
-    fn mean(&self, n: usize, x: &Vec<f32>, out: &mut Vec<f32>, out_at: usize) -> Result<()> {
-        checks::same_len("mean", n, &[("x", x.len())])?;
-        checks::loss_slot("mean", out.len(), out_at)?;
-        out[out_at] = elementwise::mean(x);
+    fn mean(
+        &self,
+        models: usize,
+        n: usize,
+        x: &Vec<f32>,
+        out: &mut Vec<f32>,
+        out_at: usize,
+    ) -> Result<()> {
+        checks::same_len("mean", models * n, &[("x", x.len())])?;
+        checks::loss_slot("mean", out.len(), out_at + models - 1)?;
+        for (m, xm) in x.chunks(n).enumerate() {
+            out[out_at + m] = elementwise::mean(xm);
+        }
         Ok(())
     }
 

@@ -16,10 +16,11 @@ pub enum Shader {
     Gather,
     PolicySample,
     PolicyBackward,
+    Layout,
 }
 
 impl Shader {
-    pub const ALL: [Shader; 11] = [
+    pub const ALL: [Shader; 12] = [
         Shader::Linear,
         Shader::Elementwise,
         Shader::Optim,
@@ -31,6 +32,7 @@ impl Shader {
         Shader::Gather,
         Shader::PolicySample,
         Shader::PolicyBackward,
+        Shader::Layout,
     ];
 
     pub fn file(self) -> &'static str {
@@ -46,6 +48,7 @@ impl Shader {
             Shader::Gather => "gather.wgsl",
             Shader::PolicySample => "policy_sample.wgsl",
             Shader::PolicyBackward => "policy_backward.wgsl",
+            Shader::Layout => "layout.wgsl",
         }
     }
 
@@ -70,6 +73,7 @@ impl Shader {
                 format!("{}\n{}", wgsl!("rng.wgsl"), wgsl!("policy_sample.wgsl")).into()
             }
             Shader::PolicyBackward => wgsl!("policy_backward.wgsl").into(),
+            Shader::Layout => wgsl!("layout.wgsl").into(),
         }
     }
 
@@ -87,6 +91,7 @@ impl Shader {
             Shader::Gather => &[true, true, true, false],
             Shader::PolicySample => &[true, false, false, false],
             Shader::PolicyBackward => &[true, true, true, true, true, false],
+            Shader::Layout => &[true, true, false, false],
         }
     }
 }
@@ -98,6 +103,7 @@ pub enum Kernel {
     ActBackward,
     BiasGrad,
     Polyak,
+    SumBlocks,
     Adam,
     ReduceFinal,
     MsePartial,
@@ -106,28 +112,36 @@ pub enum Kernel {
     L2Normalize,
     L2NormalizeBackward,
     RowwiseDot,
+    RowwiseScale,
     PairwiseRows,
     GatherForward,
     GatherDx,
     GatherDtable,
     PolicySample,
     PolicyBackward,
+    ConcatCols,
+    SplitCols,
 }
 
 impl Kernel {
     pub fn shader(self) -> Shader {
         match self {
             Kernel::Gemm => Shader::Linear,
-            Kernel::ActBackward | Kernel::BiasGrad | Kernel::Polyak => Shader::Elementwise,
+            Kernel::ActBackward | Kernel::BiasGrad | Kernel::Polyak | Kernel::SumBlocks => {
+                Shader::Elementwise
+            }
             Kernel::Adam => Shader::Optim,
             Kernel::ReduceFinal => Shader::Reduce,
             Kernel::MsePartial | Kernel::BcePartial | Kernel::MeanPartial => Shader::Loss,
             Kernel::L2Normalize => Shader::Norm,
-            Kernel::L2NormalizeBackward | Kernel::RowwiseDot => Shader::NormBackward,
+            Kernel::L2NormalizeBackward | Kernel::RowwiseDot | Kernel::RowwiseScale => {
+                Shader::NormBackward
+            }
             Kernel::PairwiseRows => Shader::Pairwise,
             Kernel::GatherForward | Kernel::GatherDx | Kernel::GatherDtable => Shader::Gather,
             Kernel::PolicySample => Shader::PolicySample,
             Kernel::PolicyBackward => Shader::PolicyBackward,
+            Kernel::ConcatCols | Kernel::SplitCols => Shader::Layout,
         }
     }
 
@@ -137,6 +151,7 @@ impl Kernel {
             Kernel::ActBackward => "act_backward",
             Kernel::BiasGrad => "bias_grad",
             Kernel::Polyak => "polyak",
+            Kernel::SumBlocks => "sum_blocks",
             Kernel::Adam => "adam",
             Kernel::ReduceFinal => "reduce_final",
             Kernel::MsePartial => "mse_partial",
@@ -145,12 +160,15 @@ impl Kernel {
             Kernel::L2Normalize => "l2_normalize",
             Kernel::L2NormalizeBackward => "l2_normalize_backward",
             Kernel::RowwiseDot => "rowwise_dot",
+            Kernel::RowwiseScale => "rowwise_scale",
             Kernel::PairwiseRows => "pairwise_rows",
             Kernel::GatherForward => "gather_forward",
             Kernel::GatherDx => "gather_dx",
             Kernel::GatherDtable => "gather_dtable",
             Kernel::PolicySample => "policy_sample",
             Kernel::PolicyBackward => "policy_backward",
+            Kernel::ConcatCols => "concat_cols",
+            Kernel::SplitCols => "split_cols",
         }
     }
 }
@@ -193,6 +211,7 @@ mod tests {
             ActBackward,
             BiasGrad,
             Polyak,
+            SumBlocks,
             Adam,
             ReduceFinal,
             MsePartial,
@@ -201,12 +220,15 @@ mod tests {
             L2Normalize,
             L2NormalizeBackward,
             RowwiseDot,
+            RowwiseScale,
             PairwiseRows,
             GatherForward,
             GatherDx,
             GatherDtable,
             PolicySample,
             PolicyBackward,
+            ConcatCols,
+            SplitCols,
         ] {
             let src = k.shader().source();
             let module = naga::front::wgsl::parse_str(&src).unwrap();

@@ -50,8 +50,8 @@ pub struct GpuBackend {
     max_groups: u32,
     cache: RefCell<PipelineCache>,
     rec: RefCell<Recorder>,
-    /// Scratch for per-workgroup partial sums (grown on demand, reused).
-    scratch: RefCell<Option<GpuBuf>>,
+    /// Scratch buffers for partial results, by slot (grown on demand, reused).
+    scratch: RefCell<[Option<GpuBuf>; 2]>,
     /// Staging buffer for readbacks (grown on demand, reused).
     staging: RefCell<Option<(wgpu::Buffer, u64)>>,
     dummy_ro: wgpu::Buffer,
@@ -86,7 +86,7 @@ impl GpuBackend {
             timeout: DEFAULT_TIMEOUT,
             cache: RefCell::new(PipelineCache::default()),
             rec,
-            scratch: RefCell::new(None),
+            scratch: RefCell::new([None, None]),
             staging: RefCell::new(None),
             dummy_ro,
             dummy_rw,
@@ -121,7 +121,7 @@ impl GpuBackend {
         }
     }
 
-    fn buffer(&self, bytes: &[u8], len: usize) -> wgpu::Buffer {
+    fn buffer(&self, bytes: &[u8]) -> wgpu::Buffer {
         if bytes.is_empty() {
             return self.device.create_buffer(&wgpu::BufferDescriptor {
                 label: None,
@@ -130,7 +130,6 @@ impl GpuBackend {
                 mapped_at_creation: false,
             });
         }
-        let _ = len;
         self.device
             .create_buffer_init(&wgpu::util::BufferInitDescriptor {
                 label: None,
@@ -168,9 +167,11 @@ impl GpuBackend {
         Ok(())
     }
 
-    /// A scratch buffer of at least `len` f32 for partial sums.
-    pub(crate) fn scratch(&self, len: usize) -> wgpu::Buffer {
-        let mut s = self.scratch.borrow_mut();
+    /// Scratch buffer `slot` (0: partial losses, 1: partial gradients) of at least `len` f32.
+    /// Work recorded earlier keeps a replaced buffer alive, so growing is always safe.
+    pub(crate) fn scratch(&self, slot: usize, len: usize) -> wgpu::Buffer {
+        let mut all = self.scratch.borrow_mut();
+        let s = &mut all[slot];
         if s.as_ref().is_none_or(|b| b.len < len) {
             let len = len.next_power_of_two().max(256);
             *s = Some(GpuBuf {
@@ -278,13 +279,13 @@ impl crate::engine::Backend for GpuBackend {
     }
     fn upload(&self, data: &[f32]) -> Result<GpuBuf> {
         Ok(GpuBuf {
-            buffer: self.buffer(bytemuck::cast_slice(data), data.len()),
+            buffer: self.buffer(bytemuck::cast_slice(data)),
             len: data.len(),
         })
     }
     fn upload_u32(&self, data: &[u32]) -> Result<GpuIdx> {
         Ok(GpuIdx {
-            buffer: self.buffer(bytemuck::cast_slice(data), data.len()),
+            buffer: self.buffer(bytemuck::cast_slice(data)),
             len: data.len(),
         })
     }
@@ -439,6 +440,18 @@ impl crate::engine::Backend for GpuBackend {
     ) -> Result<()> {
         ops::rowwise_dot(self, rows, dim, a, b, out)
     }
+    fn rowwise_dot_backward(
+        &self,
+        rows: usize,
+        dim: usize,
+        a: &GpuBuf,
+        b: &GpuBuf,
+        dout: &GpuBuf,
+        da: &mut GpuBuf,
+        db: &mut GpuBuf,
+    ) -> Result<()> {
+        ops::rowwise_dot_backward(self, rows, dim, a, b, dout, da, db)
+    }
     fn pairwise_margin(
         &self,
         spec: &PairwiseSpec,
@@ -463,8 +476,31 @@ impl crate::engine::Backend for GpuBackend {
     ) -> Result<()> {
         ops::cross_margin(self, spec, ua, ub, dua, dub, loss, loss_at)
     }
+    fn concat_cols(
+        &self,
+        rows: usize,
+        da: usize,
+        db: usize,
+        a: &GpuBuf,
+        b: &GpuBuf,
+        out: &mut GpuBuf,
+    ) -> Result<()> {
+        ops::concat_cols(self, rows, da, db, a, b, out)
+    }
+    fn split_cols(
+        &self,
+        rows: usize,
+        da: usize,
+        db: usize,
+        dout: &GpuBuf,
+        grad_a: &mut GpuBuf,
+        grad_b: &mut GpuBuf,
+    ) -> Result<()> {
+        ops::split_cols(self, rows, da, db, dout, grad_a, grad_b)
+    }
     fn mse(
         &self,
+        models: usize,
         n: usize,
         pred: &GpuBuf,
         target: &GpuBuf,
@@ -472,10 +508,11 @@ impl crate::engine::Backend for GpuBackend {
         loss: &mut GpuBuf,
         loss_at: usize,
     ) -> Result<()> {
-        ops::mse(self, n, pred, target, dpred, loss, loss_at)
+        ops::mse(self, models, n, pred, target, dpred, loss, loss_at)
     }
     fn bce_logits(
         &self,
+        models: usize,
         n: usize,
         logits: &GpuBuf,
         labels: &GpuBuf,
@@ -483,10 +520,17 @@ impl crate::engine::Backend for GpuBackend {
         loss: &mut GpuBuf,
         loss_at: usize,
     ) -> Result<()> {
-        ops::bce_logits(self, n, logits, labels, dlogits, loss, loss_at)
+        ops::bce_logits(self, models, n, logits, labels, dlogits, loss, loss_at)
     }
-    fn mean(&self, n: usize, x: &GpuBuf, out: &mut GpuBuf, out_at: usize) -> Result<()> {
-        ops::mean(self, n, x, out, out_at)
+    fn mean(
+        &self,
+        models: usize,
+        n: usize,
+        x: &GpuBuf,
+        out: &mut GpuBuf,
+        out_at: usize,
+    ) -> Result<()> {
+        ops::mean(self, models, n, x, out, out_at)
     }
     fn adam(
         &self,

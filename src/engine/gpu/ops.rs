@@ -356,9 +356,11 @@ pub fn rowwise_dot(
     )
 }
 
-/// `dst[at] = scale · Σ src[..n]`.
+/// `dst[at + m] = scale · Σ src[m n..(m + 1) n]` for each of `models` blocks.
+#[allow(clippy::too_many_arguments)]
 fn reduce(
     g: &GpuBackend,
+    models: usize,
     n: usize,
     src: &wgpu::Buffer,
     scale: f64,
@@ -366,9 +368,32 @@ fn reduce(
     at: usize,
 ) -> Result<()> {
     let p = [u(n, "n")?, u(at, "index")?, f(scale as f32), 0];
-    g.dispatch(Kernel::ReduceFinal, &p, &[src, dst], [1, 1, 1])
+    g.dispatch(
+        Kernel::ReduceFinal,
+        &p,
+        &[src, dst],
+        [1, u(models, "models")?, 1],
+    )
 }
 
+/// Columns per workgroup row of the pairwise grid (grid y = column chunks).
+const COL_CHUNK: usize = 512;
+/// Most column chunks of one pass.
+const MAX_CHUNKS: usize = 64;
+
+/// The buffers of one pairwise pass: rows, columns (and their labels), the gradient output.
+struct PairBufs<'a> {
+    rows_u: &'a wgpu::Buffer,
+    cols_u: &'a wgpu::Buffer,
+    rows_f: &'a wgpu::Buffer,
+    cols_f: &'a wgpu::Buffer,
+    rows_p: &'a wgpu::Buffer,
+    cols_p: &'a wgpu::Buffer,
+    du: &'a wgpu::Buffer,
+}
+
+/// One pass of `pairwise.wgsl` (rows against all columns), then the chunk sums into
+/// `du = inv_pairs · Σ_chunks` and, if `loss` is given, `dst[at] = scale · Σ partial losses`.
 #[allow(clippy::too_many_arguments)]
 fn pair_pass(
     g: &GpuBackend,
@@ -379,9 +404,9 @@ fn pair_pass(
     spec: Option<&PairwiseSpec>,
     margin: f32,
     inv_pairs: f64,
-    bufs: [&wgpu::Buffer; 8],
-    write_loss: bool,
-) -> Result<usize> {
+    bufs: PairBufs<'_>,
+    loss: Option<(&wgpu::Buffer, usize, f64)>,
+) -> Result<()> {
     let groups = n_rows.div_ceil(64);
     if groups > g.max_groups as usize {
         return Err(EngineError::Invalid {
@@ -392,6 +417,8 @@ fn pair_pass(
             ),
         });
     }
+    let chunks = n_cols.div_ceil(COL_CHUNK).clamp(1, MAX_CHUNKS);
+    let col_chunk = n_cols.div_ceil(chunks);
     let (delta, diff, hi, drop) = spec.map_or((0.0, 0.0, 0.0, 0.0), |s| {
         (
             s.delta,
@@ -409,13 +436,49 @@ fn pair_pass(
         f(diff),
         f(hi),
         f(drop),
-        f(inv_pairs as f32),
-        write_loss as u32,
+        u(col_chunk, "chunk")?,
+        loss.is_some() as u32,
         f(margin),
         0,
     ];
-    g.dispatch(Kernel::PairwiseRows, &p, &bufs, [groups as u32, 1, 1])?;
-    Ok(groups)
+    let partials = g.scratch(0, groups * chunks);
+    let du_part = g.scratch(1, chunks * n_rows * dim);
+    g.dispatch(
+        Kernel::PairwiseRows,
+        &p,
+        &[
+            bufs.rows_u,
+            bufs.cols_u,
+            bufs.rows_f,
+            bufs.cols_f,
+            bufs.rows_p,
+            bufs.cols_p,
+            &du_part,
+            &partials,
+        ],
+        [groups as u32, chunks as u32, 1],
+    )?;
+    let n = n_rows * dim;
+    let sum = [
+        u(n, "n")?,
+        0,
+        u(chunks, "chunks")?,
+        0,
+        0,
+        0,
+        f(inv_pairs as f32),
+        0,
+    ];
+    g.dispatch(
+        Kernel::SumBlocks,
+        &sum,
+        &[&du_part, bufs.du],
+        g.grid(n, 256),
+    )?;
+    if let Some((dst, at, scale)) = loss {
+        reduce(g, 1, groups * chunks, &partials, scale, dst, at)?;
+    }
+    Ok(())
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -432,18 +495,18 @@ pub fn pairwise_margin(
     checks::pairwise(spec, un.len, factor.len, phase.len, du.len)?;
     checks::loss_slot("pairwise_margin", loss.len, loss_at)?;
     let pairs = spec.pairs() as f64;
-    let partials = g.scratch(spec.n.div_ceil(64));
-    let bufs = [
-        &un.buffer,
-        &un.buffer,
-        &factor.buffer,
-        &factor.buffer,
-        &phase.buffer,
-        &phase.buffer,
-        &du.buffer,
-        &partials,
-    ];
-    let groups = pair_pass(
+    let bufs = PairBufs {
+        rows_u: &un.buffer,
+        cols_u: &un.buffer,
+        rows_f: &factor.buffer,
+        cols_f: &factor.buffer,
+        rows_p: &phase.buffer,
+        cols_p: &phase.buffer,
+        du: &du.buffer,
+    };
+    // every pair is summed from both ends: the loss scale is 1 / 2P
+    let l = Some((&loss.buffer, loss_at, 0.5 / pairs));
+    pair_pass(
         g,
         false,
         spec.n,
@@ -453,10 +516,8 @@ pub fn pairwise_margin(
         0.0,
         1.0 / pairs,
         bufs,
-        true,
-    )?;
-    // every pair was summed from both ends
-    reduce(g, groups, &partials, 0.5 / pairs, &loss.buffer, loss_at)
+        l,
+    )
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -473,48 +534,47 @@ pub fn cross_margin(
     checks::cross(spec, ua.len, ub.len, dua.len, dub.len)?;
     checks::loss_slot("cross_margin", loss.len, loss_at)?;
     let inv = 1.0 / spec.pairs() as f64;
-    let (ro, rw) = g.dummies();
-    let partials = g.scratch(spec.na.div_ceil(64));
-    let groups = pair_pass(
-        g,
-        true,
-        spec.na,
-        spec.nb,
-        spec.dim,
-        None,
-        spec.margin,
-        inv,
-        [
-            &ua.buffer,
-            &ub.buffer,
-            ro,
-            ro,
-            ro,
-            ro,
-            &dua.buffer,
-            &partials,
-        ],
-        true,
-    )?;
+    let (ro, _) = g.dummies();
+    fn side<'a>(
+        ro: &'a wgpu::Buffer,
+        rows: &'a GpuBuf,
+        cols: &'a GpuBuf,
+        du: &'a GpuBuf,
+    ) -> PairBufs<'a> {
+        PairBufs {
+            rows_u: &rows.buffer,
+            cols_u: &cols.buffer,
+            rows_f: ro,
+            cols_f: ro,
+            rows_p: ro,
+            cols_p: ro,
+            du: &du.buffer,
+        }
+    }
+    let (na, nb, d, m) = (spec.na, spec.nb, spec.dim, spec.margin);
+    let l = Some((&loss.buffer, loss_at, inv));
+    pair_pass(g, true, na, nb, d, None, m, inv, side(ro, ua, ub, dua), l)?;
     pair_pass(
         g,
         true,
-        spec.nb,
-        spec.na,
-        spec.dim,
+        nb,
+        na,
+        d,
         None,
-        spec.margin,
+        m,
         inv,
-        [&ub.buffer, &ua.buffer, ro, ro, ro, ro, &dub.buffer, rw],
-        false,
-    )?;
-    reduce(g, groups, &partials, inv, &loss.buffer, loss_at)
+        side(ro, ub, ua, dub),
+        None,
+    )
 }
 
+/// Per-model mean losses: one row of workgroups per model (grid y), partial sums per
+/// workgroup, then one reduction workgroup per model.
 #[allow(clippy::too_many_arguments)]
 fn loss_kernel(
     g: &GpuBackend,
     kernel: Kernel,
+    models: usize,
     n: usize,
     x: &wgpu::Buffer,
     y: &wgpu::Buffer,
@@ -522,20 +582,42 @@ fn loss_kernel(
     out: &wgpu::Buffer,
     at: usize,
 ) -> Result<()> {
-    let grid = g.grid(n, 256);
-    let groups = (grid[0] * grid[1]) as usize;
-    let partials = g.scratch(groups);
+    let per_model = n.div_ceil(256);
+    if per_model > g.max_groups as usize || models > g.max_groups as usize {
+        return Err(EngineError::Invalid {
+            kernel: kernel.entry(),
+            message: format!(
+                "{models} models of {n} elements exceed {} workgroups per dimension",
+                g.max_groups
+            ),
+        });
+    }
+    let partials = g.scratch(0, models * per_model);
     g.dispatch(
         kernel,
         &[u(n, "n")?, 0, 0, 0],
         &[x, y, grad, &partials],
-        grid,
+        [per_model as u32, models as u32, 1],
     )?;
-    reduce(g, groups, &partials, 1.0 / n as f64, out, at)
+    reduce(g, models, per_model, &partials, 1.0 / n as f64, out, at)
 }
 
+fn loss_checks(
+    kernel: &'static str,
+    models: usize,
+    n: usize,
+    bufs: &[(&'static str, usize)],
+    out: usize,
+    at: usize,
+) -> Result<()> {
+    checks::same_len(kernel, models * n, bufs)?;
+    checks::loss_slot(kernel, out, at + models - 1)
+}
+
+#[allow(clippy::too_many_arguments)]
 pub fn mse(
     g: &GpuBackend,
+    models: usize,
     n: usize,
     pred: &GpuBuf,
     target: &GpuBuf,
@@ -543,19 +625,22 @@ pub fn mse(
     loss: &mut GpuBuf,
     at: usize,
 ) -> Result<()> {
-    checks::same_len(
+    loss_checks(
         "mse",
+        models,
         n,
         &[
             ("pred", pred.len),
             ("target", target.len),
             ("dpred", dpred.len),
         ],
+        loss.len,
+        at,
     )?;
-    checks::loss_slot("mse", loss.len, at)?;
     loss_kernel(
         g,
         Kernel::MsePartial,
+        models,
         n,
         &pred.buffer,
         &target.buffer,
@@ -565,8 +650,10 @@ pub fn mse(
     )
 }
 
+#[allow(clippy::too_many_arguments)]
 pub fn bce_logits(
     g: &GpuBackend,
+    models: usize,
     n: usize,
     logits: &GpuBuf,
     labels: &GpuBuf,
@@ -574,19 +661,22 @@ pub fn bce_logits(
     loss: &mut GpuBuf,
     at: usize,
 ) -> Result<()> {
-    checks::same_len(
+    loss_checks(
         "bce_logits",
+        models,
         n,
         &[
             ("logits", logits.len),
             ("labels", labels.len),
             ("dlogits", dlogits.len),
         ],
+        loss.len,
+        at,
     )?;
-    checks::loss_slot("bce_logits", loss.len, at)?;
     loss_kernel(
         g,
         Kernel::BcePartial,
+        models,
         n,
         &logits.buffer,
         &labels.buffer,
@@ -596,13 +686,20 @@ pub fn bce_logits(
     )
 }
 
-pub fn mean(g: &GpuBackend, n: usize, x: &GpuBuf, out: &mut GpuBuf, at: usize) -> Result<()> {
-    checks::same_len("mean", n, &[("x", x.len)])?;
-    checks::loss_slot("mean", out.len, at)?;
+pub fn mean(
+    g: &GpuBackend,
+    models: usize,
+    n: usize,
+    x: &GpuBuf,
+    out: &mut GpuBuf,
+    at: usize,
+) -> Result<()> {
+    loss_checks("mean", models, n, &[("x", x.len)], out.len, at)?;
     let (ro, rw) = g.dummies();
     loss_kernel(
         g,
         Kernel::MeanPartial,
+        models,
         n,
         &x.buffer,
         ro,
@@ -743,5 +840,85 @@ pub fn policy_backward(
             &dhead.buffer,
         ],
         g.grid(d.rows() * d.act_dim, 256),
+    )
+}
+
+pub fn concat_cols(
+    g: &GpuBackend,
+    rows: usize,
+    da: usize,
+    db: usize,
+    a: &GpuBuf,
+    b: &GpuBuf,
+    out: &mut GpuBuf,
+) -> Result<()> {
+    checks::concat("concat_cols", rows, da, db, a.len, b.len, out.len)?;
+    let (_, rw) = g.dummies();
+    let p = [u(rows, "rows")?, u(da, "da")?, u(db, "db")?, 0];
+    g.dispatch(
+        Kernel::ConcatCols,
+        &p,
+        &[&a.buffer, &b.buffer, &out.buffer, rw],
+        g.grid(rows * (da + db), 256),
+    )
+}
+
+pub fn split_cols(
+    g: &GpuBackend,
+    rows: usize,
+    da: usize,
+    db: usize,
+    dout: &GpuBuf,
+    grad_a: &mut GpuBuf,
+    grad_b: &mut GpuBuf,
+) -> Result<()> {
+    checks::concat("split_cols", rows, da, db, grad_a.len, grad_b.len, dout.len)?;
+    let (ro, _) = g.dummies();
+    let p = [u(rows, "rows")?, u(da, "da")?, u(db, "db")?, 0];
+    g.dispatch(
+        Kernel::SplitCols,
+        &p,
+        &[&dout.buffer, ro, &grad_a.buffer, &grad_b.buffer],
+        g.grid(rows * (da + db), 256),
+    )
+}
+
+#[allow(clippy::too_many_arguments)]
+pub fn rowwise_dot_backward(
+    g: &GpuBackend,
+    rows: usize,
+    dim: usize,
+    a: &GpuBuf,
+    b: &GpuBuf,
+    dout: &GpuBuf,
+    da: &mut GpuBuf,
+    db: &mut GpuBuf,
+) -> Result<()> {
+    checks::rows(
+        "rowwise_dot_backward",
+        rows,
+        dim,
+        &[
+            ("a", a.len, dim),
+            ("b", b.len, dim),
+            ("dout", dout.len, 1),
+            ("da", da.len, dim),
+            ("db", db.len, dim),
+        ],
+    )?;
+    let p = [u(rows, "rows")?, u(dim, "dim")?, 0, 0];
+    let (ro, _) = g.dummies();
+    let grid = g.grid(rows, 256);
+    g.dispatch(
+        Kernel::RowwiseScale,
+        &p,
+        &[&b.buffer, &dout.buffer, ro, &da.buffer],
+        grid,
+    )?;
+    g.dispatch(
+        Kernel::RowwiseScale,
+        &p,
+        &[&a.buffer, &dout.buffer, ro, &db.buffer],
+        grid,
     )
 }
