@@ -1,6 +1,8 @@
 //! Command-line interface: one module per subcommand (its `Args` and `run`).
 
+mod bench;
 mod check_env;
+mod devices;
 mod envs;
 mod eval;
 mod expert;
@@ -32,6 +34,10 @@ pub enum Command {
     Expert(expert::Args),
     /// Ground-truth return of a policy checkpoint in a context.
     Eval(eval::Args),
+    /// List GPU adapters (hardware and software) and what `--device auto` would choose.
+    Devices(devices::Args),
+    /// Benchmark the compute engine on each backend side by side.
+    Bench(bench::Args),
 }
 
 /// Runs the parsed command; the exit code says whether it succeeded.
@@ -42,6 +48,8 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         Command::CheckEnv(a) => check_env::run(&a),
         Command::Expert(a) => expert::run(&a).map(|_| ExitCode::SUCCESS),
         Command::Eval(a) => eval::run(&a).map(|_| ExitCode::SUCCESS),
+        Command::Devices(a) => devices::run(&a).map(|_| ExitCode::SUCCESS),
+        Command::Bench(a) => bench::run(&a).map(|_| ExitCode::SUCCESS),
     }
 }
 
