@@ -176,3 +176,33 @@ fn ars_resume_and_thread_count_do_not_change_the_run() {
         assert_eq!(other.env_steps, base.env_steps);
     }
 }
+
+#[test]
+fn shipped_demo_sets_cover_every_context_and_load() {
+    for kind in [EnvKind::Swimmer, EnvKind::HalfCheetah] {
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("assets/demos")
+            .join(kind.short_name());
+        let table = ContextTable::builtin(kind).unwrap();
+        let sets = load_dir(&dir, &table).unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!(sets.len(), table.contexts.len());
+        for s in &sets {
+            assert!(
+                s.trajectories.len() >= 5,
+                "{}: {} trajectories",
+                s.context.name,
+                s.trajectories.len()
+            );
+            // Every shipped expert comes with its policy checkpoint and evaluation metadata.
+            let policy = contrairl_gpu::data::demos::demo_path(&dir, &table, &s.context)
+                .with_extension("policy.safetensors");
+            let ck = Checkpoint::load(&policy).unwrap();
+            let mean: f64 = ck
+                .get_meta(&policy, "eval_return_mean")
+                .unwrap()
+                .parse()
+                .unwrap();
+            assert!(mean.is_finite());
+        }
+    }
+}
