@@ -1,0 +1,25 @@
+//! Soft Actor-Critic with Stable-Baselines3's semantics (Haarnoja et al. 2018,
+//! arXiv:1812.05905; SB3 `SAC`), for M agents (one per context) trained in one batched update
+//! on the engine.
+//!
+//! - [`config`]: hyperparameters (the paper's table, SB3 defaults elsewhere).
+//! - [`replay`]: per-agent replay buffers, termination stored apart from truncation.
+//! - [`update`]: the update itself, top to bottom in [`Sac::update`].
+//! - [`reward`]: where the training reward comes from (ground truth or a learned model).
+//! - [`trainer`]: the env loop (random warm-up, OU noise, train frequency, logging).
+//! - [`policy`], [`obs_norm`]: the deterministic host policy and SB3 `VecNormalize` statistics.
+
+pub mod config;
+pub mod obs_norm;
+pub mod policy;
+pub mod replay;
+pub mod reward;
+pub mod trainer;
+pub mod update;
+
+pub use config::SacConfig;
+pub use policy::SacPolicy;
+pub use replay::{ReplayBuffer, SampledBatch, Transition};
+pub use reward::{GroundTruth, RewardSource};
+pub use trainer::{EpisodeLog, RewardLog, SacTrainer};
+pub use update::{Sac, UpdateStats};

@@ -1,0 +1,183 @@
+//! Per-agent replay buffers (SB3 `ReplayBuffer` with `handle_timeout_termination=True`).
+//!
+//! Observations are stored raw and normalised when sampled with the current statistics, as SB3
+//! does under `VecNormalize`. Termination and truncation are stored apart: only a termination
+//! stops the bootstrap; a time-limit truncation stores the observation that ended the episode
+//! (`VecStep::final_obs`) as `next_obs` and bootstraps from it.
+
+use rand::Rng;
+
+/// One transition of one agent.
+#[derive(Clone, Debug)]
+pub struct Transition<'a> {
+    pub obs: &'a [f64],
+    /// Action in the policy's squashed space `[-1, 1]^A` (after the exploration noise).
+    pub action: &'a [f32],
+    /// The env's ground-truth reward.
+    pub reward: f64,
+    /// For a truncated episode, the observation that ended it (not the reset one).
+    pub next_obs: &'a [f64],
+    /// The MDP ended: no bootstrap.
+    pub terminated: bool,
+    /// The time limit ended the episode: bootstrap from `next_obs`.
+    pub truncated: bool,
+}
+
+/// A ring buffer of one agent's transitions.
+pub struct ReplayBuffer {
+    obs_dim: usize,
+    act_dim: usize,
+    capacity: usize,
+    len: usize,
+    pos: usize,
+    obs: Vec<f32>,
+    next_obs: Vec<f32>,
+    actions: Vec<f32>,
+    rewards: Vec<f32>,
+    terminated: Vec<bool>,
+    truncated: Vec<bool>,
+}
+
+impl ReplayBuffer {
+    pub fn new(obs_dim: usize, act_dim: usize, capacity: usize) -> Self {
+        assert!(capacity > 0, "replay capacity must be positive");
+        ReplayBuffer {
+            obs_dim,
+            act_dim,
+            capacity,
+            len: 0,
+            pos: 0,
+            obs: Vec::new(),
+            next_obs: Vec::new(),
+            actions: Vec::new(),
+            rewards: Vec::new(),
+            terminated: Vec::new(),
+            truncated: Vec::new(),
+        }
+    }
+
+    pub fn len(&self) -> usize {
+        self.len
+    }
+    pub fn is_empty(&self) -> bool {
+        self.len == 0
+    }
+
+    pub fn push(&mut self, t: &Transition) {
+        assert_eq!(t.obs.len(), self.obs_dim);
+        assert_eq!(t.next_obs.len(), self.obs_dim);
+        assert_eq!(t.action.len(), self.act_dim);
+        let (o, a) = (self.obs_dim, self.act_dim);
+        let obs = t.obs.iter().map(|&x| x as f32);
+        let next = t.next_obs.iter().map(|&x| x as f32);
+        if self.len < self.capacity {
+            self.obs.extend(obs);
+            self.next_obs.extend(next);
+            self.actions.extend_from_slice(t.action);
+            self.rewards.push(t.reward as f32);
+            self.terminated.push(t.terminated);
+            self.truncated.push(t.truncated);
+            self.len += 1;
+        } else {
+            let i = self.pos;
+            for (d, s) in self.obs[i * o..(i + 1) * o].iter_mut().zip(obs) {
+                *d = s;
+            }
+            for (d, s) in self.next_obs[i * o..(i + 1) * o].iter_mut().zip(next) {
+                *d = s;
+            }
+            self.actions[i * a..(i + 1) * a].copy_from_slice(t.action);
+            self.rewards[i] = t.reward as f32;
+            self.terminated[i] = t.terminated;
+            self.truncated[i] = t.truncated;
+        }
+        self.pos = (self.pos + 1) % self.capacity;
+    }
+
+    /// Appends `n` uniformly drawn transitions (with replacement, as SB3) to the rows of `out`.
+    pub fn sample_into(&self, rng: &mut impl Rng, n: usize, out: &mut SampledBatch) {
+        assert!(self.len > 0, "sampling from an empty replay buffer");
+        let (o, a) = (self.obs_dim, self.act_dim);
+        for _ in 0..n {
+            let i = rng.gen_range(0..self.len);
+            out.obs.extend_from_slice(&self.obs[i * o..(i + 1) * o]);
+            out.next_obs
+                .extend_from_slice(&self.next_obs[i * o..(i + 1) * o]);
+            out.actions
+                .extend_from_slice(&self.actions[i * a..(i + 1) * a]);
+            out.env_reward.push(self.rewards[i]);
+            out.terminated.push(self.terminated[i]);
+        }
+    }
+}
+
+/// A minibatch of every agent, `(M, B, ·)` row-major, observations raw (unnormalised).
+#[derive(Clone, Debug, Default)]
+pub struct SampledBatch {
+    pub models: usize,
+    pub batch: usize,
+    pub obs_dim: usize,
+    pub act_dim: usize,
+    /// `(M, B, obs)`.
+    pub obs: Vec<f32>,
+    /// `(M, B, A)` in `[-1, 1]`.
+    pub actions: Vec<f32>,
+    /// `(M, B, obs)`: the true next observation (also for truncated episodes).
+    pub next_obs: Vec<f32>,
+    /// `(M, B)`: the env's ground-truth reward.
+    pub env_reward: Vec<f32>,
+    /// `(M, B)`: termination only (a truncation is *not* a done here).
+    pub terminated: Vec<bool>,
+}
+
+impl SampledBatch {
+    pub fn clear(&mut self, models: usize, batch: usize, obs_dim: usize, act_dim: usize) {
+        *self = SampledBatch {
+            models,
+            batch,
+            obs_dim,
+            act_dim,
+            obs: std::mem::take(&mut self.obs),
+            actions: std::mem::take(&mut self.actions),
+            next_obs: std::mem::take(&mut self.next_obs),
+            env_reward: std::mem::take(&mut self.env_reward),
+            terminated: std::mem::take(&mut self.terminated),
+        };
+        self.obs.clear();
+        self.actions.clear();
+        self.next_obs.clear();
+        self.env_reward.clear();
+        self.terminated.clear();
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+
+    #[test]
+    fn ring_buffer_overwrites_oldest_and_keeps_flags_apart() {
+        let mut rb = ReplayBuffer::new(1, 1, 2);
+        for i in 0..3 {
+            let x = [i as f64];
+            rb.push(&Transition {
+                obs: &x,
+                action: &[0.5],
+                reward: i as f64,
+                next_obs: &x,
+                terminated: i == 2,
+                truncated: i == 1,
+            });
+        }
+        assert_eq!(rb.len(), 2);
+        assert_eq!(rb.rewards, vec![2.0, 1.0]);
+        assert_eq!(rb.terminated, vec![true, false]);
+        assert_eq!(rb.truncated, vec![false, true]);
+        let mut out = SampledBatch::default();
+        out.clear(1, 8, 1, 1);
+        rb.sample_into(&mut rand_chacha::ChaCha8Rng::seed_from_u64(0), 8, &mut out);
+        assert_eq!(out.obs.len(), 8);
+        assert!(out.env_reward.iter().all(|&r| r == 1.0 || r == 2.0));
+    }
+}

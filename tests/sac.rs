@@ -1,0 +1,178 @@
+//! SAC: learns InvertedPendulum-v5 on the CPU backend; the same seed gives the same run bit
+//! for bit; M agents batched in one update equal the same agents trained alone; one update
+//! agrees between the CPU backend and the WGSL kernels on the software adapter (lavapipe).
+
+use contrairl_gpu::algo::episodes::{mean_std, record};
+use contrairl_gpu::algo::sac::{GroundTruth, Sac, SacConfig, SacTrainer};
+use contrairl_gpu::engine::devices::software;
+use contrairl_gpu::engine::testing::*;
+use contrairl_gpu::engine::{Backend, CpuBackend};
+use contrairl_gpu::envs::{Env, EnvKind};
+
+fn software_or_skip() -> Option<contrairl_gpu::engine::GpuBackend> {
+    if std::env::var_os("CONTRAIRL_SKIP_GPU_TESTS").is_some() {
+        return None;
+    }
+    Some(software().expect(
+        "no software adapter (install mesa-vulkan-drivers) — or set CONTRAIRL_SKIP_GPU_TESTS=1",
+    ))
+}
+
+/// CI-sized SAC: the paper's settings except smaller networks and batch.
+fn small_config() -> SacConfig {
+    SacConfig {
+        hidden: vec![64, 64],
+        batch_size: 64,
+        ..SacConfig::default()
+    }
+}
+
+fn pendulum_trainer(b: &CpuBackend, config: SacConfig, seeds: &[u64]) -> SacTrainer<CpuBackend> {
+    let envs = seeds
+        .iter()
+        .map(|&s| Env::gymnasium(EnvKind::InvertedPendulum, s).unwrap())
+        .collect();
+    SacTrainer::new(b, config, envs, seeds, 1).unwrap()
+}
+
+#[test]
+fn sac_solves_inverted_pendulum_on_cpu() {
+    let b = CpuBackend::new();
+    let mut t = pendulum_trainer(&b, small_config(), &[3]);
+    let steps = 12_000;
+    t.train(&b, steps, &mut GroundTruth, &mut |_| {}).unwrap();
+    let policy = t.policy(&b, 0).unwrap();
+    let make = |s: u64| Env::gymnasium(EnvKind::InvertedPendulum, s);
+    let eps = record(&make, &|o, a| policy.act(o, a), 10, 12_345).unwrap();
+    let returns: Vec<f64> = eps.iter().map(|e| e.ret()).collect();
+    let (mean, std) = mean_std(&returns);
+    let train: Vec<f64> = t.episodes[0]
+        .iter()
+        .map(|e| e.ground_truth_return)
+        .collect();
+    eprintln!(
+        "InvertedPendulum after {steps} steps: eval {mean:.1} ± {std:.1}; last training returns {:?}",
+        &train[train.len().saturating_sub(5)..]
+    );
+    assert!(mean >= 900.0, "mean return {mean} < 900 ({returns:?})");
+}
+
+/// Everything that defines agent `m`'s state after training.
+fn fingerprint<B: Backend>(
+    b: &B,
+    t: &SacTrainer<B>,
+    m: usize,
+) -> (Vec<u32>, Vec<u32>, u32, Vec<(usize, u64)>) {
+    let s = &t.sac;
+    let (o, a, k) = (s.obs_dim, s.act_dim, s.models);
+    let actor1 = Sac::<B>::actor_spec(&s.config, 1, o, a);
+    let critic1 = Sac::<B>::critic_spec(&s.config, 1, o, a);
+    use contrairl_gpu::algo::sac::update::unstack_params;
+    let actor = unstack_params(&actor1, k, &b.read(&s.actor.params).unwrap(), m);
+    let critics = b.read(&s.critic.params).unwrap();
+    let mut critic = unstack_params(&critic1, 2 * k, &critics, m);
+    critic.extend(unstack_params(&critic1, 2 * k, &critics, k + m));
+    let bits = |v: Vec<f32>| v.into_iter().map(f32::to_bits).collect::<Vec<_>>();
+    let eps = t.episodes[m]
+        .iter()
+        .map(|e| (e.length, e.ground_truth_return.to_bits()))
+        .collect();
+    (bits(actor), bits(critic), s.log_alpha[m].to_bits(), eps)
+}
+
+fn short_config() -> SacConfig {
+    SacConfig {
+        hidden: vec![32, 32],
+        batch_size: 32,
+        learning_starts: 300,
+        ..SacConfig::default()
+    }
+}
+
+#[test]
+fn sac_same_seed_same_run_on_cpu() {
+    let b = CpuBackend::new();
+    let run = |seed| {
+        let mut t = pendulum_trainer(&b, short_config(), &[seed]);
+        t.train(&b, 700, &mut GroundTruth, &mut |_| {}).unwrap();
+        assert_eq!(t.sac.updates, 400);
+        fingerprint(&b, &t, 0)
+    };
+    let (x, y) = (run(5), run(5));
+    assert!(!x.3.is_empty(), "no episode finished");
+    assert_eq!(x, y, "same seed, different runs");
+    assert_ne!(x.0, run(6).0, "the seed must matter");
+}
+
+#[test]
+fn sac_batched_agents_equal_separate_runs() {
+    let b = CpuBackend::new();
+    let seeds = [11u64, 22];
+    let mut both = pendulum_trainer(&b, short_config(), &seeds);
+    both.train(&b, 600, &mut GroundTruth, &mut |_| {}).unwrap();
+    for (m, &s) in seeds.iter().enumerate() {
+        let mut alone = pendulum_trainer(&b, short_config(), &[s]);
+        alone.train(&b, 600, &mut GroundTruth, &mut |_| {}).unwrap();
+        assert_eq!(
+            fingerprint(&b, &both, m),
+            fingerprint(&b, &alone, 0),
+            "agent {m} of M = 2 differs from its M = 1 run"
+        );
+    }
+}
+
+/// A few updates of M = 2 agents at small, tiling-breaking sizes; returns every parameter
+/// and statistic after each update.
+fn few_updates<B: Backend>(b: &B) -> Vec<(String, Vec<f32>)> {
+    let (m, o, a) = (2, 5, 3);
+    let config = SacConfig {
+        hidden: vec![17, 9],
+        batch_size: 33,
+        ..SacConfig::default()
+    };
+    let bs = config.batch_size;
+    let mut sac = Sac::new(b, config, o, a, &[1, 2]).unwrap();
+    let mut out = Vec::new();
+    for step in 0..3u64 {
+        let obs = uniform(10 + step, m * bs * o, -2.0, 2.0);
+        let act = uniform(20 + step, m * bs * a, -1.0, 1.0);
+        let next = uniform(30 + step, m * bs * o, -2.0, 2.0);
+        let r = uniform(40 + step, m * bs, -1.0, 1.0);
+        let done: Vec<bool> = (0..m * bs).map(|i| i % 7 == 0).collect();
+        let s = sac.update(b, &obs, &act, &next, &r, &done).unwrap();
+        out.push((format!("critic loss {step}"), s.critic_loss));
+        out.push((format!("actor loss {step}"), s.actor_loss));
+        out.push((format!("alpha loss {step}"), s.alpha_loss));
+        out.push((format!("log alpha {step}"), sac.log_alpha.clone()));
+        out.push((format!("actor {step}"), b.read(&sac.actor.params).unwrap()));
+        out.push((
+            format!("critic {step}"),
+            b.read(&sac.critic.params).unwrap(),
+        ));
+        out.push((
+            format!("target {step}"),
+            b.read(&sac.critic_target.params).unwrap(),
+        ));
+    }
+    out
+}
+
+/// An update chains GEMMs, RNG draws and three Adam steps; after Adam (whose first steps move
+/// every parameter by ≈ lr regardless of the gradient's size) f32 differences stay ≈ 1e-5.
+const TOL_SAC_UPDATE: Tol = Tol {
+    rel: 1e-3,
+    abs: 2e-5,
+};
+
+#[test]
+fn sac_update_matches_between_cpu_and_software_adapter() {
+    let Some(gpu) = software_or_skip() else {
+        eprintln!("skipped: CONTRAIRL_SKIP_GPU_TESTS is set");
+        return;
+    };
+    let want = few_updates(&CpuBackend::new());
+    let got = few_updates(&gpu);
+    for ((name, g), (_, w)) in got.iter().zip(&want) {
+        assert_close32(name, g, w, TOL_SAC_UPDATE);
+    }
+}
