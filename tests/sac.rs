@@ -39,19 +39,27 @@ fn pendulum_trainer(b: &CpuBackend, config: SacConfig, seeds: &[u64]) -> SacTrai
 fn sac_solves_inverted_pendulum_on_cpu() {
     let b = CpuBackend::new();
     let mut t = pendulum_trainer(&b, small_config(), &[3]);
+    let make = |s: u64| Env::gymnasium(EnvKind::InvertedPendulum, s);
+    let eval = |t: &SacTrainer<CpuBackend>| {
+        let policy = t.policy(&b, 0).unwrap();
+        let eps = record(&make, &|o, a| policy.act(o, a), 10, 12_345).unwrap();
+        eps.iter().map(|e| e.ret()).collect::<Vec<f64>>()
+    };
+    let (untrained, _) = mean_std(&eval(&t));
+    assert!(
+        untrained < 100.0,
+        "the untrained policy already balances ({untrained})"
+    );
     let steps = 12_000;
     t.train(&b, steps, &mut GroundTruth, &mut |_| {}).unwrap();
-    let policy = t.policy(&b, 0).unwrap();
-    let make = |s: u64| Env::gymnasium(EnvKind::InvertedPendulum, s);
-    let eps = record(&make, &|o, a| policy.act(o, a), 10, 12_345).unwrap();
-    let returns: Vec<f64> = eps.iter().map(|e| e.ret()).collect();
+    let returns = eval(&t);
     let (mean, std) = mean_std(&returns);
     let train: Vec<f64> = t.episodes[0]
         .iter()
         .map(|e| e.ground_truth_return)
         .collect();
     eprintln!(
-        "InvertedPendulum after {steps} steps: eval {mean:.1} ± {std:.1}; last training returns {:?}",
+        "InvertedPendulum: untrained {untrained:.1}, after {steps} steps {mean:.1} ± {std:.1}; last training returns {:?}",
         &train[train.len().saturating_sub(5)..]
     );
     assert!(mean >= 900.0, "mean return {mean} < 900 ({returns:?})");
@@ -175,4 +183,79 @@ fn sac_update_matches_between_cpu_and_software_adapter() {
     for ((name, g), (_, w)) in got.iter().zip(&want) {
         assert_close32(name, g, w, TOL_SAC_UPDATE);
     }
+}
+
+#[test]
+fn sac_expert_command_trains_contexts_together_and_eval_loads_the_policy() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().to_str().unwrap();
+    let bin = env!("CARGO_BIN_EXE_contrairl-gpu");
+    let run = |args: &[&str]| {
+        let o = std::process::Command::new(bin).args(args).output().unwrap();
+        let s = |b: Vec<u8>| String::from_utf8(b).unwrap();
+        (o.status.code(), s(o.stdout), s(o.stderr))
+    };
+    let contexts = "swimmer/joint-1/forward,swimmer/joint-2/forward";
+    let (code, stdout, stderr) = run(&[
+        "expert",
+        "--env",
+        "swimmer",
+        "--algo",
+        "sac",
+        "--contexts",
+        contexts,
+        "--steps",
+        "1100",
+        "--sac-hidden",
+        "16,16",
+        "--sac-batch",
+        "32",
+        "--demo-episodes",
+        "2",
+        "--out",
+        out,
+    ]);
+    assert_eq!(code, Some(0), "{stderr}");
+    assert!(stdout.contains("2 context(s) x 1100 env steps"), "{stdout}");
+    assert_eq!(stdout.matches("expert return").count(), 2, "{stdout}");
+    let table = std::fs::read_to_string(dir.path().join("returns.csv")).unwrap();
+    assert_eq!(
+        table.lines().filter(|l| l.contains(",sac,1100,")).count(),
+        2,
+        "{table}"
+    );
+    // <out>/<dynamics>/<goal>.npz beside <goal>.policy.safetensors
+    let policy = dir
+        .path()
+        .join("joint-1")
+        .join("forward.policy.safetensors");
+    assert!(dir.path().join("joint-2").join("forward.npz").is_file());
+    let (code, stdout, stderr) = run(&[
+        "eval",
+        "--policy",
+        policy.to_str().unwrap(),
+        "--context",
+        "swimmer/joint-1/forward",
+    ]);
+    assert_eq!(code, Some(0), "{stderr}");
+    assert!(
+        stdout.contains("return") && stdout.contains("over 10 episodes"),
+        "{stdout}"
+    );
+    // rerunning skips the finished contexts
+    let (code, stdout, _) = run(&[
+        "expert",
+        "--env",
+        "swimmer",
+        "--algo",
+        "sac",
+        "--contexts",
+        contexts,
+        "--steps",
+        "1100",
+        "--out",
+        out,
+    ]);
+    assert_eq!(code, Some(0));
+    assert_eq!(stdout.matches("done already").count(), 2, "{stdout}");
 }

@@ -3,8 +3,10 @@
 
 use crate::algo::ars::{Ars, ArsConfig, LinearPolicy};
 use crate::algo::episodes::{mean_std, record};
+use crate::algo::sac::{GroundTruth, SacConfig, SacPolicy, SacTrainer};
 use crate::data::checkpoint::Checkpoint;
 use crate::data::demos::{demo_path, DemoSet};
+use crate::engine::{select, Backend, DeviceRequest, SelectedBackend};
 use crate::envs::{Context, ContextTable, Env, EnvKind};
 use anyhow::{bail, Context as _, Result};
 use std::path::{Path, PathBuf};
@@ -13,6 +15,9 @@ use std::path::{Path, PathBuf};
 pub enum Algo {
     /// Augmented Random Search with linear policies (CPU).
     Ars,
+    /// Soft Actor-Critic (SB3 semantics, the paper's settings), one agent per context, all
+    /// requested contexts trained together in one batched update.
+    Sac,
 }
 
 #[derive(clap::Args, Debug)]
@@ -51,6 +56,15 @@ pub struct Args {
     /// ARS: exploration noise ν.
     #[arg(long)]
     pub ars_noise: Option<f64>,
+    /// SAC: compute device (`auto`, `gpu`, `software`, `cpu`).
+    #[arg(long, default_value = "cpu")]
+    pub device: String,
+    /// SAC: hidden layer sizes (paper: 256,256).
+    #[arg(long, value_delimiter = ',', default_value = "256,256")]
+    pub sac_hidden: Vec<usize>,
+    /// SAC: minibatch size per context (paper: 1024).
+    #[arg(long, default_value_t = 1024)]
+    pub sac_batch: usize,
 }
 
 impl Args {
@@ -115,11 +129,20 @@ pub fn run(args: &Args) -> Result<()> {
             .map(|n| table.find(n).cloned())
             .collect::<Result<_, _>>()?
     };
-    let config = args.ars_config(kind)?;
     let model = Env::load_model(kind)?;
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;
     write_manifest(&args.out)?;
+    if args.algo == Algo::Sac {
+        match select(args.device.parse::<DeviceRequest>()?)? {
+            SelectedBackend::Cpu(b) => run_sac(&b, args, kind, &table, &contexts)?,
+            SelectedBackend::Gpu(b) => run_sac(b.as_ref(), args, kind, &table, &contexts)?,
+        }
+        write_returns_table(&args.out, &table)?;
+        println!("returns table: {}", args.out.join("returns.csv").display());
+        return Ok(());
+    }
+    let config = args.ars_config(kind)?;
 
     for c in &contexts {
         let o = outputs(&args.out, &table, c);
@@ -139,7 +162,7 @@ pub fn run(args: &Args) -> Result<()> {
             }
         }
         let make_env = |seed: u64| Env::for_context(&table, c, model.clone(), seed);
-        let context_seed = args.seed.wrapping_mul(1_000_003).wrapping_add(c.id as u64);
+        let context_seed = context_seed(args.seed, c);
         let mut ars = if o.train_state.is_file() {
             let ck = Checkpoint::load(&o.train_state)?;
             let ars = Ars::from_checkpoint(&ck, &o.train_state, kind)?;
@@ -213,6 +236,126 @@ pub fn run(args: &Args) -> Result<()> {
     Ok(())
 }
 
+fn context_seed(seed: u64, c: &Context) -> u64 {
+    seed.wrapping_mul(1_000_003).wrapping_add(c.id as u64)
+}
+
+/// SAC experts for every unfinished context of `contexts`, trained side by side (one agent
+/// per context, one batched update). Resumes per context: finished contexts are skipped; an
+/// interrupted SAC run restarts its contexts from scratch (the replay buffers are not saved).
+fn run_sac<B: Backend>(
+    b: &B,
+    args: &Args,
+    kind: EnvKind,
+    table: &ContextTable,
+    contexts: &[Context],
+) -> Result<()> {
+    let model = Env::load_model(kind)?;
+    let todo: Vec<&Context> = contexts
+        .iter()
+        .filter(|c| {
+            let o = outputs(&args.out, table, c);
+            let done = o.demo.is_file() && o.policy.is_file();
+            if done {
+                println!(
+                    "{}: done already; delete {} to redo",
+                    c.name,
+                    o.demo.display()
+                );
+            }
+            !done
+        })
+        .collect();
+    if todo.is_empty() {
+        return Ok(());
+    }
+    let config = SacConfig {
+        hidden: args.sac_hidden.clone(),
+        batch_size: args.sac_batch,
+        ..SacConfig::default()
+    };
+    if config.hidden.is_empty() || config.hidden.contains(&0) || config.batch_size == 0 {
+        bail!("--sac-hidden needs positive sizes and --sac-batch must be positive");
+    }
+    let seeds: Vec<u64> = todo.iter().map(|c| context_seed(args.seed, c)).collect();
+    let envs = todo
+        .iter()
+        .zip(&seeds)
+        .map(|(c, &s)| Env::for_context(table, c, model.clone(), s))
+        .collect::<Result<Vec<_>, _>>()?;
+    let mut trainer = SacTrainer::new(b, config, envs, &seeds, 0)?;
+    println!(
+        "SAC on {} for {} context(s) x {} env steps",
+        b.name(),
+        todo.len(),
+        args.steps
+    );
+    let bar = indicatif::ProgressBar::new(args.steps);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template("{bar:30} {pos}/{len} steps {elapsed} {msg}")
+            .unwrap(),
+    );
+    trainer.train(b, args.steps as usize, &mut GroundTruth, &mut |t| {
+        bar.set_position(t.timesteps as u64);
+        if t.timesteps % 1000 == 0 {
+            let last: Vec<String> = t
+                .episodes
+                .iter()
+                .map(|e| {
+                    e.last()
+                        .map_or("-".into(), |e| format!("{:.0}", e.ground_truth_return))
+                })
+                .collect();
+            let r = &t.last_rewards;
+            let mean = |v: &[f32]| v.iter().sum::<f32>() / v.len().max(1) as f32;
+            bar.set_message(format!(
+                "last returns {} | batch reward: train {:.3}, ground truth {:.3}",
+                last.join(" "),
+                mean(&r.train_reward),
+                mean(&r.ground_truth_reward)
+            ));
+        }
+    })?;
+    bar.finish_and_clear();
+    for (m, c) in todo.iter().enumerate() {
+        let o = outputs(&args.out, table, c);
+        let policy = trainer.policy(b, m)?;
+        let make_env = |seed: u64| Env::for_context(table, c, model.clone(), seed);
+        let act = |obs: &[f64], a: &mut [f32]| policy.act(obs, a);
+        let trajectories = record(
+            &make_env,
+            &act,
+            args.eval_episodes,
+            EVAL_SEED_OFFSET + seeds[m],
+        )?;
+        let returns: Vec<f64> = trajectories.iter().map(|t| t.ret()).collect();
+        let (mean, std) = mean_std(&returns);
+        println!(
+            "{}: expert return {mean:.1} ± {std:.1} over {} episodes ({} env steps of SAC)",
+            c.name,
+            returns.len(),
+            trainer.timesteps
+        );
+        let mut ck = policy.to_checkpoint();
+        ck.meta("algo", "sac");
+        ck.meta("env", kind.short_name());
+        ck.meta("context", &c.name);
+        ck.meta("eval_return_mean", mean);
+        ck.meta("eval_return_std", std);
+        ck.meta("eval_episodes", returns.len());
+        ck.meta("train_env_steps", trainer.timesteps);
+        ck.meta("seed", seeds[m]);
+        ck.save(&o.policy)?;
+        let set = DemoSet {
+            env: kind,
+            context: (*c).clone(),
+            trajectories: trajectories[..args.demo_episodes].to_vec(),
+        };
+        set.save(&o.demo, table)?;
+    }
+    Ok(())
+}
+
 /// `returns.csv`: one row per context whose expert exists in `out`.
 fn write_returns_table(out: &Path, table: &ContextTable) -> Result<()> {
     let mut csv =
@@ -263,12 +406,30 @@ fn write_manifest(out: &Path) -> Result<()> {
     Ok(())
 }
 
+/// An expert policy loaded from a checkpoint.
+pub enum ExpertPolicy {
+    Linear(LinearPolicy),
+    Sac(SacPolicy),
+}
+
+impl ExpertPolicy {
+    /// Deterministic action for a raw observation.
+    pub fn act(&self, obs: &[f64], a: &mut [f32]) {
+        match self {
+            ExpertPolicy::Linear(p) => p.act(obs, a),
+            ExpertPolicy::Sac(p) => p.act(obs, a),
+        }
+    }
+}
+
 /// Loads an expert policy checkpoint written by `expert` (used by `eval`).
-pub fn load_policy(path: &Path) -> Result<(EnvKind, LinearPolicy, Checkpoint)> {
+pub fn load_policy(path: &Path) -> Result<(EnvKind, ExpertPolicy, Checkpoint)> {
     let ck = Checkpoint::load(path)?;
     let env: EnvKind = ck.get_meta(path, "env")?.parse()?;
-    match ck.get_meta(path, "policy")? {
-        "linear" => Ok((env, LinearPolicy::from_checkpoint(&ck, path, env)?, ck)),
+    let policy = match ck.get_meta(path, "policy")? {
+        "linear" => ExpertPolicy::Linear(LinearPolicy::from_checkpoint(&ck, path, env)?),
+        "sac_mlp" => ExpertPolicy::Sac(SacPolicy::from_checkpoint(&ck, path, env)?),
         other => bail!("{}: unsupported policy kind `{other}`", path.display()),
-    }
+    };
+    Ok((env, policy, ck))
 }

@@ -1,9 +1,14 @@
 //! The actor of one agent on the host: acting (stochastic, for exploration) and the
 //! deterministic policy `a = tanh(mean)` used for evaluation, demos and checkpoints.
 
+use std::path::Path;
+
+use crate::data::checkpoint::{Checkpoint, Tensor};
 use crate::engine::nn::MlpSpec;
 use crate::engine::rng::normal;
 use crate::engine::shapes::{LOG_STD_MAX, LOG_STD_MIN};
+use crate::engine::Act;
+use crate::envs::{Env, EnvKind};
 
 use super::obs_norm::ObsNorm;
 
@@ -38,7 +43,7 @@ pub fn mlp_forward(spec: &MlpSpec, params: &[f32], x: &[f32]) -> Vec<f32> {
                 act.apply(z)
             })
             .collect();
-        debug_assert!(l < last || act == crate::engine::Act::Identity);
+        debug_assert!(l < last || act == Act::Identity);
         h = y;
     }
     h
@@ -69,5 +74,65 @@ impl SacPolicy {
 pub fn unscale(ctrl_range: &[(f64, f64)], a: &mut [f32]) {
     for (v, &(lo, hi)) in a.iter_mut().zip(ctrl_range) {
         *v = (lo + 0.5 * (f64::from(*v) + 1.0) * (hi - lo)) as f32;
+    }
+}
+
+impl SacPolicy {
+    /// A safetensors checkpoint: `actor_params` (f32, the layout of [`MlpSpec::layers`] for
+    /// one model), `obs_mean`, `obs_var` (f64, `(obs,)`); metadata `policy = sac_mlp`,
+    /// `hidden` (e.g. `256,256`), `obs_count`, `clip_obs`, `normalize_obs`.
+    pub fn to_checkpoint(&self) -> Checkpoint {
+        let mut ck = Checkpoint::default();
+        ck.insert(
+            "actor_params",
+            Tensor::f32(&[self.params.len()], &self.params),
+        );
+        let o = self.obs_norm.mean.len();
+        ck.insert("obs_mean", Tensor::f64(&[o], self.obs_norm.mean.clone()));
+        ck.insert("obs_var", Tensor::f64(&[o], self.obs_norm.var.clone()));
+        ck.meta("policy", "sac_mlp");
+        let hidden = &self.spec.sizes[1..self.spec.sizes.len() - 1];
+        let hidden: Vec<String> = hidden.iter().map(|h| h.to_string()).collect();
+        ck.meta("hidden", hidden.join(","));
+        ck.meta("obs_count", self.obs_norm.count);
+        ck.meta("clip_obs", self.obs_norm.clip);
+        ck.meta("normalize_obs", self.obs_norm.enabled);
+        ck
+    }
+
+    /// Loads a policy written by [`SacPolicy::to_checkpoint`] for an env of `kind`, checking
+    /// every shape against the env's observation and action sizes.
+    pub fn from_checkpoint(ck: &Checkpoint, path: &Path, kind: EnvKind) -> anyhow::Result<Self> {
+        let (o, a) = (kind.obs_dim(), kind.action_dim());
+        let hidden: Vec<usize> = ck
+            .get_meta(path, "hidden")?
+            .split(',')
+            .map(|h| h.trim().parse())
+            .collect::<Result<_, _>>()
+            .map_err(|e| anyhow::anyhow!("{}: bad `hidden` metadata: {e}", path.display()))?;
+        let mut sizes = vec![o];
+        sizes.extend(&hidden);
+        sizes.push(2 * a);
+        let spec = MlpSpec {
+            models: 1,
+            sizes,
+            hidden: Act::Relu,
+            output: Act::Identity,
+        };
+        let parse = |k: &str| -> anyhow::Result<String> { Ok(ck.get_meta(path, k)?.to_string()) };
+        let params = ck.tensor(path, "actor_params", &[spec.param_count()])?;
+        let obs_norm = ObsNorm {
+            mean: ck.tensor(path, "obs_mean", &[o])?.to_vec(),
+            var: ck.tensor(path, "obs_var", &[o])?.to_vec(),
+            count: parse("obs_count")?.parse()?,
+            clip: parse("clip_obs")?.parse()?,
+            enabled: parse("normalize_obs")?.parse()?,
+        };
+        Ok(SacPolicy {
+            params: params.iter().map(|&x| x as f32).collect(),
+            spec,
+            obs_norm,
+            ctrl_range: Env::load_model(kind)?.ctrl_range(),
+        })
     }
 }
