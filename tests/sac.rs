@@ -65,12 +65,11 @@ fn sac_solves_inverted_pendulum_on_cpu() {
     assert!(mean >= 900.0, "mean return {mean} < 900 ({returns:?})");
 }
 
+/// Agent state as bits: actor params, both critics' params, log α, episodes (length, return).
+type Fingerprint = (Vec<u32>, Vec<u32>, u32, Vec<(usize, u64)>);
+
 /// Everything that defines agent `m`'s state after training.
-fn fingerprint<B: Backend>(
-    b: &B,
-    t: &SacTrainer<B>,
-    m: usize,
-) -> (Vec<u32>, Vec<u32>, u32, Vec<(usize, u64)>) {
+fn fingerprint<B: Backend>(b: &B, t: &SacTrainer<B>, m: usize) -> Fingerprint {
     let s = &t.sac;
     let (o, a, k) = (s.obs_dim, s.act_dim, s.models);
     let actor1 = Sac::<B>::actor_spec(&s.config, 1, o, a);

@@ -297,7 +297,7 @@ fn run_sac<B: Backend>(
     );
     trainer.train(b, args.steps as usize, &mut GroundTruth, &mut |t| {
         bar.set_position(t.timesteps as u64);
-        if t.timesteps % 1000 == 0 {
+        if t.timesteps.is_multiple_of(1000) {
             let last: Vec<String> = t
                 .episodes
                 .iter()

@@ -249,7 +249,7 @@ impl<B: Backend> SacTrainer<B> {
         self.timesteps += 1;
         let c = &self.sac.config;
         let (starts, freq, grad_steps) = (c.learning_starts, c.train_freq, c.gradient_steps);
-        if self.timesteps > starts && self.timesteps % freq == 0 {
+        if self.timesteps > starts && self.timesteps.is_multiple_of(freq) {
             for _ in 0..grad_steps {
                 self.train_once(b, reward)?;
             }
