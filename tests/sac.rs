@@ -258,3 +258,49 @@ fn sac_expert_command_trains_contexts_together_and_eval_loads_the_policy() {
     assert_eq!(code, Some(0));
     assert_eq!(stdout.matches("done already").count(), 2, "{stdout}");
 }
+
+/// Episode ends in the replay: a termination (InvertedPendulum falls) stores `terminated`; a
+/// time-limit end (Swimmer never terminates) stores `truncated` with the real last
+/// observation as `next_obs`, not the observation after the automatic reset.
+#[test]
+fn sac_replay_keeps_truncation_apart_from_termination() {
+    let b = CpuBackend::new();
+    let config = SacConfig {
+        hidden: vec![8],
+        batch_size: 4,
+        learning_starts: 10_000, // acting only
+        ..SacConfig::default()
+    };
+    let mut t = pendulum_trainer(&b, config.clone(), &[1]);
+    t.train(&b, 200, &mut GroundTruth, &mut |_| {}).unwrap();
+    let rb = &t.buffers[0];
+    let ends: Vec<usize> = (0..rb.len() - 1).filter(|&i| rb.get(i).4).collect();
+    assert!(!ends.is_empty(), "random actions should drop the pendulum");
+    for &i in &ends {
+        let (_, _, _, next, term, trunc) = rb.get(i);
+        assert!(term && !trunc);
+        assert_ne!(
+            next,
+            rb.get(i + 1).0,
+            "s' of a termination must not be the reset obs"
+        );
+    }
+    let env = Env::gymnasium(EnvKind::Swimmer, 2).unwrap();
+    let mut t = SacTrainer::new(&b, config, vec![env], &[2], 1).unwrap();
+    t.train(&b, 1001, &mut GroundTruth, &mut |_| {}).unwrap();
+    let rb = &t.buffers[0];
+    assert!(
+        (0..rb.len()).all(|i| !rb.get(i).4),
+        "Swimmer never terminates"
+    );
+    let cut: Vec<usize> = (0..rb.len()).filter(|&i| rb.get(i).5).collect();
+    assert_eq!(cut, vec![999]);
+    let (_, _, _, next, _, _) = rb.get(999);
+    let (reset_obs, ..) = rb.get(1000);
+    assert_ne!(
+        next, reset_obs,
+        "a truncation bootstraps from the final obs, not the reset one"
+    );
+    assert_eq!(t.episodes[0].len(), 1);
+    assert!(t.episodes[0][0].truncated && t.episodes[0][0].length == 1000);
+}

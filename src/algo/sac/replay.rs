@@ -94,6 +94,20 @@ impl ReplayBuffer {
         self.pos = (self.pos + 1) % self.capacity;
     }
 
+    /// Stored transition `i` (in insertion order until the buffer wraps):
+    /// `(obs, action, reward, next_obs, terminated, truncated)`.
+    pub fn get(&self, i: usize) -> (&[f32], &[f32], f32, &[f32], bool, bool) {
+        let (o, a) = (self.obs_dim, self.act_dim);
+        (
+            &self.obs[i * o..(i + 1) * o],
+            &self.actions[i * a..(i + 1) * a],
+            self.rewards[i],
+            &self.next_obs[i * o..(i + 1) * o],
+            self.terminated[i],
+            self.truncated[i],
+        )
+    }
+
     /// Appends `n` uniformly drawn transitions (with replacement, as SB3) to the rows of `out`.
     pub fn sample_into(&self, rng: &mut impl Rng, n: usize, out: &mut SampledBatch) {
         assert!(self.len > 0, "sampling from an empty replay buffer");

@@ -78,6 +78,32 @@ pub fn unstack_params(single: &MlpSpec, models: usize, stacked: &[f32], m: usize
     out
 }
 
+/// The soft TD target of every transition, `(M, B)`:
+/// `y = r + γ (1 − d) (min(Q'_0, Q'_1)(s', a') − α log π(a'|s'))`, with `q_next: (2M, B)`
+/// (critic 0 of every agent, then critic 1), `logp_next: (M, B)`, `alpha: (M,)`.
+///
+/// `d` is `terminated` only. A transition cut by the time limit is *not* done: it
+/// bootstraps from its real last observation `s'` (the replay stores `final_obs` there).
+pub fn td_target(
+    batch: usize,
+    gamma: f32,
+    alpha: &[f32],
+    rewards: &[f32],
+    terminated: &[bool],
+    q_next: &[f32],
+    logp_next: &[f32],
+) -> Vec<f32> {
+    let n = rewards.len();
+    (0..n)
+        .map(|i| {
+            let min_q = q_next[i].min(q_next[n + i]);
+            let soft = min_q - alpha[i / batch] * logp_next[i];
+            let not_done = if terminated[i] { 0.0 } else { 1.0 };
+            rewards[i] + not_done * gamma * soft
+        })
+        .collect()
+}
+
 /// Seeds of one agent: network inits, the policy noise of its updates, its host RNG.
 pub fn agent_seeds(seed: u64) -> (u64, [u64; 2], u32) {
     let mix = |k: u64| seed.wrapping_mul(0x9E37_79B9_7F4A_7C15).wrapping_add(k);
@@ -343,14 +369,7 @@ impl<B: Backend> Sac<B> {
         self.critic_target.forward(b, &self.bufs.cin)?;
         let q_next = b.read(self.critic_target.output())?; // (2M, B)
         let logp_next = b.read(&self.bufs.logp_next)?; // (M, B)
-        let mut y = vec![0.0f32; m * bs];
-        for i in 0..m * bs {
-            let agent = i / bs;
-            let min_q = q_next[i].min(q_next[m * bs + i]);
-            let soft = min_q - alpha[agent] * logp_next[i];
-            let not_done = if terminated[i] { 0.0 } else { 1.0 };
-            y[i] = rewards[i] + not_done * gamma * soft;
-        }
+        let y = td_target(bs, gamma, &alpha, rewards, terminated, &q_next, &logp_next);
 
         // --- Entropy coefficient (SB3 order: first): J(α) = −log α (log π(ã|s) + H̄), ã ~ π(·|s).
         self.actor.forward(b, &self.bufs.obs)?;
@@ -473,6 +492,27 @@ mod tests {
         for (m, p) in ps.iter().enumerate() {
             assert_eq!(&unstack_params(&spec, 3, &st, m), p);
         }
+    }
+
+    #[test]
+    fn td_target_bootstraps_unless_terminated() {
+        // M = 2 agents, B = 2: q_next (2M, B) = critic 0 rows then critic 1 rows
+        let q_next = [1.0, 5.0, 2.0, 2.0, 3.0, 4.0, 1.0, 9.0];
+        let logp = [0.5, 0.5, -1.0, 0.0];
+        let alpha = [0.1, 2.0];
+        let y = td_target(
+            2,
+            0.9,
+            &alpha,
+            &[1.0; 4],
+            &[false, true, false, false],
+            &q_next,
+            &logp,
+        );
+        assert!((y[0] - (1.0 + 0.9 * (1.0 - 0.05))).abs() < 1e-6); // min picks critic 0
+        assert_eq!(y[1], 1.0); // terminated: reward only
+        assert!((y[2] - (1.0 + 0.9 * (1.0 + 2.0))).abs() < 1e-6); // min picks critic 1
+        assert!((y[3] - (1.0 + 0.9 * 2.0)).abs() < 1e-6);
     }
 
     #[test]
