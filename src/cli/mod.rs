@@ -30,7 +30,7 @@ pub enum Command {
     Rollout(rollout::Args),
     /// Replay Gymnasium reference rollouts (.npz) and report the largest errors.
     CheckEnv(check_env::Args),
-    /// Train an expert per context (ARS), evaluate it and write its demo set. Resumable.
+    /// Train an expert per context (ARS or batched SAC), evaluate it and write its demo set. Resumable.
     Expert(expert::Args),
     /// Ground-truth return of a policy checkpoint in a context.
     Eval(eval::Args),
