@@ -115,9 +115,7 @@ pub fn run(args: &Args) -> Result<()> {
     for l in lines {
         println!("{l}");
     }
-    let n = returns.len() as f64;
-    let mean = returns.iter().sum::<f64>() / n;
-    let std = (returns.iter().map(|r| (r - mean).powi(2)).sum::<f64>() / n).sqrt();
+    let (mean, std) = crate::algo::episodes::mean_std(&returns);
     println!(
         "return over {} episodes: {mean:.3} ± {std:.3}",
         returns.len()

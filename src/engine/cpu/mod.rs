@@ -401,25 +401,18 @@ impl Backend for CpuBackend {
         loss: &mut Vec<f32>,
         loss_at: usize,
     ) -> Result<()> {
-        checks::same_len(
-            "mse",
-            models * n,
-            &[
-                ("pred", pred.len()),
-                ("target", target.len()),
-                ("dpred", dpred.len()),
-            ],
-        )?;
-        checks::loss_slot("mse", loss.len(), loss_at + models - 1)?;
-        for (m, ((p, t), g)) in pred
-            .chunks(n)
-            .zip(target.chunks(n))
-            .zip(dpred.chunks_mut(n))
-            .enumerate()
-        {
-            loss[loss_at + m] = elementwise::mse(p, t, g);
-        }
-        Ok(())
+        let names = ["mse", "pred", "target", "dpred"];
+        per_model_loss(
+            names,
+            models,
+            n,
+            pred,
+            target,
+            dpred,
+            loss,
+            loss_at,
+            elementwise::mse,
+        )
     }
 
     fn bce_logits(
@@ -432,25 +425,18 @@ impl Backend for CpuBackend {
         loss: &mut Vec<f32>,
         loss_at: usize,
     ) -> Result<()> {
-        checks::same_len(
-            "bce_logits",
-            models * n,
-            &[
-                ("logits", logits.len()),
-                ("labels", labels.len()),
-                ("dlogits", dlogits.len()),
-            ],
-        )?;
-        checks::loss_slot("bce_logits", loss.len(), loss_at + models - 1)?;
-        for (m, ((x, y), g)) in logits
-            .chunks(n)
-            .zip(labels.chunks(n))
-            .zip(dlogits.chunks_mut(n))
-            .enumerate()
-        {
-            loss[loss_at + m] = elementwise::bce_logits(x, y, g);
-        }
-        Ok(())
+        let names = ["bce_logits", "logits", "labels", "dlogits"];
+        per_model_loss(
+            names,
+            models,
+            n,
+            logits,
+            labels,
+            dlogits,
+            loss,
+            loss_at,
+            elementwise::bce_logits,
+        )
     }
 
     fn mean(
@@ -546,4 +532,37 @@ impl Backend for CpuBackend {
         policy::backward(d, head, actions, noise, dactions, dlog_prob, dhead);
         Ok(())
     }
+}
+
+/// Shared body of the per-model losses: checks shapes, then `loss[loss_at + m] = f(block m)`
+/// for each of the `models` blocks of `n` elements, `f` also writing the block's gradient.
+/// `names` = [op, input, target, gradient] for error messages.
+#[allow(clippy::too_many_arguments)]
+fn per_model_loss(
+    names: [&'static str; 4],
+    models: usize,
+    n: usize,
+    x: &[f32],
+    target: &[f32],
+    grad: &mut [f32],
+    loss: &mut [f32],
+    loss_at: usize,
+    f: fn(&[f32], &[f32], &mut [f32]) -> f32,
+) -> Result<()> {
+    let [op, xn, tn, gn] = names;
+    checks::same_len(
+        op,
+        models * n,
+        &[(xn, x.len()), (tn, target.len()), (gn, grad.len())],
+    )?;
+    checks::loss_slot(op, loss.len(), loss_at + models - 1)?;
+    for (m, ((x, t), g)) in x
+        .chunks(n)
+        .zip(target.chunks(n))
+        .zip(grad.chunks_mut(n))
+        .enumerate()
+    {
+        loss[loss_at + m] = f(x, t, g);
+    }
+    Ok(())
 }

@@ -124,6 +124,34 @@ pub enum Kernel {
 }
 
 impl Kernel {
+    /// Every kernel, in declaration order.
+    pub const ALL: [Kernel; 22] = [
+        Kernel::Gemm,
+        Kernel::ActBackward,
+        Kernel::BiasGrad,
+        Kernel::Polyak,
+        Kernel::SumBlocks,
+        Kernel::Adam,
+        Kernel::ReduceFinal,
+        Kernel::MsePartial,
+        Kernel::BcePartial,
+        Kernel::MeanPartial,
+        Kernel::L2Normalize,
+        Kernel::L2NormalizeBackward,
+        Kernel::RowwiseDot,
+        Kernel::RowwiseScale,
+        Kernel::PairwiseRows,
+        Kernel::GatherForward,
+        Kernel::GatherDx,
+        Kernel::GatherDtable,
+        Kernel::PolicySample,
+        Kernel::PolicyBackward,
+        Kernel::ConcatCols,
+        Kernel::SplitCols,
+    ];
+}
+
+impl Kernel {
     pub fn shader(self) -> Shader {
         match self {
             Kernel::Gemm => Shader::Linear,
@@ -205,31 +233,7 @@ mod tests {
 
     #[test]
     fn every_kernel_entry_exists() {
-        use Kernel::*;
-        for k in [
-            Gemm,
-            ActBackward,
-            BiasGrad,
-            Polyak,
-            SumBlocks,
-            Adam,
-            ReduceFinal,
-            MsePartial,
-            BcePartial,
-            MeanPartial,
-            L2Normalize,
-            L2NormalizeBackward,
-            RowwiseDot,
-            RowwiseScale,
-            PairwiseRows,
-            GatherForward,
-            GatherDx,
-            GatherDtable,
-            PolicySample,
-            PolicyBackward,
-            ConcatCols,
-            SplitCols,
-        ] {
+        for k in Kernel::ALL {
             let src = k.shader().source();
             let module = naga::front::wgsl::parse_str(&src).unwrap();
             assert!(
