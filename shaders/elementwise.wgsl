@@ -1,5 +1,5 @@
 // elementwise.wgsl: activation backward, bias gradient (column sums), Polyak averaging,
-// sums of stacked blocks.
+// axpy, sums of stacked blocks.
 // One binding layout for all three: `src` (read) and `dst` (read_write).
 
 struct Elem {
@@ -68,6 +68,20 @@ fn polyak(
         return;
     }
     dst[i] = (1.0 - P.tau) * dst[i] + P.tau * src[i];
+}
+
+// dst[i] = dst[i] + tau * src[i] for i < n   (axpy, alpha = tau)
+@compute @workgroup_size(256)
+fn axpy(
+    @builtin(workgroup_id) wg: vec3<u32>,
+    @builtin(num_workgroups) nwg: vec3<u32>,
+    @builtin(local_invocation_index) li: u32,
+) {
+    let i = flat_id(wg, nwg, li);
+    if (i >= P.n) {
+        return;
+    }
+    dst[i] = dst[i] + P.tau * src[i];
 }
 
 // dst[i] = tau * sum_c src[c*n + i] for i < n, c < rows   (partial results of `rows` chunks)

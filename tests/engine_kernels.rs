@@ -436,6 +436,27 @@ fn adam_and_polyak_match_reference<B: Backend>(b: &B) {
         .map(|(&t, &s)| 0.99 * t as f64 + 0.01 * s)
         .collect();
     assert_close("polyak", &b.read(&tb).unwrap(), &want, TOL_GEMM);
+
+    // axpy on a prefix of 70_001 − 37 elements (not a multiple of the 256-wide workgroup):
+    // the tail must stay untouched.
+    let k = n - 37;
+    let mut yb = b.upload(&target0).unwrap();
+    b.axpy(k, -0.75, &pb, &mut yb).unwrap();
+    let got = b.read(&yb).unwrap();
+    let x = b.read(&pb).unwrap();
+    let want: Vec<f64> = (0..n)
+        .map(|i| {
+            let t = target0[i] as f64;
+            if i < k {
+                t - 0.75 * x[i] as f64
+            } else {
+                t
+            }
+        })
+        .collect();
+    assert_close("axpy", &got, &want, TOL_GEMM);
+    let err = b.axpy(n + 1, 1.0, &pb, &mut yb).unwrap_err().to_string();
+    assert!(err.contains("axpy"), "{err}");
 }
 
 fn policy_matches_reference<B: Backend>(b: &B) {

@@ -262,6 +262,9 @@ pub trait Backend {
     /// Polyak averaging of a target network: `target ← (1 − tau) target + tau source`.
     fn polyak(&self, tau: f32, source: &Self::Buf, target: &mut Self::Buf) -> Result<()>;
 
+    /// `y[..n] += alpha · x[..n]` (sums of gradients, scaled copies after a `fill_zero`).
+    fn axpy(&self, n: usize, alpha: f32, x: &Self::Buf, y: &mut Self::Buf) -> Result<()>;
+
     /// Tanh-squashed Gaussian policy head (SB3 `SquashedDiagGaussianDistribution`):
     /// `log_std = clamp(head_std, −20, 2)`, `u = mean + exp(log_std) ε`, `a = tanh(u)`,
     /// `log π = Σ_k [−ε_k²/2 − log_std_k − ln(2π)/2 − ln(1 − a_k² + 1e−6)]`.

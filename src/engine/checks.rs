@@ -1,7 +1,7 @@
 //! Shape validation shared by every backend: each kernel checks its buffers here first, so a
 //! mismatch is the same clear error on the CPU and on the GPU.
 
-use super::error::{check_len, EngineError, Result};
+use super::error::{check_len, check_min_len, EngineError, Result};
 use super::shapes::{
     check_linear_io, CrossSpec, GatherDims, LinearDims, PairwiseSpec, ParamAt, PolicyDims,
 };
@@ -153,6 +153,15 @@ pub fn same_len(kernel: &'static str, n: usize, bufs: &[(&'static str, usize)]) 
     nonzero(kernel, "n", &[n])?;
     for &(what, len) in bufs {
         check_len(kernel, what, len, n, || format!("(n={n},)"))?;
+    }
+    Ok(())
+}
+
+/// Every buffer holds at least the first `n` elements a kernel touches.
+pub fn prefix(kernel: &'static str, n: usize, bufs: &[(&'static str, usize)]) -> Result<()> {
+    nonzero(kernel, "n", &[n])?;
+    for &(what, len) in bufs {
+        check_min_len(kernel, what, len, n, || format!("first {n} elements"))?;
     }
     Ok(())
 }

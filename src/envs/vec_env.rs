@@ -57,6 +57,9 @@ impl VecEnv {
     pub fn envs(&self) -> &[Env] {
         &self.envs
     }
+    pub fn env_mut(&mut self, k: usize) -> &mut Env {
+        &mut self.envs[k]
+    }
     pub fn obs_dim(&self) -> usize {
         self.obs_dim
     }

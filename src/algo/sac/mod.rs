@@ -7,6 +7,7 @@
 //! - [`update`]: the update itself, top to bottom in [`Sac::update`].
 //! - [`reward`]: where the training reward comes from (ground truth or a learned model).
 //! - [`trainer`]: the env loop (random warm-up, OU noise, train frequency, logging).
+//! - [`state`]: checkpoints of the whole training state (resume).
 //! - [`policy`], [`obs_norm`]: the deterministic host policy and SB3 `VecNormalize` statistics.
 
 pub mod config;
@@ -14,6 +15,7 @@ pub mod obs_norm;
 pub mod policy;
 pub mod replay;
 pub mod reward;
+pub mod state;
 pub mod trainer;
 pub mod update;
 

@@ -21,6 +21,9 @@ pub struct Transition<'a> {
     pub terminated: bool,
     /// The time limit ended the episode: bootstrap from `next_obs`.
     pub truncated: bool,
+    /// Phase ψ = t'/T of `next_obs` (t' its step in the episode, T the time limit), for
+    /// phase-conditioned learned rewards (paper Sec. 3.3).
+    pub next_phase: f32,
 }
 
 /// A ring buffer of one agent's transitions.
@@ -36,6 +39,7 @@ pub struct ReplayBuffer {
     rewards: Vec<f32>,
     terminated: Vec<bool>,
     truncated: Vec<bool>,
+    next_phase: Vec<f32>,
 }
 
 impl ReplayBuffer {
@@ -53,6 +57,7 @@ impl ReplayBuffer {
             rewards: Vec::new(),
             terminated: Vec::new(),
             truncated: Vec::new(),
+            next_phase: Vec::new(),
         }
     }
 
@@ -77,6 +82,7 @@ impl ReplayBuffer {
             self.rewards.push(t.reward as f32);
             self.terminated.push(t.terminated);
             self.truncated.push(t.truncated);
+            self.next_phase.push(t.next_phase);
             self.len += 1;
         } else {
             let i = self.pos;
@@ -90,6 +96,7 @@ impl ReplayBuffer {
             self.rewards[i] = t.reward as f32;
             self.terminated[i] = t.terminated;
             self.truncated[i] = t.truncated;
+            self.next_phase[i] = t.next_phase;
         }
         self.pos = (self.pos + 1) % self.capacity;
     }
@@ -121,7 +128,72 @@ impl ReplayBuffer {
                 .extend_from_slice(&self.actions[i * a..(i + 1) * a]);
             out.env_reward.push(self.rewards[i]);
             out.terminated.push(self.terminated[i]);
+            out.next_phase.push(self.next_phase[i]);
         }
+    }
+
+    /// Appends the `next_obs` and `next_phase` of `n` uniformly drawn transitions (the learner
+    /// states of the calibration loss, paper Eq. 9). `obs: (n, o)`, `phase: (n,)`.
+    pub fn sample_states(
+        &self,
+        rng: &mut impl Rng,
+        n: usize,
+        obs: &mut Vec<f32>,
+        phase: &mut Vec<f32>,
+    ) {
+        assert!(self.len > 0, "sampling from an empty replay buffer");
+        let o = self.obs_dim;
+        for _ in 0..n {
+            let i = rng.gen_range(0..self.len);
+            obs.extend_from_slice(&self.next_obs[i * o..(i + 1) * o]);
+            phase.push(self.next_phase[i]);
+        }
+    }
+
+    /// The whole buffer as named arrays (for checkpoints): `(name, shape, data)`; flags as 0/1.
+    pub fn to_arrays(&self) -> Vec<(&'static str, Vec<usize>, Vec<f32>)> {
+        let (n, o, a) = (self.len, self.obs_dim, self.act_dim);
+        let flag = |v: &[bool]| v.iter().map(|&x| x as u8 as f32).collect::<Vec<_>>();
+        vec![
+            ("obs", vec![n, o], self.obs.clone()),
+            ("next_obs", vec![n, o], self.next_obs.clone()),
+            ("actions", vec![n, a], self.actions.clone()),
+            ("rewards", vec![n], self.rewards.clone()),
+            ("terminated", vec![n], flag(&self.terminated)),
+            ("truncated", vec![n], flag(&self.truncated)),
+            ("next_phase", vec![n], self.next_phase.clone()),
+            ("pos", vec![1], vec![self.pos as f32]),
+        ]
+    }
+
+    /// Restores a buffer written by [`ReplayBuffer::to_arrays`]; `get(name)` returns the
+    /// array or an error naming what is missing or malformed.
+    pub fn from_arrays(
+        obs_dim: usize,
+        act_dim: usize,
+        capacity: usize,
+        get: &mut dyn FnMut(&str, usize) -> anyhow::Result<Vec<f32>>,
+    ) -> anyhow::Result<Self> {
+        let rewards = get("rewards", usize::MAX)?;
+        let n = rewards.len();
+        anyhow::ensure!(n <= capacity, "replay buffer of {n} rows exceeds capacity {capacity}");
+        let flag = |v: Vec<f32>| v.into_iter().map(|x| x != 0.0).collect::<Vec<_>>();
+        let pos = get("pos", 1)?[0] as usize;
+        anyhow::ensure!(pos < capacity, "replay position {pos} past capacity {capacity}");
+        Ok(ReplayBuffer {
+            obs_dim,
+            act_dim,
+            capacity,
+            len: n,
+            pos,
+            obs: get("obs", n * obs_dim)?,
+            next_obs: get("next_obs", n * obs_dim)?,
+            actions: get("actions", n * act_dim)?,
+            rewards,
+            terminated: flag(get("terminated", n)?),
+            truncated: flag(get("truncated", n)?),
+            next_phase: get("next_phase", n)?,
+        })
     }
 }
 
@@ -142,6 +214,8 @@ pub struct SampledBatch {
     pub env_reward: Vec<f32>,
     /// `(M, B)`: termination only (a truncation is *not* a done here).
     pub terminated: Vec<bool>,
+    /// `(M, B)`: phase ψ of `next_obs`.
+    pub next_phase: Vec<f32>,
 }
 
 impl SampledBatch {
@@ -156,12 +230,14 @@ impl SampledBatch {
             next_obs: std::mem::take(&mut self.next_obs),
             env_reward: std::mem::take(&mut self.env_reward),
             terminated: std::mem::take(&mut self.terminated),
+            next_phase: std::mem::take(&mut self.next_phase),
         };
         self.obs.clear();
         self.actions.clear();
         self.next_obs.clear();
         self.env_reward.clear();
         self.terminated.clear();
+        self.next_phase.clear();
     }
 }
 
@@ -182,6 +258,7 @@ mod tests {
                 next_obs: &x,
                 terminated: i == 2,
                 truncated: i == 1,
+                next_phase: i as f32 / 10.0,
             });
         }
         assert_eq!(rb.len(), 2);

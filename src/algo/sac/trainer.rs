@@ -9,7 +9,7 @@ use rand_distr::StandardNormal;
 
 use crate::engine::nn::Mlp;
 use crate::engine::Backend;
-use crate::envs::{Env, VecEnv};
+use crate::envs::{Env, VecEnv, MAX_EPISODE_STEPS};
 
 use super::config::SacConfig;
 use super::obs_norm::ObsNorm;
@@ -223,6 +223,7 @@ impl<B: Backend> SacTrainer<B> {
             // Truncated → stored as s' and bootstrapped; terminated → d = 1, no bootstrap.
             let now = self.envs.envs()[k].obs();
             let next = out.final_obs[k].as_deref().unwrap_or(now);
+            let next_phase = (self.ep_len[k] + 1) as f32 / MAX_EPISODE_STEPS as f32;
             self.buffers[k].push(&Transition {
                 obs: &obs[k * o..(k + 1) * o],
                 action: &actions[k * a..(k + 1) * a],
@@ -230,6 +231,7 @@ impl<B: Backend> SacTrainer<B> {
                 next_obs: next,
                 terminated: res.terminated,
                 truncated: res.truncated && !res.terminated,
+                next_phase,
             });
             self.obs_norm[k].update(now);
             self.ep_return[k] += res.reward;
@@ -313,6 +315,28 @@ impl<B: Backend> SacTrainer<B> {
         for _ in 0..steps {
             self.step(b, reward)?;
             on_step(self);
+        }
+        Ok(())
+    }
+
+    /// Starts a fresh episode in every env, with env `k` and its host RNG re-seeded from
+    /// `(seed, k)`: everything the next steps draw then follows from `seed` and the saved
+    /// state alone, so a run resumed from a checkpoint taken here continues identically.
+    /// Unfinished episodes are dropped from the logs (their transitions stay in replay).
+    pub fn restart_episodes(&mut self, seed: u64) -> anyhow::Result<()> {
+        for k in 0..self.models() {
+            let s = seed
+                .wrapping_mul(0x9E37_79B9_7F4A_7C15)
+                .wrapping_add(k as u64);
+            self.envs.env_mut(k).seed(s);
+            self.rngs[k] = ChaCha8Rng::seed_from_u64(s ^ 0x5AC);
+            self.noise[k].reset();
+            self.ep_return[k] = 0.0;
+            self.ep_len[k] = 0;
+        }
+        self.envs.reset_all()?;
+        for (n, e) in self.obs_norm.iter_mut().zip(self.envs.envs()) {
+            n.update(e.obs());
         }
         Ok(())
     }

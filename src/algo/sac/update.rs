@@ -29,10 +29,10 @@ pub struct UpdateStats {
 
 /// Plain Adam on one scalar (PyTorch `torch.optim.Adam`), for log α.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
-struct ScalarAdam {
-    m: f64,
-    v: f64,
-    t: i32,
+pub(super) struct ScalarAdam {
+    pub(super) m: f64,
+    pub(super) v: f64,
+    pub(super) t: i32,
 }
 
 impl ScalarAdam {
@@ -152,11 +152,11 @@ pub struct Sac<B: Backend> {
     /// `j ∈ {0, 1}` of agent `m`; `(2M, B, o + A) → (2M, B, 1)`.
     pub critic: Mlp<B>,
     pub critic_target: Mlp<B>,
-    actor_opt: Adam<B>,
-    critic_opt: Adam<B>,
+    pub(super) actor_opt: Adam<B>,
+    pub(super) critic_opt: Adam<B>,
     /// `log α` per agent.
     pub log_alpha: Vec<f32>,
-    alpha_opt: Vec<ScalarAdam>,
+    pub(super) alpha_opt: Vec<ScalarAdam>,
     pub target_entropy: f32,
     /// Noise seed of each agent's policy draws.
     draw_seeds: Vec<u32>,

@@ -154,3 +154,14 @@ pub fn polyak(tau: f32, source: &[f32], target: &mut [f32]) {
             }
         });
 }
+
+/// `y ← y + alpha x` (same lengths).
+pub fn axpy(alpha: f32, x: &[f32], y: &mut [f32]) {
+    y.par_chunks_mut(CHUNK)
+        .zip(x.par_chunks(CHUNK))
+        .for_each(|(y, x)| {
+            for (y, &x) in y.iter_mut().zip(x) {
+                *y += alpha * x;
+            }
+        });
+}

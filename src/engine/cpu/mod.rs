@@ -478,6 +478,12 @@ impl Backend for CpuBackend {
         Ok(())
     }
 
+    fn axpy(&self, n: usize, alpha: f32, x: &Vec<f32>, y: &mut Vec<f32>) -> Result<()> {
+        checks::prefix("axpy", n, &[("x", x.len()), ("y", y.len())])?;
+        elementwise::axpy(alpha, &x[..n], &mut y[..n]);
+        Ok(())
+    }
+
     fn policy_sample(
         &self,
         d: PolicyDims,

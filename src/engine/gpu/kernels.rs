@@ -103,6 +103,7 @@ pub enum Kernel {
     ActBackward,
     BiasGrad,
     Polyak,
+    Axpy,
     SumBlocks,
     Adam,
     ReduceFinal,
@@ -125,11 +126,12 @@ pub enum Kernel {
 
 impl Kernel {
     /// Every kernel, in declaration order.
-    pub const ALL: [Kernel; 22] = [
+    pub const ALL: [Kernel; 23] = [
         Kernel::Gemm,
         Kernel::ActBackward,
         Kernel::BiasGrad,
         Kernel::Polyak,
+        Kernel::Axpy,
         Kernel::SumBlocks,
         Kernel::Adam,
         Kernel::ReduceFinal,
@@ -155,7 +157,11 @@ impl Kernel {
     pub fn shader(self) -> Shader {
         match self {
             Kernel::Gemm => Shader::Linear,
-            Kernel::ActBackward | Kernel::BiasGrad | Kernel::Polyak | Kernel::SumBlocks => {
+            Kernel::ActBackward
+            | Kernel::BiasGrad
+            | Kernel::Polyak
+            | Kernel::Axpy
+            | Kernel::SumBlocks => {
                 Shader::Elementwise
             }
             Kernel::Adam => Shader::Optim,
@@ -179,6 +185,7 @@ impl Kernel {
             Kernel::ActBackward => "act_backward",
             Kernel::BiasGrad => "bias_grad",
             Kernel::Polyak => "polyak",
+            Kernel::Axpy => "axpy",
             Kernel::SumBlocks => "sum_blocks",
             Kernel::Adam => "adam",
             Kernel::ReduceFinal => "reduce_final",

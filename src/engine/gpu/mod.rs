@@ -545,6 +545,9 @@ impl crate::engine::Backend for GpuBackend {
     fn polyak(&self, tau: f32, source: &GpuBuf, target: &mut GpuBuf) -> Result<()> {
         ops::polyak(self, tau, source, target)
     }
+    fn axpy(&self, n: usize, alpha: f32, x: &GpuBuf, y: &mut GpuBuf) -> Result<()> {
+        ops::axpy(self, n, alpha, x, y)
+    }
     fn policy_sample(
         &self,
         d: PolicyDims,

@@ -756,6 +756,12 @@ pub fn polyak(g: &GpuBackend, tau: f32, source: &GpuBuf, target: &mut GpuBuf) ->
     )
 }
 
+pub fn axpy(g: &GpuBackend, n: usize, alpha: f32, x: &GpuBuf, y: &mut GpuBuf) -> Result<()> {
+    checks::prefix("axpy", n, &[("x", x.len), ("y", y.len)])?;
+    let p = [u(n, "n")?, 0, 0, 0, 0, 0, f(alpha), 0];
+    g.dispatch(Kernel::Axpy, &p, &[&x.buffer, &y.buffer], g.grid(n, 256))
+}
+
 pub fn policy_sample(
     g: &GpuBackend,
     d: PolicyDims,

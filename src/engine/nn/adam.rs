@@ -63,4 +63,17 @@ impl<B: Backend> Adam<B> {
     pub fn steps_taken(&self) -> u32 {
         self.t
     }
+
+    /// The moments `(m, v)` on the host and the step count, for checkpoints.
+    pub fn export(&self, b: &B) -> Result<(Vec<f32>, Vec<f32>, u32)> {
+        Ok((b.read(&self.m)?, b.read(&self.v)?, self.t))
+    }
+
+    /// Restores what [`Adam::export`] returned (lengths must match).
+    pub fn import(&mut self, b: &B, m: &[f32], v: &[f32], t: u32) -> Result<()> {
+        b.write(&mut self.m, m)?;
+        b.write(&mut self.v, v)?;
+        self.t = t;
+        Ok(())
+    }
 }

@@ -1,0 +1,161 @@
+//! Saving and restoring the whole training state of M SAC agents (networks, optimiser
+//! moments, entropy coefficients, replay buffers, observation statistics), so an interrupted
+//! run continues exactly where it stopped.
+
+use std::path::Path;
+
+use crate::data::checkpoint::{Checkpoint, Tensor};
+use crate::engine::Backend;
+
+use super::obs_norm::ObsNorm;
+use super::replay::ReplayBuffer;
+use super::trainer::SacTrainer;
+use super::update::Sac;
+
+fn put(ck: &mut Checkpoint, name: String, data: &[f32]) {
+    ck.insert(&name, Tensor::f32(&[data.len()], data));
+}
+
+fn take(ck: &Checkpoint, path: &Path, name: &str, len: usize) -> anyhow::Result<Vec<f32>> {
+    let t = ck
+        .tensors
+        .get(name)
+        .ok_or_else(|| anyhow::anyhow!("{}: missing tensor `{name}`", path.display()))?;
+    let n: usize = t.shape.iter().product();
+    anyhow::ensure!(
+        len == usize::MAX || n == len,
+        "{}: tensor `{name}` has {n} values, expected {len} (was the checkpoint written with another config?)",
+        path.display()
+    );
+    Ok(t.data.iter().map(|&x| x as f32).collect())
+}
+
+impl<B: Backend> Sac<B> {
+    /// Writes every learned quantity under `prefix`.
+    pub fn save_state(&self, b: &B, ck: &mut Checkpoint, prefix: &str) -> anyhow::Result<()> {
+        put(ck, format!("{prefix}actor"), &b.read(&self.actor.params)?);
+        put(ck, format!("{prefix}critic"), &b.read(&self.critic.params)?);
+        put(
+            ck,
+            format!("{prefix}critic_target"),
+            &b.read(&self.critic_target.params)?,
+        );
+        for (name, opt) in [("actor_opt", &self.actor_opt), ("critic_opt", &self.critic_opt)] {
+            let (m, v, t) = opt.export(b)?;
+            put(ck, format!("{prefix}{name}.m"), &m);
+            put(ck, format!("{prefix}{name}.v"), &v);
+            ck.meta(&format!("{prefix}{name}.t"), t);
+        }
+        put(ck, format!("{prefix}log_alpha"), &self.log_alpha);
+        let alpha: Vec<f64> = self
+            .alpha_opt
+            .iter()
+            .flat_map(|a| [a.m, a.v, a.t as f64])
+            .collect();
+        ck.insert(
+            &format!("{prefix}alpha_opt"),
+            Tensor::f64(&[self.models, 3], alpha),
+        );
+        ck.meta(&format!("{prefix}updates"), self.updates);
+        Ok(())
+    }
+
+    /// Restores what [`Sac::save_state`] wrote (same config and number of agents).
+    pub fn load_state(
+        &mut self,
+        b: &B,
+        ck: &Checkpoint,
+        path: &Path,
+        prefix: &str,
+    ) -> anyhow::Result<()> {
+        let n = |buf: &B::Buf| b.len(buf);
+        let actor = take(ck, path, &format!("{prefix}actor"), n(&self.actor.params))?;
+        b.write(&mut self.actor.params, &actor)?;
+        let critic = take(ck, path, &format!("{prefix}critic"), n(&self.critic.params))?;
+        b.write(&mut self.critic.params, &critic)?;
+        let target = take(
+            ck,
+            path,
+            &format!("{prefix}critic_target"),
+            n(&self.critic_target.params),
+        )?;
+        b.write(&mut self.critic_target.params, &target)?;
+        let meta_u32 = |key: String| -> anyhow::Result<u32> {
+            Ok(ck.get_meta(path, &key)?.parse()?)
+        };
+        for (name, len) in [("actor_opt", actor.len()), ("critic_opt", critic.len())] {
+            let m = take(ck, path, &format!("{prefix}{name}.m"), len)?;
+            let v = take(ck, path, &format!("{prefix}{name}.v"), len)?;
+            let t = meta_u32(format!("{prefix}{name}.t"))?;
+            let opt = if name == "actor_opt" {
+                &mut self.actor_opt
+            } else {
+                &mut self.critic_opt
+            };
+            opt.import(b, &m, &v, t)?;
+        }
+        self.log_alpha = take(ck, path, &format!("{prefix}log_alpha"), self.models)?;
+        let alpha = ck.tensor(path, &format!("{prefix}alpha_opt"), &[self.models, 3])?;
+        for (a, row) in self.alpha_opt.iter_mut().zip(alpha.chunks_exact(3)) {
+            a.m = row[0];
+            a.v = row[1];
+            a.t = row[2] as i32;
+        }
+        self.updates = meta_u32(format!("{prefix}updates"))?;
+        Ok(())
+    }
+}
+
+impl<B: Backend> SacTrainer<B> {
+    /// Writes the agents, their replay buffers and observation statistics under `prefix`.
+    pub fn save_state(&self, b: &B, ck: &mut Checkpoint, prefix: &str) -> anyhow::Result<()> {
+        self.sac.save_state(b, ck, prefix)?;
+        for (k, rb) in self.buffers.iter().enumerate() {
+            for (name, shape, data) in rb.to_arrays() {
+                ck.insert(&format!("{prefix}replay.{k}.{name}"), Tensor::f32(&shape, &data));
+            }
+        }
+        for (k, n) in self.obs_norm.iter().enumerate() {
+            let mut v = n.mean.clone();
+            v.extend(&n.var);
+            v.push(n.count);
+            ck.insert(&format!("{prefix}obs_norm.{k}"), Tensor::f64(&[v.len()], v));
+        }
+        ck.meta(&format!("{prefix}timesteps"), self.timesteps);
+        Ok(())
+    }
+
+    /// Restores what [`SacTrainer::save_state`] wrote. The envs are not part of the state:
+    /// the caller restarts their episodes (see [`SacTrainer::restart_episodes`]).
+    pub fn load_state(
+        &mut self,
+        b: &B,
+        ck: &Checkpoint,
+        path: &Path,
+        prefix: &str,
+    ) -> anyhow::Result<()> {
+        self.sac.load_state(b, ck, path, prefix)?;
+        let (o, a, cap) = (
+            self.sac.obs_dim,
+            self.sac.act_dim,
+            self.sac.config.buffer_size,
+        );
+        for k in 0..self.models() {
+            let mut get = |name: &str, len: usize| {
+                take(ck, path, &format!("{prefix}replay.{k}.{name}"), len)
+            };
+            self.buffers[k] = ReplayBuffer::from_arrays(o, a, cap, &mut get)?;
+            let v = ck.tensor(path, &format!("{prefix}obs_norm.{k}"), &[2 * o + 1])?;
+            let old = &self.obs_norm[k];
+            self.obs_norm[k] = ObsNorm {
+                mean: v[..o].to_vec(),
+                var: v[o..2 * o].to_vec(),
+                count: v[2 * o],
+                clip: old.clip,
+                enabled: old.enabled,
+            };
+        }
+        self.timesteps = ck.get_meta(path, &format!("{prefix}timesteps"))?.parse()?;
+        Ok(())
+    }
+}
