@@ -6,4 +6,5 @@ pub mod cli;
 pub mod data;
 pub mod engine;
 pub mod envs;
+pub mod irl;
 pub mod mujoco;

@@ -7,6 +7,7 @@ mod envs;
 mod eval;
 mod expert;
 mod rollout;
+mod train;
 
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
@@ -32,6 +33,8 @@ pub enum Command {
     CheckEnv(check_env::Args),
     /// Train an expert per context (ARS or batched SAC), evaluate it and write its demo set. Resumable.
     Expert(expert::Args),
+    /// Train ConTraIRL (Algorithm 1) on every context of an env; resumable run directory.
+    Train(train::Args),
     /// Ground-truth return of a policy checkpoint in a context.
     Eval(eval::Args),
     /// List GPU adapters (hardware and software) and what `--device auto` would choose.
@@ -47,6 +50,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         Command::Rollout(a) => rollout::run(&a).map(|_| ExitCode::SUCCESS),
         Command::CheckEnv(a) => check_env::run(&a),
         Command::Expert(a) => expert::run(&a).map(|_| ExitCode::SUCCESS),
+        Command::Train(a) => train::run(&a).map(|_| ExitCode::SUCCESS),
         Command::Eval(a) => eval::run(&a).map(|_| ExitCode::SUCCESS),
         Command::Devices(a) => devices::run(&a).map(|_| ExitCode::SUCCESS),
         Command::Bench(a) => bench::run(&a).map(|_| ExitCode::SUCCESS),

@@ -1,0 +1,138 @@
+//! Evaluation after each epoch (paper Sec. 5): deterministic episodes of every context's
+//! policy; ground-truth return, return under the learned reward (Eq. 6 summed over the
+//! episode), normalised score = ground-truth return / the context's expert return, and the
+//! Pearson correlation of learned and ground-truth returns across episodes.
+
+use crate::algo::episodes::{mean_std, record};
+use crate::algo::sac::SacPolicy;
+use crate::engine::Backend;
+use crate::envs::{Context, ContextTable, Env};
+
+use super::expert_data::{phase_of_step, StateNorm};
+use super::model::ContraModel;
+
+/// One context's evaluation.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct ContextEval {
+    pub context: String,
+    pub split: String,
+    pub ground_truth_returns: Vec<f64>,
+    pub learned_returns: Vec<f64>,
+    pub expert_return: f64,
+}
+
+impl ContextEval {
+    pub fn ground_truth(&self) -> (f64, f64) {
+        mean_std(&self.ground_truth_returns)
+    }
+    pub fn learned(&self) -> (f64, f64) {
+        mean_std(&self.learned_returns)
+    }
+    /// Mean ground-truth return / expert return (NaN when the expert return is not positive).
+    pub fn normalized_score(&self) -> f64 {
+        if self.expert_return > 0.0 {
+            self.ground_truth().0 / self.expert_return
+        } else {
+            f64::NAN
+        }
+    }
+}
+
+/// Pearson correlation; `None` when either side has no spread or fewer than 3 points.
+pub fn pearson(x: &[f64], y: &[f64]) -> Option<f64> {
+    if x.len() != y.len() || x.len() < 3 {
+        return None;
+    }
+    let (mx, _) = mean_std(x);
+    let (my, _) = mean_std(y);
+    let (mut sxy, mut sxx, mut syy) = (0.0, 0.0, 0.0);
+    for (a, b) in x.iter().zip(y) {
+        sxy += (a - mx) * (b - my);
+        sxx += (a - mx).powi(2);
+        syy += (b - my).powi(2);
+    }
+    if sxx <= 1e-12 || syy <= 1e-12 {
+        return None;
+    }
+    Some(sxy / (sxx * syy).sqrt())
+}
+
+/// Learned return of a trajectory `obs: (T+1, o)`: Σ_{t=1..T} R(s_t, d, g) at ψ = t/T, the
+/// same labelling SAC trains on (the reward of a transition is that of the state it reaches).
+pub fn learned_return<B: Backend>(
+    b: &B,
+    model: &mut ContraModel<B>,
+    norm: &StateNorm,
+    obs: &[f32],
+    obs_dim: usize,
+    dynamics: u32,
+    goal: u32,
+) -> anyhow::Result<f64> {
+    let steps = obs.len() / obs_dim - 1;
+    if steps == 0 {
+        return Ok(0.0);
+    }
+    let mut states = obs[obs_dim..].to_vec();
+    norm.apply(&mut states);
+    let phase: Vec<f32> = (1..=steps).map(phase_of_step).collect();
+    let r = model.reward(b, &states, &vec![dynamics; steps], &vec![goal; steps], &phase)?;
+    Ok(r.iter().map(|&x| x as f64).sum())
+}
+
+/// Evaluates `policies[m]` in `contexts[m]` for `episodes` episodes (reset seeds from `seed`).
+#[allow(clippy::too_many_arguments)]
+pub fn evaluate<B: Backend>(
+    b: &B,
+    model: &mut ContraModel<B>,
+    norm: &StateNorm,
+    table: &ContextTable,
+    contexts: &[Context],
+    policies: &[SacPolicy],
+    expert_returns: &[f64],
+    episodes: usize,
+    seed: u64,
+) -> anyhow::Result<Vec<ContextEval>> {
+    let env_model = Env::load_model(table.env)?;
+    let o = table.env.obs_dim();
+    let mut out = Vec::with_capacity(contexts.len());
+    for (m, c) in contexts.iter().enumerate() {
+        let make_env = |s: u64| Env::for_context(table, c, env_model.clone(), s);
+        let policy = &policies[m];
+        let act = |obs: &[f64], a: &mut [f32]| policy.act(obs, a);
+        let trajectories = record(&make_env, &act, episodes, seed)?;
+        let mut learned = Vec::with_capacity(episodes);
+        for tr in &trajectories {
+            learned.push(learned_return(
+                b,
+                model,
+                norm,
+                &tr.obs,
+                o,
+                c.dynamics as u32,
+                c.goal as u32,
+            )?);
+        }
+        out.push(ContextEval {
+            context: c.name.clone(),
+            split: c.split.to_string(),
+            ground_truth_returns: trajectories.iter().map(|t| t.ret()).collect(),
+            learned_returns: learned,
+            expert_return: expert_returns[m],
+        });
+    }
+    Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn pearson_of_lines_and_flat_data() {
+        let x = [1.0, 2.0, 3.0, 4.0];
+        assert!((pearson(&x, &[2.0, 4.0, 6.0, 8.0]).unwrap() - 1.0).abs() < 1e-12);
+        assert!((pearson(&x, &[8.0, 6.0, 4.0, 2.0]).unwrap() + 1.0).abs() < 1e-12);
+        assert_eq!(pearson(&x, &[1.0; 4]), None);
+        assert_eq!(pearson(&x[..2], &x[..2]), None);
+    }
+}

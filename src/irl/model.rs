@@ -1,0 +1,598 @@
+//! The ConTraIRL reward model (paper Sec. 3–4): the dual context-modulated encoders Φ_d, Φ_g,
+//! their objective L_total = L_E − L_L (Eq. 10) and the reward of Eq. 6, on any [`Backend`].
+//!
+//! One encoder update, per space s ∈ {d, g}, on `N` expert states (rows `0..N`) and `N`
+//! learner states (rows `N..2N`) pushed through the encoder together:
+//!
+//! ```text
+//! z = Φ_s(x, c_s)                                (2N, k)
+//! u = z / ‖z‖                                    (2N, k)
+//! L_E,s = pairwise margin loss over expert pairs (Eq. 8–9; positives: same factor, |Δψ| < δ)
+//!       + expert × learner margin loss           (every pair a negative, ε = expert-learner margin)
+//! sim_s = u · z̄_s(c_s, ψ)                         (2N,)  cosine to the phase centroid (Eq. 6)
+//! ```
+//! then `logit = ½ (sim_d / τ_d + sim_g / τ_g)`, `D = σ(logit)` and
+//! `−L_L = BCE(D_expert, 1) + BCE(D_learner, 0)` (Eq. 9, each a mean over its N states), so
+//! `L_total = Σ_s L_E,s − L_L`. The gradients meet in dL/du and flow back through the
+//! normalisation and the encoder; AdamW updates both encoders. Without the bandwidths
+//! (τ = 1) the logit is exactly R of Eq. 6.
+
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+
+use crate::data::checkpoint::{Checkpoint, Tensor};
+use crate::engine::nn::{Adam, AdamConfig, Encoder, EncoderSpec};
+use crate::engine::Backend;
+
+use super::centroids::PhaseCentroids;
+use super::config::{SpaceConfig, TrainConfig};
+use super::expert_data::ExpertPool;
+
+/// Rows per inference pass (reward relabelling, buffer refresh, evaluation).
+pub const INFER_CHUNK: usize = 4096;
+
+/// Losses of one encoder update (means over the batch).
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
+pub struct EncoderLosses {
+    /// Expert-structure pairwise loss per space (Eq. 9).
+    pub structure_d: f32,
+    pub structure_g: f32,
+    /// Expert × learner margin loss per space.
+    pub expert_learner_d: f32,
+    pub expert_learner_g: f32,
+    /// `−E[log D(s_E)]` and `−E[log(1 − D(s_L))]`; their sum is −L_L (Eq. 9).
+    pub calib_expert: f32,
+    pub calib_learner: f32,
+}
+
+impl EncoderLosses {
+    /// L_total = L_E − L_L (Eq. 10).
+    pub fn total(&self) -> f32 {
+        self.structure_d
+            + self.structure_g
+            + self.expert_learner_d
+            + self.expert_learner_g
+            + self.calib_expert
+            + self.calib_learner
+    }
+}
+
+/// The states of one encoder update: N expert rows then N learner rows.
+#[derive(Clone, Debug, Default)]
+pub struct EncoderBatch {
+    /// `(2N, obs)`, normalised.
+    pub states: Vec<f32>,
+    /// `(2N,)` dynamics and goal ids of every row.
+    pub dynamics: Vec<u32>,
+    pub goal: Vec<u32>,
+    /// `(2N,)` phases ψ.
+    pub phase: Vec<f32>,
+}
+
+/// One latent space: its encoder, optimiser, centroids and update buffers.
+pub struct Space<B: Backend> {
+    pub config: SpaceConfig,
+    pub groups: usize,
+    /// One-hot descriptors of the factor values `(G, G)`.
+    descriptors: B::Buf,
+    pub encoder: Encoder<B>,
+    infer: Encoder<B>,
+    opt_ctx: Adam<B>,
+    opt_trunk: Adam<B>,
+    pub centroids: PhaseCentroids,
+    n: usize,
+    u: B::Buf,
+    norms: B::Buf,
+    u_e: B::Buf,
+    u_l: B::Buf,
+    du_pair: B::Buf,
+    du_cross_e: B::Buf,
+    du_cross_l: B::Buf,
+    du_marg: B::Buf,
+    du: B::Buf,
+    dz: B::Buf,
+    sim: B::Buf,
+    dsim: B::Buf,
+    du_cal: B::Buf,
+    dc_unused: B::Buf,
+    loss: B::Buf,
+    infer_u: B::Buf,
+    infer_norms: B::Buf,
+    infer_c: B::Buf,
+    infer_sim: B::Buf,
+}
+
+fn one_hot(g: usize) -> Vec<f32> {
+    let mut v = vec![0.0; g * g];
+    for i in 0..g {
+        v[i * g + i] = 1.0;
+    }
+    v
+}
+
+impl<B: Backend> Space<B> {
+    fn new(
+        b: &B,
+        config: &SpaceConfig,
+        train: &TrainConfig,
+        obs_dim: usize,
+        groups: usize,
+        seed: u64,
+    ) -> anyhow::Result<Self> {
+        let spec = EncoderSpec {
+            state_dim: obs_dim,
+            groups,
+            descriptor_dim: groups,
+            hyper_hidden: config.hyper_hidden.clone(),
+            hidden: config.hidden.clone(),
+            latent: config.latent,
+        };
+        let n = train.encoder.batch;
+        let k = config.latent;
+        let encoder = Encoder::new(b, spec.clone(), 2 * n, seed)?;
+        let infer = Encoder::new(b, spec, INFER_CHUNK, seed)?;
+        let adam = AdamConfig {
+            lr: train.encoder.lr,
+            weight_decay: train.encoder.weight_decay,
+            ..AdamConfig::default()
+        };
+        let z = |len: usize| b.zeros(len);
+        Ok(Space {
+            opt_ctx: Adam::new(b, adam, b.len(&encoder.input.ctx.params))?,
+            opt_trunk: Adam::new(b, adam, b.len(&encoder.trunk.params))?,
+            descriptors: b.upload(&one_hot(groups))?,
+            centroids: PhaseCentroids::compute(
+                &[],
+                &[],
+                &[],
+                groups,
+                train.encoder.phase_bins,
+                k,
+                train.encoder.phase_tolerance,
+            ),
+            config: config.clone(),
+            groups,
+            encoder,
+            infer,
+            n,
+            u: z(2 * n * k)?,
+            norms: z(2 * n)?,
+            u_e: z(n * k)?,
+            u_l: z(n * k)?,
+            du_pair: z(n * k)?,
+            du_cross_e: z(n * k)?,
+            du_cross_l: z(n * k)?,
+            du_marg: z(2 * n * k)?,
+            du: z(2 * n * k)?,
+            dz: z(2 * n * k)?,
+            sim: z(2 * n)?,
+            dsim: z(2 * n)?,
+            du_cal: z(2 * n * k)?,
+            dc_unused: z(2 * n * k)?,
+            loss: z(2)?,
+            infer_u: z(INFER_CHUNK * k)?,
+            infer_norms: z(INFER_CHUNK)?,
+            infer_c: z(INFER_CHUNK * k)?,
+            infer_sim: z(INFER_CHUNK)?,
+        })
+    }
+
+    /// Forward of the update batch and the margin losses: fills `u`, `sim`, `du_marg`.
+    fn forward_and_margins(
+        &mut self,
+        b: &B,
+        train: &TrainConfig,
+        states: &B::Buf,
+        groups: &B::Idx,
+        expert_groups: &B::Idx,
+        expert_phase: &B::Buf,
+        centroid_rows: &B::Buf,
+    ) -> anyhow::Result<()> {
+        let (n, k) = (self.n, self.config.latent);
+        self.encoder
+            .forward(b, &self.descriptors, states, groups)?;
+        b.l2_normalize(2 * n, k, self.encoder.output(), &mut self.u, &mut self.norms)?;
+        b.copy(&self.u, 0, &mut self.u_e, 0, n * k)?;
+        b.copy(&self.u, n * k, &mut self.u_l, 0, n * k)?;
+        b.pairwise_margin(
+            &train.pairwise(&self.config, n),
+            &self.u_e,
+            expert_groups,
+            expert_phase,
+            &mut self.du_pair,
+            &mut self.loss,
+            0,
+        )?;
+        b.cross_margin(
+            &train.cross(&self.config, n),
+            &self.u_e,
+            &self.u_l,
+            &mut self.du_cross_e,
+            &mut self.du_cross_l,
+            &mut self.loss,
+            1,
+        )?;
+        b.copy(&self.du_pair, 0, &mut self.du_marg, 0, n * k)?;
+        b.copy(&self.du_cross_l, 0, &mut self.du_marg, n * k, n * k)?;
+        b.axpy(n * k, 1.0, &self.du_cross_e, &mut self.du_marg)?;
+        b.rowwise_dot(2 * n, k, &self.u, centroid_rows, &mut self.sim)?;
+        Ok(())
+    }
+
+    /// From dL/dlogit `(2N,)`: dL/du of the calibration, plus the margins' dL/du, back
+    /// through the normalisation and the encoder (fills the encoder's `grads`).
+    fn backward(
+        &mut self,
+        b: &B,
+        states: &B::Buf,
+        groups: &B::Idx,
+        centroid_rows: &B::Buf,
+        dlogit: &B::Buf,
+    ) -> anyhow::Result<()> {
+        let (n, k) = (self.n, self.config.latent);
+        b.fill_zero(&mut self.dsim)?;
+        b.axpy(2 * n, 0.5 / self.config.bandwidth, dlogit, &mut self.dsim)?;
+        b.rowwise_dot_backward(
+            2 * n,
+            k,
+            &self.u,
+            centroid_rows,
+            &self.dsim,
+            &mut self.du_cal,
+            &mut self.dc_unused,
+        )?;
+        b.copy(&self.du_cal, 0, &mut self.du, 0, 2 * n * k)?;
+        b.axpy(2 * n * k, 1.0, &self.du_marg, &mut self.du)?;
+        b.l2_normalize_backward(2 * n, k, &self.u, &self.norms, &self.du, &mut self.dz)?;
+        self.encoder
+            .backward(b, &self.descriptors, states, groups, &self.dz)?;
+        Ok(())
+    }
+
+    /// One AdamW step of both parameter buffers on the gradients of [`Space::backward`].
+    fn step(&mut self, b: &B) -> anyhow::Result<()> {
+        self.opt_ctx.step(
+            b,
+            &mut self.encoder.input.ctx.params,
+            &self.encoder.input.ctx.grads,
+        )?;
+        self.opt_trunk
+            .step(b, &mut self.encoder.trunk.params, &self.encoder.trunk.grads)?;
+        Ok(())
+    }
+
+    /// Copies the trained parameters into the inference encoder.
+    fn sync_infer(&mut self, b: &B) -> anyhow::Result<()> {
+        let n = b.len(&self.encoder.input.ctx.params);
+        b.copy(
+            &self.encoder.input.ctx.params,
+            0,
+            &mut self.infer.input.ctx.params,
+            0,
+            n,
+        )?;
+        let n = b.len(&self.encoder.trunk.params);
+        b.copy(&self.encoder.trunk.params, 0, &mut self.infer.trunk.params, 0, n)?;
+        Ok(())
+    }
+
+    /// Raw latents `(n, k)` of normalised `states: (n, obs)` with factor ids `groups`.
+    pub fn encode(&mut self, b: &B, states: &[f32], groups: &[u32]) -> anyhow::Result<Vec<f32>> {
+        self.sync_infer(b)?;
+        let o = states.len() / groups.len().max(1);
+        let k = self.config.latent;
+        let mut out = Vec::with_capacity(groups.len() * k);
+        for (rows, g) in states.chunks(INFER_CHUNK * o).zip(groups.chunks(INFER_CHUNK)) {
+            let (x, ids) = pad(rows, g, o);
+            let xb = b.upload(&x)?;
+            let gb = b.upload_u32(&ids)?;
+            self.infer.forward(b, &self.descriptors, &xb, &gb)?;
+            let z = b.read(self.infer.output())?;
+            out.extend_from_slice(&z[..g.len() * k]);
+        }
+        Ok(out)
+    }
+
+    /// `sim(Φ(s, c), z̄_c(ψ))` of every row (one term of Eq. 6).
+    pub fn similarity(
+        &mut self,
+        b: &B,
+        states: &[f32],
+        groups: &[u32],
+        phases: &[f32],
+    ) -> anyhow::Result<Vec<f32>> {
+        self.sync_infer(b)?;
+        let o = states.len() / groups.len().max(1);
+        let k = self.config.latent;
+        let mut out = Vec::with_capacity(groups.len());
+        let mut c = Vec::with_capacity(INFER_CHUNK * k);
+        for ((rows, g), p) in states
+            .chunks(INFER_CHUNK * o)
+            .zip(groups.chunks(INFER_CHUNK))
+            .zip(phases.chunks(INFER_CHUNK))
+        {
+            let (x, ids) = pad(rows, g, o);
+            c.clear();
+            self.centroids.gather_into(g, p, &mut c);
+            c.resize(INFER_CHUNK * k, 0.0);
+            let xb = b.upload(&x)?;
+            let gb = b.upload_u32(&ids)?;
+            b.write(&mut self.infer_c, &c)?;
+            self.infer.forward(b, &self.descriptors, &xb, &gb)?;
+            b.l2_normalize(
+                INFER_CHUNK,
+                k,
+                self.infer.output(),
+                &mut self.infer_u,
+                &mut self.infer_norms,
+            )?;
+            b.rowwise_dot(INFER_CHUNK, k, &self.infer_u, &self.infer_c, &mut self.infer_sim)?;
+            let sim = b.read(&self.infer_sim)?;
+            out.extend_from_slice(&sim[..g.len()]);
+        }
+        Ok(out)
+    }
+
+    fn save(&self, b: &B, ck: &mut Checkpoint, name: &str) -> anyhow::Result<()> {
+        let put = |ck: &mut Checkpoint, key: String, v: &[f32]| {
+            ck.insert(&key, Tensor::f32(&[v.len()], v));
+        };
+        put(ck, format!("{name}.hyper"), &b.read(&self.encoder.input.ctx.params)?);
+        put(ck, format!("{name}.trunk"), &b.read(&self.encoder.trunk.params)?);
+        for (opt, tag) in [(&self.opt_ctx, "hyper"), (&self.opt_trunk, "trunk")] {
+            let (m, v, t) = opt.export(b)?;
+            put(ck, format!("{name}.{tag}.adam_m"), &m);
+            put(ck, format!("{name}.{tag}.adam_v"), &v);
+            ck.meta(&format!("{name}.{tag}.adam_t"), t);
+        }
+        let c = &self.centroids;
+        ck.insert(
+            &format!("{name}.centroids"),
+            Tensor::f32(&[c.groups, c.bins, c.dim], &c.data),
+        );
+        let counts: Vec<f32> = c.counts.iter().map(|&n| n as f32).collect();
+        ck.insert(
+            &format!("{name}.centroid_counts"),
+            Tensor::f32(&[c.groups, c.bins], &counts),
+        );
+        Ok(())
+    }
+
+    fn load(
+        &mut self,
+        b: &B,
+        ck: &Checkpoint,
+        path: &std::path::Path,
+        name: &str,
+    ) -> anyhow::Result<()> {
+        let get = |key: String, len: usize| -> anyhow::Result<Vec<f32>> {
+            Ok(ck
+                .tensor(path, &key, &[len])?
+                .iter()
+                .map(|&x| x as f32)
+                .collect())
+        };
+        let hyper = get(format!("{name}.hyper"), b.len(&self.encoder.input.ctx.params))?;
+        b.write(&mut self.encoder.input.ctx.params, &hyper)?;
+        let trunk = get(format!("{name}.trunk"), b.len(&self.encoder.trunk.params))?;
+        b.write(&mut self.encoder.trunk.params, &trunk)?;
+        for (tag, len) in [("hyper", hyper.len()), ("trunk", trunk.len())] {
+            let m = get(format!("{name}.{tag}.adam_m"), len)?;
+            let v = get(format!("{name}.{tag}.adam_v"), len)?;
+            let t: u32 = ck.get_meta(path, &format!("{name}.{tag}.adam_t"))?.parse()?;
+            let opt = if tag == "hyper" {
+                &mut self.opt_ctx
+            } else {
+                &mut self.opt_trunk
+            };
+            opt.import(b, &m, &v, t)?;
+        }
+        let c = &mut self.centroids;
+        let data = ck.tensor(path, &format!("{name}.centroids"), &[c.groups, c.bins, c.dim])?;
+        c.data = data.iter().map(|&x| x as f32).collect();
+        let counts = ck.tensor(path, &format!("{name}.centroid_counts"), &[c.groups, c.bins])?;
+        c.counts = counts.iter().map(|&x| x as u32).collect();
+        Ok(())
+    }
+}
+
+/// Pads a chunk of rows to [`INFER_CHUNK`] (zero states, group 0).
+fn pad(rows: &[f32], groups: &[u32], o: usize) -> (Vec<f32>, Vec<u32>) {
+    let mut x = rows.to_vec();
+    x.resize(INFER_CHUNK * o, 0.0);
+    let mut ids = groups.to_vec();
+    ids.resize(INFER_CHUNK, 0);
+    (x, ids)
+}
+
+/// Both encoders, the calibration buffers and the expert pool they learn from.
+pub struct ContraModel<B: Backend> {
+    pub config: TrainConfig,
+    pub dynamics: Space<B>,
+    pub goal: Space<B>,
+    logit: B::Buf,
+    labels: B::Buf,
+    dlogit: B::Buf,
+    bce: B::Buf,
+    pub updates: usize,
+}
+
+impl<B: Backend> ContraModel<B> {
+    pub fn new(
+        b: &B,
+        config: &TrainConfig,
+        obs_dim: usize,
+        n_dynamics: usize,
+        n_goals: usize,
+        seed: u64,
+    ) -> anyhow::Result<Self> {
+        let n = config.encoder.batch;
+        let mut labels = vec![1.0f32; n];
+        labels.resize(2 * n, 0.0);
+        Ok(ContraModel {
+            dynamics: Space::new(b, &config.encoder.dynamics, config, obs_dim, n_dynamics, seed ^ 0xD)?,
+            goal: Space::new(b, &config.encoder.goal, config, obs_dim, n_goals, seed ^ 0x6)?,
+            logit: b.zeros(2 * n)?,
+            labels: b.upload(&labels)?,
+            dlogit: b.zeros(2 * n)?,
+            bce: b.zeros(2)?,
+            config: config.clone(),
+            updates: 0,
+        })
+    }
+
+    /// One update of both encoders on `batch` (N expert rows, then N learner rows).
+    pub fn update(&mut self, b: &B, batch: &EncoderBatch) -> anyhow::Result<EncoderLosses> {
+        let losses = self.loss_and_grads(b, batch)?;
+        anyhow::ensure!(
+            losses.total().is_finite(),
+            "encoder update {} produced a non-finite loss {losses:?}; lower encoder.lr or check the demos",
+            self.updates + 1
+        );
+        self.dynamics.step(b)?;
+        self.goal.step(b)?;
+        self.updates += 1;
+        Ok(losses)
+    }
+
+    /// L_total of `batch` and its gradient in both encoders' `grads` (no parameter change).
+    pub fn loss_and_grads(
+        &mut self,
+        b: &B,
+        batch: &EncoderBatch,
+    ) -> anyhow::Result<EncoderLosses> {
+        let n = self.config.encoder.batch;
+        anyhow::ensure!(batch.phase.len() == 2 * n, "encoder batch of {} rows, expected 2N = {}", batch.phase.len(), 2 * n);
+        let states = b.upload(&batch.states)?;
+        let phase_e = b.upload(&batch.phase[..n])?;
+        let mut rows_d = Vec::with_capacity(2 * n * self.dynamics.config.latent);
+        self.dynamics
+            .centroids
+            .gather_into(&batch.dynamics, &batch.phase, &mut rows_d);
+        let mut rows_g = Vec::with_capacity(2 * n * self.goal.config.latent);
+        self.goal
+            .centroids
+            .gather_into(&batch.goal, &batch.phase, &mut rows_g);
+        let (cd, cg) = (b.upload(&rows_d)?, b.upload(&rows_g)?);
+        let (gd, gg) = (b.upload_u32(&batch.dynamics)?, b.upload_u32(&batch.goal)?);
+        let (gd_e, gg_e) = (
+            b.upload_u32(&batch.dynamics[..n])?,
+            b.upload_u32(&batch.goal[..n])?,
+        );
+        let cfg = self.config.clone();
+        self.dynamics
+            .forward_and_margins(b, &cfg, &states, &gd, &gd_e, &phase_e, &cd)?;
+        self.goal
+            .forward_and_margins(b, &cfg, &states, &gg, &gg_e, &phase_e, &cg)?;
+        b.fill_zero(&mut self.logit)?;
+        b.axpy(2 * n, 0.5 / self.dynamics.config.bandwidth, &self.dynamics.sim, &mut self.logit)?;
+        b.axpy(2 * n, 0.5 / self.goal.config.bandwidth, &self.goal.sim, &mut self.logit)?;
+        b.bce_logits(2, n, &self.logit, &self.labels, &mut self.dlogit, &mut self.bce, 0)?;
+        self.dynamics
+            .backward(b, &states, &gd, &cd, &self.dlogit)?;
+        self.goal.backward(b, &states, &gg, &cg, &self.dlogit)?;
+        let (ld, lg, bce) = (
+            b.read(&self.dynamics.loss)?,
+            b.read(&self.goal.loss)?,
+            b.read(&self.bce)?,
+        );
+        Ok(EncoderLosses {
+            structure_d: ld[0],
+            expert_learner_d: ld[1],
+            structure_g: lg[0],
+            expert_learner_g: lg[1],
+            calib_expert: bce[0],
+            calib_learner: bce[1],
+        })
+    }
+
+    /// Recomputes both spaces' phase centroids from the expert pool (Algorithm 1, phase 2).
+    pub fn refresh_centroids(&mut self, b: &B, pool: &ExpertPool) -> anyhow::Result<()> {
+        let (bins, delta) = (self.config.encoder.phase_bins, self.config.encoder.phase_tolerance);
+        let zd = self.dynamics.encode(b, &pool.states, &pool.dynamics)?;
+        self.dynamics.centroids = PhaseCentroids::compute(
+            &zd,
+            &pool.dynamics,
+            &pool.phase,
+            self.dynamics.groups,
+            bins,
+            self.dynamics.config.latent,
+            delta,
+        );
+        let zg = self.goal.encode(b, &pool.states, &pool.goal)?;
+        self.goal.centroids = PhaseCentroids::compute(
+            &zg,
+            &pool.goal,
+            &pool.phase,
+            self.goal.groups,
+            bins,
+            self.goal.config.latent,
+            delta,
+        );
+        Ok(())
+    }
+
+    /// The reward of Eq. 6, `R = ½ (sim_d + sim_g)`, of normalised `states: (n, obs)`.
+    pub fn reward(
+        &mut self,
+        b: &B,
+        states: &[f32],
+        dynamics: &[u32],
+        goal: &[u32],
+        phase: &[f32],
+    ) -> anyhow::Result<Vec<f32>> {
+        let sd = self.dynamics.similarity(b, states, dynamics, phase)?;
+        let sg = self.goal.similarity(b, states, goal, phase)?;
+        Ok(sd.iter().zip(&sg).map(|(a, c)| 0.5 * (a + c)).collect())
+    }
+
+    /// Encoders, their optimiser moments and the centroid buffers.
+    pub fn save(&self, b: &B, ck: &mut Checkpoint) -> anyhow::Result<()> {
+        self.dynamics.save(b, ck, "dynamics")?;
+        self.goal.save(b, ck, "goal")?;
+        ck.meta("encoder_updates", self.updates);
+        Ok(())
+    }
+
+    pub fn load(&mut self, b: &B, ck: &Checkpoint, path: &std::path::Path) -> anyhow::Result<()> {
+        self.dynamics.load(b, ck, path, "dynamics")?;
+        self.goal.load(b, ck, path, "goal")?;
+        self.updates = ck.get_meta(path, "encoder_updates")?.parse()?;
+        Ok(())
+    }
+}
+
+/// Draws one encoder batch: N expert states from the pool and N learner states, learner row
+/// `i` from context `i mod M` via `learner(context, rng)` → (raw state, phase).
+pub fn sample_batch(
+    pool: &ExpertPool,
+    n: usize,
+    rng: &mut ChaCha8Rng,
+    learner_contexts: &[(u32, u32)],
+    learner: &mut dyn FnMut(usize, &mut ChaCha8Rng, &mut Vec<f32>, &mut Vec<f32>),
+) -> EncoderBatch {
+    let o = pool.obs_dim;
+    let mut batch = EncoderBatch::default();
+    for i in pool.sample(rng, n) {
+        batch.states.extend_from_slice(&pool.states[i * o..(i + 1) * o]);
+        batch.dynamics.push(pool.dynamics[i]);
+        batch.goal.push(pool.goal[i]);
+        batch.phase.push(pool.phase[i]);
+    }
+    let mut raw = Vec::with_capacity(n * o);
+    let m = learner_contexts.len();
+    for i in 0..n {
+        let k = i % m;
+        learner(k, rng, &mut raw, &mut batch.phase);
+        batch.dynamics.push(learner_contexts[k].0);
+        batch.goal.push(learner_contexts[k].1);
+    }
+    pool.norm.apply(&mut raw);
+    batch.states.extend_from_slice(&raw);
+    batch
+}
+
+/// A seeded RNG for the encoder batches of one epoch (resumable: it depends on the epoch only).
+pub fn epoch_rng(seed: u64, epoch: usize) -> ChaCha8Rng {
+    ChaCha8Rng::seed_from_u64(seed ^ (epoch as u64).wrapping_mul(0xA24B_AED4_963E_E407))
+}

@@ -1,0 +1,426 @@
+//! Algorithm 1 end to end, with a run directory that survives interruption:
+//!
+//! ```text
+//! <run>/config.toml        the resolved TrainConfig
+//! <run>/run.toml           env, demo directory, contexts file, device of the run
+//! <run>/metrics.jsonl|csv  one row per (epoch, context)
+//! <run>/summary.md         target-context table of the last epoch (paper Table 1 style)
+//! <run>/checkpoints/state.safetensors   everything needed to resume (after each epoch)
+//! <run>/checkpoints/reward.safetensors  encoders, expert buffers, state normaliser
+//! <run>/checkpoints/policies/<dynamics>/<goal>.policy.safetensors   (loadable by `eval`)
+//! ```
+//!
+//! Each epoch restarts every env's episode from a seed derived from (seed, epoch) and draws
+//! its encoder batches from an RNG seeded the same way, so resuming from the checkpoint of
+//! epoch e reproduces the uninterrupted run bit for bit on the CPU backend.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use serde::{Deserialize, Serialize};
+
+use crate::algo::sac::SacTrainer;
+use crate::data::checkpoint::{Checkpoint, Tensor};
+use crate::data::demos::{demo_path, load_dir};
+use crate::engine::Backend;
+use crate::envs::{ContextTable, Env, EnvKind};
+
+use super::config::TrainConfig;
+use super::eval::{evaluate, pearson, ContextEval};
+use super::expert_data::{ExpertPool, StateNorm};
+use super::metrics::{read_rows, write_all, write_atomic, MetricsRow};
+use super::model::{epoch_rng, sample_batch, ContraModel, EncoderLosses};
+use super::reward::LearnedReward;
+use super::summary::markdown;
+
+/// What a run trains on, stored in `<run>/run.toml`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RunSpec {
+    pub env: String,
+    pub demos: PathBuf,
+    /// A context table file, when not the built-in one.
+    pub contexts: Option<PathBuf>,
+}
+
+/// Progress callbacks (the CLI draws bars; tests stay quiet).
+pub trait Progress {
+    fn epoch_start(&mut self, _epoch: usize, _epochs: usize, _policy_steps: usize) {}
+    fn policy_step(&mut self) {}
+    fn epoch_end(&mut self, _line: &str) {}
+}
+
+/// No output.
+pub struct Quiet;
+impl Progress for Quiet {}
+
+fn mix(seed: u64, k: u64) -> u64 {
+    (seed ^ 0x51ED_270B_2DAA_8F6D)
+        .wrapping_mul(0x9E37_79B9_7F4A_7C15)
+        .wrapping_add(k.wrapping_mul(0xD6E8_FEB8_6659_FD93))
+}
+
+/// Loads the table of a run.
+pub fn context_table(spec: &RunSpec) -> anyhow::Result<(EnvKind, ContextTable)> {
+    let kind: EnvKind = spec.env.parse()?;
+    let table = match &spec.contexts {
+        Some(p) => ContextTable::from_file(p)?,
+        None => ContextTable::builtin(kind)?,
+    };
+    anyhow::ensure!(
+        table.env == kind,
+        "the context table is for {}, not {}",
+        table.env.gym_id(),
+        kind.gym_id()
+    );
+    Ok((kind, table))
+}
+
+/// Everything a training run holds.
+struct State<'a, B: Backend> {
+    b: &'a B,
+    dir: PathBuf,
+    config: TrainConfig,
+    table: ContextTable,
+    pool: ExpertPool,
+    expert_returns: Vec<f64>,
+    ctx_ids: Vec<(u32, u32)>,
+    model: ContraModel<B>,
+    trainer: SacTrainer<B>,
+    rows: Vec<MetricsRow>,
+    wall_before: f64,
+    device: String,
+}
+
+/// Starts a new run in `dir` (which must not hold a run yet) and trains it to the end.
+pub fn train_new<B: Backend>(
+    b: &B,
+    dir: &Path,
+    spec: &RunSpec,
+    config: &TrainConfig,
+    progress: &mut dyn Progress,
+) -> anyhow::Result<String> {
+    if dir.join("run.toml").exists() {
+        anyhow::bail!(
+            "{} already holds a run; continue it with `--resume {}` or choose another --out",
+            dir.display(),
+            dir.display()
+        );
+    }
+    std::fs::create_dir_all(dir.join("checkpoints/policies"))
+        .map_err(|e| anyhow::anyhow!("cannot create the run directory {}: {e}", dir.display()))?;
+    let mut st = State::new(b, dir, spec, config)?;
+    write_atomic(&dir.join("config.toml"), config.to_toml().as_bytes())?;
+    write_atomic(&dir.join("run.toml"), toml::to_string(spec)?.as_bytes())?;
+    st.run(1, progress)
+}
+
+/// Continues the run in `dir` from its last checkpoint; `epochs` may extend it.
+pub fn resume<B: Backend>(
+    b: &B,
+    dir: &Path,
+    epochs: Option<usize>,
+    progress: &mut dyn Progress,
+) -> anyhow::Result<String> {
+    let read = |name: &str| {
+        std::fs::read_to_string(dir.join(name)).map_err(|e| {
+            anyhow::anyhow!(
+                "{}: not a run directory (cannot read {name}: {e})",
+                dir.display()
+            )
+        })
+    };
+    let spec: RunSpec = toml::from_str(&read("run.toml")?)
+        .map_err(|e| anyhow::anyhow!("{}/run.toml: {e}", dir.display()))?;
+    let mut config = TrainConfig::parse(&read("config.toml")?, &format!("{}/config.toml", dir.display()))?;
+    if let Some(e) = epochs {
+        config.run.epochs = e;
+        write_atomic(&dir.join("config.toml"), config.to_toml().as_bytes())?;
+    }
+    let mut st = State::new(b, dir, &spec, &config)?;
+    let path = dir.join("checkpoints/state.safetensors");
+    if !path.exists() {
+        // interrupted before the first epoch finished: start over
+        return st.run(1, progress);
+    }
+    let ck = Checkpoint::load(&path)?;
+    let done: usize = ck.get_meta(&path, "epoch")?.parse()?;
+    st.model.load(b, &ck, &path)?;
+    st.trainer.load_state(b, &ck, &path, "sac.")?;
+    st.wall_before = ck.get_meta(&path, "wall_s")?.parse()?;
+    st.rows = read_rows(&dir.join("metrics.jsonl"))?
+        .into_iter()
+        .filter(|r| r.epoch <= done)
+        .collect();
+    write_all(dir, &st.rows)?;
+    if done >= config.run.epochs {
+        return Ok(markdown(&spec.env, &st.device, &st.rows));
+    }
+    st.run(done + 1, progress)
+}
+
+impl<'a, B: Backend> State<'a, B> {
+    fn new(b: &'a B, dir: &Path, spec: &RunSpec, config: &TrainConfig) -> anyhow::Result<Self> {
+        let (kind, table) = context_table(spec)?;
+        let demos = load_dir(&spec.demos, &table).map_err(|e| {
+            anyhow::anyhow!("{e}\n(the demo directory must hold `<dynamics>/<goal>.npz` for every context of {}; make them with `contrairl-gpu expert --env {}`)", kind.gym_id(), spec.env)
+        })?;
+        for (d, c) in demos.iter().zip(&table.contexts) {
+            anyhow::ensure!(
+                d.context.name == c.name,
+                "{}: holds context {}, expected {}",
+                demo_path(&spec.demos, &table, c).display(),
+                d.context.name,
+                c.name
+            );
+        }
+        let pool = ExpertPool::build(
+            &table,
+            &demos,
+            config.run.target_fraction,
+            config.run.source_trajectories,
+        )?;
+        let seed = config.run.seed;
+        let mut model = ContraModel::new(
+            b,
+            config,
+            kind.obs_dim(),
+            table.dynamics.len(),
+            table.goals.len(),
+            seed,
+        )?;
+        model.refresh_centroids(b, &pool)?;
+        let env_model = Env::load_model(kind)?;
+        let envs = table
+            .contexts
+            .iter()
+            .map(|c| Env::for_context(&table, c, env_model.clone(), mix(seed, c.id as u64)))
+            .collect::<Result<Vec<_>, _>>()?;
+        let seeds: Vec<u64> = table
+            .contexts
+            .iter()
+            .map(|c| mix(seed ^ 0x5AC, c.id as u64))
+            .collect();
+        let trainer = SacTrainer::new(b, config.sac(), envs, &seeds, config.run.threads)?;
+        Ok(State {
+            b,
+            dir: dir.to_path_buf(),
+            expert_returns: demos.iter().map(|d| d.mean_return()).collect(),
+            ctx_ids: table
+                .contexts
+                .iter()
+                .map(|c| (c.dynamics as u32, c.goal as u32))
+                .collect(),
+            config: config.clone(),
+            table,
+            pool,
+            model,
+            trainer,
+            rows: Vec::new(),
+            wall_before: 0.0,
+            device: b.name(),
+        })
+    }
+
+    /// Epochs `first..=epochs` of Algorithm 1; returns the final summary markdown.
+    fn run(&mut self, first: usize, progress: &mut dyn Progress) -> anyhow::Result<String> {
+        let start = Instant::now();
+        let (seed, epochs) = (self.config.run.seed, self.config.run.epochs);
+        let k_policy = self.config.policy.updates_per_epoch;
+        for epoch in first..=epochs {
+            let warmup = if epoch == 1 {
+                self.config.policy.learning_starts
+            } else {
+                0
+            };
+            progress.epoch_start(epoch, epochs, warmup + k_policy);
+            self.trainer.restart_episodes(mix(seed, 1_000_000 + epoch as u64))?;
+            let b = self.b;
+            if warmup > 0 {
+                // fills the learner buffer with random-action states (SAC's learning_starts)
+                let mut reward = LearnedReward {
+                    backend: b,
+                    model: &mut self.model,
+                    norm: &self.pool.norm,
+                    contexts: &self.ctx_ids,
+                };
+                for _ in 0..warmup {
+                    self.trainer.step(b, &mut reward)?;
+                    progress.policy_step();
+                }
+            }
+            let losses = self.encoder_phase(epoch)?;
+            self.model.refresh_centroids(b, &self.pool)?;
+            {
+                let mut reward = LearnedReward {
+                    backend: b,
+                    model: &mut self.model,
+                    norm: &self.pool.norm,
+                    contexts: &self.ctx_ids,
+                };
+                for _ in 0..k_policy {
+                    self.trainer.step(b, &mut reward)?;
+                    progress.policy_step();
+                }
+            }
+            let evals = self.evaluate()?;
+            let wall = self.wall_before + start.elapsed().as_secs_f64();
+            let line = self.record(epoch, &evals, &losses, wall)?;
+            self.checkpoint(epoch, wall)?;
+            progress.epoch_end(&line);
+        }
+        Ok(markdown(&self.table.env.to_string(), &self.device, &self.rows))
+    }
+
+    /// Phase 1: K_enc encoder updates on expert and learner states; the mean losses.
+    fn encoder_phase(&mut self, epoch: usize) -> anyhow::Result<EncoderLosses> {
+        let mut rng = epoch_rng(self.config.run.seed, epoch);
+        let n = self.config.encoder.batch;
+        let k = self.config.encoder.updates_per_epoch;
+        let mut mean = EncoderLosses::default();
+        for _ in 0..k {
+            let buffers = &self.trainer.buffers;
+            let mut learner = |m: usize,
+                               rng: &mut rand_chacha::ChaCha8Rng,
+                               obs: &mut Vec<f32>,
+                               phase: &mut Vec<f32>| {
+                buffers[m].sample_states(rng, 1, obs, phase)
+            };
+            let batch = sample_batch(&self.pool, n, &mut rng, &self.ctx_ids, &mut learner);
+            let l = self.model.update(self.b, &batch)?;
+            let w = 1.0 / k as f32;
+            mean.structure_d += w * l.structure_d;
+            mean.structure_g += w * l.structure_g;
+            mean.expert_learner_d += w * l.expert_learner_d;
+            mean.expert_learner_g += w * l.expert_learner_g;
+            mean.calib_expert += w * l.calib_expert;
+            mean.calib_learner += w * l.calib_learner;
+        }
+        Ok(mean)
+    }
+
+    fn evaluate(&mut self) -> anyhow::Result<Vec<ContextEval>> {
+        let policies = (0..self.trainer.models())
+            .map(|m| self.trainer.policy(self.b, m))
+            .collect::<anyhow::Result<Vec<_>>>()?;
+        evaluate(
+            self.b,
+            &mut self.model,
+            &self.pool.norm,
+            &self.table,
+            &self.table.contexts,
+            &policies,
+            &self.expert_returns,
+            self.config.run.eval_episodes,
+            mix(self.config.run.seed, 777),
+        )
+    }
+
+    /// Appends this epoch's rows, rewrites metrics and summary; returns the one-line report.
+    fn record(
+        &mut self,
+        epoch: usize,
+        evals: &[ContextEval],
+        losses: &EncoderLosses,
+        wall: f64,
+    ) -> anyhow::Result<String> {
+        let (x, y): (Vec<f64>, Vec<f64>) = evals
+            .iter()
+            .flat_map(|e| e.learned_returns.iter().copied().zip(e.ground_truth_returns.iter().copied()))
+            .unzip();
+        let r_epoch = pearson(&x, &y);
+        let rewards = &self.trainer.last_rewards;
+        for (m, e) in evals.iter().enumerate() {
+            let (gt, gt_std) = e.ground_truth();
+            let (lr, lr_std) = e.learned();
+            let s = e.normalized_score();
+            self.rows.push(MetricsRow {
+                epoch,
+                context: e.context.clone(),
+                split: e.split.clone(),
+                env_steps: self.trainer.timesteps,
+                wall_s: wall,
+                ground_truth_return: gt,
+                ground_truth_return_std: gt_std,
+                learned_return: lr,
+                learned_return_std: lr_std,
+                expert_return: e.expert_return,
+                normalized_score: s.is_finite().then_some(s),
+                train_reward: rewards.train_reward.get(m).copied().unwrap_or(f32::NAN) as f64,
+                train_reward_ground_truth: rewards
+                    .ground_truth_reward
+                    .get(m)
+                    .copied()
+                    .unwrap_or(f32::NAN) as f64,
+                loss_total: losses.total() as f64,
+                loss_structure_d: losses.structure_d as f64,
+                loss_structure_g: losses.structure_g as f64,
+                loss_expert_learner_d: losses.expert_learner_d as f64,
+                loss_expert_learner_g: losses.expert_learner_g as f64,
+                loss_calib_expert: losses.calib_expert as f64,
+                loss_calib_learner: losses.calib_learner as f64,
+                pearson_r_epoch: r_epoch,
+            });
+        }
+        write_all(&self.dir, &self.rows)?;
+        let md = markdown(&self.table.env.to_string(), &self.device, &self.rows);
+        write_atomic(&self.dir.join("summary.md"), md.as_bytes())?;
+        let mean_score = |split: &str| {
+            let v: Vec<f64> = evals
+                .iter()
+                .filter(|e| e.split == split)
+                .map(|e| e.normalized_score())
+                .filter(|s| s.is_finite())
+                .collect();
+            crate::algo::episodes::mean_std(&v)
+        };
+        let (tm, ts) = mean_score("target");
+        let (sm, ss) = mean_score("source");
+        Ok(format!(
+            "epoch {epoch}/{}: normalised score targets {tm:.3} ± {ts:.3}, sources {sm:.3} ± {ss:.3}; r = {}; L_total {:.4}; {} steps/context; {wall:.0} s",
+            self.config.run.epochs,
+            r_epoch.map(|r| format!("{r:.3}")).unwrap_or_else(|| "n/a".into()),
+            losses.total(),
+            self.trainer.timesteps,
+        ))
+    }
+
+    fn checkpoint(&self, epoch: usize, wall: f64) -> anyhow::Result<()> {
+        let b = self.b;
+        let mut reward = Checkpoint::default();
+        self.model.save(b, &mut reward)?;
+        save_norm(&mut reward, &self.pool.norm);
+        reward.meta("env", self.table.env);
+        reward.meta("epoch", epoch);
+        let ck_dir = self.dir.join("checkpoints");
+        reward.save(&ck_dir.join("reward.safetensors"))?;
+        let mut state = reward;
+        self.trainer.save_state(b, &mut state, "sac.")?;
+        state.meta("wall_s", wall);
+        state.save(&ck_dir.join("state.safetensors"))?;
+        for (m, c) in self.table.contexts.iter().enumerate() {
+            let mut ck = self.trainer.policy(b, m)?.to_checkpoint();
+            ck.meta("env", self.table.env);
+            ck.meta("context", &c.name);
+            ck.meta("epoch", epoch);
+            let path = demo_path(&ck_dir.join("policies"), &self.table, c)
+                .with_extension("policy.safetensors");
+            if let Some(p) = path.parent() {
+                std::fs::create_dir_all(p)?;
+            }
+            ck.save(&path)?;
+        }
+        Ok(())
+    }
+}
+
+fn save_norm(ck: &mut Checkpoint, norm: &StateNorm) {
+    ck.insert(
+        "state_norm.mean",
+        Tensor::f64(&[norm.mean.len()], norm.mean.clone()),
+    );
+    ck.insert(
+        "state_norm.std",
+        Tensor::f64(&[norm.std.len()], norm.std.clone()),
+    );
+}
