@@ -6,6 +6,7 @@ mod devices;
 mod envs;
 mod eval;
 mod expert;
+mod reward_check;
 mod rollout;
 mod train;
 
@@ -35,6 +36,8 @@ pub enum Command {
     Expert(expert::Args),
     /// Train ConTraIRL (Algorithm 1) on every context of an env; resumable run directory.
     Train(train::Args),
+    /// Mean learned reward of held-out expert, random and learner states per context of a run.
+    RewardCheck(reward_check::Args),
     /// Ground-truth return of a policy checkpoint in a context.
     Eval(eval::Args),
     /// List GPU adapters (hardware and software) and what `--device auto` would choose.
@@ -51,6 +54,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         Command::CheckEnv(a) => check_env::run(&a),
         Command::Expert(a) => expert::run(&a).map(|_| ExitCode::SUCCESS),
         Command::Train(a) => train::run(&a).map(|_| ExitCode::SUCCESS),
+        Command::RewardCheck(a) => reward_check::run(&a).map(|_| ExitCode::SUCCESS),
         Command::Eval(a) => eval::run(&a).map(|_| ExitCode::SUCCESS),
         Command::Devices(a) => devices::run(&a).map(|_| ExitCode::SUCCESS),
         Command::Bench(a) => bench::run(&a).map(|_| ExitCode::SUCCESS),

@@ -119,7 +119,10 @@ mod tests {
         // ψ_k = 0.5 averages ψ ∈ (0.45, 0.55): 4 early states (2, 0) and 5 late ones (0, 3),
         // sum (8, 15), norm 17.
         let mid = c.row(0, 0.5);
-        assert!((mid[0] - 8.0 / 17.0).abs() < 1e-6 && (mid[1] - 15.0 / 17.0).abs() < 1e-6, "{mid:?}");
+        assert!(
+            (mid[0] - 8.0 / 17.0).abs() < 1e-6 && (mid[1] - 15.0 / 17.0).abs() < 1e-6,
+            "{mid:?}"
+        );
         assert_eq!(c.counts[5], 9); // ψ ∈ {0.46..0.54}: 9 states of group 0
         assert_eq!(c.empty_cells(), 0);
         assert_eq!(c.bin(0.0), 0);

@@ -114,8 +114,7 @@ impl TrainConfig {
 
     /// Parses a full config (every key present), then validates it.
     pub fn parse(text: &str, source: &str) -> anyhow::Result<Self> {
-        let c: TrainConfig =
-            toml::from_str(text).map_err(|e| anyhow::anyhow!("{source}: {e}"))?;
+        let c: TrainConfig = toml::from_str(text).map_err(|e| anyhow::anyhow!("{source}: {e}"))?;
         c.validate().map_err(|e| anyhow::anyhow!("{source}: {e}"))?;
         Ok(c)
     }
@@ -124,7 +123,8 @@ impl TrainConfig {
     /// (so a file may set just `[run] epochs = 3`). The file may name its base preset with
     /// `[run] preset = "..."`; otherwise `default_preset` is used.
     pub fn from_file_over(text: &str, source: &str, default_preset: &str) -> anyhow::Result<Self> {
-        let user: toml::Table = toml::from_str(text).map_err(|e| anyhow::anyhow!("{source}: {e}"))?;
+        let user: toml::Table =
+            toml::from_str(text).map_err(|e| anyhow::anyhow!("{source}: {e}"))?;
         let preset = user
             .get("run")
             .and_then(|r| r.get("preset"))
@@ -150,10 +150,16 @@ impl TrainConfig {
             "run.target_fraction = {} must be in (0, 1] (the paper uses 0.2, 0.1, 0.05)",
             r.target_fraction
         );
-        anyhow::ensure!(r.source_trajectories > 0, "run.source_trajectories must be positive");
+        anyhow::ensure!(
+            r.source_trajectories > 0,
+            "run.source_trajectories must be positive"
+        );
         let e = &self.encoder;
         anyhow::ensure!(e.batch >= 2, "encoder.batch must be at least 2");
-        anyhow::ensure!(e.updates_per_epoch > 0, "encoder.updates_per_epoch must be positive");
+        anyhow::ensure!(
+            e.updates_per_epoch > 0,
+            "encoder.updates_per_epoch must be positive"
+        );
         anyhow::ensure!(
             e.phase_tolerance > 0.0 && e.phase_tolerance < 0.5,
             "encoder.phase_tolerance = {} must be in (0, 0.5)",
@@ -166,15 +172,24 @@ impl TrainConfig {
                 "encoder.{name}.latent = {} must be in 1..=8",
                 s.latent
             );
-            anyhow::ensure!(!s.hidden.is_empty(), "encoder.{name}.hidden must not be empty");
-            anyhow::ensure!(s.bandwidth > 0.0, "encoder.{name}.bandwidth must be positive");
+            anyhow::ensure!(
+                !s.hidden.is_empty(),
+                "encoder.{name}.hidden must not be empty"
+            );
+            anyhow::ensure!(
+                s.bandwidth > 0.0,
+                "encoder.{name}.bandwidth must be positive"
+            );
             anyhow::ensure!(
                 s.margin_range[0] <= s.margin_range[1],
                 "encoder.{name}.margin_range must be [lo, hi] with lo <= hi"
             );
         }
         let p = &self.policy;
-        anyhow::ensure!(p.updates_per_epoch > 0, "policy.updates_per_epoch must be positive");
+        anyhow::ensure!(
+            p.updates_per_epoch > 0,
+            "policy.updates_per_epoch must be positive"
+        );
         anyhow::ensure!(p.batch_size > 0, "policy.batch_size must be positive");
         anyhow::ensure!(
             p.buffer_size >= p.learning_starts,

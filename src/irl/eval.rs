@@ -75,7 +75,13 @@ pub fn learned_return<B: Backend>(
     let mut states = obs[obs_dim..].to_vec();
     norm.apply(&mut states);
     let phase: Vec<f32> = (1..=steps).map(phase_of_step).collect();
-    let r = model.reward(b, &states, &vec![dynamics; steps], &vec![goal; steps], &phase)?;
+    let r = model.reward(
+        b,
+        &states,
+        &vec![dynamics; steps],
+        &vec![goal; steps],
+        &phase,
+    )?;
     Ok(r.iter().map(|&x| x as f64).sum())
 }
 

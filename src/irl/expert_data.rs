@@ -158,7 +158,13 @@ mod tests {
         let n = StateNorm::fit(&x, 2);
         let mut y = x;
         n.apply(&mut y);
-        assert!((y[0] + 1.0).abs() < 1e-4 && (y[2] - 1.0).abs() < 1e-4, "{y:?}");
-        assert!((y[1] + 1.0).abs() < 1e-4 && (y[3] - 1.0).abs() < 1e-4, "{y:?}");
+        assert!(
+            (y[0] + 1.0).abs() < 1e-4 && (y[2] - 1.0).abs() < 1e-4,
+            "{y:?}"
+        );
+        assert!(
+            (y[1] + 1.0).abs() < 1e-4 && (y[3] - 1.0).abs() < 1e-4,
+            "{y:?}"
+        );
     }
 }

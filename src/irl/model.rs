@@ -178,6 +178,7 @@ impl<B: Backend> Space<B> {
     }
 
     /// Forward of the update batch and the margin losses: fills `u`, `sim`, `du_marg`.
+    #[allow(clippy::too_many_arguments)]
     fn forward_and_margins(
         &mut self,
         b: &B,
@@ -189,9 +190,14 @@ impl<B: Backend> Space<B> {
         centroid_rows: &B::Buf,
     ) -> anyhow::Result<()> {
         let (n, k) = (self.n, self.config.latent);
-        self.encoder
-            .forward(b, &self.descriptors, states, groups)?;
-        b.l2_normalize(2 * n, k, self.encoder.output(), &mut self.u, &mut self.norms)?;
+        self.encoder.forward(b, &self.descriptors, states, groups)?;
+        b.l2_normalize(
+            2 * n,
+            k,
+            self.encoder.output(),
+            &mut self.u,
+            &mut self.norms,
+        )?;
         b.copy(&self.u, 0, &mut self.u_e, 0, n * k)?;
         b.copy(&self.u, n * k, &mut self.u_l, 0, n * k)?;
         b.pairwise_margin(
@@ -272,7 +278,13 @@ impl<B: Backend> Space<B> {
             n,
         )?;
         let n = b.len(&self.encoder.trunk.params);
-        b.copy(&self.encoder.trunk.params, 0, &mut self.infer.trunk.params, 0, n)?;
+        b.copy(
+            &self.encoder.trunk.params,
+            0,
+            &mut self.infer.trunk.params,
+            0,
+            n,
+        )?;
         Ok(())
     }
 
@@ -282,7 +294,10 @@ impl<B: Backend> Space<B> {
         let o = states.len() / groups.len().max(1);
         let k = self.config.latent;
         let mut out = Vec::with_capacity(groups.len() * k);
-        for (rows, g) in states.chunks(INFER_CHUNK * o).zip(groups.chunks(INFER_CHUNK)) {
+        for (rows, g) in states
+            .chunks(INFER_CHUNK * o)
+            .zip(groups.chunks(INFER_CHUNK))
+        {
             let (x, ids) = pad(rows, g, o);
             let xb = b.upload(&x)?;
             let gb = b.upload_u32(&ids)?;
@@ -326,7 +341,13 @@ impl<B: Backend> Space<B> {
                 &mut self.infer_u,
                 &mut self.infer_norms,
             )?;
-            b.rowwise_dot(INFER_CHUNK, k, &self.infer_u, &self.infer_c, &mut self.infer_sim)?;
+            b.rowwise_dot(
+                INFER_CHUNK,
+                k,
+                &self.infer_u,
+                &self.infer_c,
+                &mut self.infer_sim,
+            )?;
             let sim = b.read(&self.infer_sim)?;
             out.extend_from_slice(&sim[..g.len()]);
         }
@@ -337,8 +358,16 @@ impl<B: Backend> Space<B> {
         let put = |ck: &mut Checkpoint, key: String, v: &[f32]| {
             ck.insert(&key, Tensor::f32(&[v.len()], v));
         };
-        put(ck, format!("{name}.hyper"), &b.read(&self.encoder.input.ctx.params)?);
-        put(ck, format!("{name}.trunk"), &b.read(&self.encoder.trunk.params)?);
+        put(
+            ck,
+            format!("{name}.hyper"),
+            &b.read(&self.encoder.input.ctx.params)?,
+        );
+        put(
+            ck,
+            format!("{name}.trunk"),
+            &b.read(&self.encoder.trunk.params)?,
+        );
         for (opt, tag) in [(&self.opt_ctx, "hyper"), (&self.opt_trunk, "trunk")] {
             let (m, v, t) = opt.export(b)?;
             put(ck, format!("{name}.{tag}.adam_m"), &m);
@@ -372,14 +401,19 @@ impl<B: Backend> Space<B> {
                 .map(|&x| x as f32)
                 .collect())
         };
-        let hyper = get(format!("{name}.hyper"), b.len(&self.encoder.input.ctx.params))?;
+        let hyper = get(
+            format!("{name}.hyper"),
+            b.len(&self.encoder.input.ctx.params),
+        )?;
         b.write(&mut self.encoder.input.ctx.params, &hyper)?;
         let trunk = get(format!("{name}.trunk"), b.len(&self.encoder.trunk.params))?;
         b.write(&mut self.encoder.trunk.params, &trunk)?;
         for (tag, len) in [("hyper", hyper.len()), ("trunk", trunk.len())] {
             let m = get(format!("{name}.{tag}.adam_m"), len)?;
             let v = get(format!("{name}.{tag}.adam_v"), len)?;
-            let t: u32 = ck.get_meta(path, &format!("{name}.{tag}.adam_t"))?.parse()?;
+            let t: u32 = ck
+                .get_meta(path, &format!("{name}.{tag}.adam_t"))?
+                .parse()?;
             let opt = if tag == "hyper" {
                 &mut self.opt_ctx
             } else {
@@ -388,9 +422,17 @@ impl<B: Backend> Space<B> {
             opt.import(b, &m, &v, t)?;
         }
         let c = &mut self.centroids;
-        let data = ck.tensor(path, &format!("{name}.centroids"), &[c.groups, c.bins, c.dim])?;
+        let data = ck.tensor(
+            path,
+            &format!("{name}.centroids"),
+            &[c.groups, c.bins, c.dim],
+        )?;
         c.data = data.iter().map(|&x| x as f32).collect();
-        let counts = ck.tensor(path, &format!("{name}.centroid_counts"), &[c.groups, c.bins])?;
+        let counts = ck.tensor(
+            path,
+            &format!("{name}.centroid_counts"),
+            &[c.groups, c.bins],
+        )?;
         c.counts = counts.iter().map(|&x| x as u32).collect();
         Ok(())
     }
@@ -430,8 +472,22 @@ impl<B: Backend> ContraModel<B> {
         let mut labels = vec![1.0f32; n];
         labels.resize(2 * n, 0.0);
         Ok(ContraModel {
-            dynamics: Space::new(b, &config.encoder.dynamics, config, obs_dim, n_dynamics, seed ^ 0xD)?,
-            goal: Space::new(b, &config.encoder.goal, config, obs_dim, n_goals, seed ^ 0x6)?,
+            dynamics: Space::new(
+                b,
+                &config.encoder.dynamics,
+                config,
+                obs_dim,
+                n_dynamics,
+                seed ^ 0xD,
+            )?,
+            goal: Space::new(
+                b,
+                &config.encoder.goal,
+                config,
+                obs_dim,
+                n_goals,
+                seed ^ 0x6,
+            )?,
             logit: b.zeros(2 * n)?,
             labels: b.upload(&labels)?,
             dlogit: b.zeros(2 * n)?,
@@ -456,13 +512,14 @@ impl<B: Backend> ContraModel<B> {
     }
 
     /// L_total of `batch` and its gradient in both encoders' `grads` (no parameter change).
-    pub fn loss_and_grads(
-        &mut self,
-        b: &B,
-        batch: &EncoderBatch,
-    ) -> anyhow::Result<EncoderLosses> {
+    pub fn loss_and_grads(&mut self, b: &B, batch: &EncoderBatch) -> anyhow::Result<EncoderLosses> {
         let n = self.config.encoder.batch;
-        anyhow::ensure!(batch.phase.len() == 2 * n, "encoder batch of {} rows, expected 2N = {}", batch.phase.len(), 2 * n);
+        anyhow::ensure!(
+            batch.phase.len() == 2 * n,
+            "encoder batch of {} rows, expected 2N = {}",
+            batch.phase.len(),
+            2 * n
+        );
         let states = b.upload(&batch.states)?;
         let phase_e = b.upload(&batch.phase[..n])?;
         let mut rows_d = Vec::with_capacity(2 * n * self.dynamics.config.latent);
@@ -485,11 +542,28 @@ impl<B: Backend> ContraModel<B> {
         self.goal
             .forward_and_margins(b, &cfg, &states, &gg, &gg_e, &phase_e, &cg)?;
         b.fill_zero(&mut self.logit)?;
-        b.axpy(2 * n, 0.5 / self.dynamics.config.bandwidth, &self.dynamics.sim, &mut self.logit)?;
-        b.axpy(2 * n, 0.5 / self.goal.config.bandwidth, &self.goal.sim, &mut self.logit)?;
-        b.bce_logits(2, n, &self.logit, &self.labels, &mut self.dlogit, &mut self.bce, 0)?;
-        self.dynamics
-            .backward(b, &states, &gd, &cd, &self.dlogit)?;
+        b.axpy(
+            2 * n,
+            0.5 / self.dynamics.config.bandwidth,
+            &self.dynamics.sim,
+            &mut self.logit,
+        )?;
+        b.axpy(
+            2 * n,
+            0.5 / self.goal.config.bandwidth,
+            &self.goal.sim,
+            &mut self.logit,
+        )?;
+        b.bce_logits(
+            2,
+            n,
+            &self.logit,
+            &self.labels,
+            &mut self.dlogit,
+            &mut self.bce,
+            0,
+        )?;
+        self.dynamics.backward(b, &states, &gd, &cd, &self.dlogit)?;
         self.goal.backward(b, &states, &gg, &cg, &self.dlogit)?;
         let (ld, lg, bce) = (
             b.read(&self.dynamics.loss)?,
@@ -508,7 +582,10 @@ impl<B: Backend> ContraModel<B> {
 
     /// Recomputes both spaces' phase centroids from the expert pool (Algorithm 1, phase 2).
     pub fn refresh_centroids(&mut self, b: &B, pool: &ExpertPool) -> anyhow::Result<()> {
-        let (bins, delta) = (self.config.encoder.phase_bins, self.config.encoder.phase_tolerance);
+        let (bins, delta) = (
+            self.config.encoder.phase_bins,
+            self.config.encoder.phase_tolerance,
+        );
         let zd = self.dynamics.encode(b, &pool.states, &pool.dynamics)?;
         self.dynamics.centroids = PhaseCentroids::compute(
             &zd,
@@ -562,6 +639,9 @@ impl<B: Backend> ContraModel<B> {
     }
 }
 
+/// `(context m, rng, obs, phase)`: appends one raw learner state of context m and its phase.
+pub type LearnerSampler<'a> = dyn FnMut(usize, &mut ChaCha8Rng, &mut Vec<f32>, &mut Vec<f32>) + 'a;
+
 /// Draws one encoder batch: N expert states from the pool and N learner states, learner row
 /// `i` from context `i mod M` via `learner(context, rng)` → (raw state, phase).
 pub fn sample_batch(
@@ -569,12 +649,14 @@ pub fn sample_batch(
     n: usize,
     rng: &mut ChaCha8Rng,
     learner_contexts: &[(u32, u32)],
-    learner: &mut dyn FnMut(usize, &mut ChaCha8Rng, &mut Vec<f32>, &mut Vec<f32>),
+    learner: &mut LearnerSampler<'_>,
 ) -> EncoderBatch {
     let o = pool.obs_dim;
     let mut batch = EncoderBatch::default();
     for i in pool.sample(rng, n) {
-        batch.states.extend_from_slice(&pool.states[i * o..(i + 1) * o]);
+        batch
+            .states
+            .extend_from_slice(&pool.states[i * o..(i + 1) * o]);
         batch.dynamics.push(pool.dynamics[i]);
         batch.goal.push(pool.goal[i]);
         batch.phase.push(pool.phase[i]);

@@ -132,7 +132,10 @@ pub fn resume<B: Backend>(
     };
     let spec: RunSpec = toml::from_str(&read("run.toml")?)
         .map_err(|e| anyhow::anyhow!("{}/run.toml: {e}", dir.display()))?;
-    let mut config = TrainConfig::parse(&read("config.toml")?, &format!("{}/config.toml", dir.display()))?;
+    let mut config = TrainConfig::parse(
+        &read("config.toml")?,
+        &format!("{}/config.toml", dir.display()),
+    )?;
     if let Some(e) = epochs {
         config.run.epochs = e;
         write_atomic(&dir.join("config.toml"), config.to_toml().as_bytes())?;
@@ -234,7 +237,8 @@ impl<'a, B: Backend> State<'a, B> {
                 0
             };
             progress.epoch_start(epoch, epochs, warmup + k_policy);
-            self.trainer.restart_episodes(mix(seed, 1_000_000 + epoch as u64))?;
+            self.trainer
+                .restart_episodes(mix(seed, 1_000_000 + epoch as u64))?;
             let b = self.b;
             if warmup > 0 {
                 // fills the learner buffer with random-action states (SAC's learning_starts)
@@ -269,7 +273,11 @@ impl<'a, B: Backend> State<'a, B> {
             self.checkpoint(epoch, wall)?;
             progress.epoch_end(&line);
         }
-        Ok(markdown(&self.table.env.to_string(), &self.device, &self.rows))
+        Ok(markdown(
+            &self.table.env.to_string(),
+            &self.device,
+            &self.rows,
+        ))
     }
 
     /// Phase 1: K_enc encoder updates on expert and learner states; the mean losses.
@@ -326,7 +334,12 @@ impl<'a, B: Backend> State<'a, B> {
     ) -> anyhow::Result<String> {
         let (x, y): (Vec<f64>, Vec<f64>) = evals
             .iter()
-            .flat_map(|e| e.learned_returns.iter().copied().zip(e.ground_truth_returns.iter().copied()))
+            .flat_map(|e| {
+                e.learned_returns
+                    .iter()
+                    .copied()
+                    .zip(e.ground_truth_returns.iter().copied())
+            })
             .unzip();
         let r_epoch = pearson(&x, &y);
         let rewards = &self.trainer.last_rewards;
@@ -423,4 +436,68 @@ fn save_norm(ck: &mut Checkpoint, norm: &StateNorm) {
         "state_norm.std",
         Tensor::f64(&[norm.std.len()], norm.std.clone()),
     );
+}
+
+/// A trained reward, loaded from a run directory for reuse (e.g. on other pairings).
+pub struct TrainedReward<B: Backend> {
+    pub model: ContraModel<B>,
+    pub norm: StateNorm,
+    pub table: ContextTable,
+    pub epoch: usize,
+}
+
+impl<B: Backend> TrainedReward<B> {
+    /// R(s, d, g) of Eq. 6 for raw states `(n, obs)` in `context` at phases `phase`.
+    pub fn reward(
+        &mut self,
+        b: &B,
+        context: &str,
+        raw_states: &[f32],
+        phase: &[f32],
+    ) -> anyhow::Result<Vec<f32>> {
+        let c = self.table.find(context)?.clone();
+        let mut x = raw_states.to_vec();
+        self.norm.apply(&mut x);
+        let n = phase.len();
+        self.model.reward(
+            b,
+            &x,
+            &vec![c.dynamics as u32; n],
+            &vec![c.goal as u32; n],
+            phase,
+        )
+    }
+}
+
+/// Loads `<run>/checkpoints/reward.safetensors` with the run's config and context table.
+pub fn load_reward<B: Backend>(b: &B, dir: &Path) -> anyhow::Result<TrainedReward<B>> {
+    let read = |name: &str| {
+        std::fs::read_to_string(dir.join(name))
+            .map_err(|e| anyhow::anyhow!("{}: not a run directory ({name}: {e})", dir.display()))
+    };
+    let spec: RunSpec = toml::from_str(&read("run.toml")?)?;
+    let config = TrainConfig::parse(&read("config.toml")?, "config.toml")?;
+    let (kind, table) = context_table(&spec)?;
+    let path = dir.join("checkpoints/reward.safetensors");
+    let ck = Checkpoint::load(&path)?;
+    let mut model = ContraModel::new(
+        b,
+        &config,
+        kind.obs_dim(),
+        table.dynamics.len(),
+        table.goals.len(),
+        config.run.seed,
+    )?;
+    model.load(b, &ck, &path)?;
+    let o = kind.obs_dim();
+    let norm = StateNorm {
+        mean: ck.tensor(&path, "state_norm.mean", &[o])?.to_vec(),
+        std: ck.tensor(&path, "state_norm.std", &[o])?.to_vec(),
+    };
+    Ok(TrainedReward {
+        model,
+        norm,
+        table,
+        epoch: ck.get_meta(&path, "epoch")?.parse()?,
+    })
 }

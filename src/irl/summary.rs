@@ -41,9 +41,8 @@ pub fn markdown(env: &str, device: &str, rows: &[MetricsRow]) -> String {
     };
     let final_rows: Vec<&MetricsRow> = rows.iter().filter(|r| r.epoch == last).collect();
     let steps = final_rows.first().map_or(0, |r| r.env_steps);
-    let mut out = format!(
-        "# ConTraIRL on {env}: epoch {last}, {steps} env steps per context ({device})\n"
-    );
+    let mut out =
+        format!("# ConTraIRL on {env}: epoch {last}, {steps} env steps per context ({device})\n");
     let targets: Vec<&MetricsRow> = final_rows
         .iter()
         .copied()

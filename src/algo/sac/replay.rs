@@ -176,10 +176,16 @@ impl ReplayBuffer {
     ) -> anyhow::Result<Self> {
         let rewards = get("rewards", usize::MAX)?;
         let n = rewards.len();
-        anyhow::ensure!(n <= capacity, "replay buffer of {n} rows exceeds capacity {capacity}");
+        anyhow::ensure!(
+            n <= capacity,
+            "replay buffer of {n} rows exceeds capacity {capacity}"
+        );
         let flag = |v: Vec<f32>| v.into_iter().map(|x| x != 0.0).collect::<Vec<_>>();
         let pos = get("pos", 1)?[0] as usize;
-        anyhow::ensure!(pos < capacity, "replay position {pos} past capacity {capacity}");
+        anyhow::ensure!(
+            pos < capacity,
+            "replay position {pos} past capacity {capacity}"
+        );
         Ok(ReplayBuffer {
             obs_dim,
             act_dim,

@@ -40,7 +40,10 @@ impl<B: Backend> Sac<B> {
             format!("{prefix}critic_target"),
             &b.read(&self.critic_target.params)?,
         );
-        for (name, opt) in [("actor_opt", &self.actor_opt), ("critic_opt", &self.critic_opt)] {
+        for (name, opt) in [
+            ("actor_opt", &self.actor_opt),
+            ("critic_opt", &self.critic_opt),
+        ] {
             let (m, v, t) = opt.export(b)?;
             put(ck, format!("{prefix}{name}.m"), &m);
             put(ck, format!("{prefix}{name}.v"), &v);
@@ -80,9 +83,8 @@ impl<B: Backend> Sac<B> {
             n(&self.critic_target.params),
         )?;
         b.write(&mut self.critic_target.params, &target)?;
-        let meta_u32 = |key: String| -> anyhow::Result<u32> {
-            Ok(ck.get_meta(path, &key)?.parse()?)
-        };
+        let meta_u32 =
+            |key: String| -> anyhow::Result<u32> { Ok(ck.get_meta(path, &key)?.parse()?) };
         for (name, len) in [("actor_opt", actor.len()), ("critic_opt", critic.len())] {
             let m = take(ck, path, &format!("{prefix}{name}.m"), len)?;
             let v = take(ck, path, &format!("{prefix}{name}.v"), len)?;
@@ -112,7 +114,10 @@ impl<B: Backend> SacTrainer<B> {
         self.sac.save_state(b, ck, prefix)?;
         for (k, rb) in self.buffers.iter().enumerate() {
             for (name, shape, data) in rb.to_arrays() {
-                ck.insert(&format!("{prefix}replay.{k}.{name}"), Tensor::f32(&shape, &data));
+                ck.insert(
+                    &format!("{prefix}replay.{k}.{name}"),
+                    Tensor::f32(&shape, &data),
+                );
             }
         }
         for (k, n) in self.obs_norm.iter().enumerate() {
@@ -141,9 +146,8 @@ impl<B: Backend> SacTrainer<B> {
             self.sac.config.buffer_size,
         );
         for k in 0..self.models() {
-            let mut get = |name: &str, len: usize| {
-                take(ck, path, &format!("{prefix}replay.{k}.{name}"), len)
-            };
+            let mut get =
+                |name: &str, len: usize| take(ck, path, &format!("{prefix}replay.{k}.{name}"), len);
             self.buffers[k] = ReplayBuffer::from_arrays(o, a, cap, &mut get)?;
             let v = ck.tensor(path, &format!("{prefix}obs_norm.{k}"), &[2 * o + 1])?;
             let old = &self.obs_norm[k];

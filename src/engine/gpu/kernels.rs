@@ -161,9 +161,7 @@ impl Kernel {
             | Kernel::BiasGrad
             | Kernel::Polyak
             | Kernel::Axpy
-            | Kernel::SumBlocks => {
-                Shader::Elementwise
-            }
+            | Kernel::SumBlocks => Shader::Elementwise,
             Kernel::Adam => Shader::Optim,
             Kernel::ReduceFinal => Shader::Reduce,
             Kernel::MsePartial | Kernel::BcePartial | Kernel::MeanPartial => Shader::Loss,

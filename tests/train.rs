@@ -1,0 +1,538 @@
+//! ConTraIRL end to end on the shipped Swimmer demos: tiny runs on the CPU backend and on the
+//! software adapter, backends agreeing on the losses and the reward, the objective's gradient
+//! against finite differences, resume equal to an uninterrupted run, the learned reward's
+//! ranking on held-out target-context states, and clean errors for bad inputs.
+
+use std::path::{Path, PathBuf};
+
+use rand::{Rng, SeedableRng};
+use std::process::Command;
+
+use contrairl_gpu::algo::sac::SacPolicy;
+use contrairl_gpu::data::checkpoint::Checkpoint;
+use contrairl_gpu::data::demos::load_dir;
+use contrairl_gpu::engine::devices::software;
+use contrairl_gpu::engine::testing::{assert_close32, Tol, TOL_FD};
+use contrairl_gpu::engine::{Backend, CpuBackend};
+use contrairl_gpu::envs::{ContextTable, EnvKind, Split};
+use contrairl_gpu::irl::config::TrainConfig;
+use contrairl_gpu::irl::expert_data::ExpertPool;
+use contrairl_gpu::irl::metrics::read_rows;
+use contrairl_gpu::irl::model::{epoch_rng, sample_batch, ContraModel, EncoderBatch};
+use contrairl_gpu::irl::run::{load_reward, resume, train_new, Quiet, RunSpec};
+
+/// The losses of one encoder update on two backends (f32, different summation orders).
+const TOL_LOSS: Tol = Tol {
+    rel: 1e-4,
+    abs: 1e-5,
+};
+/// Gradients and rewards across backends.
+const TOL_GRAD: Tol = Tol {
+    rel: 2e-3,
+    abs: 1e-5,
+};
+
+fn demos() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/demos/swimmer")
+}
+
+fn spec() -> RunSpec {
+    RunSpec {
+        env: "swimmer".into(),
+        demos: demos(),
+        contexts: None,
+    }
+}
+
+const TINY: &str = r#"
+[run]
+epochs = 2
+eval_episodes = 1
+[encoder]
+batch = 96
+updates_per_epoch = 4
+[policy]
+updates_per_epoch = 150
+learning_starts = 100
+batch_size = 32
+hidden = [16, 16]
+"#;
+
+fn tiny() -> TrainConfig {
+    TrainConfig::from_file_over(TINY, "tiny", "quick").unwrap()
+}
+
+fn software_or_skip() -> Option<contrairl_gpu::engine::GpuBackend> {
+    if std::env::var_os("CONTRAIRL_SKIP_GPU_TESTS").is_some() {
+        return None;
+    }
+    Some(software().expect(
+        "no software adapter (install mesa-vulkan-drivers) — or set CONTRAIRL_SKIP_GPU_TESTS=1",
+    ))
+}
+
+fn pool(config: &TrainConfig) -> (ContextTable, ExpertPool) {
+    let table = ContextTable::builtin(EnvKind::Swimmer).unwrap();
+    let sets = load_dir(&demos(), &table).unwrap();
+    let pool = ExpertPool::build(
+        &table,
+        &sets,
+        config.run.target_fraction,
+        config.run.source_trajectories,
+    )
+    .unwrap();
+    (table, pool)
+}
+
+/// An encoder batch whose "learner" rows are expert states with noise, labelled by context.
+fn batch(config: &TrainConfig, table: &ContextTable, pool: &ExpertPool) -> EncoderBatch {
+    let ids: Vec<(u32, u32)> = table
+        .contexts
+        .iter()
+        .map(|c| (c.dynamics as u32, c.goal as u32))
+        .collect();
+    let mut rng = epoch_rng(3, 1);
+    let raw: Vec<f32> = (0..pool.len() * pool.obs_dim)
+        .map(|i| (i % 7) as f32 * 0.1 - 0.3)
+        .collect();
+    let mut learner =
+        |_m: usize, rng: &mut rand_chacha::ChaCha8Rng, obs: &mut Vec<f32>, phase: &mut Vec<f32>| {
+            let i = rand::Rng::gen_range(rng, 0..pool.len());
+            obs.extend_from_slice(&raw[i * pool.obs_dim..(i + 1) * pool.obs_dim]);
+            phase.push(pool.phase[i]);
+        };
+    sample_batch(pool, config.encoder.batch, &mut rng, &ids, &mut learner)
+}
+
+fn model<B: Backend>(b: &B, config: &TrainConfig, table: &ContextTable) -> ContraModel<B> {
+    ContraModel::new(
+        b,
+        config,
+        EnvKind::Swimmer.obs_dim(),
+        table.dynamics.len(),
+        table.goals.len(),
+        11,
+    )
+    .unwrap()
+}
+
+#[test]
+fn tiny_run_on_cpu_writes_the_run_directory() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = dir.path().join("run");
+    let md = train_new(&CpuBackend::new(), &run, &spec(), &tiny(), &mut Quiet).unwrap();
+    assert!(
+        md.contains("Target contexts") && md.contains("swimmer/all-joints/forward"),
+        "{md}"
+    );
+    for f in [
+        "config.toml",
+        "run.toml",
+        "metrics.csv",
+        "metrics.jsonl",
+        "summary.md",
+        "checkpoints/state.safetensors",
+        "checkpoints/reward.safetensors",
+        "checkpoints/policies/joint-1/forward.policy.safetensors",
+    ] {
+        assert!(run.join(f).is_file(), "{f} missing");
+    }
+    let rows = read_rows(&run.join("metrics.jsonl")).unwrap();
+    assert_eq!(rows.len(), 2 * 6);
+    assert!(rows
+        .iter()
+        .all(|r| r.ground_truth_return.is_finite() && r.loss_total.is_finite()));
+    assert_eq!(rows.last().unwrap().env_steps, 100 + 2 * 150);
+    let csv = std::fs::read_to_string(run.join("metrics.csv")).unwrap();
+    assert_eq!(csv.lines().count(), 1 + 12);
+    // the written config reloads to the same config
+    let back = TrainConfig::parse(
+        &std::fs::read_to_string(run.join("config.toml")).unwrap(),
+        "config.toml",
+    )
+    .unwrap();
+    assert_eq!(back, tiny());
+    // the agents' policies are loadable by `eval`
+    let out = Command::new(env!("CARGO_BIN_EXE_contrairl-gpu"))
+        .args([
+            "eval",
+            "--episodes",
+            "1",
+            "--context",
+            "swimmer/joint-1/forward",
+            "--policy",
+        ])
+        .arg(run.join("checkpoints/policies/joint-1/forward.policy.safetensors"))
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+#[test]
+fn tiny_run_on_the_software_adapter() {
+    let Some(b) = software_or_skip() else { return };
+    let mut config = tiny();
+    config.run.epochs = 1;
+    config.policy.updates_per_epoch = 20;
+    config.policy.learning_starts = 40;
+    let dir = tempfile::tempdir().unwrap();
+    let md = train_new(&b, &dir.path().join("run"), &spec(), &config, &mut Quiet).unwrap();
+    assert!(md.contains("Target contexts"), "{md}");
+    let rows = read_rows(&dir.path().join("run/metrics.jsonl")).unwrap();
+    assert_eq!(rows.len(), 6);
+    assert!(rows.iter().all(|r| r.loss_total.is_finite()));
+}
+
+#[test]
+fn losses_gradients_and_reward_match_between_backends() {
+    let Some(gpu) = software_or_skip() else {
+        return;
+    };
+    let cpu = CpuBackend::new();
+    let config = tiny();
+    let (table, pool) = pool(&config);
+    let batch = batch(&config, &table, &pool);
+    let mut mc = model(&cpu, &config, &table);
+    let mut mg = model(&gpu, &config, &table);
+    mc.refresh_centroids(&cpu, &pool).unwrap();
+    mg.refresh_centroids(&gpu, &pool).unwrap();
+    assert_close32(
+        "centroids d",
+        &mg.dynamics.centroids.data,
+        &mc.dynamics.centroids.data,
+        TOL_GRAD,
+    );
+    let lc = mc.loss_and_grads(&cpu, &batch).unwrap();
+    let lg = mg.loss_and_grads(&gpu, &batch).unwrap();
+    let v = |l: &contrairl_gpu::irl::model::EncoderLosses| {
+        vec![
+            l.structure_d,
+            l.structure_g,
+            l.expert_learner_d,
+            l.expert_learner_g,
+            l.calib_expert,
+            l.calib_learner,
+        ]
+    };
+    assert_close32("losses", &v(&lg), &v(&lc), TOL_LOSS);
+    for (what, gc, gg) in [
+        (
+            "dyn trunk grads",
+            &mc.dynamics.encoder.trunk.grads,
+            &mg.dynamics.encoder.trunk.grads,
+        ),
+        (
+            "goal hyper grads",
+            &mc.goal.encoder.input.ctx.grads,
+            &mg.goal.encoder.input.ctx.grads,
+        ),
+    ] {
+        assert_close32(what, &gpu.read(gg).unwrap(), gc, TOL_GRAD);
+    }
+    let n = 700; // not a multiple of the inference chunk or a workgroup
+    let states = &pool.states[..n * pool.obs_dim];
+    let rc = mc
+        .reward(
+            &cpu,
+            states,
+            &pool.dynamics[..n],
+            &pool.goal[..n],
+            &pool.phase[..n],
+        )
+        .unwrap();
+    let rg = mg
+        .reward(
+            &gpu,
+            states,
+            &pool.dynamics[..n],
+            &pool.goal[..n],
+            &pool.phase[..n],
+        )
+        .unwrap();
+    assert_close32("reward", &rg, &rc, TOL_GRAD);
+}
+
+/// dL_total/dθ against central differences for parameters of both encoders. The margins are
+/// set so every hinge is active (ε = −1), which makes the loss smooth apart from ReLU kinks.
+#[test]
+fn objective_gradient_matches_finite_differences() {
+    let cpu = CpuBackend::new();
+    let mut config = tiny();
+    config.encoder.batch = 24;
+    for s in [&mut config.encoder.dynamics, &mut config.encoder.goal] {
+        s.diff_margin = -1.0;
+        s.margin_range = [-1.0, -1.0];
+        s.expert_learner_margin = -1.0;
+    }
+    let (table, pool) = pool(&config);
+    let batch = batch(&config, &table, &pool);
+    let mut m = model(&cpu, &config, &table);
+    m.refresh_centroids(&cpu, &pool).unwrap();
+    m.loss_and_grads(&cpu, &batch).unwrap();
+    let h = 1e-2f32;
+    let mut checked = 0;
+    for space in 0..2 {
+        for part in 0..2 {
+            let grads = {
+                let s = if space == 0 { &m.dynamics } else { &m.goal };
+                if part == 0 {
+                    s.encoder.trunk.grads.clone()
+                } else {
+                    s.encoder.input.ctx.grads.clone()
+                }
+            };
+            let len = grads.len();
+            for j in (0..len).step_by((len / 6).max(1)) {
+                let eval = |delta: f32, m: &mut ContraModel<CpuBackend>| {
+                    let s = if space == 0 {
+                        &mut m.dynamics
+                    } else {
+                        &mut m.goal
+                    };
+                    let p = if part == 0 {
+                        &mut s.encoder.trunk.params
+                    } else {
+                        &mut s.encoder.input.ctx.params
+                    };
+                    p[j] += delta;
+                    let l = m.loss_and_grads(&cpu, &batch).unwrap().total();
+                    let s = if space == 0 {
+                        &mut m.dynamics
+                    } else {
+                        &mut m.goal
+                    };
+                    let p = if part == 0 {
+                        &mut s.encoder.trunk.params
+                    } else {
+                        &mut s.encoder.input.ctx.params
+                    };
+                    p[j] -= delta;
+                    l as f64
+                };
+                let fd = (eval(h, &mut m) - eval(-h, &mut m)) / (2.0 * h as f64);
+                assert_close32(
+                    &format!("space {space} part {part} param {j}"),
+                    &[grads[j]],
+                    &[fd as f32],
+                    TOL_FD,
+                );
+                checked += 1;
+            }
+        }
+    }
+    assert!(checked >= 20, "{checked}");
+}
+
+fn tensors_equal(a: &Path, b: &Path) {
+    let (x, y) = (Checkpoint::load(a).unwrap(), Checkpoint::load(b).unwrap());
+    assert_eq!(
+        x.tensors.keys().collect::<Vec<_>>(),
+        y.tensors.keys().collect::<Vec<_>>()
+    );
+    for (k, t) in &x.tensors {
+        assert!(t == &y.tensors[k], "tensor {k} differs after resume");
+    }
+}
+
+#[test]
+fn resume_reaches_the_uninterrupted_result() {
+    let cpu = CpuBackend::new();
+    let dir = tempfile::tempdir().unwrap();
+    let (full, split) = (dir.path().join("full"), dir.path().join("split"));
+    train_new(&cpu, &full, &spec(), &tiny(), &mut Quiet).unwrap();
+    let mut first = tiny();
+    first.run.epochs = 1;
+    train_new(&cpu, &split, &spec(), &first, &mut Quiet).unwrap();
+    resume(&cpu, &split, Some(2), &mut Quiet).unwrap();
+    tensors_equal(
+        &full.join("checkpoints/state.safetensors"),
+        &split.join("checkpoints/state.safetensors"),
+    );
+    let strip = |p: &Path| {
+        read_rows(&p.join("metrics.jsonl"))
+            .unwrap()
+            .into_iter()
+            .map(|mut r| {
+                r.wall_s = 0.0;
+                r
+            })
+            .collect::<Vec<_>>()
+    };
+    assert_eq!(strip(&full), strip(&split));
+}
+
+/// After a short run, on held-out trajectories of the target contexts (never given to
+/// training: only a 20% prefix of trajectory 0 is), the learned reward ranks expert states
+/// above the states of a uniform-random policy and above the learner's states, on average over
+/// the target contexts (per-context figures of longer runs: README, `reward-check`).
+#[test]
+fn learned_reward_ranks_expert_states_first_on_targets() {
+    let cpu = CpuBackend::new();
+    let mut config = tiny();
+    config.run.epochs = 6;
+    config.encoder.batch = 512;
+    config.encoder.updates_per_epoch = 50;
+    let dir = tempfile::tempdir().unwrap();
+    let run = dir.path().join("run");
+    train_new(&cpu, &run, &spec(), &config, &mut Quiet).unwrap();
+    let mut reward = load_reward(&cpu, &run).unwrap();
+    let table = reward.table.clone();
+    let sets = load_dir(&demos(), &table).unwrap();
+    let env_model = contrairl_gpu::envs::Env::load_model(EnvKind::Swimmer).unwrap();
+    let o = EnvKind::Swimmer.obs_dim();
+    let mut mean_reward = |ctx: &str, obs: &[f32]| {
+        let n = obs.len() / o - 1;
+        let phase: Vec<f32> = (1..=n).map(|t| t as f32 / 1000.0).collect();
+        let r = reward.reward(&cpu, ctx, &obs[o..], &phase).unwrap();
+        r.iter().map(|&x| x as f64).sum::<f64>() / n as f64
+    };
+    let (mut expert, mut random, mut learner) = (0.0, 0.0, 0.0);
+    let mut report = String::new();
+    for c in table.of_split(Split::Target) {
+        let e = sets[c.id].trajectories[1..4]
+            .iter()
+            .map(|t| mean_reward(&c.name, &t.obs))
+            .sum::<f64>()
+            / 3.0;
+        let make_env =
+            |s: u64| contrairl_gpu::envs::Env::for_context(&table, c, env_model.clone(), s);
+        let rng = std::sync::Mutex::new(rand_chacha::ChaCha8Rng::seed_from_u64(c.id as u64));
+        let uniform = |_: &[f64], a: &mut [f32]| {
+            let mut rng = rng.lock().unwrap();
+            a.iter_mut().for_each(|v| *v = rng.gen_range(-1.0..1.0));
+        };
+        let rnd = contrairl_gpu::algo::episodes::record(&make_env, &uniform, 1, 5).unwrap();
+        let r = mean_reward(&c.name, &rnd[0].obs);
+        let path = run.join(format!(
+            "checkpoints/policies/{}/{}.policy.safetensors",
+            table.dynamics_of(c).name,
+            table.goal_of(c).name
+        ));
+        let ck = Checkpoint::load(&path).unwrap();
+        let policy = SacPolicy::from_checkpoint(&ck, &path, EnvKind::Swimmer).unwrap();
+        let act = |x: &[f64], a: &mut [f32]| policy.act(x, a);
+        let lt = contrairl_gpu::algo::episodes::record(&make_env, &act, 1, 5).unwrap();
+        let l = mean_reward(&c.name, &lt[0].obs);
+        report.push_str(&format!(
+            "{}: expert {e:.3} random {r:.3} learner {l:.3}\n",
+            c.name
+        ));
+        expert += e;
+        random += r;
+        learner += l;
+    }
+    assert!(expert > random && expert > learner, "{report}");
+}
+
+fn cli(args: &[&str]) -> (i32, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_contrairl-gpu"))
+        .args(args)
+        .output()
+        .unwrap();
+    (
+        out.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+#[test]
+fn bad_demo_dirs_and_runs_are_clear_errors() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let out = d.join("run").display().to_string();
+    let missing = d.join("nope").display().to_string();
+    let (code, err) = cli(&[
+        "train", "--demos", &missing, "--out", &out, "--device", "cpu",
+    ]);
+    assert_eq!(code, 2);
+    assert!(err.contains("not a directory"), "{err}");
+    // a demo directory lacking one context
+    let partial = d.join("partial");
+    for entry in ["joint-1", "joint-2", "all-joints"] {
+        std::fs::create_dir_all(partial.join(entry)).unwrap();
+        for goal in ["forward", "backward"] {
+            if entry == "joint-2" && goal == "backward" {
+                continue;
+            }
+            std::fs::copy(
+                demos().join(entry).join(format!("{goal}.npz")),
+                partial.join(entry).join(format!("{goal}.npz")),
+            )
+            .unwrap();
+        }
+    }
+    let (code, err) = cli(&[
+        "train",
+        "--demos",
+        partial.to_str().unwrap(),
+        "--out",
+        &out,
+        "--device",
+        "cpu",
+    ]);
+    assert_eq!(code, 2);
+    assert!(
+        err.contains("joint-2/backward") && err.contains("missing"),
+        "{err}"
+    );
+    // demos of another env
+    let cheetah = Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/demos/halfcheetah");
+    let (code, err) = cli(&[
+        "train",
+        "--env",
+        "swimmer",
+        "--demos",
+        cheetah.to_str().unwrap(),
+        "--out",
+        &out,
+        "--device",
+        "cpu",
+    ]);
+    assert_eq!(code, 2);
+    assert!(
+        err.contains("missing") || err.contains("HalfCheetah"),
+        "{err}"
+    );
+    // a corrupt demo file
+    std::fs::write(partial.join("joint-2/backward.npz"), b"not a zip").unwrap();
+    let (code, err) = cli(&[
+        "train",
+        "--demos",
+        partial.to_str().unwrap(),
+        "--out",
+        &out,
+        "--device",
+        "cpu",
+    ]);
+    assert_eq!(code, 2);
+    assert!(err.contains("backward.npz"), "{err}");
+    // unknown preset, config typo, resume of a non-run
+    let (code, err) = cli(&[
+        "train", "--preset", "fast", "--out", &out, "--device", "cpu",
+    ]);
+    assert_eq!(code, 2);
+    assert!(
+        err.contains("unknown preset `fast`") && err.contains("quick"),
+        "{err}"
+    );
+    let cfg = d.join("c.toml");
+    std::fs::write(&cfg, "[encoder]\nbatchsize = 3\n").unwrap();
+    let (code, err) = cli(&[
+        "train",
+        "--config",
+        cfg.to_str().unwrap(),
+        "--out",
+        &out,
+        "--device",
+        "cpu",
+    ]);
+    assert_eq!(code, 2);
+    assert!(err.contains("batchsize"), "{err}");
+    let (code, err) = cli(&["train", "--resume", &missing, "--device", "cpu"]);
+    assert_eq!(code, 2);
+    assert!(err.contains("not a run directory"), "{err}");
+}
