@@ -1,14 +1,11 @@
 #!/usr/bin/env bash
 # The main job: installs what is missing (scripts/setup.sh), builds contrairl-gpu in release
-# mode and runs it. For now that is a rollout of every Swimmer context with a random policy;
-# once training lands (issue [4/4]) it becomes `contrairl-gpu train`.
-# Extra arguments go to the rollout, e.g. `scripts/run.sh --episodes 10`.
+# mode and trains ConTraIRL on Swimmer from the shipped demos with the embedded default preset
+# (`quick` on a CPU, `paper` when a hardware GPU is present), then prints the target-context
+# table. Extra arguments go to `train`, e.g. `scripts/run.sh --epochs 5 --out runs/try`.
+# An interrupted run continues with `target/release/contrairl-gpu train --resume <run dir>`.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 scripts/setup.sh
 cargo build --release --quiet
-bin=target/release/contrairl-gpu
-"$bin" envs --env swimmer
-for ctx in $("$bin" envs --env swimmer | awk '/^    [0-9]+ +swimmer\//{print $2}'); do
-  "$bin" rollout --env swimmer --context "$ctx" --policy random --episodes 3 "$@"
-done
+exec target/release/contrairl-gpu train --env swimmer --demos assets/demos/swimmer "$@"

@@ -16,7 +16,12 @@ struct PolicyB {
 @group(0) @binding(5) var<storage, read> dlog_prob: array<f32>;
 @group(0) @binding(6) var<storage, read_write> dhead: array<f32>;
 
+// 0 past |u| = 20 (SECH2_ZERO_BEYOND in src/engine/cpu/policy.rs): below f32 resolution
+// next to the 1e-6 of log(1 - a^2 + 1e-6).
 fn sech2(u: f32) -> f32 {
+    if (abs(u) > 20.0) {
+        return 0.0;
+    }
     let t = exp(-2.0 * abs(u));
     return 4.0 * t / ((1.0 + t) * (1.0 + t));
 }

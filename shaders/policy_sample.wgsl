@@ -15,7 +15,12 @@ struct Policy {
 @group(0) @binding(3) var<storage, read_write> noise: array<f32>;
 @group(0) @binding(4) var<storage, read_write> log_prob: array<f32>;
 
+// 0 past |u| = 20 (SECH2_ZERO_BEYOND in src/engine/cpu/policy.rs): below f32 resolution
+// next to the 1e-6 of log(1 - a^2 + 1e-6).
 fn sech2(u: f32) -> f32 {
+    if (abs(u) > 20.0) {
+        return 0.0;
+    }
     let t = exp(-2.0 * abs(u));
     return 4.0 * t / ((1.0 + t) * (1.0 + t));
 }

@@ -111,6 +111,7 @@ fn model<B: Backend>(b: &B, config: &TrainConfig, table: &ContextTable) -> Contr
         EnvKind::Swimmer.obs_dim(),
         table.dynamics.len(),
         table.goals.len(),
+        256,
         11,
     )
     .unwrap()

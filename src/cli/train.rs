@@ -82,7 +82,9 @@ pub fn run(args: &Args) -> Result<()> {
     let backend = select(args.device.parse::<DeviceRequest>()?)?;
     println!("device: {}", backend.describe());
     match backend {
-        SelectedBackend::Cpu(b) => run_on(&b, args, false),
+        SelectedBackend::Cpu(b) => rayon::ThreadPoolBuilder::new()
+            .build()?
+            .install(|| run_on(&b, args, false)),
         SelectedBackend::Gpu(b) => {
             let hardware = args.device != "software";
             run_on(b.as_ref(), args, hardware)

@@ -81,8 +81,17 @@ pub struct RunConfig {
     /// Expert trajectories used per source context (all of the demo file when larger).
     pub source_trajectories: usize,
     pub seed: u64,
+    /// What SAC optimises: `contrairl` (the learned reward, Eq. 6) or `ground-truth` (the env
+    /// reward: an oracle reference on the same protocol; the encoders still train and are
+    /// evaluated).
+    #[serde(default = "default_reward")]
+    pub reward: String,
     /// Worker threads for the envs and the CPU backend (0 = all cores).
     pub threads: usize,
+}
+
+fn default_reward() -> String {
+    "contrairl".into()
 }
 
 /// Everything `contrairl-gpu train` runs with; written to `<run>/config.toml`.

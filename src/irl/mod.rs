@@ -6,6 +6,7 @@
 //! - [`model`]: the dual encoders, L_total = L_E − L_L (Eq. 10) and the reward (Eq. 6).
 //! - [`reward`]: the learned reward as a SAC [`crate::algo::sac::RewardSource`].
 //! - [`eval`]: ground-truth and learned returns, normalised scores, Pearson r.
+//! - [`probe`]: the learned reward on expert, random and learner episodes (reward quality).
 //! - [`run`]: the training loop, run directory, checkpoints and resume.
 
 pub mod centroids;
@@ -14,6 +15,7 @@ pub mod eval;
 pub mod expert_data;
 pub mod metrics;
 pub mod model;
+pub mod probe;
 pub mod reward;
 pub mod run;
 pub mod summary;

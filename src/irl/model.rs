@@ -28,9 +28,6 @@ use super::centroids::PhaseCentroids;
 use super::config::{SpaceConfig, TrainConfig};
 use super::expert_data::ExpertPool;
 
-/// Rows per inference pass (reward relabelling, buffer refresh, evaluation).
-pub const INFER_CHUNK: usize = 4096;
-
 /// Losses of one encoder update (means over the batch).
 #[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
 pub struct EncoderLosses {
@@ -80,6 +77,9 @@ pub struct Space<B: Backend> {
     opt_ctx: Adam<B>,
     opt_trunk: Adam<B>,
     pub centroids: PhaseCentroids,
+    /// Rows per inference pass (reward relabelling, buffer refresh, evaluation): the SAC
+    /// batch of all agents, so relabelling is one pass without padding.
+    infer_rows: usize,
     n: usize,
     u: B::Buf,
     norms: B::Buf,
@@ -117,6 +117,7 @@ impl<B: Backend> Space<B> {
         train: &TrainConfig,
         obs_dim: usize,
         groups: usize,
+        infer_rows: usize,
         seed: u64,
     ) -> anyhow::Result<Self> {
         let spec = EncoderSpec {
@@ -130,7 +131,7 @@ impl<B: Backend> Space<B> {
         let n = train.encoder.batch;
         let k = config.latent;
         let encoder = Encoder::new(b, spec.clone(), 2 * n, seed)?;
-        let infer = Encoder::new(b, spec, INFER_CHUNK, seed)?;
+        let infer = Encoder::new(b, spec, infer_rows, seed)?;
         let adam = AdamConfig {
             lr: train.encoder.lr,
             weight_decay: train.encoder.weight_decay,
@@ -154,6 +155,7 @@ impl<B: Backend> Space<B> {
             groups,
             encoder,
             infer,
+            infer_rows,
             n,
             u: z(2 * n * k)?,
             norms: z(2 * n)?,
@@ -170,10 +172,10 @@ impl<B: Backend> Space<B> {
             du_cal: z(2 * n * k)?,
             dc_unused: z(2 * n * k)?,
             loss: z(2)?,
-            infer_u: z(INFER_CHUNK * k)?,
-            infer_norms: z(INFER_CHUNK)?,
-            infer_c: z(INFER_CHUNK * k)?,
-            infer_sim: z(INFER_CHUNK)?,
+            infer_u: z(infer_rows * k)?,
+            infer_norms: z(infer_rows)?,
+            infer_c: z(infer_rows * k)?,
+            infer_sim: z(infer_rows)?,
         })
     }
 
@@ -295,10 +297,10 @@ impl<B: Backend> Space<B> {
         let k = self.config.latent;
         let mut out = Vec::with_capacity(groups.len() * k);
         for (rows, g) in states
-            .chunks(INFER_CHUNK * o)
-            .zip(groups.chunks(INFER_CHUNK))
+            .chunks(self.infer_rows * o)
+            .zip(groups.chunks(self.infer_rows))
         {
-            let (x, ids) = pad(rows, g, o);
+            let (x, ids) = pad(rows, g, o, self.infer_rows);
             let xb = b.upload(&x)?;
             let gb = b.upload_u32(&ids)?;
             self.infer.forward(b, &self.descriptors, &xb, &gb)?;
@@ -320,29 +322,29 @@ impl<B: Backend> Space<B> {
         let o = states.len() / groups.len().max(1);
         let k = self.config.latent;
         let mut out = Vec::with_capacity(groups.len());
-        let mut c = Vec::with_capacity(INFER_CHUNK * k);
+        let mut c = Vec::with_capacity(self.infer_rows * k);
         for ((rows, g), p) in states
-            .chunks(INFER_CHUNK * o)
-            .zip(groups.chunks(INFER_CHUNK))
-            .zip(phases.chunks(INFER_CHUNK))
+            .chunks(self.infer_rows * o)
+            .zip(groups.chunks(self.infer_rows))
+            .zip(phases.chunks(self.infer_rows))
         {
-            let (x, ids) = pad(rows, g, o);
+            let (x, ids) = pad(rows, g, o, self.infer_rows);
             c.clear();
             self.centroids.gather_into(g, p, &mut c);
-            c.resize(INFER_CHUNK * k, 0.0);
+            c.resize(self.infer_rows * k, 0.0);
             let xb = b.upload(&x)?;
             let gb = b.upload_u32(&ids)?;
             b.write(&mut self.infer_c, &c)?;
             self.infer.forward(b, &self.descriptors, &xb, &gb)?;
             b.l2_normalize(
-                INFER_CHUNK,
+                self.infer_rows,
                 k,
                 self.infer.output(),
                 &mut self.infer_u,
                 &mut self.infer_norms,
             )?;
             b.rowwise_dot(
-                INFER_CHUNK,
+                self.infer_rows,
                 k,
                 &self.infer_u,
                 &self.infer_c,
@@ -438,12 +440,12 @@ impl<B: Backend> Space<B> {
     }
 }
 
-/// Pads a chunk of rows to [`INFER_CHUNK`] (zero states, group 0).
-fn pad(rows: &[f32], groups: &[u32], o: usize) -> (Vec<f32>, Vec<u32>) {
+/// Pads a chunk of rows to `n` rows (zero states, group 0).
+fn pad(rows: &[f32], groups: &[u32], o: usize, n: usize) -> (Vec<f32>, Vec<u32>) {
     let mut x = rows.to_vec();
-    x.resize(INFER_CHUNK * o, 0.0);
+    x.resize(n * o, 0.0);
     let mut ids = groups.to_vec();
-    ids.resize(INFER_CHUNK, 0);
+    ids.resize(n, 0);
     (x, ids)
 }
 
@@ -466,6 +468,7 @@ impl<B: Backend> ContraModel<B> {
         obs_dim: usize,
         n_dynamics: usize,
         n_goals: usize,
+        infer_rows: usize,
         seed: u64,
     ) -> anyhow::Result<Self> {
         let n = config.encoder.batch;
@@ -478,6 +481,7 @@ impl<B: Backend> ContraModel<B> {
                 config,
                 obs_dim,
                 n_dynamics,
+                infer_rows,
                 seed ^ 0xD,
             )?,
             goal: Space::new(
@@ -486,6 +490,7 @@ impl<B: Backend> ContraModel<B> {
                 config,
                 obs_dim,
                 n_goals,
+                infer_rows,
                 seed ^ 0x6,
             )?,
             logit: b.zeros(2 * n)?,

@@ -19,7 +19,7 @@ use std::time::Instant;
 
 use serde::{Deserialize, Serialize};
 
-use crate::algo::sac::SacTrainer;
+use crate::algo::sac::{GroundTruth, RewardSource, SacTrainer};
 use crate::data::checkpoint::{Checkpoint, Tensor};
 use crate::data::demos::{demo_path, load_dir};
 use crate::engine::Backend;
@@ -30,6 +30,7 @@ use super::eval::{evaluate, pearson, ContextEval};
 use super::expert_data::{ExpertPool, StateNorm};
 use super::metrics::{read_rows, write_all, write_atomic, MetricsRow};
 use super::model::{epoch_rng, sample_batch, ContraModel, EncoderLosses};
+use super::probe::{markdown as probe_markdown, probe};
 use super::reward::LearnedReward;
 use super::summary::markdown;
 
@@ -83,6 +84,7 @@ struct State<'a, B: Backend> {
     config: TrainConfig,
     table: ContextTable,
     pool: ExpertPool,
+    demos: Vec<crate::data::demos::DemoSet>,
     expert_returns: Vec<f64>,
     ctx_ids: Vec<(u32, u32)>,
     model: ContraModel<B>,
@@ -157,7 +159,7 @@ pub fn resume<B: Backend>(
         .collect();
     write_all(dir, &st.rows)?;
     if done >= config.run.epochs {
-        return Ok(markdown(&spec.env, &st.device, &st.rows));
+        return st.final_summary();
     }
     st.run(done + 1, progress)
 }
@@ -190,6 +192,7 @@ impl<'a, B: Backend> State<'a, B> {
             kind.obs_dim(),
             table.dynamics.len(),
             table.goals.len(),
+            config.policy.batch_size * table.contexts.len(),
             seed,
         )?;
         model.refresh_centroids(b, &pool)?;
@@ -217,6 +220,7 @@ impl<'a, B: Backend> State<'a, B> {
             config: config.clone(),
             table,
             pool,
+            demos,
             model,
             trainer,
             rows: Vec::new(),
@@ -256,14 +260,20 @@ impl<'a, B: Backend> State<'a, B> {
             let losses = self.encoder_phase(epoch)?;
             self.model.refresh_centroids(b, &self.pool)?;
             {
-                let mut reward = LearnedReward {
+                let mut learned = LearnedReward {
                     backend: b,
                     model: &mut self.model,
                     norm: &self.pool.norm,
                     contexts: &self.ctx_ids,
                 };
+                let mut truth = GroundTruth;
+                let reward: &mut dyn RewardSource = if self.config.run.reward == "ground-truth" {
+                    &mut truth
+                } else {
+                    &mut learned
+                };
                 for _ in 0..k_policy {
-                    self.trainer.step(b, &mut reward)?;
+                    self.trainer.step(b, reward)?;
                     progress.policy_step();
                 }
             }
@@ -273,11 +283,36 @@ impl<'a, B: Backend> State<'a, B> {
             self.checkpoint(epoch, wall)?;
             progress.epoch_end(&line);
         }
-        Ok(markdown(
-            &self.table.env.to_string(),
-            &self.device,
-            &self.rows,
-        ))
+        self.final_summary()
+    }
+
+    /// The summary of the last epoch plus the reward probe, written to `summary.md` and
+    /// `probe.jsonl`.
+    fn final_summary(&mut self) -> anyhow::Result<String> {
+        let policies = (0..self.trainer.models())
+            .map(|m| self.trainer.policy(self.b, m))
+            .collect::<anyhow::Result<Vec<_>>>()?;
+        let episodes = probe(
+            self.b,
+            &mut self.model,
+            &self.pool.norm,
+            &self.table,
+            &self.demos,
+            &policies,
+            4,
+            self.config.run.eval_episodes.max(2),
+            mix(self.config.run.seed, 4242),
+        )?;
+        let mut jsonl = String::new();
+        for e in &episodes {
+            jsonl.push_str(&serde_json::to_string(e)?);
+            jsonl.push('\n');
+        }
+        write_atomic(&self.dir.join("probe.jsonl"), jsonl.as_bytes())?;
+        let md = markdown(&self.table.env.to_string(), &self.device, &self.rows)
+            + &probe_markdown(&episodes, &self.table);
+        write_atomic(&self.dir.join("summary.md"), md.as_bytes())?;
+        Ok(md)
     }
 
     /// Phase 1: K_enc encoder updates on expert and learner states; the mean losses.
@@ -486,6 +521,7 @@ pub fn load_reward<B: Backend>(b: &B, dir: &Path) -> anyhow::Result<TrainedRewar
         kind.obs_dim(),
         table.dynamics.len(),
         table.goals.len(),
+        config.policy.batch_size * table.contexts.len(),
         config.run.seed,
     )?;
     model.load(b, &ck, &path)?;

@@ -49,6 +49,7 @@ pub fn forward(d: LinearDims, act: Act, x: &[f32], params: &[f32], at: ParamAt, 
                     1.0f32,
                     par,
                 );
+                super::simd_state::after_gemm(par);
             }
             if act != Act::Identity {
                 for v in yb.iter_mut() {
@@ -165,6 +166,7 @@ pub fn backward(
                 1.0f32,
                 par,
             );
+            super::simd_state::after_gemm(par);
         }
     };
     if d.models == 1 {
@@ -204,6 +206,7 @@ pub fn backward(
                     1.0f32,
                     par,
                 );
+                super::simd_state::after_gemm(par);
             }
         };
         if d.models == 1 {

@@ -4,13 +4,22 @@
 use crate::engine::rng::normal;
 use crate::engine::shapes::{PolicyDims, PolicyDraw, LOG_STD_MAX, LOG_STD_MIN, TANH_EPS};
 
+/// |u| beyond which [`sech2`] is taken as 0 (same constant in the WGSL kernels).
+pub const SECH2_ZERO_BEYOND: f32 = 20.0;
+
 /// `ln(2π) / 2`.
 pub const HALF_LN_2PI: f32 = 0.918_938_5;
 
 /// `1 − tanh(u)² = sech²(u) = 4t/(1+t)²` with `t = e^{−2|u|}`: the well-conditioned form of
 /// SB3's `1 − a²` (which loses all digits as `a → ±1` and then differs across platforms).
+/// Past |u| = [`SECH2_ZERO_BEYOND`] it is 0: sech²(20) ≈ 1.7e−17 no longer changes
+/// `sech² + 1e−6` in f32, and saturated policies would otherwise compute with denormals
+/// (`t` underflows for |u| > 43), which is very slow on x86.
 #[inline(always)]
 pub fn sech2(u: f32) -> f32 {
+    if u.abs() > SECH2_ZERO_BEYOND {
+        return 0.0;
+    }
     let t = (-2.0 * u.abs()).exp();
     4.0 * t / ((1.0 + t) * (1.0 + t))
 }
