@@ -111,6 +111,7 @@ fn model<B: Backend>(b: &B, config: &TrainConfig, table: &ContextTable) -> Contr
         EnvKind::Swimmer.obs_dim(),
         table.dynamics.len(),
         table.goals.len(),
+        &contrairl_gpu::irl::run::context_ids(table),
         256,
         11,
     )
@@ -536,4 +537,47 @@ fn bad_demo_dirs_and_runs_are_clear_errors() {
     let (code, err) = cli(&["train", "--resume", &missing, "--device", "cpu"]);
     assert_eq!(code, 2);
     assert!(err.contains("not a run directory"), "{err}");
+}
+
+/// The ablations of the paper's Sec. 5.2 as config switches: without temporal alignment each
+/// factor has one centroid and the reward ignores the phase; without factorisation one space
+/// is conditioned on the joint context, so a target pairing's buffer holds only its own 20%
+/// prefix (nothing past ψ = 0.2 + δ), and its losses are the only ones.
+#[test]
+fn ablations_change_what_the_model_conditions_on() {
+    let cpu = CpuBackend::new();
+    let mut config = tiny();
+    config.encoder.temporal_alignment = false;
+    let (table, pool) = pool(&config);
+    let mut m = model(&cpu, &config, &table);
+    m.refresh_centroids(&cpu, &pool).unwrap();
+    let n = 50;
+    let s = &pool.states[..n * pool.obs_dim];
+    let (d, g) = (&pool.dynamics[..n], &pool.goal[..n]);
+    let early = m.reward(&cpu, s, d, g, &vec![0.0; n]).unwrap();
+    let late = m.reward(&cpu, s, d, g, &vec![0.9; n]).unwrap();
+    assert_eq!(
+        early, late,
+        "without temporal alignment the reward ignores the phase"
+    );
+    m.loss_and_grads(&cpu, &batch(&config, &table, &pool))
+        .unwrap();
+
+    let mut config = tiny();
+    config.encoder.factorized = false;
+    let mut m = model(&cpu, &config, &table);
+    assert_eq!(m.dynamics.groups, table.contexts.len());
+    m.refresh_centroids(&cpu, &pool).unwrap();
+    let c = &m.dynamics.centroids;
+    for ctx in table.of_split(Split::Target) {
+        let filled = |psi: f32| c.counts[ctx.id * c.bins + c.bin(psi)];
+        assert!(filled(0.1) > 0, "{}", ctx.name);
+        assert_eq!(filled(0.5), 0, "{}: a target has only its prefix", ctx.name);
+    }
+    let factorized = model(&cpu, &tiny(), &table);
+    assert_eq!(factorized.dynamics.groups, table.dynamics.len());
+    let l = m
+        .loss_and_grads(&cpu, &batch(&config, &table, &pool))
+        .unwrap();
+    assert!(l.structure_d > 0.0 && l.structure_g == 0.0 && l.expert_learner_g == 0.0);
 }

@@ -44,6 +44,17 @@ pub struct EncoderConfig {
     pub weight_decay: f32,
     /// Phase tolerance δ (paper: ±0.05): positives, buffer windows.
     pub phase_tolerance: f32,
+    /// `false`: the "w/o factorization" ablation (paper Sec. 5.2) — one latent space (the
+    /// `dynamics` encoder's sizes and margins) conditioned on the joint context (d, g), and
+    /// R = sim in that space; a target pairing's abstractions then come from its own partial
+    /// trajectory only.
+    #[serde(default = "yes")]
+    pub factorized: bool,
+    /// `false`: the "w/o temporal alignment" ablation — every phase is taken as 0, so
+    /// positives are all same-factor pairs and each factor has one centroid for the whole
+    /// trajectory.
+    #[serde(default = "yes")]
+    pub temporal_alignment: bool,
     /// Phase grid of the expert abstraction buffers ("expert buffer update steps", 500):
     /// centroids at ψ_k = k / (bins − 1).
     pub phase_bins: usize,
@@ -88,6 +99,10 @@ pub struct RunConfig {
     pub reward: String,
     /// Worker threads for the envs and the CPU backend (0 = all cores).
     pub threads: usize,
+}
+
+fn yes() -> bool {
+    true
 }
 
 fn default_reward() -> String {

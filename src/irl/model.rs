@@ -227,7 +227,7 @@ impl<B: Backend> Space<B> {
         Ok(())
     }
 
-    /// From dL/dlogit `(2N,)`: dL/du of the calibration, plus the margins' dL/du, back
+    /// From dL/dlogit `(2N,)` (the logit holding `weight · sim / τ` of this space): dL/du of the calibration, plus the margins' dL/du, back
     /// through the normalisation and the encoder (fills the encoder's `grads`).
     fn backward(
         &mut self,
@@ -236,10 +236,16 @@ impl<B: Backend> Space<B> {
         groups: &B::Idx,
         centroid_rows: &B::Buf,
         dlogit: &B::Buf,
+        weight: f32,
     ) -> anyhow::Result<()> {
         let (n, k) = (self.n, self.config.latent);
         b.fill_zero(&mut self.dsim)?;
-        b.axpy(2 * n, 0.5 / self.config.bandwidth, dlogit, &mut self.dsim)?;
+        b.axpy(
+            2 * n,
+            weight / self.config.bandwidth,
+            dlogit,
+            &mut self.dsim,
+        )?;
         b.rowwise_dot_backward(
             2 * n,
             k,
@@ -459,6 +465,8 @@ pub struct ContraModel<B: Backend> {
     dlogit: B::Buf,
     bce: B::Buf,
     pub updates: usize,
+    /// `(dynamics, goal)` of every context, for the no-factorisation ablation.
+    contexts: Vec<(u32, u32)>,
 }
 
 impl<B: Backend> ContraModel<B> {
@@ -468,10 +476,18 @@ impl<B: Backend> ContraModel<B> {
         obs_dim: usize,
         n_dynamics: usize,
         n_goals: usize,
+        contexts: &[(u32, u32)],
         infer_rows: usize,
         seed: u64,
     ) -> anyhow::Result<Self> {
         let n = config.encoder.batch;
+        // Without factorisation the one space used (the dynamics encoder's) is conditioned on
+        // the joint context.
+        let n_dynamics = if config.encoder.factorized {
+            n_dynamics
+        } else {
+            contexts.len()
+        };
         let mut labels = vec![1.0f32; n];
         labels.resize(2 * n, 0.0);
         Ok(ContraModel {
@@ -499,7 +515,40 @@ impl<B: Backend> ContraModel<B> {
             bce: b.zeros(2)?,
             config: config.clone(),
             updates: 0,
+            contexts: contexts.to_vec(),
         })
+    }
+
+    /// The factor ids each space is conditioned on: `(d, g)` as given, or, without
+    /// factorisation (`encoder.factorized = false`), the joint context id (only the first
+    /// space is used then).
+    fn space_ids(&self, dynamics: &[u32], goal: &[u32]) -> anyhow::Result<(Vec<u32>, Vec<u32>)> {
+        if self.config.encoder.factorized {
+            return Ok((dynamics.to_vec(), goal.to_vec()));
+        }
+        let joint = dynamics
+            .iter()
+            .zip(goal)
+            .map(|(&d, &g)| {
+                self.contexts
+                    .iter()
+                    .position(|&c| c == (d, g))
+                    .map(|c| c as u32)
+                    .ok_or_else(|| anyhow::anyhow!("no context has dynamics {d} and goal {g}"))
+            })
+            .collect::<anyhow::Result<Vec<u32>>>()?;
+        Ok((joint, vec![0; goal.len()]))
+    }
+
+    /// The phases the model sees: as given, or all 0 without temporal alignment
+    /// (`encoder.temporal_alignment = false`: positives are all same-factor pairs and each
+    /// factor has one centroid over the whole trajectory).
+    fn phases(&self, phase: &[f32]) -> Vec<f32> {
+        if self.config.encoder.temporal_alignment {
+            phase.to_vec()
+        } else {
+            vec![0.0; phase.len()]
+        }
     }
 
     /// One update of both encoders on `batch` (N expert rows, then N learner rows).
@@ -511,7 +560,9 @@ impl<B: Backend> ContraModel<B> {
             self.updates + 1
         );
         self.dynamics.step(b)?;
-        self.goal.step(b)?;
+        if self.config.encoder.factorized {
+            self.goal.step(b)?;
+        }
         self.updates += 1;
         Ok(losses)
     }
@@ -525,40 +576,46 @@ impl<B: Backend> ContraModel<B> {
             batch.phase.len(),
             2 * n
         );
+        let (ids_d, ids_g) = self.space_ids(&batch.dynamics, &batch.goal)?;
+        let phase = self.phases(&batch.phase);
         let states = b.upload(&batch.states)?;
-        let phase_e = b.upload(&batch.phase[..n])?;
+        let phase_e = b.upload(&phase[..n])?;
         let mut rows_d = Vec::with_capacity(2 * n * self.dynamics.config.latent);
         self.dynamics
             .centroids
-            .gather_into(&batch.dynamics, &batch.phase, &mut rows_d);
+            .gather_into(&ids_d, &phase, &mut rows_d);
         let mut rows_g = Vec::with_capacity(2 * n * self.goal.config.latent);
-        self.goal
-            .centroids
-            .gather_into(&batch.goal, &batch.phase, &mut rows_g);
+        if self.config.encoder.factorized {
+            self.goal.centroids.gather_into(&ids_g, &phase, &mut rows_g);
+        } else {
+            rows_g.resize(2 * n * self.goal.config.latent, 0.0); // the goal space is unused
+        }
         let (cd, cg) = (b.upload(&rows_d)?, b.upload(&rows_g)?);
-        let (gd, gg) = (b.upload_u32(&batch.dynamics)?, b.upload_u32(&batch.goal)?);
-        let (gd_e, gg_e) = (
-            b.upload_u32(&batch.dynamics[..n])?,
-            b.upload_u32(&batch.goal[..n])?,
-        );
+        let (gd, gg) = (b.upload_u32(&ids_d)?, b.upload_u32(&ids_g)?);
+        let (gd_e, gg_e) = (b.upload_u32(&ids_d[..n])?, b.upload_u32(&ids_g[..n])?);
         let cfg = self.config.clone();
+        let factorized = cfg.encoder.factorized;
+        // R = ½ (sim_d + sim_g) (Eq. 6), or sim of the single joint space without factorisation
+        let w = if factorized { 0.5 } else { 1.0 };
         self.dynamics
             .forward_and_margins(b, &cfg, &states, &gd, &gd_e, &phase_e, &cd)?;
-        self.goal
-            .forward_and_margins(b, &cfg, &states, &gg, &gg_e, &phase_e, &cg)?;
         b.fill_zero(&mut self.logit)?;
         b.axpy(
             2 * n,
-            0.5 / self.dynamics.config.bandwidth,
+            w / self.dynamics.config.bandwidth,
             &self.dynamics.sim,
             &mut self.logit,
         )?;
-        b.axpy(
-            2 * n,
-            0.5 / self.goal.config.bandwidth,
-            &self.goal.sim,
-            &mut self.logit,
-        )?;
+        if factorized {
+            self.goal
+                .forward_and_margins(b, &cfg, &states, &gg, &gg_e, &phase_e, &cg)?;
+            b.axpy(
+                2 * n,
+                w / self.goal.config.bandwidth,
+                &self.goal.sim,
+                &mut self.logit,
+            )?;
+        }
         b.bce_logits(
             2,
             n,
@@ -568,13 +625,15 @@ impl<B: Backend> ContraModel<B> {
             &mut self.bce,
             0,
         )?;
-        self.dynamics.backward(b, &states, &gd, &cd, &self.dlogit)?;
-        self.goal.backward(b, &states, &gg, &cg, &self.dlogit)?;
-        let (ld, lg, bce) = (
-            b.read(&self.dynamics.loss)?,
-            b.read(&self.goal.loss)?,
-            b.read(&self.bce)?,
-        );
+        self.dynamics
+            .backward(b, &states, &gd, &cd, &self.dlogit, w)?;
+        let lg = if factorized {
+            self.goal.backward(b, &states, &gg, &cg, &self.dlogit, w)?;
+            b.read(&self.goal.loss)?
+        } else {
+            vec![0.0; 2]
+        };
+        let (ld, bce) = (b.read(&self.dynamics.loss)?, b.read(&self.bce)?);
         Ok(EncoderLosses {
             structure_d: ld[0],
             expert_learner_d: ld[1],
@@ -591,21 +650,26 @@ impl<B: Backend> ContraModel<B> {
             self.config.encoder.phase_bins,
             self.config.encoder.phase_tolerance,
         );
-        let zd = self.dynamics.encode(b, &pool.states, &pool.dynamics)?;
+        let (ids_d, ids_g) = self.space_ids(&pool.dynamics, &pool.goal)?;
+        let phase = self.phases(&pool.phase);
+        let zd = self.dynamics.encode(b, &pool.states, &ids_d)?;
         self.dynamics.centroids = PhaseCentroids::compute(
             &zd,
-            &pool.dynamics,
-            &pool.phase,
+            &ids_d,
+            &phase,
             self.dynamics.groups,
             bins,
             self.dynamics.config.latent,
             delta,
         );
-        let zg = self.goal.encode(b, &pool.states, &pool.goal)?;
+        if !self.config.encoder.factorized {
+            return Ok(());
+        }
+        let zg = self.goal.encode(b, &pool.states, &ids_g)?;
         self.goal.centroids = PhaseCentroids::compute(
             &zg,
-            &pool.goal,
-            &pool.phase,
+            &ids_g,
+            &phase,
             self.goal.groups,
             bins,
             self.goal.config.latent,
@@ -614,7 +678,8 @@ impl<B: Backend> ContraModel<B> {
         Ok(())
     }
 
-    /// The reward of Eq. 6, `R = ½ (sim_d + sim_g)`, of normalised `states: (n, obs)`.
+    /// The reward of Eq. 6, `R = ½ (sim_d + sim_g)`, of normalised `states: (n, obs)`
+    /// (without factorisation: the one joint space's similarity).
     pub fn reward(
         &mut self,
         b: &B,
@@ -623,8 +688,13 @@ impl<B: Backend> ContraModel<B> {
         goal: &[u32],
         phase: &[f32],
     ) -> anyhow::Result<Vec<f32>> {
-        let sd = self.dynamics.similarity(b, states, dynamics, phase)?;
-        let sg = self.goal.similarity(b, states, goal, phase)?;
+        let (ids_d, ids_g) = self.space_ids(dynamics, goal)?;
+        let phase = self.phases(phase);
+        let sd = self.dynamics.similarity(b, states, &ids_d, &phase)?;
+        if !self.config.encoder.factorized {
+            return Ok(sd);
+        }
+        let sg = self.goal.similarity(b, states, &ids_g, &phase)?;
         Ok(sd.iter().zip(&sg).map(|(a, c)| 0.5 * (a + c)).collect())
     }
 

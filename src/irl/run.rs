@@ -61,6 +61,15 @@ fn mix(seed: u64, k: u64) -> u64 {
         .wrapping_add(k.wrapping_mul(0xD6E8_FEB8_6659_FD93))
 }
 
+/// `(dynamics id, goal id)` of every context of `table`, in table order.
+pub fn context_ids(table: &ContextTable) -> Vec<(u32, u32)> {
+    table
+        .contexts
+        .iter()
+        .map(|c| (c.dynamics as u32, c.goal as u32))
+        .collect()
+}
+
 /// Loads the table of a run.
 pub fn context_table(spec: &RunSpec) -> anyhow::Result<(EnvKind, ContextTable)> {
     let kind: EnvKind = spec.env.parse()?;
@@ -192,6 +201,7 @@ impl<'a, B: Backend> State<'a, B> {
             kind.obs_dim(),
             table.dynamics.len(),
             table.goals.len(),
+            &context_ids(&table),
             config.policy.batch_size * table.contexts.len(),
             seed,
         )?;
@@ -212,11 +222,7 @@ impl<'a, B: Backend> State<'a, B> {
             b,
             dir: dir.to_path_buf(),
             expert_returns: demos.iter().map(|d| d.mean_return()).collect(),
-            ctx_ids: table
-                .contexts
-                .iter()
-                .map(|c| (c.dynamics as u32, c.goal as u32))
-                .collect(),
+            ctx_ids: context_ids(&table),
             config: config.clone(),
             table,
             pool,
@@ -521,6 +527,7 @@ pub fn load_reward<B: Backend>(b: &B, dir: &Path) -> anyhow::Result<TrainedRewar
         kind.obs_dim(),
         table.dynamics.len(),
         table.goals.len(),
+        &context_ids(&table),
         config.policy.batch_size * table.contexts.len(),
         config.run.seed,
     )?;

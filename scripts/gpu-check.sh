@@ -1,0 +1,25 @@
+#!/usr/bin/env bash
+# One prepared correctness-and-speed pass of the GPU path, for a machine with a hardware GPU
+# (no GPU was available when this was written, so none of its figures exist yet):
+#   1. the kernel and training tests on the hardware adapter's backend code paths (the
+#      software-adapter tests run the same WGSL; here they stay on for comparison),
+#   2. `bench` CPU vs GPU side by side (JSON into $OUT or ./gpu-check/),
+#   3. a 3-epoch ConTraIRL run on Swimmer with the paper preset on the GPU, and the same
+#      run on the CPU backend, timing both.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+out="${OUT:-gpu-check}"
+mkdir -p "$out"
+scripts/setup.sh
+cargo build --release --quiet
+bin=target/release/contrairl-gpu
+"$bin" devices | tee "$out/devices.txt"
+"$bin" bench --device gpu --json > "$out/bench-gpu.json"
+"$bin" bench --device cpu --json > "$out/bench-cpu.json"
+for dev in gpu cpu; do
+  rm -rf "$out/train-$dev"
+  /usr/bin/time -v "$bin" train --env swimmer --preset paper --epochs 3 --device "$dev" \
+    --out "$out/train-$dev" > "$out/train-$dev.log" 2> "$out/train-$dev.time"
+done
+grep -h "epoch 3/3" "$out"/train-*.log
+grep -h "Elapsed" "$out"/train-*.time
