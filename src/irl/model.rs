@@ -470,6 +470,9 @@ pub struct ContraModel<B: Backend> {
 }
 
 impl<B: Backend> ContraModel<B> {
+    /// Both encoders for `n_dynamics` and `n_goals` factor values; `contexts` lists each
+    /// context's `(d, g)`; `infer_rows` is the inference pass size (see [`Space`]).
+    #[allow(clippy::too_many_arguments)]
     pub fn new(
         b: &B,
         config: &TrainConfig,
