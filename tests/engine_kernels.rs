@@ -80,8 +80,18 @@ fn linear_matches_reference<B: Backend>(b: &B) {
             let mut dy = b.upload(&dyv).unwrap();
             let mut g = b.upload(&vec![7.0; plen]).unwrap();
             let mut dx = b.zeros(d.x_len()).unwrap();
-            b.linear_backward(d, act, &xb, &pb, at, &y, &mut dy, &mut g, Some(&mut dx))
-                .unwrap();
+            b.linear_backward(
+                d,
+                act,
+                &xb,
+                &pb,
+                at,
+                &y,
+                &mut dy,
+                Some(&mut g),
+                Some(&mut dx),
+            )
+            .unwrap();
             let gv = b.read(&g).unwrap();
             assert_close(
                 &format!("dW {what}"),
@@ -103,6 +113,17 @@ fn linear_matches_reference<B: Backend>(b: &B) {
             );
             assert_close(
                 &format!("dx {what}"),
+                &b.read(&dx).unwrap(),
+                &dx_ref,
+                TOL_GEMM,
+            );
+            // without weight gradients: the same dx, nothing written to any grads buffer
+            let mut dy = b.upload(&dyv).unwrap();
+            let mut dx = b.zeros(d.x_len()).unwrap();
+            b.linear_backward(d, act, &xb, &pb, at, &y, &mut dy, None, Some(&mut dx))
+                .unwrap();
+            assert_close(
+                &format!("dx without weight grads {what}"),
                 &b.read(&dx).unwrap(),
                 &dx_ref,
                 TOL_GEMM,

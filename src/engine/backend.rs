@@ -56,8 +56,9 @@ pub trait Backend {
 
     /// Backward of [`Backend::linear_forward`]. `dy: (M, B, out)` holds dL/dy on entry and is
     /// overwritten with dL/dz (`z` the pre-activation); `y` is the forward output. Writes
-    /// (replaces) dL/dW, dL/db into `grads` at the same offsets `at`, and dL/dx `(M, B, in)`
-    /// into `dx` when given.
+    /// (replaces) dL/dW, dL/db into `grads` at the same offsets `at` when given (`None` skips
+    /// the weight gradients, e.g. backpropagating through a critic into the actor), and dL/dx
+    /// `(M, B, in)` into `dx` when given.
     #[allow(clippy::too_many_arguments)]
     fn linear_backward(
         &self,
@@ -68,7 +69,7 @@ pub trait Backend {
         at: ParamAt,
         y: &Self::Buf,
         dy: &mut Self::Buf,
-        grads: &mut Self::Buf,
+        grads: Option<&mut Self::Buf>,
         dx: Option<&mut Self::Buf>,
     ) -> Result<()>;
 

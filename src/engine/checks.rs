@@ -37,14 +37,16 @@ pub fn linear_backward(
     at: ParamAt,
     y: usize,
     dy: usize,
-    grads: usize,
+    grads: Option<usize>,
     dx: Option<usize>,
 ) -> Result<()> {
     let k = "linear_backward";
     nonzero(k, &d.describe(), &[d.models, d.batch, d.inp, d.out])?;
     check_linear_io(k, d, x, y)?;
     at.check(k, "params", params, d)?;
-    at.check(k, "grads", grads, d)?;
+    if let Some(grads) = grads {
+        at.check(k, "grads", grads, d)?;
+    }
     check_len(k, "dy", dy, d.y_len(), || d.describe())?;
     if let Some(dx) = dx {
         check_len(k, "dx", dx, d.x_len(), || d.describe())?;

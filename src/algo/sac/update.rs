@@ -426,7 +426,8 @@ impl<B: Backend> Sac<B> {
         }
         b.write(&mut self.bufs.dq, &dq)?;
         let x = &mut self.bufs;
-        self.critic.backward(b, &x.cin, &x.dq, Some(&mut x.dcin))?;
+        // only dJ/da flows on: the critics' weight gradients are not needed here
+        self.critic.backward_input(b, &x.cin, &x.dq, &mut x.dcin)?;
         let (o, cols) = (self.obs_dim, 2 * m * bs);
         b.split_cols(cols, o, a, &x.dcin, &mut x.dobs_unused, &mut x.dact_twin)?;
         let dtwin = b.read(&x.dact_twin)?;

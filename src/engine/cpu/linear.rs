@@ -110,8 +110,7 @@ pub fn backward(
     at: ParamAt,
     y: &[f32],
     dy: &mut [f32],
-    dw: &mut [f32],
-    db: &mut [f32],
+    weights: Option<(&mut [f32], &mut [f32])>,
     dx: Option<&mut [f32]>,
 ) {
     let (nb, ni, no) = (d.batch, d.inp, d.out);
@@ -169,14 +168,24 @@ pub fn backward(
             super::simd_state::after_gemm(par);
         }
     };
-    if d.models == 1 {
-        grads(0, dy, dw, db);
-    } else {
-        dy.par_chunks_mut(nb * no)
+    match weights {
+        Some((dw, db)) if d.models == 1 => grads(0, dy, dw, db),
+        Some((dw, db)) => dy
+            .par_chunks_mut(nb * no)
             .zip(dw.par_chunks_mut(no * ni))
             .zip(db.par_chunks_mut(no))
             .enumerate()
-            .for_each(|(m, ((dzm, dwm), dbm))| grads(m, dzm, dwm, dbm));
+            .for_each(|(m, ((dzm, dwm), dbm))| grads(m, dzm, dwm, dbm)),
+        // no weight gradients: only act' (which the fused path would have applied)
+        None if fused && act != Act::Identity => dy
+            .par_chunks_mut(nb * no)
+            .zip(y.par_chunks(nb * no))
+            .for_each(|(dzm, ym)| {
+                for (g, &yv) in dzm.iter_mut().zip(ym) {
+                    *g *= act.grad_from_output(yv);
+                }
+            }),
+        None => {}
     }
     let dz: &[f32] = dy;
     if let Some(dx) = dx {

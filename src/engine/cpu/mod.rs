@@ -126,7 +126,7 @@ impl Backend for CpuBackend {
         at: ParamAt,
         y: &Vec<f32>,
         dy: &mut Vec<f32>,
-        grads: &mut Vec<f32>,
+        grads: Option<&mut Vec<f32>>,
         dx: Option<&mut Vec<f32>>,
     ) -> Result<()> {
         checks::linear_backward(
@@ -136,10 +136,10 @@ impl Backend for CpuBackend {
             at,
             y.len(),
             dy.len(),
-            grads.len(),
+            grads.as_ref().map(|v| v.len()),
             dx.as_ref().map(|v| v.len()),
         )?;
-        let (dw, db) = two_regions(grads, at.w, d.w_len(), at.b, d.b_len());
+        let weights = grads.map(|g| two_regions(g, at.w, d.w_len(), at.b, d.b_len()));
         linear::backward(
             d,
             act,
@@ -148,8 +148,7 @@ impl Backend for CpuBackend {
             at,
             y,
             dy,
-            dw,
-            db,
+            weights,
             dx.map(|v| v.as_mut_slice()),
         );
         Ok(())

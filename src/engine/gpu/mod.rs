@@ -379,7 +379,7 @@ impl crate::engine::Backend for GpuBackend {
         at: ParamAt,
         y: &GpuBuf,
         dy: &mut GpuBuf,
-        grads: &mut GpuBuf,
+        grads: Option<&mut GpuBuf>,
         dx: Option<&mut GpuBuf>,
     ) -> Result<()> {
         ops::linear_backward(self, d, act, x, params, at, y, dy, grads, dx)

@@ -107,7 +107,7 @@ pub fn linear_backward(
     at: ParamAt,
     y: &GpuBuf,
     dy: &mut GpuBuf,
-    grads: &mut GpuBuf,
+    grads: Option<&mut GpuBuf>,
     dx: Option<&mut GpuBuf>,
 ) -> Result<()> {
     checks::linear_backward(
@@ -117,7 +117,7 @@ pub fn linear_backward(
         at,
         y.len,
         dy.len,
-        grads.len,
+        grads.as_ref().map(|b| b.len),
         dx.as_ref().map(|b| b.len),
     )?;
     let (nb, ni, no, m) = (d.batch, d.inp, d.out, d.models);
@@ -125,6 +125,44 @@ pub fn linear_backward(
         act_backward(g, act, y, dy)?;
     }
     let (ro, _) = g.dummies();
+    if let Some(grads) = grads {
+        weight_grads(g, d, at, x, dy, grads, ro)?;
+    }
+    if let Some(dx) = dx {
+        // dx (B, in) = dz (B, out) W (out, in)
+        gemm(
+            g,
+            Gemm {
+                models: m,
+                rows: nb,
+                cols: ni,
+                depth: no,
+                act: Act::Identity,
+                a: (0, no, 1, nb * no),
+                b: (at.w, ni, 1, no * ni),
+                c_off: 0,
+                bias_off: None,
+            },
+            &dy.buffer,
+            &params.buffer,
+            ro,
+            &dx.buffer,
+        )?;
+    }
+    Ok(())
+}
+
+/// db (M, out) and dW (M, out, in) of [`linear_backward`] from dz in `dy`.
+fn weight_grads(
+    g: &GpuBackend,
+    d: LinearDims,
+    at: ParamAt,
+    x: &GpuBuf,
+    dy: &GpuBuf,
+    grads: &mut GpuBuf,
+    ro: &wgpu::Buffer,
+) -> Result<()> {
+    let (nb, ni, no, m) = (d.batch, d.inp, d.out, d.models);
     // db[m, o] = sum_b dz[m, b, o]
     let params_bg = [
         u(d.y_len(), "n")?,
@@ -161,27 +199,6 @@ pub fn linear_backward(
         ro,
         &grads.buffer,
     )?;
-    if let Some(dx) = dx {
-        // dx (B, in) = dz (B, out) W (out, in)
-        gemm(
-            g,
-            Gemm {
-                models: m,
-                rows: nb,
-                cols: ni,
-                depth: no,
-                act: Act::Identity,
-                a: (0, no, 1, nb * no),
-                b: (at.w, ni, 1, no * ni),
-                c_off: 0,
-                bias_off: None,
-            },
-            &dy.buffer,
-            &params.buffer,
-            ro,
-            &dx.buffer,
-        )?;
-    }
     Ok(())
 }
 

@@ -142,6 +142,29 @@ impl<B: Backend> Mlp<B> {
         dout: &B::Buf,
         dx: Option<&mut B::Buf>,
     ) -> Result<()> {
+        self.backward_impl(b, x, dout, dx, true)
+    }
+
+    /// dL/dx `(M, B, in)` only, leaving [`Mlp::grads`] untouched (no weight-gradient GEMMs):
+    /// e.g. the actor's gradient through a critic.
+    pub fn backward_input(
+        &mut self,
+        b: &B,
+        x: &B::Buf,
+        dout: &B::Buf,
+        dx: &mut B::Buf,
+    ) -> Result<()> {
+        self.backward_impl(b, x, dout, Some(dx), false)
+    }
+
+    fn backward_impl(
+        &mut self,
+        b: &B,
+        x: &B::Buf,
+        dout: &B::Buf,
+        dx: Option<&mut B::Buf>,
+        weights: bool,
+    ) -> Result<()> {
         let last = self.layers.len() - 1;
         let n = b.len(&self.deltas[last]);
         check_len("Mlp::backward", "dout (M, B, out)", b.len(dout), n, || {
@@ -162,7 +185,7 @@ impl<B: Backend> Mlp<B> {
                 at,
                 &self.acts[l],
                 &mut upper[0],
-                &mut self.grads,
+                weights.then_some(&mut self.grads),
                 next_dx,
             )?;
         }
