@@ -446,11 +446,17 @@ fn bad_demo_dirs_and_runs_are_clear_errors() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
     let out = d.join("run").display().to_string();
+    // `train ARGS --out <tmp> --device cpu` must fail with exit 2; its stderr
+    let train_err = |args: &[&str]| {
+        let mut all = vec!["train"];
+        all.extend_from_slice(args);
+        all.extend_from_slice(&["--out", &out, "--device", "cpu"]);
+        let (code, err) = cli(&all);
+        assert_eq!(code, 2, "{args:?}: {err}");
+        err
+    };
     let missing = d.join("nope").display().to_string();
-    let (code, err) = cli(&[
-        "train", "--demos", &missing, "--out", &out, "--device", "cpu",
-    ]);
-    assert_eq!(code, 2);
+    let err = train_err(&["--demos", &missing]);
     assert!(err.contains("not a directory"), "{err}");
     // a demo directory lacking one context
     let partial = d.join("partial");
@@ -467,73 +473,44 @@ fn bad_demo_dirs_and_runs_are_clear_errors() {
             .unwrap();
         }
     }
-    let (code, err) = cli(&[
-        "train",
-        "--demos",
-        partial.to_str().unwrap(),
-        "--out",
-        &out,
-        "--device",
-        "cpu",
-    ]);
-    assert_eq!(code, 2);
+    let partial_s = partial.display().to_string();
+    let err = train_err(&["--demos", &partial_s]);
     assert!(
         err.contains("joint-2/backward") && err.contains("missing"),
         "{err}"
     );
     // demos of another env
     let cheetah = Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/demos/halfcheetah");
-    let (code, err) = cli(&[
-        "train",
-        "--env",
-        "swimmer",
-        "--demos",
-        cheetah.to_str().unwrap(),
-        "--out",
-        &out,
-        "--device",
-        "cpu",
-    ]);
-    assert_eq!(code, 2);
+    let err = train_err(&["--env", "swimmer", "--demos", cheetah.to_str().unwrap()]);
     assert!(
         err.contains("missing") || err.contains("HalfCheetah"),
         "{err}"
     );
     // a corrupt demo file
     std::fs::write(partial.join("joint-2/backward.npz"), b"not a zip").unwrap();
-    let (code, err) = cli(&[
-        "train",
-        "--demos",
-        partial.to_str().unwrap(),
-        "--out",
-        &out,
-        "--device",
-        "cpu",
-    ]);
-    assert_eq!(code, 2);
+    let err = train_err(&["--demos", &partial_s]);
     assert!(err.contains("backward.npz"), "{err}");
-    // unknown preset, config typo, resume of a non-run
-    let (code, err) = cli(&[
-        "train", "--preset", "fast", "--out", &out, "--device", "cpu",
-    ]);
-    assert_eq!(code, 2);
+    // unknown preset, config typo
+    let err = train_err(&["--preset", "fast"]);
     assert!(
         err.contains("unknown preset `fast`") && err.contains("quick"),
         "{err}"
     );
     let cfg = d.join("c.toml");
     std::fs::write(&cfg, "[encoder]\nbatchsize = 3\n").unwrap();
-    let (code, err) = cli(&[
-        "train",
-        "--config",
-        cfg.to_str().unwrap(),
-        "--out",
-        &out,
-        "--device",
-        "cpu",
-    ]);
-    assert_eq!(code, 2);
+    let err = train_err(&["--config", cfg.to_str().unwrap()]);
     assert!(err.contains("batchsize"), "{err}");
+    // an --out that already holds a run is not overwritten
+    let taken = d.join("taken");
+    std::fs::create_dir_all(&taken).unwrap();
+    std::fs::write(taken.join("run.toml"), "env = \"swimmer\"\n").unwrap();
+    let (code, err) = cli(&["train", "--out", taken.to_str().unwrap(), "--device", "cpu"]);
+    assert_eq!(code, 2);
+    assert!(
+        err.contains("already holds a run") && err.contains("--resume"),
+        "{err}"
+    );
+    // resume of a directory that holds no run
     let (code, err) = cli(&["train", "--resume", &missing, "--device", "cpu"]);
     assert_eq!(code, 2);
     assert!(err.contains("not a run directory"), "{err}");
