@@ -2,10 +2,19 @@
 # The main job: installs what is missing (scripts/setup.sh), builds contrairl-gpu in release
 # mode and trains ConTraIRL on Swimmer from the shipped demos with the embedded default preset
 # (`quick` on a CPU, `paper` when a hardware GPU is present), then prints the target-context
-# table. Extra arguments go to `train`, e.g. `scripts/run.sh --epochs 5 --out runs/try`.
-# An interrupted run continues with `target/release/contrairl-gpu train --resume <run dir>`.
+# table. Run again without arguments, it continues (or just re-prints) the default run
+# directory. Extra arguments go to `train`, e.g. `scripts/run.sh --epochs 5 --out runs/try`.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 scripts/setup.sh
 cargo build --release --quiet
-exec target/release/contrairl-gpu train --env swimmer --demos assets/demos/swimmer "$@"
+bin=target/release/contrairl-gpu
+if [ $# -eq 0 ]; then
+  # the directory `train` picks by default for this preset and seed
+  if "$bin" devices 2>/dev/null | grep -q -- "--device auto → wgpu"; then preset=paper; else preset=quick; fi
+  default="runs/swimmer-$preset-seed0"
+  if [ -f "$default/run.toml" ]; then
+    exec "$bin" train --resume "$default"
+  fi
+fi
+exec "$bin" train --env swimmer --demos assets/demos/swimmer "$@"
