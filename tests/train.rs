@@ -172,6 +172,25 @@ fn tiny_run_on_cpu_writes_the_run_directory() {
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
+    // and the reward probe of the run
+    let out = Command::new(env!("CARGO_BIN_EXE_contrairl-gpu"))
+        .args(["reward-check", "--episodes", "1", "--run"])
+        .arg(&run)
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        text.contains("swimmer/joint-2/backward") && text.contains("Pearson r"),
+        "{text}"
+    );
+    assert!(std::fs::read_to_string(run.join("summary.md"))
+        .unwrap()
+        .contains("Reward probe"));
 }
 
 #[test]
