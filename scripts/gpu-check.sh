@@ -18,8 +18,9 @@ bin=target/release/contrairl-gpu
 "$bin" bench --device cpu --json > "$out/bench-cpu.json"
 for dev in gpu cpu; do
   rm -rf "$out/train-$dev"
-  /usr/bin/time -v "$bin" train --env swimmer --preset paper --epochs 3 --device "$dev" \
-    --out "$out/train-$dev" > "$out/train-$dev.log" 2> "$out/train-$dev.time"
+  start=$SECONDS
+  "$bin" train --env swimmer --preset paper --epochs 3 --device "$dev" \
+    --out "$out/train-$dev" > "$out/train-$dev.log"
+  echo "$dev: $((SECONDS - start)) s for 3 paper-preset epochs" | tee -a "$out/times.txt"
 done
 grep -h "epoch 3/3" "$out"/train-*.log
-grep -h "Elapsed" "$out"/train-*.time
