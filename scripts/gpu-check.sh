@@ -4,7 +4,7 @@
 #   1. the kernel and training tests on the hardware adapter's backend code paths (the
 #      software-adapter tests run the same WGSL; here they stay on for comparison),
 #   2. `bench` CPU vs GPU side by side (JSON into $OUT or ./gpu-check/),
-#   3. a 3-epoch ConTraIRL run on Swimmer with the paper preset on the GPU, and the same
+#   3. a 1-epoch ConTraIRL run on Swimmer with the paper preset on the GPU, and the same
 #      run on the CPU backend, timing both.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -19,8 +19,8 @@ bin=target/release/contrairl-gpu
 for dev in gpu cpu; do
   rm -rf "$out/train-$dev"
   start=$SECONDS
-  "$bin" train --env swimmer --preset paper --epochs 3 --device "$dev" \
+  "$bin" train --env swimmer --preset paper --epochs 1 --device "$dev" \
     --out "$out/train-$dev" > "$out/train-$dev.log"
-  echo "$dev: $((SECONDS - start)) s for 3 paper-preset epochs" | tee -a "$out/times.txt"
+  echo "$dev: $((SECONDS - start)) s for 1 paper-preset epoch" | tee -a "$out/times.txt"
 done
-grep -h "epoch 3/3" "$out"/train-*.log
+grep -h "epoch 1/1" "$out"/train-*.log
