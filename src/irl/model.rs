@@ -263,7 +263,8 @@ impl<B: Backend> Space<B> {
         Ok(())
     }
 
-    /// One AdamW step of both parameter buffers on the gradients of [`Space::backward`].
+    /// One AdamW step of both parameter buffers on the gradients of [`Space::backward`], then
+    /// the inference copy of the encoder follows.
     fn step(&mut self, b: &B) -> anyhow::Result<()> {
         self.opt_ctx.step(
             b,
@@ -272,10 +273,11 @@ impl<B: Backend> Space<B> {
         )?;
         self.opt_trunk
             .step(b, &mut self.encoder.trunk.params, &self.encoder.trunk.grads)?;
-        Ok(())
+        self.sync_infer(b)
     }
 
-    /// Copies the trained parameters into the inference encoder.
+    /// Copies the trained parameters into the inference encoder (after every step and load;
+    /// both start from the same seed).
     fn sync_infer(&mut self, b: &B) -> anyhow::Result<()> {
         let n = b.len(&self.encoder.input.ctx.params);
         b.copy(
@@ -298,7 +300,6 @@ impl<B: Backend> Space<B> {
 
     /// Raw latents `(n, k)` of normalised `states: (n, obs)` with factor ids `groups`.
     pub fn encode(&mut self, b: &B, states: &[f32], groups: &[u32]) -> anyhow::Result<Vec<f32>> {
-        self.sync_infer(b)?;
         let o = states.len() / groups.len().max(1);
         let k = self.config.latent;
         let mut out = Vec::with_capacity(groups.len() * k);
@@ -324,7 +325,6 @@ impl<B: Backend> Space<B> {
         groups: &[u32],
         phases: &[f32],
     ) -> anyhow::Result<Vec<f32>> {
-        self.sync_infer(b)?;
         let o = states.len() / groups.len().max(1);
         let k = self.config.latent;
         let mut out = Vec::with_capacity(groups.len());
@@ -429,6 +429,7 @@ impl<B: Backend> Space<B> {
             };
             opt.import(b, &m, &v, t)?;
         }
+        self.sync_infer(b)?;
         let c = &mut self.centroids;
         let data = ck.tensor(
             path,
