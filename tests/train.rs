@@ -277,6 +277,20 @@ fn losses_gradients_and_reward_match_between_backends() {
     assert_close32("reward", &rg, &rc, TOL_GRAD);
 }
 
+/// Parameters of `space` (0 dynamics, 1 goal), `part` (0 trunk, 1 hypernetwork).
+fn param(m: &mut ContraModel<CpuBackend>, space: usize, part: usize) -> &mut Vec<f32> {
+    let s = if space == 0 {
+        &mut m.dynamics
+    } else {
+        &mut m.goal
+    };
+    if part == 0 {
+        &mut s.encoder.trunk.params
+    } else {
+        &mut s.encoder.input.ctx.params
+    }
+}
+
 /// dL_total/dθ against central differences for parameters of both encoders. The margins are
 /// set so every hinge is active (ε = −1), which makes the loss smooth apart from ReLU kinks.
 #[test]
@@ -309,29 +323,9 @@ fn objective_gradient_matches_finite_differences() {
             let len = grads.len();
             for j in (0..len).step_by((len / 6).max(1)) {
                 let eval = |delta: f32, m: &mut ContraModel<CpuBackend>| {
-                    let s = if space == 0 {
-                        &mut m.dynamics
-                    } else {
-                        &mut m.goal
-                    };
-                    let p = if part == 0 {
-                        &mut s.encoder.trunk.params
-                    } else {
-                        &mut s.encoder.input.ctx.params
-                    };
-                    p[j] += delta;
+                    param(m, space, part)[j] += delta;
                     let l = m.loss_and_grads(&cpu, &batch).unwrap().total();
-                    let s = if space == 0 {
-                        &mut m.dynamics
-                    } else {
-                        &mut m.goal
-                    };
-                    let p = if part == 0 {
-                        &mut s.encoder.trunk.params
-                    } else {
-                        &mut s.encoder.input.ctx.params
-                    };
-                    p[j] -= delta;
+                    param(m, space, part)[j] -= delta;
                     l as f64
                 };
                 let fd = (eval(h, &mut m) - eval(-h, &mut m)) / (2.0 * h as f64);

@@ -11,7 +11,7 @@ use crate::data::checkpoint::Checkpoint;
 use crate::data::demos::{demo_path, load_dir};
 use crate::engine::CpuBackend;
 use crate::irl::probe::{markdown, probe};
-use crate::irl::run::{load_reward, RunSpec};
+use crate::irl::run::load_reward;
 
 #[derive(clap::Args, Debug)]
 pub struct Args {
@@ -29,9 +29,8 @@ pub struct Args {
 pub fn run(args: &Args) -> Result<()> {
     let b = CpuBackend::new();
     let mut reward = load_reward(&b, &args.run)?;
-    let spec: RunSpec = toml::from_str(&std::fs::read_to_string(args.run.join("run.toml"))?)?;
     let table = reward.table.clone();
-    let demos = load_dir(&spec.demos, &table)?;
+    let demos = load_dir(&reward.spec.demos, &table)?;
     let policies = table
         .contexts
         .iter()

@@ -20,6 +20,7 @@
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
+use crate::algo::sac::state::{load_adam, put, save_adam, take};
 use crate::data::checkpoint::{Checkpoint, Tensor};
 use crate::engine::nn::{Adam, AdamConfig, Encoder, EncoderSpec};
 use crate::engine::Backend;
@@ -363,9 +364,6 @@ impl<B: Backend> Space<B> {
     }
 
     fn save(&self, b: &B, ck: &mut Checkpoint, name: &str) -> anyhow::Result<()> {
-        let put = |ck: &mut Checkpoint, key: String, v: &[f32]| {
-            ck.insert(&key, Tensor::f32(&[v.len()], v));
-        };
         put(
             ck,
             format!("{name}.hyper"),
@@ -376,12 +374,8 @@ impl<B: Backend> Space<B> {
             format!("{name}.trunk"),
             &b.read(&self.encoder.trunk.params)?,
         );
-        for (opt, tag) in [(&self.opt_ctx, "hyper"), (&self.opt_trunk, "trunk")] {
-            let (m, v, t) = opt.export(b)?;
-            put(ck, format!("{name}.{tag}.adam_m"), &m);
-            put(ck, format!("{name}.{tag}.adam_v"), &v);
-            ck.meta(&format!("{name}.{tag}.adam_t"), t);
-        }
+        save_adam(b, ck, &format!("{name}.hyper.adam"), &self.opt_ctx)?;
+        save_adam(b, ck, &format!("{name}.trunk.adam"), &self.opt_trunk)?;
         let c = &self.centroids;
         ck.insert(
             &format!("{name}.centroids"),
@@ -402,33 +396,37 @@ impl<B: Backend> Space<B> {
         path: &std::path::Path,
         name: &str,
     ) -> anyhow::Result<()> {
-        let get = |key: String, len: usize| -> anyhow::Result<Vec<f32>> {
-            Ok(ck
-                .tensor(path, &key, &[len])?
-                .iter()
-                .map(|&x| x as f32)
-                .collect())
-        };
-        let hyper = get(
-            format!("{name}.hyper"),
+        let hyper = take(
+            ck,
+            path,
+            &format!("{name}.hyper"),
             b.len(&self.encoder.input.ctx.params),
         )?;
         b.write(&mut self.encoder.input.ctx.params, &hyper)?;
-        let trunk = get(format!("{name}.trunk"), b.len(&self.encoder.trunk.params))?;
+        let trunk = take(
+            ck,
+            path,
+            &format!("{name}.trunk"),
+            b.len(&self.encoder.trunk.params),
+        )?;
         b.write(&mut self.encoder.trunk.params, &trunk)?;
-        for (tag, len) in [("hyper", hyper.len()), ("trunk", trunk.len())] {
-            let m = get(format!("{name}.{tag}.adam_m"), len)?;
-            let v = get(format!("{name}.{tag}.adam_v"), len)?;
-            let t: u32 = ck
-                .get_meta(path, &format!("{name}.{tag}.adam_t"))?
-                .parse()?;
-            let opt = if tag == "hyper" {
-                &mut self.opt_ctx
-            } else {
-                &mut self.opt_trunk
-            };
-            opt.import(b, &m, &v, t)?;
-        }
+        let (nh, nt) = (hyper.len(), trunk.len());
+        load_adam(
+            b,
+            ck,
+            path,
+            &format!("{name}.hyper.adam"),
+            nh,
+            &mut self.opt_ctx,
+        )?;
+        load_adam(
+            b,
+            ck,
+            path,
+            &format!("{name}.trunk.adam"),
+            nt,
+            &mut self.opt_trunk,
+        )?;
         self.sync_infer(b)?;
         let c = &mut self.centroids;
         let data = ck.tensor(

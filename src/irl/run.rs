@@ -70,6 +70,44 @@ pub fn context_ids(table: &ContextTable) -> Vec<(u32, u32)> {
         .collect()
 }
 
+/// The `run.toml` and `config.toml` of a run directory.
+pub fn read_run(dir: &Path) -> anyhow::Result<(RunSpec, TrainConfig)> {
+    let read = |name: &str| {
+        std::fs::read_to_string(dir.join(name)).map_err(|e| {
+            anyhow::anyhow!(
+                "{}: not a run directory (cannot read {name}: {e})",
+                dir.display()
+            )
+        })
+    };
+    let spec: RunSpec = toml::from_str(&read("run.toml")?)
+        .map_err(|e| anyhow::anyhow!("{}/run.toml: {e}", dir.display()))?;
+    let config = TrainConfig::parse(
+        &read("config.toml")?,
+        &format!("{}/config.toml", dir.display()),
+    )?;
+    Ok((spec, config))
+}
+
+/// The reward model of `config` for the contexts of `table` (inference passes sized to the
+/// SAC batch of all agents).
+fn build_model<B: Backend>(
+    b: &B,
+    config: &TrainConfig,
+    table: &ContextTable,
+) -> anyhow::Result<ContraModel<B>> {
+    ContraModel::new(
+        b,
+        config,
+        table.env.obs_dim(),
+        table.dynamics.len(),
+        table.goals.len(),
+        &context_ids(table),
+        config.policy.batch_size * table.contexts.len(),
+        config.run.seed,
+    )
+}
+
 /// Loads the table of a run.
 pub fn context_table(spec: &RunSpec) -> anyhow::Result<(EnvKind, ContextTable)> {
     let kind: EnvKind = spec.env.parse()?;
@@ -133,20 +171,7 @@ pub fn resume<B: Backend>(
     epochs: Option<usize>,
     progress: &mut dyn Progress,
 ) -> anyhow::Result<String> {
-    let read = |name: &str| {
-        std::fs::read_to_string(dir.join(name)).map_err(|e| {
-            anyhow::anyhow!(
-                "{}: not a run directory (cannot read {name}: {e})",
-                dir.display()
-            )
-        })
-    };
-    let spec: RunSpec = toml::from_str(&read("run.toml")?)
-        .map_err(|e| anyhow::anyhow!("{}/run.toml: {e}", dir.display()))?;
-    let mut config = TrainConfig::parse(
-        &read("config.toml")?,
-        &format!("{}/config.toml", dir.display()),
-    )?;
+    let (spec, mut config) = read_run(dir)?;
     if let Some(e) = epochs {
         config.run.epochs = e;
         write_atomic(&dir.join("config.toml"), config.to_toml().as_bytes())?;
@@ -195,16 +220,7 @@ impl<'a, B: Backend> State<'a, B> {
             config.run.source_trajectories,
         )?;
         let seed = config.run.seed;
-        let mut model = ContraModel::new(
-            b,
-            config,
-            kind.obs_dim(),
-            table.dynamics.len(),
-            table.goals.len(),
-            &context_ids(&table),
-            config.policy.batch_size * table.contexts.len(),
-            seed,
-        )?;
+        let mut model = build_model(b, config, &table)?;
         model.refresh_centroids(b, &pool)?;
         let env_model = Env::load_model(kind)?;
         let envs = table
@@ -484,6 +500,8 @@ pub struct TrainedReward<B: Backend> {
     pub model: ContraModel<B>,
     pub norm: StateNorm,
     pub table: ContextTable,
+    /// What the run trained on (env, demo directory, contexts file).
+    pub spec: RunSpec,
     pub epoch: usize,
 }
 
@@ -512,25 +530,11 @@ impl<B: Backend> TrainedReward<B> {
 
 /// Loads `<run>/checkpoints/reward.safetensors` with the run's config and context table.
 pub fn load_reward<B: Backend>(b: &B, dir: &Path) -> anyhow::Result<TrainedReward<B>> {
-    let read = |name: &str| {
-        std::fs::read_to_string(dir.join(name))
-            .map_err(|e| anyhow::anyhow!("{}: not a run directory ({name}: {e})", dir.display()))
-    };
-    let spec: RunSpec = toml::from_str(&read("run.toml")?)?;
-    let config = TrainConfig::parse(&read("config.toml")?, "config.toml")?;
+    let (spec, config) = read_run(dir)?;
     let (kind, table) = context_table(&spec)?;
     let path = dir.join("checkpoints/reward.safetensors");
     let ck = Checkpoint::load(&path)?;
-    let mut model = ContraModel::new(
-        b,
-        &config,
-        kind.obs_dim(),
-        table.dynamics.len(),
-        table.goals.len(),
-        &context_ids(&table),
-        config.policy.batch_size * table.contexts.len(),
-        config.run.seed,
-    )?;
+    let mut model = build_model(b, &config, &table)?;
     model.load(b, &ck, &path)?;
     let o = kind.obs_dim();
     let norm = StateNorm {
@@ -541,6 +545,7 @@ pub fn load_reward<B: Backend>(b: &B, dir: &Path) -> anyhow::Result<TrainedRewar
         model,
         norm,
         table,
+        spec,
         epoch: ck.get_meta(&path, "epoch")?.parse()?,
     })
 }

@@ -5,6 +5,7 @@
 use std::path::Path;
 
 use crate::data::checkpoint::{Checkpoint, Tensor};
+use crate::engine::nn::Adam;
 use crate::engine::Backend;
 
 use super::obs_norm::ObsNorm;
@@ -12,11 +13,18 @@ use super::replay::ReplayBuffer;
 use super::trainer::SacTrainer;
 use super::update::Sac;
 
-fn put(ck: &mut Checkpoint, name: String, data: &[f32]) {
+/// Stores a flat f32 array under `name`.
+pub(crate) fn put(ck: &mut Checkpoint, name: String, data: &[f32]) {
     ck.insert(&name, Tensor::f32(&[data.len()], data));
 }
 
-fn take(ck: &Checkpoint, path: &Path, name: &str, len: usize) -> anyhow::Result<Vec<f32>> {
+/// The flat f32 array `name`, checked to hold `len` values (`usize::MAX`: any length).
+pub(crate) fn take(
+    ck: &Checkpoint,
+    path: &Path,
+    name: &str,
+    len: usize,
+) -> anyhow::Result<Vec<f32>> {
     let t = ck
         .tensors
         .get(name)
@@ -28,6 +36,36 @@ fn take(ck: &Checkpoint, path: &Path, name: &str, len: usize) -> anyhow::Result<
         path.display()
     );
     Ok(t.data.iter().map(|&x| x as f32).collect())
+}
+
+/// An optimiser's moments as `<name>.m`, `<name>.v` and its step count as metadata `<name>.t`.
+pub(crate) fn save_adam<B: Backend>(
+    b: &B,
+    ck: &mut Checkpoint,
+    name: &str,
+    opt: &Adam<B>,
+) -> anyhow::Result<()> {
+    let (m, v, t) = opt.export(b)?;
+    put(ck, format!("{name}.m"), &m);
+    put(ck, format!("{name}.v"), &v);
+    ck.meta(&format!("{name}.t"), t);
+    Ok(())
+}
+
+/// Restores what [`save_adam`] wrote, for `len` parameters.
+pub(crate) fn load_adam<B: Backend>(
+    b: &B,
+    ck: &Checkpoint,
+    path: &Path,
+    name: &str,
+    len: usize,
+    opt: &mut Adam<B>,
+) -> anyhow::Result<()> {
+    let m = take(ck, path, &format!("{name}.m"), len)?;
+    let v = take(ck, path, &format!("{name}.v"), len)?;
+    let t: u32 = ck.get_meta(path, &format!("{name}.t"))?.parse()?;
+    opt.import(b, &m, &v, t)?;
+    Ok(())
 }
 
 impl<B: Backend> Sac<B> {
@@ -85,17 +123,23 @@ impl<B: Backend> Sac<B> {
         b.write(&mut self.critic_target.params, &target)?;
         let meta_u32 =
             |key: String| -> anyhow::Result<u32> { Ok(ck.get_meta(path, &key)?.parse()?) };
-        for (name, len) in [("actor_opt", actor.len()), ("critic_opt", critic.len())] {
-            let m = take(ck, path, &format!("{prefix}{name}.m"), len)?;
-            let v = take(ck, path, &format!("{prefix}{name}.v"), len)?;
-            let t = meta_u32(format!("{prefix}{name}.t"))?;
-            let opt = if name == "actor_opt" {
-                &mut self.actor_opt
-            } else {
-                &mut self.critic_opt
-            };
-            opt.import(b, &m, &v, t)?;
-        }
+        let p = |name: &str| format!("{prefix}{name}");
+        load_adam(
+            b,
+            ck,
+            path,
+            &p("actor_opt"),
+            actor.len(),
+            &mut self.actor_opt,
+        )?;
+        load_adam(
+            b,
+            ck,
+            path,
+            &p("critic_opt"),
+            critic.len(),
+            &mut self.critic_opt,
+        )?;
         self.log_alpha = take(ck, path, &format!("{prefix}log_alpha"), self.models)?;
         let alpha = ck.tensor(path, &format!("{prefix}alpha_opt"), &[self.models, 3])?;
         for (a, row) in self.alpha_opt.iter_mut().zip(alpha.chunks_exact(3)) {
