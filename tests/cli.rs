@@ -145,6 +145,6 @@ fn check_env_fails_on_malformed_files() {
         assert_eq!(code, 1, "{out}");
         assert!(out.contains("FAIL"), "{out}");
     } else {
-        eprintln!("SKIP: ../shared/reference is absent");
+        contrairl_gpu::engine::testing::skip("../shared/reference is absent");
     }
 }

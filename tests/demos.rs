@@ -44,7 +44,7 @@ fn demo_files_load_in_numpy() {
         .map(|s| s.success())
         .unwrap_or(false);
     if !ok {
-        eprintln!("SKIP: python3 with numpy is not available");
+        contrairl_gpu::engine::testing::skip("python3 with numpy is not available");
         return;
     }
     let table = ContextTable::builtin(EnvKind::Swimmer).unwrap();
@@ -56,7 +56,7 @@ fn demo_files_load_in_numpy() {
         d = np.load(sys.argv[1])\n\
         assert d['obs'].shape == (12, 8) and d['obs'].dtype == np.float32\n\
         assert str(d['context']) == 'swimmer/joint-1/forward' and str(d['split']) == 'target'\n\
-        assert list(d['lengths']) == [7, 3] and d['phase'][7] == 1.0 and d['phase'][8] == 0.0\n\
+        assert list(d['lengths']) == [7, 3] and d['phase'][7] == np.float32(0.007) and d['phase'][8] == 0.0\n\
         assert d['returns'][0] == sum(0.5 * i for i in range(7))\n";
     let out = std::process::Command::new("python3")
         .args(["-c", script, path.to_str().unwrap()])

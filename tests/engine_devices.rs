@@ -4,8 +4,8 @@
 
 use std::time::Duration;
 
-use contrairl_gpu::engine::devices::{list, software};
-use contrairl_gpu::engine::testing::{ints, uniform, unit_rows};
+use contrairl_gpu::engine::devices::list;
+use contrairl_gpu::engine::testing::{ints, software_or_skip, uniform, unit_rows};
 use contrairl_gpu::engine::{
     select, Backend, DeviceRequest, EngineError, PairwiseSpec, SelectedBackend,
 };
@@ -53,12 +53,10 @@ fn auto_takes_hardware_or_cpu_never_software() {
 
 #[test]
 fn a_wait_past_the_timeout_is_an_error() {
-    if std::env::var_os("CONTRAIRL_SKIP_GPU_TESTS").is_some() {
+    let Some(b) = software_or_skip() else {
         return;
-    }
-    let b = software()
-        .expect("software adapter")
-        .with_timeout(Duration::from_millis(1));
+    };
+    let b = b.with_timeout(Duration::from_millis(1));
     // ≈ 0.7 s of work on lavapipe: far beyond a 1 ms limit
     let n = 4800;
     let spec = PairwiseSpec::paper(n, 4);
@@ -78,10 +76,9 @@ fn a_wait_past_the_timeout_is_an_error() {
 /// the middle and reuses the arena; the result must equal the closed form.
 #[test]
 fn long_recordings_submit_midway_and_stay_correct() {
-    if std::env::var_os("CONTRAIRL_SKIP_GPU_TESTS").is_some() {
+    let Some(b) = software_or_skip() else {
         return;
-    }
-    let b = software().expect("software adapter");
+    };
     let n = 1000;
     let (t0, s) = (uniform(1, n, -1.0, 1.0), uniform(2, n, -1.0, 1.0));
     let source = b.upload(&s).unwrap();
@@ -111,10 +108,9 @@ fn long_recordings_submit_midway_and_stay_correct() {
 /// `write` after recorded work: the recorded kernels see the old contents.
 #[test]
 fn writes_do_not_overtake_recorded_work() {
-    if std::env::var_os("CONTRAIRL_SKIP_GPU_TESTS").is_some() {
+    let Some(b) = software_or_skip() else {
         return;
-    }
-    let b = software().expect("software adapter");
+    };
     let mut source = b.upload(&[1.0; 8]).unwrap();
     let mut target = b.upload(&[0.0; 8]).unwrap();
     b.polyak(1.0, &source, &mut target).unwrap(); // target = source (recorded, not run)

@@ -3,22 +3,11 @@
 //! per kernel, stamped out per backend by `backend_tests!`; the `software` instance runs the
 //! WGSL kernels on Mesa lavapipe (set `CONTRAIRL_SKIP_GPU_TESTS=1` where none is installed).
 
-use contrairl_gpu::engine::devices::software;
 use contrairl_gpu::engine::testing::*;
 use contrairl_gpu::engine::{
     rng, Act, AdamStep, Backend, CpuBackend, CrossSpec, EngineError, GatherDims, LinearDims,
     PairwiseSpec, ParamAt, PolicyDims, PolicyDraw,
 };
-
-/// The software adapter, or `None` when the skip variable is set; panics if it is missing.
-fn software_or_skip() -> Option<contrairl_gpu::engine::GpuBackend> {
-    if std::env::var_os("CONTRAIRL_SKIP_GPU_TESTS").is_some() {
-        return None;
-    }
-    Some(software().expect(
-        "no software adapter (install mesa-vulkan-drivers) — or set CONTRAIRL_SKIP_GPU_TESTS=1",
-    ))
-}
 
 const ACTS: [Act; 3] = [Act::Identity, Act::Relu, Act::Tanh];
 

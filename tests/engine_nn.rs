@@ -2,19 +2,9 @@
 //! the same seed ends with matching parameters; the ConTraIRL encoder's forward and backward
 //! agree between the CPU backend and the WGSL kernels on the software adapter.
 
-use contrairl_gpu::engine::devices::software;
 use contrairl_gpu::engine::nn::{Adam, AdamConfig, Encoder, EncoderSpec, Mlp, MlpSpec};
 use contrairl_gpu::engine::testing::*;
 use contrairl_gpu::engine::{Act, Backend, CpuBackend};
-
-fn software_or_skip() -> Option<contrairl_gpu::engine::GpuBackend> {
-    if std::env::var_os("CONTRAIRL_SKIP_GPU_TESTS").is_some() {
-        return None;
-    }
-    Some(software().expect(
-        "no software adapter (install mesa-vulkan-drivers) — or set CONTRAIRL_SKIP_GPU_TESTS=1",
-    ))
-}
 
 /// Trains `steps` AdamW steps of an MSE regression, 3 models side by side each with its own
 /// mean loss; returns (losses `(steps, 3)`, final params).

@@ -288,6 +288,6 @@ fn malformed_reference_files_fail_cleanly() {
         let err = ReferenceRollout::load(&truncated).unwrap_err().to_string();
         assert!(err.contains("truncated.npz"), "{err}");
     } else {
-        eprintln!("SKIP truncated-file case: ../shared/reference is absent");
+        contrairl_gpu::engine::testing::skip("truncated-file case: ../shared/reference is absent");
     }
 }

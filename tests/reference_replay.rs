@@ -13,7 +13,9 @@ fn reference_dir() -> Option<PathBuf> {
 #[test]
 fn every_reference_rollout_replays_exactly() {
     let Some(dir) = reference_dir() else {
-        eprintln!("SKIP: ../shared/reference/gymnasium-v5 is absent; nothing to replay");
+        contrairl_gpu::engine::testing::skip(
+            "../shared/reference/gymnasium-v5 is absent; nothing to replay",
+        );
         return;
     };
     let mut files: Vec<_> = std::fs::read_dir(&dir)

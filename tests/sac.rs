@@ -4,19 +4,9 @@
 
 use contrairl_gpu::algo::episodes::{mean_std, record};
 use contrairl_gpu::algo::sac::{GroundTruth, Sac, SacConfig, SacTrainer};
-use contrairl_gpu::engine::devices::software;
 use contrairl_gpu::engine::testing::*;
 use contrairl_gpu::engine::{Backend, CpuBackend};
 use contrairl_gpu::envs::{Env, EnvKind};
-
-fn software_or_skip() -> Option<contrairl_gpu::engine::GpuBackend> {
-    if std::env::var_os("CONTRAIRL_SKIP_GPU_TESTS").is_some() {
-        return None;
-    }
-    Some(software().expect(
-        "no software adapter (install mesa-vulkan-drivers) — or set CONTRAIRL_SKIP_GPU_TESTS=1",
-    ))
-}
 
 /// CI-sized SAC: the paper's settings except smaller networks and batch.
 fn small_config() -> SacConfig {
@@ -96,8 +86,11 @@ fn short_config() -> SacConfig {
     }
 }
 
+/// Same seed, same bits — with busy threads competing for the cores (GEMMs and reductions
+/// split across the pool must not depend on scheduling).
 #[test]
 fn sac_same_seed_same_run_on_cpu() {
+    let _hog = contrairl_gpu::engine::testing::CpuHog::start(2);
     let b = CpuBackend::new();
     let run = |seed| {
         let mut t = pendulum_trainer(&b, short_config(), &[seed]);
@@ -174,7 +167,6 @@ const TOL_SAC_UPDATE: Tol = Tol {
 #[test]
 fn sac_update_matches_between_cpu_and_software_adapter() {
     let Some(gpu) = software_or_skip() else {
-        eprintln!("skipped: CONTRAIRL_SKIP_GPU_TESTS is set");
         return;
     };
     let want = few_updates(&CpuBackend::new());

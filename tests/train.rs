@@ -11,12 +11,12 @@ use std::process::Command;
 use contrairl_gpu::algo::sac::SacPolicy;
 use contrairl_gpu::data::checkpoint::Checkpoint;
 use contrairl_gpu::data::demos::load_dir;
-use contrairl_gpu::engine::devices::software;
+use contrairl_gpu::engine::testing::software_or_skip;
 use contrairl_gpu::engine::testing::{assert_close32, Tol, TOL_FD};
 use contrairl_gpu::engine::{Backend, CpuBackend};
 use contrairl_gpu::envs::{ContextTable, EnvKind, Split};
 use contrairl_gpu::irl::config::TrainConfig;
-use contrairl_gpu::irl::expert_data::ExpertPool;
+use contrairl_gpu::irl::expert_data::{ExpertPool, TargetStates};
 use contrairl_gpu::irl::metrics::read_rows;
 use contrairl_gpu::irl::model::{epoch_rng, sample_batch, ContraModel, EncoderBatch};
 use contrairl_gpu::irl::run::{load_reward, resume, train_new, Quiet, RunSpec};
@@ -41,6 +41,7 @@ fn spec() -> RunSpec {
         env: "swimmer".into(),
         demos: demos(),
         contexts: None,
+        oracle_cache: None,
     }
 }
 
@@ -62,22 +63,13 @@ fn tiny() -> TrainConfig {
     TrainConfig::from_file_over(TINY, "tiny", "quick").unwrap()
 }
 
-fn software_or_skip() -> Option<contrairl_gpu::engine::GpuBackend> {
-    if std::env::var_os("CONTRAIRL_SKIP_GPU_TESTS").is_some() {
-        return None;
-    }
-    Some(software().expect(
-        "no software adapter (install mesa-vulkan-drivers) — or set CONTRAIRL_SKIP_GPU_TESTS=1",
-    ))
-}
-
 fn pool(config: &TrainConfig) -> (ContextTable, ExpertPool) {
     let table = ContextTable::builtin(EnvKind::Swimmer).unwrap();
     let sets = load_dir(&demos(), &table).unwrap();
     let pool = ExpertPool::build(
         &table,
         &sets,
-        config.run.target_fraction,
+        TargetStates::of(&config.run),
         config.run.source_trajectories,
     )
     .unwrap();
@@ -101,7 +93,14 @@ fn batch(config: &TrainConfig, table: &ContextTable, pool: &ExpertPool) -> Encod
             obs.extend_from_slice(&raw[i * pool.obs_dim..(i + 1) * pool.obs_dim]);
             phase.push(pool.phase[i]);
         };
-    sample_batch(pool, config.encoder.batch, &mut rng, &ids, &mut learner)
+    sample_batch(
+        pool,
+        config.encoder.batch,
+        config.encoder.sampling,
+        &mut rng,
+        &ids,
+        &mut learner,
+    )
 }
 
 fn model<B: Backend>(b: &B, config: &TrainConfig, table: &ContextTable) -> ContraModel<B> {

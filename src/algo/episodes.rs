@@ -16,27 +16,57 @@ pub fn record(
         .into_par_iter()
         .map(|k| {
             let mut env = make_env(seed.wrapping_add(k))?;
-            let ad = env.kind().action_dim();
-            let mut tr = Trajectory {
-                obs: Vec::new(),
-                actions: Vec::new(),
-                rewards: Vec::new(),
-            };
-            let mut action = vec![0.0f32; ad];
-            tr.obs.extend(env.obs().iter().map(|&x| x as f32));
-            loop {
-                act(env.obs(), &mut action);
-                let out = env.step(&action)?;
-                tr.actions.extend_from_slice(&action);
-                tr.rewards.push(out.reward);
-                tr.obs.extend(env.obs().iter().map(|&x| x as f32));
-                if out.terminated || out.truncated {
-                    break;
-                }
-            }
-            Ok(tr)
+            one_episode(&mut env, &mut |o, a| act(o, a))
         })
         .collect()
+}
+
+/// Runs `episodes` episodes of a uniform-random policy (actions ~ U[−1, 1]), in parallel;
+/// episode k is reset with seed `seed + k` and draws its actions from its own RNG seeded from
+/// the same number, so the result does not depend on how episodes meet the threads.
+pub fn record_uniform(
+    make_env: &(dyn Fn(u64) -> Result<Env, EnvError> + Sync),
+    episodes: usize,
+    seed: u64,
+) -> Result<Vec<Trajectory>, EnvError> {
+    use rand::{Rng, SeedableRng};
+    (0..episodes as u64)
+        .into_par_iter()
+        .map(|k| {
+            let s = seed.wrapping_add(k);
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(s ^ 0x0A11_D0E5);
+            let mut act = |_: &[f64], a: &mut [f32]| {
+                a.iter_mut().for_each(|v| *v = rng.gen_range(-1.0..1.0));
+            };
+            let mut env = make_env(s)?;
+            one_episode(&mut env, &mut act)
+        })
+        .collect()
+}
+
+/// One episode of `act` from the env's current state to its end.
+fn one_episode(
+    env: &mut Env,
+    act: &mut dyn FnMut(&[f64], &mut [f32]),
+) -> Result<Trajectory, EnvError> {
+    let ad = env.kind().action_dim();
+    let mut tr = Trajectory {
+        obs: Vec::new(),
+        actions: Vec::new(),
+        rewards: Vec::new(),
+    };
+    let mut action = vec![0.0f32; ad];
+    tr.obs.extend(env.obs().iter().map(|&x| x as f32));
+    loop {
+        act(env.obs(), &mut action);
+        let out = env.step(&action)?;
+        tr.actions.extend_from_slice(&action);
+        tr.rewards.push(out.reward);
+        tr.obs.extend(env.obs().iter().map(|&x| x as f32));
+        if out.terminated || out.truncated {
+            return Ok(tr);
+        }
+    }
 }
 
 /// Mean and (population) standard deviation.

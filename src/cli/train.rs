@@ -8,7 +8,7 @@ use anyhow::Result;
 use crate::engine::{select, Backend, DeviceRequest, SelectedBackend};
 use crate::envs::EnvKind;
 use crate::irl::config::TrainConfig;
-use crate::irl::run::{resume, train_new, Progress, RunSpec};
+use crate::irl::run::{read_run, resume, train_new, train_oracle, Progress, RunSpec};
 
 #[derive(clap::Args, Debug)]
 pub struct Args {
@@ -42,8 +42,20 @@ pub struct Args {
     /// Run directory; default `runs/<env>-<preset>-seed<S>`.
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// Worker threads of the CPU backend and the envs; overrides `run.threads` (0 = all
+    /// cores). Results on the CPU backend do not depend on it (README "Reproducibility").
+    #[arg(long)]
+    pub threads: Option<usize>,
+    /// Train the oracle of this protocol instead — SAC on the ground-truth reward with the
+    /// same env, contexts, epochs, seed, evaluation and SAC settings — into the oracle cache,
+    /// where every run of that protocol finds it for its oracle-normalised scores.
+    #[arg(long, conflicts_with = "out")]
+    pub oracle: bool,
+    /// The oracle cache directory (default `runs/oracle`).
+    #[arg(long)]
+    pub oracle_cache: Option<PathBuf>,
     /// Continue the interrupted run in this directory (its config and demos are reused).
-    #[arg(long, conflicts_with_all = ["env", "demos", "preset", "config", "seed", "target_fraction", "contexts", "out"])]
+    #[arg(long, conflicts_with_all = ["env", "demos", "preset", "config", "seed", "target_fraction", "contexts", "out", "oracle", "oracle_cache"])]
     pub resume: Option<PathBuf>,
 }
 
@@ -81,69 +93,127 @@ impl Progress for Bars {
 pub fn run(args: &Args) -> Result<()> {
     let backend = select(args.device.parse::<DeviceRequest>()?)?;
     println!("device: {}", backend.describe());
+    let hardware_gpu = matches!(backend, SelectedBackend::Gpu(_)) && args.device != "software";
+    // everything is read and validated before anything is written
+    let job = if let Some(dir) = &args.resume {
+        let (_, config) = read_run(dir)?;
+        Job::Resume {
+            dir: dir.clone(),
+            threads: args.threads.unwrap_or(config.run.threads),
+        }
+    } else {
+        new_job(args, hardware_gpu)?
+    };
+    let threads = match &job {
+        Job::Resume { threads, .. } => *threads,
+        Job::New { config, .. } => config.run.threads,
+    };
     match backend {
         SelectedBackend::Cpu(b) => rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
             .build()?
-            .install(|| run_on(&b, args, false)),
-        SelectedBackend::Gpu(b) => {
-            let hardware = args.device != "software";
-            run_on(b.as_ref(), args, hardware)
-        }
+            .install(|| run_job(&b, args, job)),
+        SelectedBackend::Gpu(b) => run_job(b.as_ref(), args, job),
     }
 }
 
-fn run_on<B: Backend>(b: &B, args: &Args, hardware_gpu: bool) -> Result<()> {
-    let mut bars = Bars { bar: None };
-    let summary = if let Some(dir) = &args.resume {
-        println!("resuming {}", dir.display());
-        resume(b, dir, args.epochs, &mut bars)?
-    } else {
-        let kind: EnvKind = args.env.parse()?;
-        let preset = args
-            .preset
+/// What `train` was asked to do, resolved and validated.
+enum Job {
+    New {
+        dir: PathBuf,
+        spec: RunSpec,
+        config: Box<TrainConfig>,
+    },
+    Resume {
+        dir: PathBuf,
+        threads: usize,
+    },
+}
+
+fn new_job(args: &Args, hardware_gpu: bool) -> Result<Job> {
+    let kind: EnvKind = args.env.parse()?;
+    let preset = args
+        .preset
+        .clone()
+        .unwrap_or_else(|| if hardware_gpu { "paper" } else { "quick" }.to_string());
+    let mut config = match &args.config {
+        Some(p) => {
+            let text = std::fs::read_to_string(p)
+                .map_err(|e| anyhow::anyhow!("cannot read config {}: {e}", p.display()))?;
+            TrainConfig::from_file_over(&text, &p.display().to_string(), &preset)?
+        }
+        None => TrainConfig::preset(&preset)?,
+    };
+    if let Some(s) = args.seed {
+        config.run.seed = s;
+    }
+    if let Some(e) = args.epochs {
+        config.run.epochs = e;
+    }
+    if let Some(f) = args.target_fraction {
+        config.run.target_fraction = f;
+    }
+    if let Some(t) = args.threads {
+        config.run.threads = t;
+    }
+    config.validate()?;
+    let env_name = kind.to_string();
+    let spec = RunSpec {
+        env: env_name.clone(),
+        demos: args
+            .demos
             .clone()
-            .unwrap_or_else(|| if hardware_gpu { "paper" } else { "quick" }.to_string());
-        let mut config = match &args.config {
-            Some(p) => {
-                let text = std::fs::read_to_string(p)
-                    .map_err(|e| anyhow::anyhow!("cannot read config {}: {e}", p.display()))?;
-                TrainConfig::from_file_over(&text, &p.display().to_string(), &preset)?
+            .unwrap_or_else(|| PathBuf::from(format!("assets/demos/{env_name}"))),
+        contexts: args.contexts.clone(),
+        oracle_cache: args.oracle_cache.clone(),
+    };
+    let dir = args.out.clone().unwrap_or_else(|| {
+        PathBuf::from(format!(
+            "runs/{env_name}-{}-seed{}",
+            config.run.preset, config.run.seed
+        ))
+    });
+    Ok(Job::New {
+        dir,
+        spec,
+        config: Box::new(config),
+    })
+}
+
+fn run_job<B: Backend>(b: &B, args: &Args, job: Job) -> Result<()> {
+    let mut bars = Bars { bar: None };
+    let summary = match job {
+        Job::Resume { dir, .. } => {
+            println!("resuming {}", dir.display());
+            resume(b, &dir, args.epochs, &mut bars)?
+        }
+        Job::New { spec, config, .. } if args.oracle => {
+            println!(
+                "training the oracle (SAC on the ground-truth reward) of {} (preset {}, {} epochs, seed {})",
+                spec.env, config.run.preset, config.run.epochs, config.run.seed
+            );
+            let (oracle, dir) = train_oracle(b, &spec, &config, &mut bars)?;
+            let mut s = format!(
+                "oracle in {} (last {} epochs' mean ground-truth return):\n",
+                dir.display(),
+                oracle.score_epochs
+            );
+            for (c, r) in &oracle.returns {
+                s.push_str(&format!("  {c}: {r:.1}\n"));
             }
-            None => TrainConfig::preset(&preset)?,
-        };
-        if let Some(s) = args.seed {
-            config.run.seed = s;
+            s
         }
-        if let Some(e) = args.epochs {
-            config.run.epochs = e;
+        Job::New { dir, spec, config } => {
+            println!(
+                "training ConTraIRL on {} (preset {}, {} epochs, {} threads) into {}",
+                spec.env,
+                config.run.preset,
+                config.run.epochs,
+                rayon::current_num_threads(),
+                dir.display()
+            );
+            train_new(b, &dir, &spec, &config, &mut bars)?
         }
-        if let Some(f) = args.target_fraction {
-            config.run.target_fraction = f;
-        }
-        config.validate()?;
-        let env_name = kind.to_string();
-        let spec = RunSpec {
-            env: env_name.clone(),
-            demos: args
-                .demos
-                .clone()
-                .unwrap_or_else(|| PathBuf::from(format!("assets/demos/{env_name}"))),
-            contexts: args.contexts.clone(),
-        };
-        let out = args.out.clone().unwrap_or_else(|| {
-            PathBuf::from(format!(
-                "runs/{env_name}-{}-seed{}",
-                config.run.preset, config.run.seed
-            ))
-        });
-        println!(
-            "training ConTraIRL on {} (preset {}, {} epochs) into {}",
-            kind.gym_id(),
-            config.run.preset,
-            config.run.epochs,
-            out.display()
-        );
-        train_new(b, &out, &spec, &config, &mut bars)?
     };
     println!("\n{summary}");
     Ok(())

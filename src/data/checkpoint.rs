@@ -1,6 +1,8 @@
 //! Named tensors with string metadata in `safetensors` files: policy and model checkpoints.
-//! Files are written to `<path>.partial` and renamed, so an interrupted save never corrupts
-//! the previous checkpoint.
+//! Files are written to `<path>.partial`, flushed to disk and renamed, so an interrupted save
+//! (even `kill -9` or a power cut) never corrupts the previous checkpoint. Every file carries
+//! a CRC-32 of its tensor bytes (metadata `crc32`), checked on load: a truncated or altered
+//! file is an error naming it, never a silently wrong resume.
 
 use safetensors::tensor::{Dtype, SafeTensors, TensorView};
 use std::collections::{BTreeMap, HashMap};
@@ -49,6 +51,63 @@ impl Tensor {
 pub struct Checkpoint {
     pub tensors: BTreeMap<String, Tensor>,
     pub metadata: BTreeMap<String, String>,
+    /// Loaded from a file whose checksum matched (always `false` for one built in memory).
+    pub verified: bool,
+}
+
+/// Metadata key of the CRC-32 (hex) over every tensor's bytes, in name order.
+const CRC_KEY: &str = "crc32";
+
+/// The same file with its JSON header re-serialised with sorted keys: `safetensors` writes
+/// the metadata map in hash order, which changes from process to process, and the same
+/// checkpoint must give the same bytes. Tensor offsets are relative to the data section, so
+/// only the header (padded with spaces to 8 bytes, as the format does) and its length change.
+fn canonical_header(file: Vec<u8>) -> Vec<u8> {
+    let n = u64::from_le_bytes(file[..8].try_into().expect("8-byte length")) as usize;
+    let mut header: BTreeMap<String, serde_json::Value> =
+        serde_json::from_slice(&file[8..8 + n]).expect("safetensors wrote a JSON header");
+    if let Some(meta) = header.get_mut("__metadata__") {
+        let sorted: BTreeMap<String, String> =
+            serde_json::from_value(meta.take()).expect("string metadata");
+        *meta = serde_json::to_value(sorted).expect("a map serialises");
+    }
+    let mut json = serde_json::to_vec(&header).expect("a JSON header serialises");
+    json.resize(json.len().div_ceil(8) * 8, b' ');
+    let mut out = Vec::with_capacity(8 + json.len() + file.len() - 8 - n);
+    out.extend_from_slice(&(json.len() as u64).to_le_bytes());
+    out.extend_from_slice(&json);
+    out.extend_from_slice(&file[8 + n..]);
+    out
+}
+
+/// Writes `bytes` to `<path>.partial`, flushes it to disk, renames it over `path` and flushes
+/// the directory entry: after a crash `path` holds either the old or the new contents, whole.
+/// `CONTRAIRL_TEST_SLOW_WRITE_MS` (tests only) sleeps between the write and the rename, so a
+/// test can kill the process in the middle of a checkpoint.
+pub fn write_durably(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
+    use std::io::Write;
+    let mut partial = path.as_os_str().to_owned();
+    partial.push(".partial");
+    let partial = std::path::PathBuf::from(partial);
+    let mut f = std::fs::File::create(&partial)?;
+    let half = bytes.len() / 2;
+    f.write_all(&bytes[..half])?;
+    if let Some(ms) = std::env::var_os("CONTRAIRL_TEST_SLOW_WRITE_MS") {
+        let ms: u64 = ms.to_str().and_then(|s| s.parse().ok()).unwrap_or(0);
+        f.flush()?;
+        std::thread::sleep(std::time::Duration::from_millis(ms));
+    }
+    f.write_all(&bytes[half..])?;
+    f.sync_all()?;
+    drop(f);
+    std::fs::rename(&partial, path)?;
+    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+        // the rename itself is durable once the directory is synced (not possible everywhere)
+        if let Ok(d) = std::fs::File::open(dir) {
+            let _ = d.sync_all();
+        }
+    }
+    Ok(())
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -70,6 +129,14 @@ pub enum CheckpointError {
     MissingMeta { path: String, key: String },
     #[error("{path}: tensor `{name}` holds a non-finite value")]
     NonFinite { path: String, name: String },
+    #[error("{path}: checksum mismatch (stored crc32 {stored}, contents {actual}): the file is corrupt; delete it (and resume from an earlier copy, or start the run again)")]
+    Checksum {
+        path: String,
+        stored: String,
+        actual: String,
+    },
+    #[error("{path}: no checksum (written by an older version or another tool); refusing to resume from an unverified checkpoint")]
+    NoChecksum { path: String },
 }
 
 impl Checkpoint {
@@ -118,17 +185,30 @@ impl Checkpoint {
                 )
             })
             .collect();
-        let meta: HashMap<String, String> = self.metadata.clone().into_iter().collect();
-        let mut partial = path.as_os_str().to_owned();
-        partial.push(".partial");
-        let partial = std::path::PathBuf::from(partial);
-        safetensors::serialize_to_file(views, &Some(meta), &partial).map_err(|e| {
-            CheckpointError::Format {
+        let mut crc = crc32fast::Hasher::new();
+        for (_, _, _, b) in &bytes {
+            crc.update(b);
+        }
+        let mut meta: HashMap<String, String> = self.metadata.clone().into_iter().collect();
+        meta.insert(CRC_KEY.into(), format!("{:08x}", crc.finalize()));
+        let data =
+            safetensors::serialize(views, &Some(meta)).map_err(|e| CheckpointError::Format {
                 path: path.display().to_string(),
                 message: e.to_string(),
-            }
-        })?;
-        std::fs::rename(&partial, path).map_err(io)
+            })?;
+        write_durably(path, &canonical_header(data)).map_err(io)
+    }
+
+    /// [`Checkpoint::load`], refusing a file without a checksum (for resuming a run, where a
+    /// silently wrong state would make the rest of the run wrong).
+    pub fn load_verified(path: &Path) -> Result<Self, CheckpointError> {
+        let ck = Self::load(path)?;
+        if !ck.verified {
+            return Err(CheckpointError::NoChecksum {
+                path: path.display().to_string(),
+            });
+        }
+        Ok(ck)
     }
 
     pub fn load(path: &Path) -> Result<Self, CheckpointError> {
@@ -146,6 +226,24 @@ impl Checkpoint {
         let mut ck = Checkpoint::default();
         if let Some(m) = header.metadata() {
             ck.metadata = m.clone().into_iter().collect();
+        }
+        if let Some(stored) = ck.metadata.remove(CRC_KEY) {
+            // tensors in the order `save` hashed them: sorted by name
+            let mut names: Vec<&String> = st.names();
+            names.sort();
+            let mut crc = crc32fast::Hasher::new();
+            for name in names {
+                crc.update(st.tensor(name).map_err(|e| format(e.to_string()))?.data());
+            }
+            let actual = format!("{:08x}", crc.finalize());
+            if actual != stored {
+                return Err(CheckpointError::Checksum {
+                    path: p,
+                    stored,
+                    actual,
+                });
+            }
+            ck.verified = true;
         }
         for name in st.names() {
             let v = st.tensor(name).map_err(|e| format(e.to_string()))?;
@@ -219,5 +317,57 @@ impl Checkpoint {
                 path: path.display().to_string(),
                 key: key.into(),
             })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn sample() -> Checkpoint {
+        let mut ck = Checkpoint::default();
+        ck.insert(
+            "b.weights",
+            Tensor::f32(&[2, 3], &[1.0, 2.0, 3.0, 4.0, 5.0, 6.0]),
+        );
+        ck.insert("a.bias", Tensor::f64(&[2], vec![0.5, -0.25]));
+        for k in ["epoch", "env", "wall_s", "context", "zeta", "alpha"] {
+            ck.meta(k, format!("{k}-value"));
+        }
+        ck
+    }
+
+    /// The same checkpoint gives the same bytes (metadata in a fixed order) and loads back
+    /// verified; a flipped data byte and a truncation are errors naming the file.
+    #[test]
+    fn saves_are_byte_identical_and_damage_is_detected() {
+        let dir = tempfile::tempdir().unwrap();
+        let (a, b) = (
+            dir.path().join("a.safetensors"),
+            dir.path().join("b.safetensors"),
+        );
+        sample().save(&a).unwrap();
+        sample().save(&b).unwrap();
+        let bytes = std::fs::read(&a).unwrap();
+        assert_eq!(bytes, std::fs::read(&b).unwrap());
+        let back = Checkpoint::load_verified(&a).unwrap();
+        assert!(back.verified);
+        assert_eq!(back.tensors, sample().tensors);
+        assert_eq!(back.metadata, sample().metadata);
+        let mut flipped = bytes.clone();
+        let last = flipped.len() - 1;
+        flipped[last] ^= 1;
+        std::fs::write(&b, &flipped).unwrap();
+        let err = Checkpoint::load(&b).unwrap_err().to_string();
+        assert!(
+            err.contains("b.safetensors") && err.contains("checksum"),
+            "{err}"
+        );
+        std::fs::write(&b, &bytes[..bytes.len() - 5]).unwrap();
+        let err = Checkpoint::load(&b).unwrap_err().to_string();
+        assert!(
+            err.contains("b.safetensors") && err.contains("not a valid"),
+            "{err}"
+        );
     }
 }

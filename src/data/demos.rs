@@ -1,5 +1,5 @@
 //! Expert demonstration sets: per context, K trajectories of states (T+1 rows each) with
-//! actions, rewards and phase ψ = t/T, stored as one `.npz` per context.
+//! actions, rewards and phase ψ = t/T (T the time limit), stored as one `.npz` per context.
 //!
 //! Layout of a demo directory for one env (e.g. `assets/demos/swimmer/`):
 //! `<dynamics>/<goal>.npz` per context, `returns.csv` (per-context expert returns) and
@@ -10,7 +10,7 @@
 //! | `env_id`, `context`, `dynamics`, `goal`, `split` | () | `<U` | names |
 //! | `context_id`, `dynamics_id`, `goal_id` | () | int64 | indices in the context table |
 //! | `obs` | (S, obs_dim) | float32 | states of all trajectories, each with T_k + 1 rows |
-//! | `phase` | (S,) | float32 | ψ = t / T_k of each state |
+//! | `phase` | (S,) | float32 | ψ = t / T of each state, T = 1000 the time limit ([`crate::envs::phase_of_step`]) |
 //! | `episode` | (S,) | int64 | trajectory index k of each state |
 //! | `actions` | (Σ T_k, act_dim) | float32 | actions (not used by state-only IRL) |
 //! | `rewards` | (Σ T_k,) | float64 | ground-truth rewards |
@@ -85,9 +85,8 @@ impl DemoSet {
         let mut actions = Vec::new();
         let mut rewards = Vec::new();
         for (k, tr) in self.trajectories.iter().enumerate() {
-            let t_max = tr.len().max(1) as f32;
             obs.extend_from_slice(&tr.obs);
-            phase.extend((0..=tr.len()).map(|t| t as f32 / t_max));
+            phase.extend((0..=tr.len()).map(crate::envs::phase_of_step));
             episode.extend(std::iter::repeat_n(k as i64, tr.len() + 1));
             actions.extend_from_slice(&tr.actions);
             rewards.extend_from_slice(&tr.rewards);

@@ -164,8 +164,12 @@ impl NpzOut {
         std::fs::rename(&self.partial, &self.path).map_err(err)
     }
 
+    /// Deflated entries with a fixed timestamp (1980-01-01, zip's epoch), so the same arrays
+    /// always give the same file bytes.
     fn options() -> zip::write::FileOptions {
-        zip::write::FileOptions::default().compression_method(zip::CompressionMethod::Deflated)
+        zip::write::FileOptions::default()
+            .compression_method(zip::CompressionMethod::Deflated)
+            .last_modified_time(zip::DateTime::default())
     }
 
     /// Writes `data` as array `key` of `shape` (row-major).

@@ -6,6 +6,32 @@ use rand_chacha::ChaCha8Rng;
 
 use super::shapes::{Act, CrossSpec, GatherDims, LinearDims, PairwiseSpec, ParamAt};
 
+/// Set to skip every test that needs the software adapter (a machine without Vulkan).
+pub const SKIP_GPU_TESTS: &str = "CONTRAIRL_SKIP_GPU_TESTS";
+
+/// Prints `SKIP: <test>: <why>` straight to the process's stderr — past the test harness's
+/// output capture, so a skipped test never reads as a silent pass.
+pub fn skip(why: &str) {
+    use std::io::Write;
+    let thread = std::thread::current();
+    let test = thread.name().unwrap_or("test");
+    let _ = writeln!(std::io::stderr().lock(), "SKIP: {test}: {why}");
+}
+
+/// The software adapter (Mesa lavapipe) for a cross-backend test; `None`, after [`skip`], when
+/// [`SKIP_GPU_TESTS`] is set. Panics with the install hint when no adapter exists.
+pub fn software_or_skip() -> Option<super::GpuBackend> {
+    if std::env::var_os(SKIP_GPU_TESTS).is_some() {
+        skip(&format!(
+            "{SKIP_GPU_TESTS} is set (software-adapter test not run)"
+        ));
+        return None;
+    }
+    Some(super::devices::software().expect(
+        "no software adapter (install mesa-vulkan-drivers) — or set CONTRAIRL_SKIP_GPU_TESTS=1",
+    ))
+}
+
 /// A relative + absolute tolerance: `|a − b| <= abs + rel·|b|`.
 #[derive(Clone, Copy, Debug)]
 pub struct Tol {
@@ -282,4 +308,44 @@ pub fn unit_rows(seed: u64, n: usize, d: usize) -> Vec<f32> {
         }
     }
     z
+}
+
+/// Busy threads that compete for the cores while a determinism test runs (stopped and
+/// joined on drop): a run whose result depended on thread scheduling would differ between
+/// two runs made under this load.
+pub struct CpuHog {
+    stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
+    threads: Vec<std::thread::JoinHandle<()>>,
+}
+
+impl CpuHog {
+    /// Starts `n` spinning threads.
+    pub fn start(n: usize) -> CpuHog {
+        use std::sync::atomic::{AtomicBool, Ordering};
+        let stop = std::sync::Arc::new(AtomicBool::new(false));
+        let threads = (0..n)
+            .map(|k| {
+                let stop = stop.clone();
+                std::thread::spawn(move || {
+                    let mut x = 1.0f64 + k as f64;
+                    while !stop.load(Ordering::Relaxed) {
+                        for _ in 0..10_000 {
+                            x = (x * 1.000_001).sin() + 1.5;
+                        }
+                        std::hint::black_box(x);
+                    }
+                })
+            })
+            .collect();
+        CpuHog { stop, threads }
+    }
+}
+
+impl Drop for CpuHog {
+    fn drop(&mut self) {
+        self.stop.store(true, std::sync::atomic::Ordering::Relaxed);
+        for t in self.threads.drain(..) {
+            let _ = t.join();
+        }
+    }
 }

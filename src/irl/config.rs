@@ -8,6 +8,8 @@ use serde::{Deserialize, Serialize};
 use crate::algo::sac::SacConfig;
 use crate::engine::shapes::{CrossSpec, PairwiseSpec};
 
+pub use super::expert_data::TargetSubset;
+
 /// One latent space (dynamics or goal): encoder sizes and the margins of its losses.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -55,9 +57,32 @@ pub struct EncoderConfig {
     /// trajectory.
     #[serde(default = "yes")]
     pub temporal_alignment: bool,
+    /// How the expert and learner rows of an encoder batch are drawn (see [`Sampling`]).
+    #[serde(default)]
+    pub sampling: Sampling,
+    /// Learner states for L_L and the expert–learner margin come from the most recent
+    /// `learner_window` transitions of each context's replay (env steps; 0 = the whole
+    /// replay, which after many epochs is mostly the policy of long ago).
+    #[serde(default)]
+    pub learner_window: usize,
     /// Phase grid of the expert abstraction buffers ("expert buffer update steps", 500):
     /// centroids at ψ_k = k / (bins − 1).
     pub phase_bins: usize,
+}
+
+/// How an encoder batch draws its N expert rows (the learner rows are always context
+/// `i mod M` for row `i`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Sampling {
+    /// Uniformly from the pooled expert states: a target context with its few states is
+    /// ≈ 1% of the expert rows but 1/M of the learner rows, so the calibration's prior odds
+    /// differ per context (the reading of sessions 1–2, kept for the record).
+    #[default]
+    Pooled,
+    /// Row `i` from the states of context `i mod M`: expert and learner rows of every
+    /// context in equal shares (a target's states reused), so L_L sees balanced classes.
+    Balanced,
 }
 
 /// The policy-optimisation phase (Algorithm 1, phase 3) on top of [`SacConfig`].
@@ -87,16 +112,25 @@ pub struct RunConfig {
     pub epochs: usize,
     /// Deterministic evaluation episodes per context after each epoch.
     pub eval_episodes: usize,
+    /// Scores are means over this many last epochs (`score_epochs · eval_episodes` episodes).
+    #[serde(default = "five")]
+    pub score_epochs: usize,
     /// Fraction of one expert trajectory given in each target context (0.2; 0.1 and 0.05 too).
     pub target_fraction: f64,
+    /// Which states of trajectory 0 a target context gets (`prefix` | `strided` | `random`).
+    #[serde(default)]
+    pub target_subset: TargetSubset,
+    /// A control, not the paper's protocol: `true` gives the target contexts their full demo
+    /// trajectories like the sources (reward learning in distribution everywhere); the
+    /// summary still reports them as targets.
+    #[serde(default)]
+    pub all_contexts_full_demos: bool,
     /// Expert trajectories used per source context (all of the demo file when larger).
     pub source_trajectories: usize,
     pub seed: u64,
-    /// What SAC optimises: `contrairl` (the learned reward, Eq. 6) or `ground-truth` (the env
-    /// reward: an oracle reference on the same protocol; the encoders still train and are
-    /// evaluated).
-    #[serde(default = "default_reward")]
-    pub reward: String,
+    /// What SAC optimises (see [`RewardKind`]).
+    #[serde(default)]
+    pub reward: RewardKind,
     /// Worker threads for the envs and the CPU backend (0 = all cores).
     pub threads: usize,
 }
@@ -105,8 +139,20 @@ fn yes() -> bool {
     true
 }
 
-fn default_reward() -> String {
-    "contrairl".into()
+fn five() -> usize {
+    5
+}
+
+/// What SAC optimises in a `train` run.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum RewardKind {
+    /// The learned reward R of Eq. 6.
+    #[default]
+    Contrairl,
+    /// The env reward: an oracle reference on the same protocol (the encoders still train
+    /// and are evaluated).
+    GroundTruth,
 }
 
 /// Everything `contrairl-gpu train` runs with; written to `<run>/config.toml`.
@@ -138,7 +184,7 @@ impl TrainConfig {
 
     /// Parses a full config (every key present), then validates it.
     pub fn parse(text: &str, source: &str) -> anyhow::Result<Self> {
-        let c: TrainConfig = toml::from_str(text).map_err(|e| anyhow::anyhow!("{source}: {e}"))?;
+        let c: TrainConfig = toml::from_str(text).map_err(|e| one_line(source, text, &e))?;
         c.validate().map_err(|e| anyhow::anyhow!("{source}: {e}"))?;
         Ok(c)
     }
@@ -147,8 +193,7 @@ impl TrainConfig {
     /// (so a file may set just `[run] epochs = 3`). The file may name its base preset with
     /// `[run] preset = "..."`; otherwise `default_preset` is used.
     pub fn from_file_over(text: &str, source: &str, default_preset: &str) -> anyhow::Result<Self> {
-        let user: toml::Table =
-            toml::from_str(text).map_err(|e| anyhow::anyhow!("{source}: {e}"))?;
+        let user: toml::Table = toml::from_str(text).map_err(|e| one_line(source, text, &e))?;
         let preset = user
             .get("run")
             .and_then(|r| r.get("preset"))
@@ -161,11 +206,17 @@ impl TrainConfig {
             .ok_or_else(|| anyhow::anyhow!("{source}: unknown preset `{preset}`"))?;
         let mut base: toml::Table = toml::from_str(base_text)?;
         merge(&mut base, user);
-        let merged = toml::to_string(&base)?;
-        Self::parse(&merged, source)
+        // from the merged table, not its text: line numbers of a merged text would point
+        // nowhere in the user's file
+        let c: TrainConfig = toml::Value::Table(base)
+            .try_into()
+            .map_err(|e: toml::de::Error| anyhow::anyhow!("{source}: {}", e.message().trim()))?;
+        c.validate().map_err(|e| anyhow::anyhow!("{source}: {e}"))?;
+        Ok(c)
     }
 
-    /// Checks ranges a typo could break, with messages that name the key.
+    /// Checks every value before anything is written: integers a typo could break, and every
+    /// float finite and in its range; each message names the key.
     pub fn validate(&self) -> anyhow::Result<()> {
         let r = &self.run;
         anyhow::ensure!(r.epochs > 0, "run.epochs must be positive");
@@ -178,17 +229,27 @@ impl TrainConfig {
             r.source_trajectories > 0,
             "run.source_trajectories must be positive"
         );
+        anyhow::ensure!(r.eval_episodes > 0, "run.eval_episodes must be positive");
+        anyhow::ensure!(r.score_epochs > 0, "run.score_epochs must be positive");
         let e = &self.encoder;
         anyhow::ensure!(e.batch >= 2, "encoder.batch must be at least 2");
         anyhow::ensure!(
             e.updates_per_epoch > 0,
             "encoder.updates_per_epoch must be positive"
         );
-        anyhow::ensure!(
-            e.phase_tolerance > 0.0 && e.phase_tolerance < 0.5,
-            "encoder.phase_tolerance = {} must be in (0, 0.5)",
-            e.phase_tolerance
-        );
+        in_range("encoder.lr", e.lr as f64, Open(0.0), Closed(1.0))?;
+        in_range(
+            "encoder.weight_decay",
+            e.weight_decay as f64,
+            Closed(0.0),
+            Closed(1.0),
+        )?;
+        in_range(
+            "encoder.phase_tolerance",
+            e.phase_tolerance as f64,
+            Open(0.0),
+            Open(0.5),
+        )?;
         anyhow::ensure!(e.phase_bins >= 2, "encoder.phase_bins must be at least 2");
         for (name, s) in [("dynamics", &e.dynamics), ("goal", &e.goal)] {
             anyhow::ensure!(
@@ -197,13 +258,29 @@ impl TrainConfig {
                 s.latent
             );
             anyhow::ensure!(
-                !s.hidden.is_empty(),
-                "encoder.{name}.hidden must not be empty"
+                !s.hidden.is_empty() && !s.hidden.contains(&0),
+                "encoder.{name}.hidden must be a non-empty list of positive sizes"
             );
             anyhow::ensure!(
-                s.bandwidth > 0.0,
-                "encoder.{name}.bandwidth must be positive"
+                !s.hyper_hidden.contains(&0),
+                "encoder.{name}.hyper_hidden sizes must be positive"
             );
+            let key = |k: &str| format!("encoder.{name}.{k}");
+            // margins are cosine similarities
+            for (k, v) in [
+                ("expert_learner_margin", s.expert_learner_margin),
+                ("diff_margin", s.diff_margin),
+                ("margin_range[0]", s.margin_range[0]),
+                ("margin_range[1]", s.margin_range[1]),
+            ] {
+                in_range(&key(k), v as f64, Closed(-1.0), Closed(1.0))?;
+            }
+            in_range(
+                &key("bandwidth"),
+                s.bandwidth as f64,
+                Open(0.0),
+                Closed(100.0),
+            )?;
             anyhow::ensure!(
                 s.margin_range[0] <= s.margin_range[1],
                 "encoder.{name}.margin_range must be [lo, hi] with lo <= hi"
@@ -215,6 +292,20 @@ impl TrainConfig {
             "policy.updates_per_epoch must be positive"
         );
         anyhow::ensure!(p.batch_size > 0, "policy.batch_size must be positive");
+        anyhow::ensure!(
+            !p.hidden.is_empty() && !p.hidden.contains(&0),
+            "policy.hidden must be a non-empty list of positive sizes"
+        );
+        in_range("policy.lr", p.lr as f64, Open(0.0), Closed(1.0))?;
+        in_range(
+            "policy.weight_decay",
+            p.weight_decay as f64,
+            Closed(0.0),
+            Closed(1.0),
+        )?;
+        in_range("policy.gamma", p.gamma as f64, Open(0.0), Open(1.0))?;
+        in_range("policy.tau", p.tau as f64, Open(0.0), Closed(1.0))?;
+        in_range("policy.ou_sigma", p.ou_sigma, Closed(0.0), Closed(10.0))?;
         anyhow::ensure!(
             p.buffer_size >= p.learning_starts,
             "policy.buffer_size must hold the learning_starts warm-up"
@@ -266,6 +357,53 @@ impl TrainConfig {
     }
 }
 
+/// A TOML error of `text` as one line: `source: line L, column C: message`.
+fn one_line(source: &str, text: &str, e: &toml::de::Error) -> anyhow::Error {
+    let at = e.span().map(|span| {
+        let before = &text[..span.start.min(text.len())];
+        let line = before.matches('\n').count() + 1;
+        let column = before.len() - before.rfind('\n').map_or(0, |i| i + 1) + 1;
+        format!("line {line}, column {column}: ")
+    });
+    anyhow::anyhow!(
+        "{source}: {}{}",
+        at.unwrap_or_default(),
+        e.message().trim().replace('\n', " ")
+    )
+}
+
+/// One end of an allowed interval.
+#[derive(Clone, Copy)]
+enum Bound {
+    Open(f64),
+    Closed(f64),
+}
+use Bound::{Closed, Open};
+
+/// `key = v` must be finite and within `(lo, hi)` / `[lo, hi]` as the bounds say.
+fn in_range(key: &str, v: f64, lo: Bound, hi: Bound) -> anyhow::Result<()> {
+    let above = match lo {
+        Open(l) => v > l,
+        Closed(l) => v >= l,
+    };
+    let below = match hi {
+        Open(h) => v < h,
+        Closed(h) => v <= h,
+    };
+    if v.is_finite() && above && below {
+        return Ok(());
+    }
+    let (l, lb) = match lo {
+        Open(l) => (l, '('),
+        Closed(l) => (l, '['),
+    };
+    let (h, hb) = match hi {
+        Open(h) => (h, ')'),
+        Closed(h) => (h, ']'),
+    };
+    anyhow::bail!("{key} = {v} must be a finite number in {lb}{l}, {h}{hb}")
+}
+
 /// `base ← user`, recursively for tables, replacing everything else.
 fn merge(base: &mut toml::Table, user: toml::Table) {
     for (k, v) in user {
@@ -311,5 +449,52 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(err.contains("target_fraction"), "{err}");
+    }
+
+    #[test]
+    fn non_finite_and_out_of_range_floats_and_unknown_names_are_refused() {
+        for (text, key) in [
+            ("[encoder]\nlr = nan\n", "encoder.lr"),
+            ("[encoder]\nlr = inf\n", "encoder.lr"),
+            ("[encoder]\nweight_decay = -1.0\n", "encoder.weight_decay"),
+            (
+                "[encoder.goal]\nbandwidth = 0.0\n",
+                "encoder.goal.bandwidth",
+            ),
+            (
+                "[encoder.dynamics]\ndiff_margin = nan\n",
+                "encoder.dynamics.diff_margin",
+            ),
+            (
+                "[encoder.dynamics]\nmargin_range = [0.5, inf]\n",
+                "margin_range[1]",
+            ),
+            ("[policy]\ngamma = 1.0\n", "policy.gamma"),
+            ("[policy]\ntau = nan\n", "policy.tau"),
+            ("[policy]\nou_sigma = -0.1\n", "policy.ou_sigma"),
+            ("[run]\ntarget_fraction = nan\n", "run.target_fraction"),
+        ] {
+            let err = TrainConfig::from_file_over(text, "my.toml", "quick")
+                .unwrap_err()
+                .to_string();
+            assert!(
+                err.contains("my.toml") && err.contains(key),
+                "{text}: {err}"
+            );
+        }
+        let err =
+            TrainConfig::from_file_over("[run]\nreward = \"grond-truth\"\n", "my.toml", "quick")
+                .unwrap_err()
+                .to_string();
+        assert!(
+            err.contains("grond-truth")
+                && err.contains("contrairl")
+                && err.contains("ground-truth"),
+            "{err}"
+        );
+        let c =
+            TrainConfig::from_file_over("[run]\nreward = \"ground-truth\"\n", "my.toml", "quick")
+                .unwrap();
+        assert_eq!(c.run.reward, RewardKind::GroundTruth);
     }
 }

@@ -1,23 +1,81 @@
 //! The expert states ConTraIRL learns from (paper Sec. 5): every state of the source contexts'
-//! trajectories, and in each target context only a fixed prefix of its first trajectory
-//! (`target_fraction` of it: 20% by default, 10% and 5% supported). Each state carries its
-//! context, dynamics and goal ids and its phase ψ = t / T (T the env's time limit, 1000).
-//! States are normalised with statistics of this pool (paper: "state normalization").
+//! trajectories, and in each target context only a fixed subset of its first trajectory
+//! (`target_fraction` of its states: 20% by default, 10% and 5% supported; which states is
+//! [`TargetSubset`]). Each state carries its context, dynamics and goal ids and its phase
+//! ψ = t / T (T the env's time limit, 1000). States are normalised with statistics of this
+//! pool (paper: "state normalization").
 
-use rand::Rng;
+use rand::{Rng, SeedableRng};
+use serde::{Deserialize, Serialize};
 
 use crate::data::demos::DemoSet;
-use crate::envs::{ContextTable, Split, MAX_EPISODE_STEPS};
+use crate::envs::{ContextTable, Split};
 
-/// Phase ψ = t / T of the state reached after `t` steps.
-pub fn phase_of_step(t: usize) -> f32 {
-    t as f32 / MAX_EPISODE_STEPS as f32
-}
+pub use crate::envs::phase_of_step;
 
 /// States given to the method in a target context: the first `⌈fraction · (T + 1)⌉` states of
 /// trajectory 0 (a predetermined portion, identical across runs and methods).
 pub fn target_prefix_len(states_in_trajectory: usize, fraction: f64) -> usize {
     ((fraction * states_in_trajectory as f64).ceil() as usize).clamp(1, states_in_trajectory)
+}
+
+/// Which states of trajectory 0 a target context gets — the paper says only "a fixed subset
+/// … a predetermined portion of that trajectory". Every reading is identical for every
+/// method, run and seed.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum TargetSubset {
+    /// The first `⌈f·(T+1)⌉` states (phases 0 … f).
+    #[default]
+    Prefix,
+    /// Every `⌈1/f⌉`-th state from t = 0, each with its true phase (all phases covered).
+    Strided,
+    /// `⌈f·(T+1)⌉` states drawn without replacement by a fixed RNG (seeded with the context
+    /// id only, so the same for every run), in time order.
+    Random,
+}
+
+/// What the target contexts are given.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum TargetStates {
+    /// The paper's protocol: a fraction of trajectory 0, chosen as the subset says.
+    Partial(f64, TargetSubset),
+    /// The in-distribution control: full demos, like a source.
+    Full,
+}
+
+impl TargetStates {
+    /// From the `[run]` keys `target_fraction`, `target_subset`, `all_contexts_full_demos`.
+    pub fn of(run: &crate::irl::config::RunConfig) -> Self {
+        if run.all_contexts_full_demos {
+            TargetStates::Full
+        } else {
+            TargetStates::Partial(run.target_fraction, run.target_subset)
+        }
+    }
+}
+
+/// Time steps `t` (row indices of the trajectory) of the states a target context gets.
+pub fn target_steps(
+    states: usize,
+    fraction: f64,
+    subset: TargetSubset,
+    context: usize,
+) -> Vec<usize> {
+    let k = target_prefix_len(states, fraction);
+    match subset {
+        TargetSubset::Prefix => (0..k).collect(),
+        TargetSubset::Strided => {
+            let stride = ((1.0 / fraction).ceil() as usize).max(1);
+            (0..states).step_by(stride).collect()
+        }
+        TargetSubset::Random => {
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0x7A26_E700 + context as u64);
+            let mut steps = rand::seq::index::sample(&mut rng, states, k).into_vec();
+            steps.sort_unstable();
+            steps
+        }
+    }
 }
 
 /// Per-dimension mean and standard deviation; `normalize` is `clip((x − μ)/σ, ±10)`.
@@ -72,6 +130,8 @@ pub struct ExpertPool {
     pub norm: StateNorm,
     /// States given per context (index = context id).
     pub per_context: Vec<usize>,
+    /// Pool rows of each context (index = context id).
+    pub rows_of_context: Vec<Vec<usize>>,
 }
 
 impl ExpertPool {
@@ -79,7 +139,7 @@ impl ExpertPool {
     pub fn build(
         table: &ContextTable,
         demos: &[DemoSet],
-        target_fraction: f64,
+        target_fraction: TargetStates,
         source_trajectories: usize,
     ) -> anyhow::Result<Self> {
         let obs_dim = table.env.obs_dim();
@@ -94,27 +154,39 @@ impl ExpertPool {
                 "the demos of {} hold no trajectory",
                 c.name
             );
-            let (trajs, prefix) = match c.split {
-                Split::Source => (source_trajectories.min(set.trajectories.len()), None),
-                Split::Target => (1, Some(target_fraction)),
+            let full = (source_trajectories.min(set.trajectories.len()), false);
+            let (trajs, partial) = match (c.split, target_fraction) {
+                (Split::Source, _) => full,
+                (Split::Target, TargetStates::Partial(..)) => (1, true),
+                (Split::Target, TargetStates::Full) => full,
             };
             for tr in &set.trajectories[..trajs] {
                 let states = tr.obs.len() / obs_dim;
-                let keep = prefix.map_or(states, |f| target_prefix_len(states, f));
-                raw.extend_from_slice(&tr.obs[..keep * obs_dim]);
-                for t in 0..keep {
+                let steps: Vec<usize> =
+                    if let (true, TargetStates::Partial(f, subset)) = (partial, target_fraction) {
+                        target_steps(states, f, subset, c.id)
+                    } else {
+                        (0..states).collect()
+                    };
+                for &t in &steps {
+                    raw.extend_from_slice(&tr.obs[t * obs_dim..(t + 1) * obs_dim]);
                     context.push(c.id as u32);
                     dynamics.push(c.dynamics as u32);
                     goal.push(c.goal as u32);
                     phase.push(phase_of_step(t));
                 }
-                per_context[c.id] += keep;
+                per_context[c.id] += steps.len();
             }
         }
         anyhow::ensure!(!raw.is_empty(), "no expert states");
         let norm = StateNorm::fit(&raw, obs_dim);
         norm.apply(&mut raw);
+        let mut rows_of_context = vec![Vec::new(); table.contexts.len()];
+        for (i, &c) in context.iter().enumerate() {
+            rows_of_context[c as usize].push(i);
+        }
         Ok(ExpertPool {
+            rows_of_context,
             obs_dim,
             states: raw,
             context,
@@ -137,6 +209,18 @@ impl ExpertPool {
     pub fn sample(&self, rng: &mut impl Rng, n: usize) -> Vec<usize> {
         (0..n).map(|_| rng.gen_range(0..self.len())).collect()
     }
+
+    /// `n` indices, row `i` drawn uniformly from the states of context `i mod M` (every
+    /// context an equal share however few states it has; a target's states are reused).
+    pub fn sample_balanced(&self, rng: &mut impl Rng, n: usize) -> Vec<usize> {
+        let m = self.rows_of_context.len();
+        (0..n)
+            .map(|i| {
+                let rows = &self.rows_of_context[i % m];
+                rows[rng.gen_range(0..rows.len())]
+            })
+            .collect()
+    }
 }
 
 #[cfg(test)]
@@ -150,6 +234,30 @@ mod tests {
         assert_eq!(target_prefix_len(1001, 0.05), 51);
         assert_eq!(target_prefix_len(10, 1.0), 10);
         assert_eq!(target_prefix_len(10, 1e-9), 1);
+    }
+
+    #[test]
+    fn target_subsets_have_the_stated_size_and_phases() {
+        let prefix = target_steps(1001, 0.2, TargetSubset::Prefix, 3);
+        assert_eq!(prefix, (0..201).collect::<Vec<_>>());
+        let strided = target_steps(1001, 0.2, TargetSubset::Strided, 3);
+        assert_eq!(strided.len(), 201);
+        assert_eq!((strided[1], *strided.last().unwrap()), (5, 1000));
+        assert_eq!(target_steps(1001, 0.05, TargetSubset::Strided, 0).len(), 51);
+        let random = target_steps(1001, 0.2, TargetSubset::Random, 3);
+        assert_eq!(random.len(), 201);
+        assert!(random.windows(2).all(|w| w[0] < w[1]), "sorted, no repeats");
+        assert!(*random.last().unwrap() > 800, "spread over the trajectory");
+        assert_eq!(
+            random,
+            target_steps(1001, 0.2, TargetSubset::Random, 3),
+            "fixed"
+        );
+        assert_ne!(
+            random,
+            target_steps(1001, 0.2, TargetSubset::Random, 4),
+            "per context"
+        );
     }
 
     #[test]

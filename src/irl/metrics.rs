@@ -1,13 +1,12 @@
 //! Per-epoch, per-context metrics of a run: one row per (epoch, context), appended to
 //! `metrics.jsonl` and `metrics.csv`; on resume the files are rewritten up to the checkpoint.
 
-use std::io::Write;
 use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
 /// One evaluation row.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct MetricsRow {
     pub epoch: usize,
     pub context: String,
@@ -21,8 +20,18 @@ pub struct MetricsRow {
     pub learned_return: f64,
     pub learned_return_std: f64,
     pub expert_return: f64,
+    /// Mean return of a uniform-random policy in this context ([`super::scores`]).
+    #[serde(default)]
+    pub random_return: f64,
+    /// The oracle's return in this context (SAC on the ground truth, same protocol), when
+    /// its run is in the oracle cache.
+    #[serde(default)]
+    pub oracle_return: Option<f64>,
     /// Ground-truth return / expert return (absent when the expert return is not positive).
     pub normalized_score: Option<f64>,
+    /// (return − random) / (oracle − random) of this epoch (absent without an oracle).
+    #[serde(default)]
+    pub oracle_normalized_score: Option<f64>,
     /// Mean training (learned) reward of the last SAC batch, and its ground truth.
     pub train_reward: f64,
     pub train_reward_ground_truth: f64,
@@ -38,7 +47,7 @@ pub struct MetricsRow {
     pub pearson_r_epoch: Option<f64>,
 }
 
-const HEADER: &str = "epoch,context,split,env_steps,wall_s,ground_truth_return,ground_truth_return_std,learned_return,learned_return_std,expert_return,normalized_score,train_reward,train_reward_ground_truth,loss_total,loss_structure_d,loss_structure_g,loss_expert_learner_d,loss_expert_learner_g,loss_calib_expert,loss_calib_learner,pearson_r_epoch";
+const HEADER: &str = "epoch,context,split,env_steps,wall_s,ground_truth_return,ground_truth_return_std,learned_return,learned_return_std,expert_return,random_return,oracle_return,normalized_score,oracle_normalized_score,train_reward,train_reward_ground_truth,loss_total,loss_structure_d,loss_structure_g,loss_expert_learner_d,loss_expert_learner_g,loss_calib_expert,loss_calib_learner,pearson_r_epoch";
 
 fn opt(x: Option<f64>) -> String {
     x.map(|v| format!("{v}")).unwrap_or_default()
@@ -47,7 +56,7 @@ fn opt(x: Option<f64>) -> String {
 impl MetricsRow {
     fn csv(&self) -> String {
         format!(
-            "{},{},{},{},{:.3},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+            "{},{},{},{},{:.3},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
             self.epoch,
             self.context,
             self.split,
@@ -58,7 +67,10 @@ impl MetricsRow {
             self.learned_return,
             self.learned_return_std,
             self.expert_return,
+            self.random_return,
+            opt(self.oracle_return),
             opt(self.normalized_score),
+            opt(self.oracle_normalized_score),
             self.train_reward,
             self.train_reward_ground_truth,
             self.loss_total,
@@ -105,14 +117,6 @@ pub fn write_all(dir: &Path, rows: &[MetricsRow]) -> anyhow::Result<()> {
 
 /// Writes `bytes` to `path` through `<path>.partial` and a rename.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> anyhow::Result<()> {
-    let tmp = path.with_extension(format!(
-        "{}.partial",
-        path.extension().and_then(|e| e.to_str()).unwrap_or("")
-    ));
-    let mut f = std::fs::File::create(&tmp)
-        .map_err(|e| anyhow::anyhow!("cannot write {}: {e}", tmp.display()))?;
-    f.write_all(bytes)?;
-    f.sync_all()?;
-    std::fs::rename(&tmp, path)?;
-    Ok(())
+    crate::data::checkpoint::write_durably(path, bytes)
+        .map_err(|e| anyhow::anyhow!("cannot write {}: {e}", path.display()))
 }

@@ -7,6 +7,7 @@
 //! - [`reward`]: the learned reward as a SAC [`crate::algo::sac::RewardSource`].
 //! - [`eval`]: ground-truth and learned returns, normalised scores, Pearson r.
 //! - [`probe`]: the learned reward on expert, random and learner episodes (reward quality).
+//! - [`scores`]: oracle- and expert-normalised scores over the last epochs, per-context r.
 //! - [`run`]: the training loop, run directory, checkpoints and resume.
 
 pub mod centroids;
@@ -18,4 +19,5 @@ pub mod model;
 pub mod probe;
 pub mod reward;
 pub mod run;
+pub mod scores;
 pub mod summary;

@@ -26,7 +26,7 @@ use crate::engine::nn::{Adam, AdamConfig, Encoder, EncoderSpec};
 use crate::engine::Backend;
 
 use super::centroids::PhaseCentroids;
-use super::config::{SpaceConfig, TrainConfig};
+use super::config::{Sampling, SpaceConfig, TrainConfig};
 use super::expert_data::ExpertPool;
 
 /// Losses of one encoder update (means over the batch).
@@ -719,18 +719,24 @@ impl<B: Backend> ContraModel<B> {
 /// `(context m, rng, obs, phase)`: appends one raw learner state of context m and its phase.
 pub type LearnerSampler<'a> = dyn FnMut(usize, &mut ChaCha8Rng, &mut Vec<f32>, &mut Vec<f32>) + 'a;
 
-/// Draws one encoder batch: N expert states from the pool and N learner states, learner row
-/// `i` from context `i mod M` via `learner(context, rng)` → (raw state, phase).
+/// Draws one encoder batch: N expert states from the pool (as `sampling` says) and N learner
+/// states, learner row `i` from context `i mod M` via `learner(context, rng)` → (raw state,
+/// phase).
 pub fn sample_batch(
     pool: &ExpertPool,
     n: usize,
+    sampling: Sampling,
     rng: &mut ChaCha8Rng,
     learner_contexts: &[(u32, u32)],
     learner: &mut LearnerSampler<'_>,
 ) -> EncoderBatch {
     let o = pool.obs_dim;
     let mut batch = EncoderBatch::default();
-    for i in pool.sample(rng, n) {
+    let rows = match sampling {
+        Sampling::Pooled => pool.sample(rng, n),
+        Sampling::Balanced => pool.sample_balanced(rng, n),
+    };
+    for i in rows {
         batch
             .states
             .extend_from_slice(&pool.states[i * o..(i + 1) * o]);

@@ -5,10 +5,7 @@
 //! return under the learned reward (Eq. 6). Pearson r over these episodes says whether the
 //! learned reward orders behaviour the way the true reward does.
 
-use rand::{Rng, SeedableRng};
-use rand_chacha::ChaCha8Rng;
-
-use crate::algo::episodes::{mean_std, record};
+use crate::algo::episodes::{mean_std, record, record_uniform};
 use crate::algo::sac::SacPolicy;
 use crate::data::demos::DemoSet;
 use crate::engine::Backend;
@@ -71,12 +68,7 @@ pub fn probe<B: Backend>(
             push("expert", &tr.obs, tr.ret(), model)?;
         }
         let make_env = |s: u64| Env::for_context(table, c, env_model.clone(), s);
-        let rng = std::sync::Mutex::new(ChaCha8Rng::seed_from_u64(seed ^ c.id as u64));
-        let uniform = |_: &[f64], a: &mut [f32]| {
-            let mut rng = rng.lock().expect("rng lock");
-            a.iter_mut().for_each(|v| *v = rng.gen_range(-1.0..1.0));
-        };
-        for tr in record(&make_env, &uniform, episodes, seed)? {
+        for tr in record_uniform(&make_env, episodes, seed ^ ((c.id as u64) << 32))? {
             push("random", &tr.obs, tr.ret(), model)?;
         }
         let policy = &policies[c.id];

@@ -25,23 +25,41 @@ use crate::data::demos::{demo_path, load_dir};
 use crate::engine::Backend;
 use crate::envs::{ContextTable, Env, EnvKind};
 
-use super::config::TrainConfig;
+use super::config::{RewardKind, TrainConfig};
 use super::eval::{evaluate, pearson, ContextEval};
-use super::expert_data::{ExpertPool, StateNorm};
+use super::expert_data::{ExpertPool, StateNorm, TargetStates};
 use super::metrics::{read_rows, write_all, write_atomic, MetricsRow};
 use super::model::{epoch_rng, sample_batch, ContraModel, EncoderLosses};
 use super::probe::{markdown as probe_markdown, probe};
 use super::reward::LearnedReward;
+use super::scores::{
+    find_oracle, last_epochs_mean, load_oracle, normalize, oracle_dir, oracle_key, random_returns,
+    Oracle,
+};
 use super::summary::markdown;
 
 /// What a run trains on, stored in `<run>/run.toml`.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct RunSpec {
     pub env: String,
     pub demos: PathBuf,
     /// A context table file, when not the built-in one.
     pub contexts: Option<PathBuf>,
+    /// Where oracle runs are cached ([`super::scores`]); default [`DEFAULT_ORACLE_CACHE`].
+    #[serde(default)]
+    pub oracle_cache: Option<PathBuf>,
+}
+
+/// The oracle cache when a run names none (relative to the working directory).
+pub const DEFAULT_ORACLE_CACHE: &str = "runs/oracle";
+
+impl RunSpec {
+    pub fn oracle_cache(&self) -> PathBuf {
+        self.oracle_cache
+            .clone()
+            .unwrap_or_else(|| PathBuf::from(DEFAULT_ORACLE_CACHE))
+    }
 }
 
 /// Progress callbacks (the CLI draws bars; tests stay quiet).
@@ -133,6 +151,10 @@ struct State<'a, B: Backend> {
     pool: ExpertPool,
     demos: Vec<crate::data::demos::DemoSet>,
     expert_returns: Vec<f64>,
+    /// Uniform-random policy's return per context, and the oracle of this protocol if cached.
+    random_returns: Vec<f64>,
+    oracle: Option<Oracle>,
+    oracle_file: Option<PathBuf>,
     ctx_ids: Vec<(u32, u32)>,
     model: ContraModel<B>,
     trainer: SacTrainer<B>,
@@ -156,12 +178,101 @@ pub fn train_new<B: Backend>(
             dir.display()
         );
     }
+    let created = !dir.exists();
     std::fs::create_dir_all(dir.join("checkpoints/policies"))
         .map_err(|e| anyhow::anyhow!("cannot create the run directory {}: {e}", dir.display()))?;
-    let mut st = State::new(b, dir, spec, config)?;
-    write_atomic(&dir.join("config.toml"), config.to_toml().as_bytes())?;
-    write_atomic(&dir.join("run.toml"), toml::to_string(spec)?.as_bytes())?;
-    st.run(1, progress)
+    let result = State::new(b, dir, spec, config).and_then(|mut st| {
+        write_atomic(&dir.join("config.toml"), config.to_toml().as_bytes())?;
+        write_atomic(&dir.join("run.toml"), toml::to_string(spec)?.as_bytes())?;
+        st.run(1, progress)
+    });
+    result.map_err(|e| {
+        if dir.join(STATE).exists() {
+            // a checkpoint exists: keep the run for `--resume`
+            return e.context(format!(
+                "the run stopped; its last checkpoint is kept: continue with `--resume {}`",
+                dir.display()
+            ));
+        }
+        match remove_unfinished(dir, created) {
+            Ok(()) => e.context(format!(
+                "the run failed before its first checkpoint; removed what it wrote in {}, so the same command can run again",
+                dir.display()
+            )),
+            Err(rm) => e.context(format!(
+                "the run failed before its first checkpoint, and cleaning {} failed too ({rm}); delete it by hand",
+                dir.display()
+            )),
+        }
+    })
+}
+
+/// `checkpoints/state.safetensors`: written last in every epoch, so it is the commit point of
+/// the epoch — a run directory holds a finished epoch exactly when its state file says so.
+const STATE: &str = "checkpoints/state.safetensors";
+
+/// The files `train_new` writes, removed after a failure before the first checkpoint; the
+/// directory itself too when `train_new` created it and nothing else is in it.
+fn remove_unfinished(dir: &Path, created: bool) -> std::io::Result<()> {
+    for f in [
+        "config.toml",
+        "run.toml",
+        "metrics.jsonl",
+        "metrics.csv",
+        "summary.md",
+        "probe.jsonl",
+    ] {
+        match std::fs::remove_file(dir.join(f)) {
+            Err(e) if e.kind() != std::io::ErrorKind::NotFound => return Err(e),
+            _ => {}
+        }
+    }
+    match std::fs::remove_dir_all(dir.join("checkpoints")) {
+        Err(e) if e.kind() != std::io::ErrorKind::NotFound => return Err(e),
+        _ => {}
+    }
+    if created && std::fs::read_dir(dir)?.next().is_none() {
+        std::fs::remove_dir(dir)?;
+    }
+    Ok(())
+}
+
+/// The oracle of the protocol `(spec, config)`: SAC on the ground-truth reward with the same
+/// env, contexts, epochs, seed, evaluation and SAC settings, trained once into the oracle
+/// cache (`<cache>/<key>/`, resumed if interrupted) and reused by every method and ablation
+/// with that protocol. Returns it with the directory it lives in.
+pub fn train_oracle<B: Backend>(
+    b: &B,
+    spec: &RunSpec,
+    config: &TrainConfig,
+    progress: &mut dyn Progress,
+) -> anyhow::Result<(Oracle, PathBuf)> {
+    let mut config = config.clone();
+    config.run.reward = RewardKind::GroundTruth;
+    let key = oracle_key(&spec.env, spec.contexts.as_deref(), &config);
+    let cache = spec.oracle_cache();
+    let dir = oracle_dir(&cache, &key);
+    if let Some(o) = load_oracle(&cache, &key)? {
+        return Ok((o, dir));
+    }
+    if dir.join("run.toml").exists() {
+        resume(b, &dir, None, progress)?;
+    } else {
+        train_new(b, &dir, spec, &config, progress)?;
+    }
+    let rows = read_rows(&dir.join("metrics.jsonl"))?;
+    let oracle = Oracle {
+        key,
+        env: spec.env.clone(),
+        epochs: config.run.epochs,
+        score_epochs: config.run.score_epochs,
+        returns: last_epochs_mean(&rows, config.run.score_epochs),
+    };
+    write_atomic(
+        &dir.join("oracle.json"),
+        serde_json::to_string_pretty(&oracle)?.as_bytes(),
+    )?;
+    Ok((oracle, dir))
 }
 
 /// Continues the run in `dir` from its last checkpoint; `epochs` may extend it.
@@ -177,12 +288,12 @@ pub fn resume<B: Backend>(
         write_atomic(&dir.join("config.toml"), config.to_toml().as_bytes())?;
     }
     let mut st = State::new(b, dir, &spec, &config)?;
-    let path = dir.join("checkpoints/state.safetensors");
+    let path = dir.join(STATE);
     if !path.exists() {
         // interrupted before the first epoch finished: start over
         return st.run(1, progress);
     }
-    let ck = Checkpoint::load(&path)?;
+    let ck = Checkpoint::load_verified(&path)?;
     let done: usize = ck.get_meta(&path, "epoch")?.parse()?;
     st.model.load(b, &ck, &path)?;
     st.trainer.load_state(b, &ck, &path, "sac.")?;
@@ -216,7 +327,7 @@ impl<'a, B: Backend> State<'a, B> {
         let pool = ExpertPool::build(
             &table,
             &demos,
-            config.run.target_fraction,
+            TargetStates::of(&config.run),
             config.run.source_trajectories,
         )?;
         let seed = config.run.seed;
@@ -234,7 +345,12 @@ impl<'a, B: Backend> State<'a, B> {
             .map(|c| mix(seed ^ 0x5AC, c.id as u64))
             .collect();
         let trainer = SacTrainer::new(b, config.sac(), envs, &seeds, config.run.threads)?;
+        let key = oracle_key(&spec.env, spec.contexts.as_deref(), config);
+        let (oracle, oracle_file) = find_oracle(&spec.oracle_cache(), &key)?.unzip();
         Ok(State {
+            random_returns: random_returns(&table)?,
+            oracle,
+            oracle_file,
             b,
             dir: dir.to_path_buf(),
             expert_returns: demos.iter().map(|d| d.mean_return()).collect(),
@@ -279,8 +395,14 @@ impl<'a, B: Backend> State<'a, B> {
                     progress.policy_step();
                 }
             }
-            let losses = self.encoder_phase(epoch)?;
-            self.model.refresh_centroids(b, &self.pool)?;
+            // the oracle (ground-truth reward) does not need the encoders
+            let losses = if self.config.run.reward == RewardKind::GroundTruth {
+                EncoderLosses::default()
+            } else {
+                let l = self.encoder_phase(epoch)?;
+                self.model.refresh_centroids(b, &self.pool)?;
+                l
+            };
             {
                 let mut learned = LearnedReward {
                     backend: b,
@@ -289,11 +411,12 @@ impl<'a, B: Backend> State<'a, B> {
                     contexts: &self.ctx_ids,
                 };
                 let mut truth = GroundTruth;
-                let reward: &mut dyn RewardSource = if self.config.run.reward == "ground-truth" {
-                    &mut truth
-                } else {
-                    &mut learned
-                };
+                let reward: &mut dyn RewardSource =
+                    if self.config.run.reward == RewardKind::GroundTruth {
+                        &mut truth
+                    } else {
+                        &mut learned
+                    };
                 for _ in 0..k_policy {
                     self.trainer.step(b, reward)?;
                     progress.policy_step();
@@ -331,8 +454,7 @@ impl<'a, B: Backend> State<'a, B> {
             jsonl.push('\n');
         }
         write_atomic(&self.dir.join("probe.jsonl"), jsonl.as_bytes())?;
-        let md = markdown(&self.table.env.to_string(), &self.device, &self.rows)
-            + &probe_markdown(&episodes, &self.table);
+        let md = self.summary() + &probe_markdown(&episodes, &self.table);
         write_atomic(&self.dir.join("summary.md"), md.as_bytes())?;
         Ok(md)
     }
@@ -342,6 +464,10 @@ impl<'a, B: Backend> State<'a, B> {
         let mut rng = epoch_rng(self.config.run.seed, epoch);
         let n = self.config.encoder.batch;
         let k = self.config.encoder.updates_per_epoch;
+        let (sampling, window) = (
+            self.config.encoder.sampling,
+            self.config.encoder.learner_window,
+        );
         let mut mean = EncoderLosses::default();
         for _ in 0..k {
             let buffers = &self.trainer.buffers;
@@ -349,9 +475,16 @@ impl<'a, B: Backend> State<'a, B> {
                                rng: &mut rand_chacha::ChaCha8Rng,
                                obs: &mut Vec<f32>,
                                phase: &mut Vec<f32>| {
-                buffers[m].sample_states(rng, 1, obs, phase)
+                buffers[m].sample_states(rng, 1, window, obs, phase)
             };
-            let batch = sample_batch(&self.pool, n, &mut rng, &self.ctx_ids, &mut learner);
+            let batch = sample_batch(
+                &self.pool,
+                n,
+                sampling,
+                &mut rng,
+                &self.ctx_ids,
+                &mut learner,
+            );
             let l = self.model.update(self.b, &batch)?;
             let w = 1.0 / k as f32;
             mean.structure_d += w * l.structure_d;
@@ -362,6 +495,21 @@ impl<'a, B: Backend> State<'a, B> {
             mean.calib_learner += w * l.calib_learner;
         }
         Ok(mean)
+    }
+
+    fn summary(&self) -> String {
+        let md = markdown(
+            &self.table.env.to_string(),
+            &self.device,
+            &self.rows,
+            self.config.run.score_epochs,
+            self.config.run.eval_episodes,
+            self.oracle.as_ref(),
+        );
+        match &self.oracle_file {
+            Some(f) => md + &format!("\nOracle: `{}`.\n", f.display()),
+            None => md,
+        }
     }
 
     fn evaluate(&mut self) -> anyhow::Result<Vec<ContextEval>> {
@@ -404,7 +552,15 @@ impl<'a, B: Backend> State<'a, B> {
             let (gt, gt_std) = e.ground_truth();
             let (lr, lr_std) = e.learned();
             let s = e.normalized_score();
+            let random = self.random_returns[m];
+            let oracle = self
+                .oracle
+                .as_ref()
+                .and_then(|o| o.returns.get(&e.context).copied());
             self.rows.push(MetricsRow {
+                random_return: random,
+                oracle_return: oracle,
+                oracle_normalized_score: oracle.and_then(|o| normalize(gt, random, o)),
                 epoch,
                 context: e.context.clone(),
                 split: e.split.clone(),
@@ -433,28 +589,49 @@ impl<'a, B: Backend> State<'a, B> {
             });
         }
         write_all(&self.dir, &self.rows)?;
-        let md = markdown(&self.table.env.to_string(), &self.device, &self.rows);
-        write_atomic(&self.dir.join("summary.md"), md.as_bytes())?;
-        let mean_score = |split: &str| {
-            let v: Vec<f64> = evals
+        write_atomic(&self.dir.join("summary.md"), self.summary().as_bytes())?;
+        let this_epoch: Vec<MetricsRow> = self
+            .rows
+            .iter()
+            .filter(|r| r.epoch == epoch)
+            .cloned()
+            .collect();
+        let mean = |split: &str, f: &dyn Fn(&MetricsRow) -> Option<f64>| {
+            let v: Vec<f64> = this_epoch
                 .iter()
-                .filter(|e| e.split == split)
-                .map(|e| e.normalized_score())
-                .filter(|s| s.is_finite())
+                .filter(|r| r.split == split)
+                .filter_map(f)
                 .collect();
-            crate::algo::episodes::mean_std(&v)
+            if v.is_empty() {
+                "n/a".to_string()
+            } else {
+                let (m, s) = crate::algo::episodes::mean_std(&v);
+                format!("{m:.3} ± {s:.3}")
+            }
         };
-        let (tm, ts) = mean_score("target");
-        let (sm, ss) = mean_score("source");
+        let oracle_part = if self.oracle.is_some() {
+            format!(
+                "oracle-normalised targets {}, sources {}; ",
+                mean("target", &|r| r.oracle_normalized_score),
+                mean("source", &|r| r.oracle_normalized_score)
+            )
+        } else {
+            String::new()
+        };
         Ok(format!(
-            "epoch {epoch}/{}: normalised score targets {tm:.3} ± {ts:.3}, sources {sm:.3} ± {ss:.3}; r = {}; L_total {:.4}; {} steps/context; {wall:.0} s",
+            "epoch {epoch}/{}: {oracle_part}expert-normalised targets {}, sources {}; r = {}; L_total {:.4}; {} steps/context; {wall:.0} s",
             self.config.run.epochs,
+            mean("target", &|r| r.normalized_score),
+            mean("source", &|r| r.normalized_score),
             r_epoch.map(|r| format!("{r:.3}")).unwrap_or_else(|| "n/a".into()),
             losses.total(),
             self.trainer.timesteps,
         ))
     }
 
+    /// Writes the epoch's checkpoints: the reward and the policies first, the training state
+    /// last — it is the commit point ([`STATE`]): a kill before it leaves the previous epoch's
+    /// state, and resuming recomputes this epoch and rewrites the rest.
     fn checkpoint(&self, epoch: usize, wall: f64) -> anyhow::Result<()> {
         let b = self.b;
         let mut reward = Checkpoint::default();
@@ -464,10 +641,6 @@ impl<'a, B: Backend> State<'a, B> {
         reward.meta("epoch", epoch);
         let ck_dir = self.dir.join("checkpoints");
         reward.save(&ck_dir.join("reward.safetensors"))?;
-        let mut state = reward;
-        self.trainer.save_state(b, &mut state, "sac.")?;
-        state.meta("wall_s", wall);
-        state.save(&ck_dir.join("state.safetensors"))?;
         for (m, c) in self.table.contexts.iter().enumerate() {
             let mut ck = self.trainer.policy(b, m)?.to_checkpoint();
             ck.meta("env", self.table.env);
@@ -480,6 +653,10 @@ impl<'a, B: Backend> State<'a, B> {
             }
             ck.save(&path)?;
         }
+        let mut state = reward;
+        self.trainer.save_state(b, &mut state, "sac.")?;
+        state.meta("wall_s", wall);
+        state.save(&self.dir.join(STATE))?;
         Ok(())
     }
 }
@@ -533,7 +710,7 @@ pub fn load_reward<B: Backend>(b: &B, dir: &Path) -> anyhow::Result<TrainedRewar
     let (spec, config) = read_run(dir)?;
     let (kind, table) = context_table(&spec)?;
     let path = dir.join("checkpoints/reward.safetensors");
-    let ck = Checkpoint::load(&path)?;
+    let ck = Checkpoint::load_verified(&path)?;
     let mut model = build_model(b, &config, &table)?;
     model.load(b, &ck, &path)?;
     let o = kind.obs_dim();

@@ -1,70 +1,85 @@
-//! The run's markdown summary: target contexts like the paper's Table 1 (ground-truth return
-//! of the policy trained on the learned reward, expert return, normalised score), the source
-//! contexts apart, and the learned-vs-true return correlation.
+//! The run's markdown summary: target contexts like the paper's Table 1, sources apart, each
+//! context scored over the last `score_epochs` epochs against a uniform-random policy and
+//! the oracle (SAC on the ground truth, same protocol; [`super::scores`]), the paper's
+//! expert-normalised score beside it, and Pearson r of learned vs true return per context.
 
-use crate::algo::episodes::mean_std;
-
-use super::eval::pearson;
 use super::metrics::MetricsRow;
+use super::scores::{context_scores, split_mean, ContextScore, Oracle};
 
-fn section(out: &mut String, title: &str, rows: &[&MetricsRow]) {
+fn cell(x: Option<f64>) -> String {
+    x.map(|v| format!("{v:.3}")).unwrap_or_else(|| "n/a".into())
+}
+
+fn section(out: &mut String, title: &str, scores: &[&ContextScore]) {
     out.push_str(&format!(
-        "\n### {title}\n\n| context | expert return | return (mean ± std) | normalised score | learned return |\n|---|---:|---:|---:|---:|\n"
+        "\n### {title}\n\n| context | random | expert | oracle | learner (mean ± std of epochs) | oracle-normalised | expert-normalised | r (epochs) |\n|---|---:|---:|---:|---:|---:|---:|---:|\n"
     ));
-    for r in rows {
+    for s in scores {
         out.push_str(&format!(
-            "| {} | {:.1} | {:.1} ± {:.1} | {} | {:.1} |\n",
-            r.context,
-            r.expert_return,
-            r.ground_truth_return,
-            r.ground_truth_return_std,
-            r.normalized_score
-                .map(|s| format!("{s:.3}"))
+            "| {} | {:.1} | {:.1} | {} | {:.1} ± {:.1} | {} | {} | {} |\n",
+            s.context,
+            s.random,
+            s.expert,
+            s.oracle
+                .map(|o| format!("{o:.1}"))
                 .unwrap_or_else(|| "n/a".into()),
-            r.learned_return
-        ));
-    }
-    let scores: Vec<f64> = rows.iter().filter_map(|r| r.normalized_score).collect();
-    if !scores.is_empty() {
-        let (m, s) = mean_std(&scores);
-        out.push_str(&format!(
-            "\nMean normalised score over {} contexts: **{m:.3} ± {s:.3}**\n",
-            scores.len()
+            s.learner,
+            s.learner_std,
+            cell(s.oracle_normalized),
+            cell(s.expert_normalized),
+            cell(s.pearson_r),
         ));
     }
 }
 
-/// Markdown for the last epoch in `rows` (all epochs are used for the run-level correlation).
-pub fn markdown(env: &str, device: &str, rows: &[MetricsRow]) -> String {
+/// `mean ± std (n)` of one column over a split.
+fn split_line(scores: &[ContextScore], split: &str) -> String {
+    let f = |m: Option<(f64, f64, usize)>| {
+        m.map(|(m, s, n)| format!("**{m:.3} ± {s:.3}** ({n})"))
+            .unwrap_or_else(|| "n/a".into())
+    };
+    format!(
+        "oracle-normalised {}, expert-normalised {}, per-context r {}",
+        f(split_mean(scores, split, |c| c.oracle_normalized)),
+        f(split_mean(scores, split, |c| c.expert_normalized)),
+        f(split_mean(scores, split, |c| c.pearson_r)),
+    )
+}
+
+/// Markdown for the run so far: scores over the last `score_epochs` epochs of `rows`.
+pub fn markdown(
+    env: &str,
+    device: &str,
+    rows: &[MetricsRow],
+    score_epochs: usize,
+    eval_episodes: usize,
+    oracle: Option<&Oracle>,
+) -> String {
     let Some(last) = rows.iter().map(|r| r.epoch).max() else {
         return "no evaluation yet\n".into();
     };
-    let final_rows: Vec<&MetricsRow> = rows.iter().filter(|r| r.epoch == last).collect();
-    let steps = final_rows.first().map_or(0, |r| r.env_steps);
-    let mut out =
-        format!("# ConTraIRL on {env}: epoch {last}, {steps} env steps per context ({device})\n");
-    let targets: Vec<&MetricsRow> = final_rows
+    let steps = rows
         .iter()
-        .copied()
-        .filter(|r| r.split == "target")
-        .collect();
-    let sources: Vec<&MetricsRow> = final_rows
-        .iter()
-        .copied()
-        .filter(|r| r.split == "source")
-        .collect();
-    section(&mut out, "Target contexts (unseen pairings)", &targets);
-    section(&mut out, "Source contexts", &sources);
-    let (x, y): (Vec<f64>, Vec<f64>) = rows
-        .iter()
-        .map(|r| (r.learned_return, r.ground_truth_return))
-        .unzip();
-    let fmt = |r: Option<f64>| r.map(|v| format!("{v:.3}")).unwrap_or_else(|| "n/a".into());
+        .find(|r| r.epoch == last)
+        .map_or(0, |r| r.env_steps);
+    let scores = context_scores(rows, score_epochs, eval_episodes, oracle);
+    let k = scores.first().map_or(0, |s| s.epochs);
+    let mut out = format!(
+        "# ConTraIRL on {env}: epoch {last}, {steps} env steps per context ({device})\n\nScores are means over the last {k} epochs ({} evaluation episodes per context); oracle-normalised = (R − R_random) / (R_oracle − R_random), expert-normalised = R / R_expert; r = Pearson r of learned vs ground-truth return across all epochs of the context.\n",
+        k * eval_episodes
+    );
+    if oracle.is_none() {
+        out.push_str("\nNo oracle for this protocol in the oracle cache: make it with `contrairl-gpu oracle` (same env, preset, config and seed) to get oracle-normalised scores.\n");
+    }
+    let of = |split: &str| -> Vec<&ContextScore> {
+        scores.iter().filter(|s| s.split == split).collect()
+    };
+    section(&mut out, "Target contexts (unseen pairings)", &of("target"));
+    section(&mut out, "Source contexts", &of("source"));
     out.push_str(&format!(
-        "\nPearson r, learned vs ground-truth return: {} over this epoch's episodes (all contexts); {} over every (epoch, context) mean of the run ({} points).\n",
-        fmt(final_rows.first().and_then(|r| r.pearson_r_epoch)),
-        fmt(pearson(&x, &y)),
-        x.len()
+        "\nTargets: {}.\n\nSources: {}.\n",
+        split_line(&scores, "target"),
+        split_line(&scores, "source")
     ));
     out
 }

@@ -132,19 +132,27 @@ impl ReplayBuffer {
         }
     }
 
-    /// Appends the `next_obs` and `next_phase` of `n` uniformly drawn transitions (the learner
-    /// states of the calibration loss, paper Eq. 9). `obs: (n, o)`, `phase: (n,)`.
+    /// Appends the `next_obs` and `next_phase` of `n` transitions drawn uniformly from the
+    /// most recent `window` ones (`0`: the whole buffer) — the learner states of the
+    /// calibration loss, paper Eq. 9. `obs: (n, o)`, `phase: (n,)`.
     pub fn sample_states(
         &self,
         rng: &mut impl Rng,
         n: usize,
+        window: usize,
         obs: &mut Vec<f32>,
         phase: &mut Vec<f32>,
     ) {
         assert!(self.len > 0, "sampling from an empty replay buffer");
         let o = self.obs_dim;
         for _ in 0..n {
-            let i = rng.gen_range(0..self.len);
+            let i = if window == 0 || window >= self.len {
+                rng.gen_range(0..self.len)
+            } else {
+                // the k-th most recent transition sits just before `pos` in the ring
+                let k = rng.gen_range(0..window);
+                (self.pos + self.capacity - 1 - k) % self.capacity
+            };
             obs.extend_from_slice(&self.next_obs[i * o..(i + 1) * o]);
             phase.push(self.next_phase[i]);
         }
@@ -276,5 +284,38 @@ mod tests {
         rb.sample_into(&mut rand_chacha::ChaCha8Rng::seed_from_u64(0), 8, &mut out);
         assert_eq!(out.obs.len(), 8);
         assert!(out.env_reward.iter().all(|&r| r == 1.0 || r == 2.0));
+    }
+
+    /// A window draws only the most recent transitions, across the ring's wrap-around.
+    #[test]
+    fn sample_states_window_takes_the_most_recent() {
+        let mut rb = ReplayBuffer::new(1, 1, 5);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+        for i in 0..8 {
+            let x = [i as f64];
+            rb.push(&Transition {
+                obs: &x,
+                action: &[0.0],
+                reward: 0.0,
+                next_obs: &x,
+                terminated: false,
+                truncated: false,
+                next_phase: i as f32,
+            });
+            // the 3 most recent of the i + 1 pushed so far
+            let (mut obs, mut phase) = (Vec::new(), Vec::new());
+            rb.sample_states(&mut rng, 200, 3, &mut obs, &mut phase);
+            let lo = (i as f32 - 2.0).max(0.0);
+            assert!(
+                phase.iter().all(|&p| p >= lo && p <= i as f32),
+                "{i}: {phase:?}"
+            );
+            assert_eq!(obs, phase, "next_obs and phase of the same rows");
+            if i >= 2 {
+                for want in [lo, i as f32] {
+                    assert!(phase.contains(&want), "{i}: never drew {want}");
+                }
+            }
+        }
     }
 }

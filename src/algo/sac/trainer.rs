@@ -9,7 +9,7 @@ use rand_distr::StandardNormal;
 
 use crate::engine::nn::Mlp;
 use crate::engine::Backend;
-use crate::envs::{Env, VecEnv, MAX_EPISODE_STEPS};
+use crate::envs::{Env, VecEnv};
 
 use super::config::SacConfig;
 use super::obs_norm::ObsNorm;
@@ -223,7 +223,7 @@ impl<B: Backend> SacTrainer<B> {
             // Truncated → stored as s' and bootstrapped; terminated → d = 1, no bootstrap.
             let now = self.envs.envs()[k].obs();
             let next = out.final_obs[k].as_deref().unwrap_or(now);
-            let next_phase = (self.ep_len[k] + 1) as f32 / MAX_EPISODE_STEPS as f32;
+            let next_phase = crate::envs::phase_of_step(self.ep_len[k] + 1);
             self.buffers[k].push(&Transition {
                 obs: &obs[k * o..(k + 1) * o],
                 action: &actions[k * a..(k + 1) * a],

@@ -2,6 +2,7 @@
 
 use rayon::prelude::*;
 
+use super::reduce;
 use crate::engine::shapes::AdamStep;
 
 /// Chunk size for parallel elementwise loops.
@@ -55,7 +56,7 @@ pub fn rowwise_dot(dim: usize, a: &[f32], b: &[f32], out: &mut [f32]) {
 /// Mean squared error; writes `dpred = 2 (pred − target) / n`, returns the mean.
 pub fn mse(pred: &[f32], target: &[f32], dpred: &mut [f32]) -> f32 {
     let scale = 2.0 / pred.len() as f32;
-    let sum: f64 = dpred
+    let per_chunk = dpred
         .par_chunks_mut(CHUNK)
         .zip(pred.par_chunks(CHUNK).zip(target.par_chunks(CHUNK)))
         .map(|(g, (p, t))| {
@@ -67,7 +68,8 @@ pub fn mse(pred: &[f32], target: &[f32], dpred: &mut [f32]) -> f32 {
             }
             s
         })
-        .sum();
+        .collect::<Vec<f64>>();
+    let sum = reduce::sum_in_order(&per_chunk);
     (sum / pred.len() as f64) as f32
 }
 
@@ -90,7 +92,7 @@ pub fn sigmoid(x: f32) -> f32 {
 /// BCE on logits, mean over n: `softplus(x) − y x`; writes `dlogits = (σ(x) − y)/n`.
 pub fn bce_logits(logits: &[f32], labels: &[f32], dlogits: &mut [f32]) -> f32 {
     let inv_n = 1.0 / logits.len() as f32;
-    let sum: f64 = dlogits
+    let per_chunk = dlogits
         .par_chunks_mut(CHUNK)
         .zip(logits.par_chunks(CHUNK).zip(labels.par_chunks(CHUNK)))
         .map(|(g, (x, y))| {
@@ -101,16 +103,18 @@ pub fn bce_logits(logits: &[f32], labels: &[f32], dlogits: &mut [f32]) -> f32 {
             }
             s
         })
-        .sum();
+        .collect::<Vec<f64>>();
+    let sum = reduce::sum_in_order(&per_chunk);
     (sum / logits.len() as f64) as f32
 }
 
 /// Mean of `x`, accumulated in f64.
 pub fn mean(x: &[f32]) -> f32 {
-    let s: f64 = x
+    let per_chunk = x
         .par_chunks(CHUNK)
         .map(|c| c.iter().map(|&v| v as f64).sum::<f64>())
-        .sum();
+        .collect::<Vec<f64>>();
+    let s = reduce::sum_in_order(&per_chunk);
     (s / x.len() as f64) as f32
 }
 

@@ -6,6 +6,8 @@
 
 use rayon::prelude::*;
 
+use super::reduce;
+
 use crate::engine::shapes::{Act, GatherDims};
 
 /// `W(c_v)^T` of every group: `(G, in, out)`.
@@ -68,38 +70,32 @@ pub fn backward(
         }
     }
     let dz: &[f32] = dy;
-    // per group: dW^T (in, out) then db (out), accumulated per thread
+    // per group: dW^T (in, out) then db (out)
     let per_group = ni * no + no;
-    let total = dz
-        .par_chunks(no)
-        .zip(x.par_chunks(ni))
-        .zip(groups.par_iter())
-        .with_min_len(256)
-        .fold(
-            || vec![0.0f32; d.groups * per_group],
-            |mut acc, ((zr, xr), &g)| {
-                let t = &mut acc[g as usize * per_group..(g as usize + 1) * per_group];
-                let (wt, b) = t.split_at_mut(ni * no);
-                for (k, &xv) in xr.iter().enumerate() {
-                    for (w, &gz) in wt[k * no..(k + 1) * no].iter_mut().zip(zr) {
-                        *w += gz * xv;
-                    }
+    // per-chunk accumulators over fixed row ranges, summed in chunk order (deterministic)
+    let partials = reduce::ordered_fold(
+        groups.len(),
+        256,
+        || vec![0.0f32; d.groups * per_group],
+        |acc, n| {
+            let (zr, xr, g) = (
+                &dz[n * no..(n + 1) * no],
+                &x[n * ni..(n + 1) * ni],
+                groups[n],
+            );
+            let t = &mut acc[g as usize * per_group..(g as usize + 1) * per_group];
+            let (wt, b) = t.split_at_mut(ni * no);
+            for (k, &xv) in xr.iter().enumerate() {
+                for (w, &gz) in wt[k * no..(k + 1) * no].iter_mut().zip(zr) {
+                    *w += gz * xv;
                 }
-                for (bo, &gz) in b.iter_mut().zip(zr) {
-                    *bo += gz;
-                }
-                acc
-            },
-        )
-        .reduce(
-            || vec![0.0f32; d.groups * per_group],
-            |mut a, b| {
-                for (x, y) in a.iter_mut().zip(&b) {
-                    *x += y;
-                }
-                a
-            },
-        );
+            }
+            for (bo, &gz) in b.iter_mut().zip(zr) {
+                *bo += gz;
+            }
+        },
+    );
+    let total = reduce::add_in_order(partials);
     for g in 0..d.groups {
         let t = &total[g * per_group..(g + 1) * per_group];
         let out = &mut dtable[g * row..(g + 1) * row];

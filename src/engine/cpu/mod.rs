@@ -6,6 +6,7 @@ mod gather;
 mod linear;
 mod pairwise;
 mod policy;
+mod reduce;
 mod simd_state;
 
 pub use elementwise::{sigmoid, softplus, NORM_EPS};

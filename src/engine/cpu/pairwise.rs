@@ -4,9 +4,11 @@
 //! Layout: the unit vectors are transposed to structure-of-arrays columns (`d` columns of
 //! length N) so the inner loop over `j` reads contiguous memory. Each row `i` visits
 //! `j > i` once, accumulates `dL/du_i` in registers and scatters `dL/du_j` into a per-thread
-//! accumulator, which rayon's `fold`/`reduce` sums at the end.
+//! accumulator per fixed chunk of rows, summed in chunk order at the end (see [`super::reduce`]).
 
 use rayon::prelude::*;
+
+use super::reduce;
 
 use crate::engine::shapes::{CrossSpec, PairwiseSpec};
 
@@ -60,34 +62,29 @@ fn pairwise_d<const D: usize>(
     // odd the last row starts no pairs of its own (all of its pairs have smaller rows).
     let nb = n / 2;
     let tasks = nb.div_ceil(2);
-    let acc = (0..tasks)
-        .into_par_iter()
-        .with_min_len(8)
-        .fold(
-            || Acc {
-                g: vec![0.0; D * n],
-                loss: 0.0,
-            },
-            |mut acc, t| {
-                let (a, b) = (t, nb - 1 - t);
-                let l = block_dispatch::<D>(simd, spec, 2 * a, &cols, factor, phase, &mut acc.g);
+    // fixed chunks of tasks, combined in index order: the same bits under any load
+    let partials = reduce::ordered_fold(
+        tasks,
+        8,
+        || Acc {
+            g: vec![0.0; D * n],
+            loss: 0.0,
+        },
+        |acc, t| {
+            let (a, b) = (t, nb - 1 - t);
+            let l = block_dispatch::<D>(simd, spec, 2 * a, &cols, factor, phase, &mut acc.g);
+            acc.loss += l as f64;
+            if b != a {
+                let l = block_dispatch::<D>(simd, spec, 2 * b, &cols, factor, phase, &mut acc.g);
                 acc.loss += l as f64;
-                if b != a {
-                    let l =
-                        block_dispatch::<D>(simd, spec, 2 * b, &cols, factor, phase, &mut acc.g);
-                    acc.loss += l as f64;
-                }
-                acc
-            },
-        )
-        .reduce_with(|mut a, b| {
-            for (x, y) in a.g.iter_mut().zip(&b.g) {
-                *x += y;
             }
-            a.loss += b.loss;
-            a
-        })
-        .expect("n >= 2 gives at least one task");
+        },
+    );
+    let loss = reduce::sum_in_order(&partials.iter().map(|a| a.loss).collect::<Vec<_>>());
+    let acc = Acc {
+        g: reduce::add_in_order(partials.into_iter().map(|a| a.g).collect()),
+        loss,
+    };
     let inv_p = 1.0 / spec.pairs() as f64;
     for i in 0..n {
         for k in 0..d {
@@ -293,7 +290,8 @@ pub fn cross(spec: &CrossSpec, ua: &[f32], ub: &[f32], dua: &mut [f32], dub: &mu
     let d = spec.dim;
     let inv_p = 1.0 / spec.pairs() as f64;
     let side = |rows: &[f32], others: &[f32], out: &mut [f32]| -> f64 {
-        out.par_chunks_mut(d)
+        let per_row = out
+            .par_chunks_mut(d)
             .zip(rows.par_chunks(d))
             .map(|(o, r)| {
                 let mut loss = 0.0f64;
@@ -312,7 +310,8 @@ pub fn cross(spec: &CrossSpec, ua: &[f32], ub: &[f32], dua: &mut [f32], dub: &mu
                 }
                 loss
             })
-            .sum()
+            .collect::<Vec<f64>>();
+        reduce::sum_in_order(&per_row)
     };
     let loss = side(ua, ub, dua);
     side(ub, ua, dub);
