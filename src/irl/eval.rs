@@ -57,8 +57,41 @@ pub fn pearson(x: &[f64], y: &[f64]) -> Option<f64> {
     Some(sxy / (sxx * syy).sqrt())
 }
 
-/// Learned return of a trajectory `obs: (T+1, o)`: Σ_{t=1..T} R(s_t, d, g) at ψ = t/T, the
-/// same labelling SAC trains on (the reward of a transition is that of the state it reaches).
+/// Phase of each reward of an episode of `steps` transitions: `(steps,)`, ψ_t = t/T for
+/// t = 1..=steps (the reward of a transition is that of the state it reaches; one definition,
+/// [`phase_of_step`], shared with the expert pool).
+pub fn step_phases(steps: usize) -> Vec<f32> {
+    (1..=steps).map(phase_of_step).collect()
+}
+
+/// Per-step learned rewards of a trajectory `obs: (T+1, o)`: `(T,)`, r_t = R(s_t, d, g) of
+/// Eq. 6 at ψ_t from [`step_phases`], the same labelling SAC trains on.
+pub fn learned_rewards<B: Backend>(
+    b: &B,
+    model: &mut ContraModel<B>,
+    norm: &StateNorm,
+    obs: &[f32],
+    obs_dim: usize,
+    dynamics: u32,
+    goal: u32,
+) -> anyhow::Result<Vec<f32>> {
+    let steps = obs.len() / obs_dim - 1;
+    if steps == 0 {
+        return Ok(Vec::new());
+    }
+    let mut states = obs[obs_dim..].to_vec();
+    norm.apply(&mut states);
+    model.reward(
+        b,
+        &states,
+        &vec![dynamics; steps],
+        &vec![goal; steps],
+        &step_phases(steps),
+    )
+}
+
+/// Learned return of a trajectory `obs: (T+1, o)`: Σ_{t=1..T} R(s_t, d, g) at ψ = t/T
+/// (the sum of [`learned_rewards`]).
 pub fn learned_return<B: Backend>(
     b: &B,
     model: &mut ContraModel<B>,
@@ -68,20 +101,7 @@ pub fn learned_return<B: Backend>(
     dynamics: u32,
     goal: u32,
 ) -> anyhow::Result<f64> {
-    let steps = obs.len() / obs_dim - 1;
-    if steps == 0 {
-        return Ok(0.0);
-    }
-    let mut states = obs[obs_dim..].to_vec();
-    norm.apply(&mut states);
-    let phase: Vec<f32> = (1..=steps).map(phase_of_step).collect();
-    let r = model.reward(
-        b,
-        &states,
-        &vec![dynamics; steps],
-        &vec![goal; steps],
-        &phase,
-    )?;
+    let r = learned_rewards(b, model, norm, obs, obs_dim, dynamics, goal)?;
     Ok(r.iter().map(|&x| x as f64).sum())
 }
 

@@ -10,7 +10,7 @@ use rand_chacha::ChaCha8Rng;
 
 use crate::algo::episodes::{mean_std, record};
 use crate::algo::sac::SacPolicy;
-use crate::data::demos::DemoSet;
+use crate::data::demos::{DemoSet, Trajectory};
 use crate::engine::Backend;
 use crate::envs::{ContextTable, Env, Split};
 
@@ -18,20 +18,132 @@ use super::eval::{learned_return, pearson};
 use super::expert_data::StateNorm;
 use super::model::ContraModel;
 
+/// Which kind of behaviour produced an episode.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Behaviour {
+    /// A demo trajectory (held out for target contexts).
+    Expert,
+    /// Actions uniform in [−1, 1].
+    Random,
+    /// The run's SAC policy of the context.
+    Learner,
+}
+
+impl Behaviour {
+    pub const ALL: [Behaviour; 3] = [Behaviour::Expert, Behaviour::Random, Behaviour::Learner];
+}
+
+impl std::fmt::Display for Behaviour {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Behaviour::Expert => "expert",
+            Behaviour::Random => "random",
+            Behaviour::Learner => "learner",
+        })
+    }
+}
+
+/// One recorded episode of the probe, before scoring.
+#[derive(Clone, Debug)]
+pub struct ProbeTrajectory {
+    /// Context id (index into the table).
+    pub context: usize,
+    pub behaviour: Behaviour,
+    /// Raw states `(T+1, obs_dim)`.
+    pub obs: Vec<f32>,
+    pub ground_truth_return: f64,
+}
+
 /// One probed episode.
 #[derive(Clone, Debug, PartialEq, serde::Serialize)]
 pub struct ProbeEpisode {
     pub context: String,
     pub split: Split,
-    /// `expert`, `random` or `learner`.
-    pub behaviour: &'static str,
+    pub behaviour: Behaviour,
     pub steps: usize,
     pub ground_truth_return: f64,
     pub learned_return: f64,
 }
 
-/// Probes every context: up to `expert_episodes` expert trajectories (held out for targets),
-/// `episodes` random-policy and `episodes` learner episodes (`policies[context id]`).
+/// Records the probe's episodes in every context, in table order: up to `expert_episodes`
+/// expert trajectories (for a target context only held-out ones: all but trajectory 0, the
+/// only one whose prefix training saw), then `episodes` uniform-random-policy and `episodes`
+/// learner episodes (`policies[context id]`), reset seeds from `seed`.
+pub fn collect(
+    table: &ContextTable,
+    demos: &[DemoSet],
+    policies: &[SacPolicy],
+    expert_episodes: usize,
+    episodes: usize,
+    seed: u64,
+) -> anyhow::Result<Vec<ProbeTrajectory>> {
+    let env_model = Env::load_model(table.env)?;
+    let mut out = Vec::new();
+    for c in &table.contexts {
+        let mut push = |behaviour, tr: &Trajectory| {
+            out.push(ProbeTrajectory {
+                context: c.id,
+                behaviour,
+                obs: tr.obs.clone(),
+                ground_truth_return: tr.ret(),
+            })
+        };
+        let skip = usize::from(c.split == Split::Target);
+        for tr in demos[c.id]
+            .trajectories
+            .iter()
+            .skip(skip)
+            .take(expert_episodes)
+        {
+            push(Behaviour::Expert, tr);
+        }
+        let make_env = |s: u64| Env::for_context(table, c, env_model.clone(), s);
+        let rng = std::sync::Mutex::new(ChaCha8Rng::seed_from_u64(seed ^ c.id as u64));
+        let uniform = |_: &[f64], a: &mut [f32]| {
+            let mut rng = rng.lock().expect("rng lock");
+            a.iter_mut().for_each(|v| *v = rng.gen_range(-1.0..1.0));
+        };
+        for tr in record(&make_env, &uniform, episodes, seed)? {
+            push(Behaviour::Random, &tr);
+        }
+        let policy = &policies[c.id];
+        let act = |x: &[f64], a: &mut [f32]| policy.act(x, a);
+        for tr in record(&make_env, &act, episodes, seed)? {
+            push(Behaviour::Learner, &tr);
+        }
+    }
+    Ok(out)
+}
+
+/// Scores recorded episodes: ground-truth return and learned return (Eq. 6 summed, under
+/// the episode's own context).
+pub fn score<B: Backend>(
+    b: &B,
+    model: &mut ContraModel<B>,
+    norm: &StateNorm,
+    table: &ContextTable,
+    trajectories: &[ProbeTrajectory],
+) -> anyhow::Result<Vec<ProbeEpisode>> {
+    let o = table.env.obs_dim();
+    trajectories
+        .iter()
+        .map(|tr| {
+            let c = &table.contexts[tr.context];
+            let (d, g) = (c.dynamics as u32, c.goal as u32);
+            Ok(ProbeEpisode {
+                context: c.name.clone(),
+                split: c.split,
+                behaviour: tr.behaviour,
+                steps: tr.obs.len() / o - 1,
+                ground_truth_return: tr.ground_truth_return,
+                learned_return: learned_return(b, model, norm, &tr.obs, o, d, g)?,
+            })
+        })
+        .collect()
+}
+
+/// Probes every context: [`collect`] then [`score`].
 #[allow(clippy::too_many_arguments)]
 pub fn probe<B: Backend>(
     b: &B,
@@ -44,48 +156,8 @@ pub fn probe<B: Backend>(
     episodes: usize,
     seed: u64,
 ) -> anyhow::Result<Vec<ProbeEpisode>> {
-    let o = table.env.obs_dim();
-    let env_model = Env::load_model(table.env)?;
-    let mut out = Vec::new();
-    for c in &table.contexts {
-        let (d, g) = (c.dynamics as u32, c.goal as u32);
-        let skip = usize::from(c.split == Split::Target);
-        let mut push = |behaviour, obs: &[f32], gt: f64, model: &mut ContraModel<B>| {
-            let lr = learned_return(b, model, norm, obs, o, d, g)?;
-            out.push(ProbeEpisode {
-                context: c.name.clone(),
-                split: c.split,
-                behaviour,
-                steps: obs.len() / o - 1,
-                ground_truth_return: gt,
-                learned_return: lr,
-            });
-            anyhow::Ok(())
-        };
-        for tr in demos[c.id]
-            .trajectories
-            .iter()
-            .skip(skip)
-            .take(expert_episodes)
-        {
-            push("expert", &tr.obs, tr.ret(), model)?;
-        }
-        let make_env = |s: u64| Env::for_context(table, c, env_model.clone(), s);
-        let rng = std::sync::Mutex::new(ChaCha8Rng::seed_from_u64(seed ^ c.id as u64));
-        let uniform = |_: &[f64], a: &mut [f32]| {
-            let mut rng = rng.lock().expect("rng lock");
-            a.iter_mut().for_each(|v| *v = rng.gen_range(-1.0..1.0));
-        };
-        for tr in record(&make_env, &uniform, episodes, seed)? {
-            push("random", &tr.obs, tr.ret(), model)?;
-        }
-        let policy = &policies[c.id];
-        let act = |x: &[f64], a: &mut [f32]| policy.act(x, a);
-        for tr in record(&make_env, &act, episodes, seed)? {
-            push("learner", &tr.obs, tr.ret(), model)?;
-        }
-    }
-    Ok(out)
+    let trajectories = collect(table, demos, policies, expert_episodes, episodes, seed)?;
+    score(b, model, norm, table, &trajectories)
 }
 
 /// Markdown: mean per-step learned reward per context and behaviour, then Pearson r.
@@ -94,7 +166,7 @@ pub fn markdown(episodes: &[ProbeEpisode], table: &ContextTable) -> String {
         "\n### Reward probe (mean per-step learned reward; expert episodes of target contexts are held out)\n\n| context | split | expert | random | learner |\n|---|---|---:|---:|---:|\n",
     );
     for c in &table.contexts {
-        let cell = |beh: &str| {
+        let cell = |beh: Behaviour| {
             let v: Vec<f64> = episodes
                 .iter()
                 .filter(|e| e.context == c.name && e.behaviour == beh)
@@ -110,9 +182,9 @@ pub fn markdown(episodes: &[ProbeEpisode], table: &ContextTable) -> String {
             "| {} | {} | {} | {} | {} |\n",
             c.name,
             c.split,
-            cell("expert"),
-            cell("random"),
-            cell("learner")
+            cell(Behaviour::Expert),
+            cell(Behaviour::Random),
+            cell(Behaviour::Learner)
         ));
     }
     let r = |f: &dyn Fn(&ProbeEpisode) -> bool| {
