@@ -8,3 +8,4 @@ pub mod engine;
 pub mod envs;
 pub mod irl;
 pub mod mujoco;
+pub mod report;
