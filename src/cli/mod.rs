@@ -36,7 +36,8 @@ pub enum Command {
     Expert(expert::Args),
     /// Train ConTraIRL (Algorithm 1) on every context of an env; resumable run directory.
     Train(train::Args),
-    /// Mean learned reward of held-out expert, random and learner states per context of a run.
+    /// Probe and inspect the learned reward of a run: expert, random and learner states per
+    /// context, reward by phase and across contexts (CSV, markdown, PNG in RUN/inspect).
     RewardCheck(reward_check::Args),
     /// Ground-truth return of a policy checkpoint in a context.
     Eval(eval::Args),

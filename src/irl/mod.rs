@@ -7,12 +7,14 @@
 //! - [`reward`]: the learned reward as a SAC [`crate::algo::sac::RewardSource`].
 //! - [`eval`]: ground-truth and learned returns, normalised scores, Pearson r.
 //! - [`probe`]: the learned reward on expert, random and learner episodes (reward quality).
+//! - [`inspect`]: what the learned reward rewards: by phase, and across contexts.
 //! - [`run`]: the training loop, run directory, checkpoints and resume.
 
 pub mod centroids;
 pub mod config;
 pub mod eval;
 pub mod expert_data;
+pub mod inspect;
 pub mod metrics;
 pub mod model;
 pub mod probe;

@@ -533,6 +533,11 @@ pub fn load_reward<B: Backend>(b: &B, dir: &Path) -> anyhow::Result<TrainedRewar
     let (spec, config) = read_run(dir)?;
     let (kind, table) = context_table(&spec)?;
     let path = dir.join("checkpoints/reward.safetensors");
+    anyhow::ensure!(
+        path.is_file(),
+        "{}: no checkpoints/reward.safetensors (train writes it after each epoch: the run has not finished one)",
+        dir.display()
+    );
     let ck = Checkpoint::load(&path)?;
     let mut model = build_model(b, &config, &table)?;
     model.load(b, &ck, &path)?;
