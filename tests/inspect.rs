@@ -1,0 +1,199 @@
+//! `reward-check` inspection after a tiny CPU run on the shipped Swimmer demos: the
+//! reward-by-phase and preference CSVs have the right shapes and data in every cell, the
+//! markdown and the PNG heat maps are written (and decode), `--out` and `--phase-bins` are
+//! honoured, and a run without checkpoints is one clear `error:` line.
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+use contrairl_gpu::engine::CpuBackend;
+use contrairl_gpu::irl::config::TrainConfig;
+use contrairl_gpu::irl::run::{train_new, Quiet, RunSpec};
+
+const TINY: &str = r#"
+[run]
+epochs = 1
+eval_episodes = 1
+[encoder]
+batch = 96
+updates_per_epoch = 4
+[policy]
+updates_per_epoch = 20
+learning_starts = 40
+batch_size = 32
+hidden = [16, 16]
+"#;
+
+/// Contexts of the built-in Swimmer table.
+const M: usize = 6;
+
+fn spec() -> RunSpec {
+    RunSpec {
+        env: "swimmer".into(),
+        demos: Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/demos/swimmer"),
+        contexts: None,
+    }
+}
+
+fn tiny() -> TrainConfig {
+    TrainConfig::from_file_over(TINY, "tiny", "quick").unwrap()
+}
+
+/// `reward-check ARGS` plus `--flag PATH` pairs.
+fn reward_check(args: &[&str], paths: &[(&str, &Path)]) -> Output {
+    let mut cmd = Command::new(env!("CARGO_BIN_EXE_contrairl-gpu"));
+    cmd.arg("reward-check").args(args);
+    for (flag, path) in paths {
+        cmd.arg(flag).arg(path);
+    }
+    cmd.output().unwrap()
+}
+
+fn csv(path: &Path) -> Vec<Vec<String>> {
+    std::fs::read_to_string(path)
+        .unwrap()
+        .lines()
+        .map(|l| l.split(',').map(str::to_string).collect())
+        .collect()
+}
+
+/// Decodes a PNG fully; `(width, height, distinct RGB colours)`.
+fn decode_png(path: &Path) -> (u32, u32, usize) {
+    let bytes = std::fs::read(path).unwrap();
+    assert!(
+        bytes.len() > 5_000,
+        "{}: {} bytes",
+        path.display(),
+        bytes.len()
+    );
+    assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n", "{}", path.display());
+    let mut reader = png::Decoder::new(bytes.as_slice()).read_info().unwrap();
+    let mut buf = vec![0; reader.output_buffer_size()];
+    let info = reader.next_frame(&mut buf).unwrap();
+    let px = info.color_type.samples();
+    let colours: std::collections::HashSet<&[u8]> = buf[..info.buffer_size()]
+        .chunks_exact(px)
+        .map(|p| &p[..3])
+        .collect();
+    (info.width, info.height, colours.len())
+}
+
+fn check_phase_csv(path: &Path, bins: usize) {
+    let rows = csv(path);
+    assert_eq!(
+        rows[0].join(","),
+        "context,split,behaviour,phase_bin,phase_lo,phase_hi,mean_reward,count"
+    );
+    assert_eq!(rows.len(), 1 + M * 3 * bins, "context × behaviour × bin");
+    for r in &rows[1..] {
+        assert_eq!(r.len(), 8, "{r:?}");
+        // Swimmer never terminates: every episode covers all of ψ ∈ (0, 1]
+        let count: usize = r[7].parse().unwrap();
+        assert!(count > 0, "an empty bin: {r:?}");
+        assert!(r[6].parse::<f64>().unwrap().is_finite(), "{r:?}");
+    }
+    let cells: std::collections::HashSet<(&str, &str, &str)> = rows[1..]
+        .iter()
+        .map(|r| (r[0].as_str(), r[2].as_str(), r[3].as_str()))
+        .collect();
+    assert_eq!(cells.len(), M * 3 * bins, "each cell once");
+    let last = format!("{}", bins - 1);
+    assert!(
+        rows.iter().any(|r| r[3] == last && r[5] == "1"),
+        "bins end at ψ = 1"
+    );
+}
+
+fn check_preference_csv(path: &Path) {
+    let rows = csv(path);
+    assert_eq!(rows.len(), 1 + M, "one row per reward");
+    assert_eq!(rows[0].len(), 2 + M + 1, "{:?}", rows[0]);
+    let names = &rows[0][2..2 + M];
+    for (r, row) in rows[1..].iter().enumerate() {
+        assert_eq!(row.len(), 2 + M + 1, "{row:?}");
+        assert_eq!(&row[0], &names[r], "rows and columns in the same order");
+        for v in &row[2..2 + M] {
+            assert!(v.parse::<f64>().unwrap().is_finite(), "{row:?}");
+        }
+        assert!(names.contains(&row[2 + M]), "winner {row:?}");
+    }
+}
+
+#[test]
+fn reward_check_writes_the_inspection() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = dir.path().join("run");
+    train_new(&CpuBackend::new(), &run, &spec(), &tiny(), &mut Quiet).unwrap();
+    let out = reward_check(
+        &["--episodes", "1", "--phase-bins", "5"],
+        &[("--run", &run)],
+    );
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    for s in [
+        "Reward probe",
+        "Learned reward by phase",
+        "Cross-context preference",
+        "Diagonal wins in ",
+        &format!(" of {M} rows."),
+        "reward_by_phase_expert.png",
+    ] {
+        assert!(text.contains(s), "`{s}` missing:\n{text}");
+    }
+    let ins = run.join("inspect");
+    check_phase_csv(&ins.join("reward_by_phase.csv"), 5);
+    check_preference_csv(&ins.join("preference.csv"));
+    let md = std::fs::read_to_string(ins.join("inspect.md")).unwrap();
+    assert!(
+        md.contains("Pearson r") && md.contains("own experts first?"),
+        "{md}"
+    );
+    for png in [
+        "reward_by_phase_expert.png",
+        "reward_by_phase.png",
+        "preference.png",
+    ] {
+        let (w, h, colours) = decode_png(&ins.join(png));
+        assert!(w > 300 && h > 150, "{png}: {w}×{h}");
+        assert!(
+            colours > 50,
+            "{png}: only {colours} colours (no cells or text?)"
+        );
+    }
+    // elsewhere with the default 10 bins
+    let elsewhere = dir.path().join("elsewhere");
+    let out = reward_check(
+        &["--episodes", "1"],
+        &[("--out", &elsewhere), ("--run", &run)],
+    );
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    check_phase_csv(&elsewhere.join("reward_by_phase.csv"), 10);
+    assert!(String::from_utf8_lossy(&out.stdout).contains(&elsewhere.display().to_string()));
+}
+
+/// A run directory whose first epoch never finished: `run.toml` and `config.toml` only.
+#[test]
+fn a_run_without_checkpoints_is_one_error_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let bare = dir.path().join("bare");
+    std::fs::create_dir_all(&bare).unwrap();
+    std::fs::write(bare.join("run.toml"), toml::to_string(&spec()).unwrap()).unwrap();
+    std::fs::write(bare.join("config.toml"), tiny().to_toml()).unwrap();
+    let out = reward_check(&[], &[("--run", &bare)]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert_eq!(err.lines().count(), 1, "{err}");
+    assert!(
+        err.starts_with("error:") && err.contains("no checkpoints/reward.safetensors"),
+        "{err}"
+    );
+    assert!(!bare.join("inspect").exists(), "nothing written on error");
+}
