@@ -226,7 +226,7 @@ fn edge_digits(bins: usize) -> usize {
     }
 }
 
-fn cell(v: Option<f64>) -> String {
+fn csv_value(v: Option<f64>) -> String {
     v.map_or_else(String::new, |v| format!("{v}"))
 }
 
@@ -258,7 +258,7 @@ impl Inspection {
                     s.push_str(&format!(
                         "{name},{},{b},{k},{lo},{hi},{},{}\n",
                         self.splits[m],
-                        cell(mean.value()),
+                        csv_value(mean.value()),
                         mean.count
                     ));
                 }
@@ -273,7 +273,7 @@ impl Inspection {
         let p = &self.preference;
         let mut s = format!("reward_of,split,{},winner\n", self.contexts.join(","));
         for (r, name) in self.contexts.iter().enumerate() {
-            let values: Vec<String> = (0..p.m).map(|c| cell(p.value(r, c))).collect();
+            let values: Vec<String> = (0..p.m).map(|c| csv_value(p.value(r, c))).collect();
             let winner = p.winner(r).map_or("", |c| self.contexts[c].as_str());
             s.push_str(&format!(
                 "{name},{},{},{winner}\n",

@@ -126,9 +126,9 @@ fn ink(c: RGBColor) -> RGBColor {
     }
 }
 
-/// Width in pixels of the widest of `labels`.
-fn widest<'a>(mut labels: impl Iterator<Item = &'a String>) -> anyhow::Result<i32> {
-    labels.try_fold(0, |w, l| Ok(w.max(text_width(l, TEXT)?)))
+/// Width in pixels of the widest of `labels` at `size`.
+fn widest<'a>(mut labels: impl Iterator<Item = &'a String>, size: f64) -> anyhow::Result<i32> {
+    labels.try_fold(0, |w, l| Ok(w.max(text_width(l, size)?)))
 }
 
 /// Pixel sizes shared by every panel of a figure.
@@ -136,18 +136,21 @@ struct Layout {
     left: i32,
     cell_w: i32,
     cols: usize,
+    /// The widest title, which may be wider than a narrow grid.
+    title_w: i32,
     panel_h: Vec<i32>,
 }
 
 impl Layout {
     fn new(panels: &[Heatmap]) -> anyhow::Result<Self> {
-        let left = widest(panels.iter().flat_map(|p| &p.rows))? + 2 * PAD;
-        let col_label = widest(panels.iter().flat_map(|p| &p.cols))?;
+        let left = widest(panels.iter().flat_map(|p| &p.rows), TEXT)? + 2 * PAD;
+        let col_label = widest(panels.iter().flat_map(|p| &p.cols), TEXT)?;
         let cols = panels.iter().map(|p| p.cols.len()).max().unwrap_or(1);
         Ok(Layout {
             left,
             cell_w: MIN_CELL_W.max(col_label + 10),
             cols,
+            title_w: widest(panels.iter().map(|p| &p.title), TITLE)?,
             panel_h: panels
                 .iter()
                 .map(|p| TITLE_H + p.rows.len() as i32 * CELL_H + 2 * LABEL_H + PAD)
@@ -156,13 +159,16 @@ impl Layout {
     }
 
     fn size(&self) -> (u32, u32) {
-        let w = self.left + self.cols as i32 * self.cell_w + BAR_GAP + BAR_W + BAR_LABEL_W + PAD;
+        let grid = self.left + self.cols as i32 * self.cell_w + BAR_GAP + BAR_W + BAR_LABEL_W;
+        let w = grid.max(PAD + self.title_w) + PAD;
         let h = self.panel_h.iter().sum::<i32>() + PAD;
         (w as u32, h as u32)
     }
 }
 
 type Area<'a> = DrawingArea<BitMapBackend<'a>, plotters::coord::Shift>;
+/// Top-left and bottom-right pixel of a rectangle.
+type Corners = ((i32, i32), (i32, i32));
 
 fn draw_err<E: std::fmt::Debug>(e: E) -> anyhow::Error {
     anyhow!("drawing the heat map failed: {e:?}")
@@ -172,6 +178,23 @@ fn label(area: &Area, text: &str, at: (i32, i32), size: f64, pos: Pos) -> anyhow
     let style = TextStyle::from(font(size)).pos(pos).color(&BLACK);
     area.draw(&Text::new(text.to_string(), at, style))
         .map_err(draw_err)
+}
+
+/// One cell `[a, b]`: filled with the colour of `v`, `v` printed in a readable ink.
+fn draw_cell(area: &Area, (a, b): Corners, v: f64, range: (f64, f64)) -> anyhow::Result<()> {
+    let fill = colour(v, range);
+    area.draw(&Rectangle::new([a, b], fill.filled()))
+        .map_err(draw_err)?;
+    let text = if v.is_finite() {
+        format!("{v:+.3}")
+    } else {
+        "n/a".into()
+    };
+    let ink = ink(fill);
+    let centre = Pos::new(HPos::Center, VPos::Center);
+    let style = TextStyle::from(font(TEXT - 1.0)).pos(centre).color(&ink);
+    let mid = ((a.0 + b.0) / 2, (a.1 + b.1) / 2);
+    area.draw(&Text::new(text, mid, style)).map_err(draw_err)
 }
 
 /// Draws `p` with its top edge at `top`; the grid's cells, labels and colour bar.
@@ -205,20 +228,7 @@ fn draw_panel(
             right,
         )?;
         for c in 0..p.cols.len() {
-            let (a, b) = cell(r, c);
-            let v = p.value(r, c);
-            let fill = colour(v, range);
-            area.draw(&Rectangle::new([a, b], fill.filled()))
-                .map_err(draw_err)?;
-            let text = if v.is_finite() {
-                format!("{v:+.3}")
-            } else {
-                "n/a".into()
-            };
-            let ink = ink(fill);
-            let style = TextStyle::from(font(TEXT - 1.0)).pos(centre).color(&ink);
-            let mid = ((a.0 + b.0) / 2, (a.1 + b.1) / 2);
-            area.draw(&Text::new(text, mid, style)).map_err(draw_err)?;
+            draw_cell(area, cell(r, c), p.value(r, c), range)?;
         }
     }
     for &(r, c) in &p.marked {
