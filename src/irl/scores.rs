@@ -275,4 +275,28 @@ mod tests {
         assert_eq!(n, 2);
         assert!((m - 0.275).abs() < 1e-12);
     }
+
+    /// Every method and ablation of one protocol shares the oracle; the protocol's SAC, seed
+    /// and budget select another.
+    #[test]
+    fn the_oracle_key_covers_what_sac_on_the_ground_truth_sees_and_nothing_else() {
+        let base = TrainConfig::preset("quick").unwrap();
+        let key = |c: &TrainConfig| oracle_key("halfcheetah", None, c);
+        let mut other_method = base.clone();
+        other_method.encoder.sampling = super::super::config::Sampling::Balanced;
+        other_method.encoder.factorized = false;
+        other_method.run.target_fraction = 0.05;
+        assert_eq!(key(&base), key(&other_method));
+        for change in [
+            |c: &mut TrainConfig| c.run.seed = 1,
+            |c: &mut TrainConfig| c.run.epochs = 3,
+            |c: &mut TrainConfig| c.policy.batch_size = 64,
+            |c: &mut TrainConfig| c.run.score_epochs = 2,
+        ] {
+            let mut c = base.clone();
+            change(&mut c);
+            assert_ne!(key(&base), key(&c));
+        }
+        assert_ne!(key(&base), oracle_key("swimmer", None, &base));
+    }
 }
