@@ -123,6 +123,12 @@ fn training_is_identical_under_load_and_with_another_thread_count() {
     assert_same_run(&a, &b);
     let c = run("c", 1);
     assert_same_run(&a, &c);
+    // the final reward probe too (its random episodes draw from per-episode RNGs)
+    let probe = |d: &Path| std::fs::read(d.join("probe.jsonl")).unwrap();
+    assert!(
+        probe(&a) == probe(&b) && probe(&a) == probe(&c),
+        "probe.jsonl differs"
+    );
 }
 
 fn small_config_file(dir: &Path) -> PathBuf {

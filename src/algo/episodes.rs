@@ -12,13 +12,7 @@ pub fn record(
     episodes: usize,
     seed: u64,
 ) -> Result<Vec<Trajectory>, EnvError> {
-    (0..episodes as u64)
-        .into_par_iter()
-        .map(|k| {
-            let mut env = make_env(seed.wrapping_add(k))?;
-            one_episode(&mut env, &mut |o, a| act(o, a))
-        })
-        .collect()
+    record_each(make_env, episodes, seed, &|_| Box::new(|o, a| act(o, a)))
 }
 
 /// Runs `episodes` episodes of a uniform-random policy (actions ~ U[−1, 1]), in parallel;
@@ -30,16 +24,29 @@ pub fn record_uniform(
     seed: u64,
 ) -> Result<Vec<Trajectory>, EnvError> {
     use rand::{Rng, SeedableRng};
+    record_each(make_env, episodes, seed, &|s| {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(s ^ 0x0A11_D0E5);
+        Box::new(move |_, a| a.iter_mut().for_each(|v| *v = rng.gen_range(-1.0..1.0)))
+    })
+}
+
+/// An episode's policy, made for its reset seed.
+type EpisodePolicy<'a> = Box<dyn FnMut(&[f64], &mut [f32]) + 'a>;
+
+/// Episodes `k = 0..episodes` in parallel, each reset with seed `seed + k` and acting with
+/// `policy_for(seed + k)`; in episode order.
+fn record_each<'a>(
+    make_env: &(dyn Fn(u64) -> Result<Env, EnvError> + Sync),
+    episodes: usize,
+    seed: u64,
+    policy_for: &(dyn Fn(u64) -> EpisodePolicy<'a> + Sync),
+) -> Result<Vec<Trajectory>, EnvError> {
     (0..episodes as u64)
         .into_par_iter()
         .map(|k| {
             let s = seed.wrapping_add(k);
-            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(s ^ 0x0A11_D0E5);
-            let mut act = |_: &[f64], a: &mut [f32]| {
-                a.iter_mut().for_each(|v| *v = rng.gen_range(-1.0..1.0));
-            };
             let mut env = make_env(s)?;
-            one_episode(&mut env, &mut act)
+            one_episode(&mut env, &mut *policy_for(s))
         })
         .collect()
 }
