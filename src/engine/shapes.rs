@@ -45,6 +45,30 @@ impl Act {
             Act::Tanh => 1.0 - y * y,
         }
     }
+
+    /// `y = act(y)` over a slice, the activation chosen once outside the loop (so that the
+    /// loop vectorises; the same values as [`Act::apply`] element by element).
+    pub fn apply_in_place(self, ys: &mut [f32]) {
+        match self {
+            Act::Identity => {}
+            Act::Relu => ys.iter_mut().for_each(|v| *v = v.max(0.0)),
+            Act::Tanh => ys.iter_mut().for_each(|v| *v = v.tanh()),
+        }
+    }
+
+    /// `g *= act'(y)` over slices (see [`Act::grad_from_output`]), the activation chosen
+    /// once outside the loop.
+    pub fn scale_by_grad(self, g: &mut [f32], y: &[f32]) {
+        debug_assert_eq!(g.len(), y.len());
+        match self {
+            Act::Identity => {}
+            Act::Relu => g
+                .iter_mut()
+                .zip(y)
+                .for_each(|(g, &y)| *g *= Act::Relu.grad_from_output(y)),
+            Act::Tanh => g.iter_mut().zip(y).for_each(|(g, &y)| *g *= 1.0 - y * y),
+        }
+    }
 }
 
 /// A linear layer batched over `models` independent networks.

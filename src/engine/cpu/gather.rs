@@ -41,11 +41,7 @@ pub fn forward(d: GatherDims, act: Act, x: &[f32], groups: &[u32], table: &[f32]
                     *yo += wv * xv;
                 }
             }
-            if act != Act::Identity {
-                for yo in yr.iter_mut() {
-                    *yo = act.apply(*yo);
-                }
-            }
+            act.apply_in_place(yr);
         });
 }
 
@@ -64,11 +60,7 @@ pub fn backward(
     dx: Option<&mut [f32]>,
 ) {
     let (ni, no, row) = (d.inp, d.out, d.row_len());
-    if act != Act::Identity {
-        for (g, &yv) in dy.iter_mut().zip(y) {
-            *g *= act.grad_from_output(yv);
-        }
-    }
+    act.scale_by_grad(dy, y);
     let dz: &[f32] = dy;
     // per group: dW^T (in, out) then db (out)
     let per_group = ni * no + no;

@@ -51,11 +51,7 @@ pub fn forward(d: LinearDims, act: Act, x: &[f32], params: &[f32], at: ParamAt, 
                 );
                 super::simd_state::after_gemm(par);
             }
-            if act != Act::Identity {
-                for v in yb.iter_mut() {
-                    *v = act.apply(*v);
-                }
-            }
+            act.apply_in_place(yb);
         }
     };
     if d.models == 1 {
@@ -119,11 +115,7 @@ pub fn backward(
     if act != Act::Identity && !fused {
         dy.par_chunks_mut(4096)
             .zip(y.par_chunks(4096))
-            .for_each(|(g, yv)| {
-                for (g, &yv) in g.iter_mut().zip(yv) {
-                    *g *= act.grad_from_output(yv);
-                }
-            });
+            .for_each(|(g, yv)| act.scale_by_grad(g, yv));
     }
     let w_all = &params[at.w..at.w + d.w_len()];
     let par = par_for(d.models);
@@ -133,9 +125,9 @@ pub fn backward(
         dbm.fill(0.0);
         if fused && act != Act::Identity {
             for (row, yr) in dzm.chunks_exact_mut(no).zip(ym.chunks_exact(no)) {
-                for ((g, b), &yv) in row.iter_mut().zip(dbm.iter_mut()).zip(yr) {
-                    *g *= act.grad_from_output(yv);
-                    *b += *g;
+                act.scale_by_grad(row, yr);
+                for (b, g) in dbm.iter_mut().zip(row.iter()) {
+                    *b += g;
                 }
             }
         } else {
@@ -180,11 +172,7 @@ pub fn backward(
         None if fused && act != Act::Identity => dy
             .par_chunks_mut(nb * no)
             .zip(y.par_chunks(nb * no))
-            .for_each(|(dzm, ym)| {
-                for (g, &yv) in dzm.iter_mut().zip(ym) {
-                    *g *= act.grad_from_output(yv);
-                }
-            }),
+            .for_each(|(dzm, ym)| act.scale_by_grad(dzm, ym)),
         None => {}
     }
     let dz: &[f32] = dy;
