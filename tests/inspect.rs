@@ -126,7 +126,16 @@ fn reward_check_writes_the_inspection() {
     let run = dir.path().join("run");
     train_new(&CpuBackend::new(), &run, &spec(), &tiny(), &mut Quiet).unwrap();
     let out = reward_check(
-        &["--episodes", "1", "--phase-bins", "5"],
+        &[
+            "--episodes",
+            "1",
+            "--phase-bins",
+            "5",
+            "--slope-episodes",
+            "1",
+            "--slope-levels",
+            "0,0.5,1",
+        ],
         &[("--run", &run)],
     );
     let text = String::from_utf8_lossy(&out.stdout);
@@ -142,10 +151,20 @@ fn reward_check_writes_the_inspection() {
         "Diagonal wins in ",
         &format!(" of {M} rows."),
         "reward_by_phase_expert.png",
+        "| p = 0 | p = 0.5 | p = 1 |",
+        "Monotone in ",
+        "slope.csv",
     ] {
         assert!(text.contains(s), "`{s}` missing:\n{text}");
     }
     let ins = run.join("inspect");
+    let slope = csv(&ins.join("slope.csv"));
+    assert_eq!(slope.len(), 1 + M * 3, "a row per context and level");
+    for r in &slope[1..] {
+        assert_eq!(r.len(), 5, "{r:?}");
+        assert!(r[3].parse::<f64>().unwrap().is_finite(), "{r:?}");
+        assert!(r[4].parse::<f64>().unwrap().is_finite(), "{r:?}");
+    }
     check_phase_csv(&ins.join("reward_by_phase.csv"), 5);
     check_preference_csv(&ins.join("preference.csv"));
     let md = std::fs::read_to_string(ins.join("inspect.md")).unwrap();
@@ -168,7 +187,7 @@ fn reward_check_writes_the_inspection() {
     // elsewhere with the default 10 bins
     let elsewhere = dir.path().join("elsewhere");
     let out = reward_check(
-        &["--episodes", "1"],
+        &["--episodes", "1", "--slope-episodes", "0"],
         &[("--out", &elsewhere), ("--run", &run)],
     );
     assert!(
@@ -177,7 +196,23 @@ fn reward_check_writes_the_inspection() {
         String::from_utf8_lossy(&out.stderr)
     );
     check_phase_csv(&elsewhere.join("reward_by_phase.csv"), 10);
+    assert!(
+        !elsewhere.join("slope.csv").exists(),
+        "--slope-episodes 0 skips it"
+    );
     assert!(String::from_utf8_lossy(&out.stdout).contains(&elsewhere.display().to_string()));
+    // a level that is not a probability: one error line, nothing written
+    let bad = dir.path().join("bad");
+    let out = reward_check(
+        &["--slope-levels", "0,1.5"],
+        &[("--out", &bad), ("--run", &run)],
+    );
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        !out.status.success() && err.contains("1.5") && err.lines().count() == 1,
+        "{err}"
+    );
+    assert!(!bad.exists());
 }
 
 /// A run directory whose first epoch never finished: `run.toml` and `config.toml` only.

@@ -30,6 +30,29 @@ pub fn record_uniform(
     })
 }
 
+/// Runs `episodes` episodes of `act` where each step's action is, with probability
+/// `random_share`, uniform in [−1, 1] instead (an ε-mixture of a policy with the uniform one);
+/// episode k is reset with seed `seed + k` and draws its coins and actions from its own RNG.
+pub fn record_mixed(
+    make_env: &(dyn Fn(u64) -> Result<Env, EnvError> + Sync),
+    act: &(dyn Fn(&[f64], &mut [f32]) + Sync),
+    random_share: f64,
+    episodes: usize,
+    seed: u64,
+) -> Result<Vec<Trajectory>, EnvError> {
+    use rand::{Rng, SeedableRng};
+    record_each(make_env, episodes, seed, &|s| {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(s ^ 0x5107_E000);
+        Box::new(move |o, a| {
+            if rng.gen_bool(random_share) {
+                a.iter_mut().for_each(|v| *v = rng.gen_range(-1.0..1.0));
+            } else {
+                act(o, a);
+            }
+        })
+    })
+}
+
 /// An episode's policy, made for its reset seed.
 type EpisodePolicy<'a> = Box<dyn FnMut(&[f64], &mut [f32]) + 'a>;
 

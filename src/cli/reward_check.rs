@@ -1,21 +1,25 @@
 //! `contrairl-gpu reward-check`: the reward probe of a trained run (see
 //! [`crate::irl::probe`]) and the reward inspection (see [`crate::irl::inspect`]): held-out
 //! expert, uniform-random and learner episodes per context, their learned and ground-truth
-//! returns, the mean learned reward by phase, and the cross-context preference matrix,
-//! written as CSV, markdown and PNG heat maps.
+//! returns, the mean learned reward by phase, the cross-context preference matrix, and the
+//! slope of the reward along a degraded expert policy (see [`crate::irl::slope`]), written as
+//! CSV, markdown and PNG heat maps.
 
 use std::path::{Path, PathBuf};
 
 use anyhow::Result;
 
 use crate::algo::sac::SacPolicy;
-use crate::data::checkpoint::Checkpoint;
+use crate::cli::expert::{load_policy, ExpertPolicy};
+use crate::data::checkpoint::{write_durably, Checkpoint};
 use crate::data::demos::{demo_path, load_dir};
 use crate::engine::CpuBackend;
 use crate::envs::{ContextTable, MAX_EPISODE_STEPS};
+use crate::irl::eval::learned_return;
 use crate::irl::inspect::inspect;
 use crate::irl::probe::{collect, markdown, score};
 use crate::irl::run::load_reward;
+use crate::irl::slope;
 
 #[derive(clap::Args, Debug)]
 pub struct Args {
@@ -34,6 +38,13 @@ pub struct Args {
     /// Equal bins of the phase ψ ∈ [0, 1] for the reward-by-phase view.
     #[arg(long, default_value_t = 10, value_parser = clap::value_parser!(u32).range(1..=MAX_EPISODE_STEPS as i64))]
     pub phase_bins: u32,
+    /// Episodes per context and level of the slope view (0 skips it; it needs the expert
+    /// policy files `*.policy.safetensors` beside the demos).
+    #[arg(long, default_value_t = 2)]
+    pub slope_episodes: usize,
+    /// Levels of the slope view: shares of uniform-random actions mixed into the expert policy.
+    #[arg(long, value_delimiter = ',', default_values_t = slope::DEFAULT_LEVELS.to_vec())]
+    pub slope_levels: Vec<f64>,
     /// Where the inspection files go (default: RUN/inspect).
     #[arg(long)]
     pub out: Option<PathBuf>,
@@ -52,7 +63,33 @@ fn policies(run: &Path, table: &ContextTable) -> Result<Vec<SacPolicy>> {
         .collect()
 }
 
+/// The expert policy of every context, from the demo directory, in table order.
+fn expert_policies(demos: &Path, table: &ContextTable) -> Result<Vec<ExpertPolicy>> {
+    table
+        .contexts
+        .iter()
+        .map(|c| {
+            let path = demo_path(demos, table, c).with_extension("policy.safetensors");
+            anyhow::ensure!(
+                path.exists(),
+                "{}: no expert policy for the slope view of {}; pass --slope-episodes 0 to skip it",
+                path.display(),
+                c.name
+            );
+            let (env, policy, _) = load_policy(&path)?;
+            anyhow::ensure!(
+                env == table.env,
+                "{}: a {env} policy in a {} demo set",
+                path.display(),
+                table.env
+            );
+            Ok(policy)
+        })
+        .collect()
+}
+
 pub fn run(args: &Args) -> Result<()> {
+    slope::validate_levels(&args.slope_levels)?;
     let b = CpuBackend::new();
     let mut reward = load_reward(&b, &args.run)?;
     let table = reward.table.clone();
@@ -75,14 +112,39 @@ pub fn run(args: &Args) -> Result<()> {
         &trajectories,
         args.phase_bins as usize,
     )?;
+    let slope = if args.slope_episodes == 0 {
+        None
+    } else {
+        let experts = expert_policies(&reward.spec.demos, &table)?;
+        let act = |c: usize, o: &[f64], a: &mut [f32]| experts[c].act(o, a);
+        let (b, model, norm, o) = (&b, &mut reward.model, &reward.norm, table.env.obs_dim());
+        let mut ret = |c: usize, obs: &[f32]| {
+            let ctx = &table.contexts[c];
+            learned_return(b, model, norm, obs, o, ctx.dynamics as u32, ctx.goal as u32)
+        };
+        Some(slope::measure(
+            &table,
+            &act,
+            &mut ret,
+            &args.slope_levels,
+            args.slope_episodes,
+            args.seed,
+        )?)
+    };
     let header = format!(
-        "# Reward of {} at epoch {}\n{}",
+        "# Reward of {} at epoch {}\n{}{}",
         args.run.display(),
         reward.epoch,
-        markdown(&episodes, &table)
+        markdown(&episodes, &table),
+        slope.as_ref().map(|s| s.markdown()).unwrap_or_default()
     );
     let out = args.out.clone().unwrap_or_else(|| args.run.join("inspect"));
-    let written = inspection.write(&out, &header)?;
+    let mut written = inspection.write(&out, &header)?;
+    if let Some(s) = &slope {
+        let path = out.join("slope.csv");
+        write_durably(&path, s.csv().as_bytes())?;
+        written.push(path);
+    }
     print!("{header}{}", inspection.markdown());
     println!("\nwrote {}:", out.display());
     for p in &written {

@@ -22,4 +22,5 @@ pub mod probe;
 pub mod reward;
 pub mod run;
 pub mod scores;
+pub mod slope;
 pub mod summary;
