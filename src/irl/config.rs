@@ -65,6 +65,12 @@ pub struct EncoderConfig {
     /// replay, which after many epochs is mostly the policy of long ago).
     #[serde(default)]
     pub learner_window: usize,
+    /// Instance noise: standard deviation of Gaussian noise added to every normalised state
+    /// of an encoder batch (expert and learner rows, both losses) before the update; 0 = none.
+    /// Not in the paper: it smooths the expert–learner boundary so that the reward has a slope
+    /// away from the expert states (README: Reward learning experiments).
+    #[serde(default)]
+    pub state_noise: f32,
     /// Phase grid of the expert abstraction buffers ("expert buffer update steps", 500):
     /// centroids at ψ_k = k / (bins − 1).
     pub phase_bins: usize,
@@ -249,6 +255,12 @@ impl TrainConfig {
             e.phase_tolerance as f64,
             Open(0.0),
             Open(0.5),
+        )?;
+        in_range(
+            "encoder.state_noise",
+            e.state_noise as f64,
+            Closed(0.0),
+            Closed(10.0),
         )?;
         anyhow::ensure!(e.phase_bins >= 2, "encoder.phase_bins must be at least 2");
         for (name, s) in [("dynamics", &e.dynamics), ("goal", &e.goal)] {

@@ -757,6 +757,18 @@ pub fn sample_batch(
     batch
 }
 
+/// Adds instance noise `N(0, sigma²)` to every normalised state of `batch` (no draws at
+/// `sigma = 0`, so runs without noise keep their RNG stream).
+pub fn add_state_noise(batch: &mut EncoderBatch, sigma: f32, rng: &mut ChaCha8Rng) {
+    if sigma == 0.0 {
+        return;
+    }
+    let normal = rand_distr::Normal::new(0.0f32, sigma).expect("sigma is validated finite");
+    for x in &mut batch.states {
+        *x += rand_distr::Distribution::sample(&normal, rng);
+    }
+}
+
 /// A seeded RNG for the encoder batches of one epoch (resumable: it depends on the epoch only).
 pub fn epoch_rng(seed: u64, epoch: usize) -> ChaCha8Rng {
     ChaCha8Rng::seed_from_u64(seed ^ (epoch as u64).wrapping_mul(0xA24B_AED4_963E_E407))

@@ -29,7 +29,7 @@ use super::config::{RewardKind, TrainConfig};
 use super::eval::{evaluate, pearson, ContextEval};
 use super::expert_data::{ExpertPool, StateNorm, TargetStates};
 use super::metrics::{read_rows, write_all, write_atomic, MetricsRow};
-use super::model::{epoch_rng, sample_batch, ContraModel, EncoderLosses};
+use super::model::{add_state_noise, epoch_rng, sample_batch, ContraModel, EncoderLosses};
 use super::probe::{markdown as probe_markdown, probe};
 use super::reward::LearnedReward;
 use super::scores::{
@@ -477,7 +477,7 @@ impl<'a, B: Backend> State<'a, B> {
                                phase: &mut Vec<f32>| {
                 buffers[m].sample_states(rng, 1, window, obs, phase)
             };
-            let batch = sample_batch(
+            let mut batch = sample_batch(
                 &self.pool,
                 n,
                 sampling,
@@ -485,6 +485,7 @@ impl<'a, B: Backend> State<'a, B> {
                 &self.ctx_ids,
                 &mut learner,
             );
+            add_state_noise(&mut batch, self.config.encoder.state_noise, &mut rng);
             let l = self.model.update(self.b, &batch)?;
             let w = 1.0 / k as f32;
             mean.structure_d += w * l.structure_d;
