@@ -29,6 +29,7 @@ const M: usize = 6;
 
 fn spec() -> RunSpec {
     RunSpec {
+        method: contrairl_gpu::irl::method::Method::Contrairl,
         env: "swimmer".into(),
         demos: Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/demos/swimmer"),
         contexts: None,

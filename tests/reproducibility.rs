@@ -103,6 +103,7 @@ fn assert_same_run(a: &Path, b: &Path) {
 #[test]
 fn training_is_identical_under_load_and_with_another_thread_count() {
     let spec = RunSpec {
+        method: contrairl_gpu::irl::method::Method::Contrairl,
         env: "swimmer".into(),
         demos: demos(),
         contexts: None,

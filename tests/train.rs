@@ -16,9 +16,9 @@ use contrairl_gpu::engine::testing::{assert_close32, Tol, TOL_FD};
 use contrairl_gpu::engine::{Backend, CpuBackend};
 use contrairl_gpu::envs::{ContextTable, EnvKind, Split};
 use contrairl_gpu::irl::config::TrainConfig;
+use contrairl_gpu::irl::contrairl::{epoch_rng, sample_batch, ContraModel, EncoderBatch};
 use contrairl_gpu::irl::expert_data::{ExpertPool, TargetStates};
 use contrairl_gpu::irl::metrics::read_rows;
-use contrairl_gpu::irl::model::{epoch_rng, sample_batch, ContraModel, EncoderBatch};
 use contrairl_gpu::irl::run::{load_reward, resume, train_new, Quiet, RunSpec};
 
 /// The losses of one encoder update on two backends (f32, different summation orders).
@@ -38,6 +38,7 @@ fn demos() -> PathBuf {
 
 fn spec() -> RunSpec {
     RunSpec {
+        method: contrairl_gpu::irl::method::Method::Contrairl,
         env: "swimmer".into(),
         demos: demos(),
         contexts: None,
@@ -228,7 +229,7 @@ fn losses_gradients_and_reward_match_between_backends() {
     );
     let lc = mc.loss_and_grads(&cpu, &batch).unwrap();
     let lg = mg.loss_and_grads(&gpu, &batch).unwrap();
-    let v = |l: &contrairl_gpu::irl::model::EncoderLosses| {
+    let v = |l: &contrairl_gpu::irl::contrairl::EncoderLosses| {
         vec![
             l.structure_d,
             l.structure_g,

@@ -17,6 +17,7 @@ use crate::engine::CpuBackend;
 use crate::envs::{ContextTable, MAX_EPISODE_STEPS};
 use crate::irl::eval::learned_return;
 use crate::irl::inspect::inspect;
+use crate::irl::method::Method;
 use crate::irl::probe::{collect, markdown, score};
 use crate::irl::run::load_reward;
 use crate::irl::slope;
@@ -26,6 +27,9 @@ pub struct Args {
     /// Run directory written by `train`.
     #[arg(long)]
     pub run: PathBuf,
+    /// The method the run is expected to have trained (refused if it trained another).
+    #[arg(long, value_enum)]
+    pub method: Option<Method>,
     /// Random-policy and learner episodes per context.
     #[arg(long, default_value_t = 2)]
     pub episodes: usize,
@@ -92,6 +96,14 @@ pub fn run(args: &Args) -> Result<()> {
     slope::validate_levels(&args.slope_levels)?;
     let b = CpuBackend::new();
     let mut reward = load_reward(&b, &args.run)?;
+    if let Some(m) = args.method {
+        anyhow::ensure!(
+            m == reward.spec.method,
+            "{} is a {} run, not {m}",
+            args.run.display(),
+            reward.spec.method
+        );
+    }
     let table = reward.table.clone();
     let demos = load_dir(&reward.spec.demos, &table)?;
     let policies = policies(&args.run, &table)?;
@@ -103,10 +115,16 @@ pub fn run(args: &Args) -> Result<()> {
         args.episodes,
         args.seed,
     )?;
-    let episodes = score(&b, &mut reward.model, &reward.norm, &table, &trajectories)?;
+    let episodes = score(
+        &b,
+        reward.model.as_mut(),
+        &reward.norm,
+        &table,
+        &trajectories,
+    )?;
     let inspection = inspect(
         &b,
-        &mut reward.model,
+        reward.model.as_mut(),
         &reward.norm,
         &table,
         &trajectories,
@@ -117,10 +135,9 @@ pub fn run(args: &Args) -> Result<()> {
     } else {
         let experts = expert_policies(&reward.spec.demos, &table)?;
         let act = |c: usize, o: &[f64], a: &mut [f32]| experts[c].act(o, a);
-        let (b, model, norm, o) = (&b, &mut reward.model, &reward.norm, table.env.obs_dim());
+        let (b, model, norm, o) = (&b, reward.model.as_mut(), &reward.norm, table.env.obs_dim());
         let mut ret = |c: usize, obs: &[f32]| {
-            let ctx = &table.contexts[c];
-            learned_return(b, model, norm, obs, o, ctx.dynamics as u32, ctx.goal as u32)
+            learned_return(b, &mut *model, norm, obs, o, &table.contexts[c])
         };
         Some(slope::measure(
             &table,
@@ -132,8 +149,9 @@ pub fn run(args: &Args) -> Result<()> {
         )?)
     };
     let header = format!(
-        "# Reward of {} at epoch {}\n{}{}",
+        "# Reward of {} ({}) at epoch {}\n{}{}",
         args.run.display(),
+        reward.spec.method.title(),
         reward.epoch,
         markdown(&episodes, &table),
         slope.as_ref().map(|s| s.markdown()).unwrap_or_default()

@@ -1,5 +1,5 @@
-//! `contrairl-gpu train`: ConTraIRL end to end (Algorithm 1) on one env's contexts, writing a
-//! resumable run directory (see [`crate::irl::run`]).
+//! `contrairl-gpu train`: a reward-learning method (ConTraIRL by default, Algorithm 1) end to
+//! end on one env's contexts, writing a resumable run directory (see [`crate::irl::run`]).
 
 use std::path::PathBuf;
 
@@ -8,10 +8,14 @@ use anyhow::Result;
 use crate::engine::{select, Backend, DeviceRequest, SelectedBackend};
 use crate::envs::EnvKind;
 use crate::irl::config::TrainConfig;
+use crate::irl::method::Method;
 use crate::irl::run::{read_run, resume, train_new, train_oracle, Progress, RunSpec};
 
 #[derive(clap::Args, Debug)]
 pub struct Args {
+    /// Reward-learning method (default contrairl). With --resume: checked against the run's.
+    #[arg(long, value_enum)]
+    pub method: Option<Method>,
     /// Environment (swimmer, halfcheetah, walker2d, ant).
     #[arg(long, default_value = "swimmer")]
     pub env: String,
@@ -96,7 +100,15 @@ pub fn run(args: &Args) -> Result<()> {
     let hardware_gpu = matches!(backend, SelectedBackend::Gpu(_)) && args.device != "software";
     // everything is read and validated before anything is written
     let job = if let Some(dir) = &args.resume {
-        let (_, config) = read_run(dir)?;
+        let (spec, config) = read_run(dir)?;
+        if let Some(m) = args.method {
+            anyhow::ensure!(
+                m == spec.method,
+                "{} is a {} run; it cannot be resumed with --method {m}",
+                dir.display(),
+                spec.method
+            );
+        }
         Job::Resume {
             dir: dir.clone(),
             threads: args.threads.unwrap_or(config.run.threads),
@@ -156,9 +168,11 @@ fn new_job(args: &Args, hardware_gpu: bool) -> Result<Job> {
     if let Some(t) = args.threads {
         config.run.threads = t;
     }
+    let method = args.method.unwrap_or_default();
     config.validate()?;
     let env_name = kind.to_string();
     let spec = RunSpec {
+        method,
         env: env_name.clone(),
         demos: args
             .demos
@@ -205,7 +219,8 @@ fn run_job<B: Backend>(b: &B, args: &Args, job: Job) -> Result<()> {
         }
         Job::New { dir, spec, config } => {
             println!(
-                "training ConTraIRL on {} (preset {}, {} epochs, {} threads) into {}",
+                "training {} on {} (preset {}, {} epochs, {} threads) into {}",
+                spec.method.title(),
                 spec.env,
                 config.run.preset,
                 config.run.epochs,

@@ -1,15 +1,15 @@
 //! Evaluation after each epoch (paper Sec. 5): deterministic episodes of every context's
-//! policy; ground-truth return, return under the learned reward (Eq. 6 summed over the
+//! policy; ground-truth return, return under the method's learned reward (summed over the
 //! episode), normalised score = ground-truth return / the context's expert return, and the
 //! Pearson correlation of learned and ground-truth returns across episodes.
 
 use crate::algo::episodes::{mean_std, record};
 use crate::algo::sac::SacPolicy;
 use crate::engine::Backend;
-use crate::envs::{Context, ContextTable, Env};
+use crate::envs::{Context, ContextTable, Env, MAX_EPISODE_STEPS};
 
 use super::expert_data::{phase_of_step, StateNorm};
-use super::model::ContraModel;
+use super::method::{RewardModel, RewardRows, RewardUse};
 
 /// One context's evaluation.
 #[derive(Clone, Debug, PartialEq, serde::Serialize)]
@@ -64,44 +64,44 @@ pub fn step_phases(steps: usize) -> Vec<f32> {
     (1..=steps).map(phase_of_step).collect()
 }
 
-/// Per-step learned rewards of a trajectory `obs: (T+1, o)`: `(T,)`, r_t = R(s_t, d, g) of
-/// Eq. 6 at ψ_t from [`step_phases`], the same labelling SAC trains on.
+/// Per-step learned rewards of a trajectory `obs: (T+1, o)` in context `c`: `(T,)`, r_t the
+/// reward of the transition s_{t−1} → s_t at ψ_t from [`step_phases`], the same labelling
+/// SAC trains on (ConTraIRL: R(s_t, d, g) of Eq. 6). An episode shorter than the time limit
+/// ended by termination.
 pub fn learned_rewards<B: Backend>(
     b: &B,
-    model: &mut ContraModel<B>,
+    model: &mut dyn RewardModel<B>,
     norm: &StateNorm,
     obs: &[f32],
     obs_dim: usize,
-    dynamics: u32,
-    goal: u32,
+    c: &Context,
 ) -> anyhow::Result<Vec<f32>> {
     let steps = obs.len() / obs_dim - 1;
     if steps == 0 {
         return Ok(Vec::new());
     }
-    let mut states = obs[obs_dim..].to_vec();
-    norm.apply(&mut states);
-    model.reward(
-        b,
-        &states,
-        &vec![dynamics; steps],
-        &vec![goal; steps],
-        &step_phases(steps),
-    )
+    let rows = RewardRows::trajectory(
+        obs,
+        obs_dim,
+        norm,
+        (c.id as u32, c.dynamics as u32, c.goal as u32),
+        step_phases(steps),
+        steps < MAX_EPISODE_STEPS,
+    );
+    model.reward(b, &rows, RewardUse::Evaluate)
 }
 
-/// Learned return of a trajectory `obs: (T+1, o)`: Σ_{t=1..T} R(s_t, d, g) at ψ = t/T
-/// (the sum of [`learned_rewards`]).
+/// Learned return of a trajectory `obs: (T+1, o)` in context `c`: the sum of
+/// [`learned_rewards`].
 pub fn learned_return<B: Backend>(
     b: &B,
-    model: &mut ContraModel<B>,
+    model: &mut dyn RewardModel<B>,
     norm: &StateNorm,
     obs: &[f32],
     obs_dim: usize,
-    dynamics: u32,
-    goal: u32,
+    c: &Context,
 ) -> anyhow::Result<f64> {
-    let r = learned_rewards(b, model, norm, obs, obs_dim, dynamics, goal)?;
+    let r = learned_rewards(b, model, norm, obs, obs_dim, c)?;
     Ok(r.iter().map(|&x| x as f64).sum())
 }
 
@@ -109,7 +109,7 @@ pub fn learned_return<B: Backend>(
 #[allow(clippy::too_many_arguments)]
 pub fn evaluate<B: Backend>(
     b: &B,
-    model: &mut ContraModel<B>,
+    model: &mut dyn RewardModel<B>,
     norm: &StateNorm,
     table: &ContextTable,
     contexts: &[Context],
@@ -128,15 +128,7 @@ pub fn evaluate<B: Backend>(
         let trajectories = record(&make_env, &act, episodes, seed)?;
         let mut learned = Vec::with_capacity(episodes);
         for tr in &trajectories {
-            learned.push(learned_return(
-                b,
-                model,
-                norm,
-                &tr.obs,
-                o,
-                c.dynamics as u32,
-                c.goal as u32,
-            )?);
+            learned.push(learned_return(b, model, norm, &tr.obs, o, c)?);
         }
         out.push(ContextEval {
             context: c.name.clone(),

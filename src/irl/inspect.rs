@@ -1,4 +1,4 @@
-//! Reward inspection of a trained run: what the learned reward R(s, d, g) of Eq. 6 rewards,
+//! Reward inspection of a trained run: what the learned reward R(s, d, g) rewards (any method),
 //! measured on the probe's episodes ([`super::probe::collect`]: expert trajectories — held
 //! out for target contexts —, uniform-random and learner episodes of every context).
 //!
@@ -21,8 +21,8 @@ use crate::report::heatmap::{write_png, Heatmap};
 
 use super::eval::{learned_rewards, step_phases};
 use super::expert_data::StateNorm;
+use super::method::RewardModel;
 use super::metrics::write_atomic;
-use super::model::ContraModel;
 use super::probe::{Behaviour, ProbeTrajectory};
 
 /// ψ is an f32 (t / T), so t / T on a bin edge may land a hair below it; within this many
@@ -149,7 +149,7 @@ fn behaviour_index(b: Behaviour) -> usize {
 /// Measures both views on the probe's `trajectories` with `bins` phase bins.
 pub fn inspect<B: Backend>(
     b: &B,
-    model: &mut ContraModel<B>,
+    model: &mut dyn RewardModel<B>,
     norm: &StateNorm,
     table: &ContextTable,
     trajectories: &[ProbeTrajectory],
@@ -169,7 +169,7 @@ pub fn inspect<B: Backend>(
 /// `(M, 3)` phase profiles: every episode under its own context's reward.
 fn by_phase<B: Backend>(
     b: &B,
-    model: &mut ContraModel<B>,
+    model: &mut dyn RewardModel<B>,
     norm: &StateNorm,
     table: &ContextTable,
     trajectories: &[ProbeTrajectory],
@@ -180,8 +180,7 @@ fn by_phase<B: Backend>(
     let mut out = vec![PhaseProfile::new(bins); table.contexts.len() * k];
     for tr in trajectories {
         let c = &table.contexts[tr.context];
-        let (d, g) = (c.dynamics as u32, c.goal as u32);
-        let r = learned_rewards(b, model, norm, &tr.obs, o, d, g)?;
+        let r = learned_rewards(b, model, norm, &tr.obs, o, c)?;
         out[tr.context * k + behaviour_index(tr.behaviour)].add(&r, &step_phases(r.len()));
     }
     Ok(out)
@@ -190,7 +189,7 @@ fn by_phase<B: Backend>(
 /// The preference matrix: every context's reward on every context's expert episodes.
 fn preference<B: Backend>(
     b: &B,
-    model: &mut ContraModel<B>,
+    model: &mut dyn RewardModel<B>,
     norm: &StateNorm,
     table: &ContextTable,
     trajectories: &[ProbeTrajectory],
@@ -203,9 +202,8 @@ fn preference<B: Backend>(
         .filter(|t| t.behaviour == Behaviour::Expert)
         .collect();
     for row in &table.contexts {
-        let (d, g) = (row.dynamics as u32, row.goal as u32);
         for tr in &experts {
-            let r = learned_rewards(b, model, norm, &tr.obs, o, d, g)?;
+            let r = learned_rewards(b, model, norm, &tr.obs, o, row)?;
             means[row.id * m + tr.context].add(&r);
         }
     }

@@ -1,6 +1,7 @@
 //! Per-epoch, per-context metrics of a run: one row per (epoch, context), appended to
 //! `metrics.jsonl` and `metrics.csv`; on resume the files are rewritten up to the checkpoint.
 
+use std::collections::BTreeMap;
 use std::path::Path;
 
 use serde::{Deserialize, Serialize};
@@ -35,28 +36,34 @@ pub struct MetricsRow {
     /// Mean training (learned) reward of the last SAC batch, and its ground truth.
     pub train_reward: f64,
     pub train_reward_ground_truth: f64,
-    /// Means over this epoch's encoder updates.
+    /// The method's total loss, mean over this epoch's reward-learning updates.
     pub loss_total: f64,
-    pub loss_structure_d: f64,
-    pub loss_structure_g: f64,
-    pub loss_expert_learner_d: f64,
-    pub loss_expert_learner_g: f64,
-    pub loss_calib_expert: f64,
-    pub loss_calib_learner: f64,
+    /// The method's loss parts by metric name (ConTraIRL: `loss_structure_d`, …; C-AIRL:
+    /// `loss_disc_expert`, …), flattened into the row: each is a key of its own in the JSONL
+    /// and a column of the CSV.
+    #[serde(flatten)]
+    pub losses: BTreeMap<String, f64>,
     /// Pearson r of learned vs ground-truth returns over this epoch's episodes of all contexts.
     pub pearson_r_epoch: Option<f64>,
 }
 
-const HEADER: &str = "epoch,context,split,env_steps,wall_s,ground_truth_return,ground_truth_return_std,learned_return,learned_return_std,expert_return,random_return,oracle_return,normalized_score,oracle_normalized_score,train_reward,train_reward_ground_truth,loss_total,loss_structure_d,loss_structure_g,loss_expert_learner_d,loss_expert_learner_g,loss_calib_expert,loss_calib_learner,pearson_r_epoch";
+/// The CSV columns before the loss parts (`loss_total` last) and after them.
+const HEADER_HEAD: &str = "epoch,context,split,env_steps,wall_s,ground_truth_return,ground_truth_return_std,learned_return,learned_return_std,expert_return,random_return,oracle_return,normalized_score,oracle_normalized_score,train_reward,train_reward_ground_truth,loss_total";
+const HEADER_TAIL: &str = "pearson_r_epoch";
 
 fn opt(x: Option<f64>) -> String {
     x.map(|v| format!("{v}")).unwrap_or_default()
 }
 
 impl MetricsRow {
-    fn csv(&self) -> String {
+    /// One CSV line, the loss parts in the order of `loss_names` (empty where absent).
+    fn csv(&self, loss_names: &[&str]) -> String {
+        let parts: String = loss_names
+            .iter()
+            .map(|n| format!(",{}", opt(self.losses.get(*n).copied())))
+            .collect();
         format!(
-            "{},{},{},{},{:.3},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+            "{},{},{},{},{:.3},{},{},{},{},{},{},{},{},{},{},{},{}{parts},{}",
             self.epoch,
             self.context,
             self.split,
@@ -74,12 +81,6 @@ impl MetricsRow {
             self.train_reward,
             self.train_reward_ground_truth,
             self.loss_total,
-            self.loss_structure_d,
-            self.loss_structure_g,
-            self.loss_expert_learner_d,
-            self.loss_expert_learner_g,
-            self.loss_calib_expert,
-            self.loss_calib_learner,
             opt(self.pearson_r_epoch),
         )
     }
@@ -101,14 +102,20 @@ pub fn read_rows(path: &Path) -> anyhow::Result<Vec<MetricsRow>> {
         .collect()
 }
 
-/// Writes all rows to `<dir>/metrics.jsonl` and `<dir>/metrics.csv` (each atomically).
-pub fn write_all(dir: &Path, rows: &[MetricsRow]) -> anyhow::Result<()> {
+/// Writes all rows to `<dir>/metrics.jsonl` and `<dir>/metrics.csv` (each atomically); the
+/// CSV has a column per name of `loss_names` (the method's loss parts) after `loss_total`.
+pub fn write_all(dir: &Path, rows: &[MetricsRow], loss_names: &[&str]) -> anyhow::Result<()> {
     let mut jsonl = String::new();
-    let mut csv = format!("{HEADER}\n");
+    let mut csv = String::from(HEADER_HEAD);
+    for n in loss_names {
+        csv.push(',');
+        csv.push_str(n);
+    }
+    csv.push_str(&format!(",{HEADER_TAIL}\n"));
     for r in rows {
         jsonl.push_str(&serde_json::to_string(r)?);
         jsonl.push('\n');
-        csv.push_str(&r.csv());
+        csv.push_str(&r.csv(loss_names));
         csv.push('\n');
     }
     write_atomic(&dir.join("metrics.jsonl"), jsonl.as_bytes())?;

@@ -1,23 +1,25 @@
-//! ConTraIRL end to end (paper Sec. 3–5, Algorithm 1).
+//! Inverse RL on the paper's protocol (Sec. 3–5): the method interface, the methods, and what
+//! they share (data protocol, run loop, evaluation, probe, inspection, metrics, summary).
 //!
+//! - [`method`]: the [`method::RewardModel`] trait every method implements, and [`method::Method`].
+//! - [`contrairl`]: ConTraIRL — dual encoders, L_total (Eq. 10), phase centroids, reward Eq. 6.
 //! - [`config`]: the `train` configuration and its presets (`assets/presets/`).
-//! - [`expert_data`]: source trajectories and the fixed target-context prefixes, normalised.
-//! - [`centroids`]: phase-binned expert abstraction buffers (Eq. 7–8).
-//! - [`model`]: the dual encoders, L_total = L_E − L_L (Eq. 10) and the reward (Eq. 6).
-//! - [`reward`]: the learned reward as a SAC [`crate::algo::sac::RewardSource`].
+//! - [`expert_data`]: source trajectories and the fixed target-context subsets, normalised.
+//! - [`reward`]: a method's learned reward as a SAC [`crate::algo::sac::RewardSource`].
 //! - [`eval`]: ground-truth and learned returns, normalised scores, Pearson r.
 //! - [`probe`]: the learned reward on expert, random and learner episodes (reward quality).
 //! - [`scores`]: oracle- and expert-normalised scores over the last epochs, per-context r.
 //! - [`inspect`]: what the learned reward rewards: by phase, and across contexts.
-//! - [`run`]: the training loop, run directory, checkpoints and resume.
+//! - [`metrics`], [`summary`]: the per-epoch rows (losses by name) and the run's markdown.
+//! - [`run`]: the epoch loop, run directory, checkpoints and resume.
 
-pub mod centroids;
 pub mod config;
+pub mod contrairl;
 pub mod eval;
 pub mod expert_data;
 pub mod inspect;
+pub mod method;
 pub mod metrics;
-pub mod model;
 pub mod probe;
 pub mod reward;
 pub mod run;

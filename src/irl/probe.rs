@@ -2,7 +2,7 @@
 //! episodes of three kinds of behaviour — expert trajectories from the demo files (for a
 //! target context only those never given to training: all but trajectory 0), a uniform-random
 //! policy, and the run's learner policy — each scored by its ground-truth return and by its
-//! return under the learned reward (Eq. 6). Pearson r over these episodes says whether the
+//! return under the learned reward (any method). Pearson r over these episodes says whether the
 //! learned reward orders behaviour the way the true reward does.
 
 use crate::algo::episodes::{mean_std, record, record_uniform};
@@ -13,7 +13,7 @@ use crate::envs::{ContextTable, Env, Split};
 
 use super::eval::{learned_return, pearson};
 use super::expert_data::StateNorm;
-use super::model::ContraModel;
+use super::method::RewardModel;
 
 /// Which kind of behaviour produced an episode.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize)]
@@ -109,11 +109,11 @@ pub fn collect(
     Ok(out)
 }
 
-/// Scores recorded episodes: ground-truth return and learned return (Eq. 6 summed, under
-/// the episode's own context).
+/// Scores recorded episodes: ground-truth return and learned return (the learned reward
+/// summed, under the episode's own context).
 pub fn score<B: Backend>(
     b: &B,
-    model: &mut ContraModel<B>,
+    model: &mut dyn RewardModel<B>,
     norm: &StateNorm,
     table: &ContextTable,
     trajectories: &[ProbeTrajectory],
@@ -123,14 +123,13 @@ pub fn score<B: Backend>(
         .iter()
         .map(|tr| {
             let c = &table.contexts[tr.context];
-            let (d, g) = (c.dynamics as u32, c.goal as u32);
             Ok(ProbeEpisode {
                 context: c.name.clone(),
                 split: c.split,
                 behaviour: tr.behaviour,
                 steps: tr.obs.len() / o - 1,
                 ground_truth_return: tr.ground_truth_return,
-                learned_return: learned_return(b, model, norm, &tr.obs, o, d, g)?,
+                learned_return: learned_return(b, model, norm, &tr.obs, o, c)?,
             })
         })
         .collect()
@@ -140,7 +139,7 @@ pub fn score<B: Backend>(
 #[allow(clippy::too_many_arguments)]
 pub fn probe<B: Backend>(
     b: &B,
-    model: &mut ContraModel<B>,
+    model: &mut dyn RewardModel<B>,
     norm: &StateNorm,
     table: &ContextTable,
     demos: &[DemoSet],

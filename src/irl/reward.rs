@@ -1,40 +1,50 @@
-//! The learned reward plugged into SAC: every sampled batch is relabelled with
-//! R(s', d, g) of Eq. 6 on its next states s' at their phases, under the current encoders
-//! and expert buffers (the ground truth stays in the batch for logging only).
+//! A method's learned reward plugged into SAC: every sampled batch is relabelled under the
+//! model's current parameters (the off-policy-correct choice; `imitation`'s
+//! `ReplayBufferRewardWrapper`), rows `(s, s′, context, d, g, ψ′, term)`; the ground truth
+//! stays in the batch for logging only.
 
 use crate::algo::sac::{RewardSource, SampledBatch};
 use crate::engine::Backend;
 
 use super::expert_data::StateNorm;
-use super::model::ContraModel;
+use super::method::{RewardModel, RewardRows, RewardUse};
 
-/// Eq. 6 as a [`RewardSource`] for M agents; agent m runs context `contexts[m]` =
-/// (dynamics id, goal id).
-pub struct LearnedReward<'a, B: Backend> {
+/// A [`RewardModel`] as a [`RewardSource`] for M agents; agent m runs context m of the
+/// table, `contexts[m]` = (dynamics id, goal id).
+pub struct LearnedReward<'a, 'm, B: Backend> {
     pub backend: &'a B,
-    pub model: &'a mut ContraModel<B>,
+    pub model: &'a mut (dyn RewardModel<B> + 'm),
     pub norm: &'a StateNorm,
     pub contexts: &'a [(u32, u32)],
 }
 
-impl<B: Backend> RewardSource for LearnedReward<'_, B> {
+/// The rows of a SAC batch `(M, B)`: agent m's rows are context m's.
+pub fn batch_rows(batch: &SampledBatch, norm: &StateNorm, contexts: &[(u32, u32)]) -> RewardRows {
+    let rows = batch.models * batch.batch;
+    let mut states = batch.obs.clone();
+    let mut next_states = batch.next_obs.clone();
+    norm.apply(&mut states);
+    norm.apply(&mut next_states);
+    let context: Vec<u32> = (0..rows).map(|i| (i / batch.batch) as u32).collect();
+    RewardRows {
+        states,
+        next_states,
+        dynamics: context.iter().map(|&c| contexts[c as usize].0).collect(),
+        goal: context.iter().map(|&c| contexts[c as usize].1).collect(),
+        context,
+        next_phase: batch.next_phase.clone(),
+        terminated: batch.terminated.clone(),
+    }
+}
+
+impl<B: Backend> RewardSource for LearnedReward<'_, '_, B> {
     fn name(&self) -> &str {
-        "contrairl"
+        self.model.method().key()
     }
 
     fn relabel(&mut self, batch: &SampledBatch, out: &mut [f32]) -> anyhow::Result<()> {
-        let rows = batch.models * batch.batch;
-        let mut states = batch.next_obs.clone();
-        self.norm.apply(&mut states);
-        let (mut d, mut g) = (Vec::with_capacity(rows), Vec::with_capacity(rows));
-        for i in 0..rows {
-            let (di, gi) = self.contexts[i / batch.batch];
-            d.push(di);
-            g.push(gi);
-        }
-        let r = self
-            .model
-            .reward(self.backend, &states, &d, &g, &batch.next_phase)?;
+        let rows = batch_rows(batch, self.norm, self.contexts);
+        let r = self.model.reward(self.backend, &rows, RewardUse::Train)?;
         out.copy_from_slice(&r);
         Ok(())
     }

@@ -1,18 +1,21 @@
-//! Algorithm 1 end to end, with a run directory that survives interruption:
+//! The epoch loop of every method (Algorithm 1's shape: the method's reward-learning phase,
+//! then K_policy SAC updates per context on the relabelled reward, then evaluation), with a
+//! run directory that survives interruption:
 //!
 //! ```text
 //! <run>/config.toml        the resolved TrainConfig
-//! <run>/run.toml           env, demo directory, contexts file, device of the run
+//! <run>/run.toml           method, env, demo directory, contexts file of the run
 //! <run>/metrics.jsonl|csv  one row per (epoch, context)
 //! <run>/summary.md         target-context table of the last epoch (paper Table 1 style)
 //! <run>/checkpoints/state.safetensors   everything needed to resume (after each epoch)
-//! <run>/checkpoints/reward.safetensors  encoders, expert buffers, state normaliser
+//! <run>/checkpoints/reward.safetensors  the method's reward model, state normaliser
 //! <run>/checkpoints/policies/<dynamics>/<goal>.policy.safetensors   (loadable by `eval`)
 //! ```
 //!
-//! Each epoch restarts every env's episode from a seed derived from (seed, epoch) and draws
-//! its encoder batches from an RNG seeded the same way, so resuming from the checkpoint of
-//! epoch e reproduces the uninterrupted run bit for bit on the CPU backend.
+//! Each epoch restarts every env's episode from a seed derived from (seed, epoch) and the
+//! method draws its batches from an RNG seeded the same way, so resuming from the checkpoint
+//! of epoch e reproduces the uninterrupted run bit for bit on the CPU backend. The loop knows
+//! the method only through [`RewardModel`].
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -28,8 +31,10 @@ use crate::envs::{ContextTable, Env, EnvKind};
 use super::config::{RewardKind, TrainConfig};
 use super::eval::{evaluate, pearson, ContextEval};
 use super::expert_data::{ExpertPool, StateNorm, TargetStates};
+use super::method::{
+    ensure_method, EpochData, Losses, Method, RewardModel, RewardRows, RewardUse, METHOD_META,
+};
 use super::metrics::{read_rows, write_all, write_atomic, MetricsRow};
-use super::model::{add_state_noise, epoch_rng, sample_batch, ContraModel, EncoderLosses};
 use super::probe::{markdown as probe_markdown, probe};
 use super::reward::LearnedReward;
 use super::scores::{
@@ -42,6 +47,9 @@ use super::summary::markdown;
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct RunSpec {
+    /// The reward-learning method (runs from before methods existed are ConTraIRL's).
+    #[serde(default)]
+    pub method: Method,
     pub env: String,
     pub demos: PathBuf,
     /// A context table file, when not the built-in one.
@@ -107,25 +115,6 @@ pub fn read_run(dir: &Path) -> anyhow::Result<(RunSpec, TrainConfig)> {
     Ok((spec, config))
 }
 
-/// The reward model of `config` for the contexts of `table` (inference passes sized to the
-/// SAC batch of all agents).
-fn build_model<B: Backend>(
-    b: &B,
-    config: &TrainConfig,
-    table: &ContextTable,
-) -> anyhow::Result<ContraModel<B>> {
-    ContraModel::new(
-        b,
-        config,
-        table.env.obs_dim(),
-        table.dynamics.len(),
-        table.goals.len(),
-        &context_ids(table),
-        config.policy.batch_size * table.contexts.len(),
-        config.run.seed,
-    )
-}
-
 /// Loads the table of a run.
 pub fn context_table(spec: &RunSpec) -> anyhow::Result<(EnvKind, ContextTable)> {
     let kind: EnvKind = spec.env.parse()?;
@@ -156,7 +145,8 @@ struct State<'a, B: Backend> {
     oracle: Option<Oracle>,
     oracle_file: Option<PathBuf>,
     ctx_ids: Vec<(u32, u32)>,
-    model: ContraModel<B>,
+    method: Method,
+    model: Box<dyn RewardModel<B> + 'a>,
     trainer: SacTrainer<B>,
     rows: Vec<MetricsRow>,
     wall_before: f64,
@@ -249,6 +239,11 @@ pub fn train_oracle<B: Backend>(
 ) -> anyhow::Result<(Oracle, PathBuf)> {
     let mut config = config.clone();
     config.run.reward = RewardKind::GroundTruth;
+    // the same oracle run whichever method asks for it (its reward model is never trained)
+    let spec = &RunSpec {
+        method: Method::Contrairl,
+        ..spec.clone()
+    };
     let key = oracle_key(&spec.env, spec.contexts.as_deref(), &config);
     let cache = spec.oracle_cache();
     let dir = oracle_dir(&cache, &key);
@@ -294,6 +289,7 @@ pub fn resume<B: Backend>(
         return st.run(1, progress);
     }
     let ck = Checkpoint::load_verified(&path)?;
+    ensure_method(&ck, &path, spec.method)?;
     let done: usize = ck.get_meta(&path, "epoch")?.parse()?;
     st.model.load(b, &ck, &path)?;
     st.trainer.load_state(b, &ck, &path, "sac.")?;
@@ -302,7 +298,7 @@ pub fn resume<B: Backend>(
         .into_iter()
         .filter(|r| r.epoch <= done)
         .collect();
-    write_all(dir, &st.rows)?;
+    write_all(dir, &st.rows, st.model.loss_names())?;
     if done >= config.run.epochs {
         return st.final_summary();
     }
@@ -331,8 +327,7 @@ impl<'a, B: Backend> State<'a, B> {
             config.run.source_trajectories,
         )?;
         let seed = config.run.seed;
-        let mut model = build_model(b, config, &table)?;
-        model.refresh_centroids(b, &pool)?;
+        let model = spec.method.build(b, config, &table, Some(&pool))?;
         let env_model = Env::load_model(kind)?;
         let envs = table
             .contexts
@@ -355,6 +350,7 @@ impl<'a, B: Backend> State<'a, B> {
             dir: dir.to_path_buf(),
             expert_returns: demos.iter().map(|d| d.mean_return()).collect(),
             ctx_ids: context_ids(&table),
+            method: spec.method,
             config: config.clone(),
             table,
             pool,
@@ -386,7 +382,7 @@ impl<'a, B: Backend> State<'a, B> {
                 // fills the learner buffer with random-action states (SAC's learning_starts)
                 let mut reward = LearnedReward {
                     backend: b,
-                    model: &mut self.model,
+                    model: self.model.as_mut(),
                     norm: &self.pool.norm,
                     contexts: &self.ctx_ids,
                 };
@@ -395,18 +391,23 @@ impl<'a, B: Backend> State<'a, B> {
                     progress.policy_step();
                 }
             }
-            // the oracle (ground-truth reward) does not need the encoders
+            // the oracle (ground-truth reward) does not need the reward model trained
             let losses = if self.config.run.reward == RewardKind::GroundTruth {
-                EncoderLosses::default()
+                Losses::zero(self.model.loss_names())
             } else {
-                let l = self.encoder_phase(epoch)?;
-                self.model.refresh_centroids(b, &self.pool)?;
-                l
+                let data = EpochData {
+                    epoch,
+                    seed,
+                    pool: &self.pool,
+                    buffers: &self.trainer.buffers,
+                    contexts: &self.ctx_ids,
+                };
+                self.model.learn(b, &data)?
             };
             {
                 let mut learned = LearnedReward {
                     backend: b,
-                    model: &mut self.model,
+                    model: self.model.as_mut(),
                     norm: &self.pool.norm,
                     contexts: &self.ctx_ids,
                 };
@@ -439,7 +440,7 @@ impl<'a, B: Backend> State<'a, B> {
             .collect::<anyhow::Result<Vec<_>>>()?;
         let episodes = probe(
             self.b,
-            &mut self.model,
+            self.model.as_mut(),
             &self.pool.norm,
             &self.table,
             &self.demos,
@@ -459,47 +460,9 @@ impl<'a, B: Backend> State<'a, B> {
         Ok(md)
     }
 
-    /// Phase 1: K_enc encoder updates on expert and learner states; the mean losses.
-    fn encoder_phase(&mut self, epoch: usize) -> anyhow::Result<EncoderLosses> {
-        let mut rng = epoch_rng(self.config.run.seed, epoch);
-        let n = self.config.encoder.batch;
-        let k = self.config.encoder.updates_per_epoch;
-        let (sampling, window) = (
-            self.config.encoder.sampling,
-            self.config.encoder.learner_window,
-        );
-        let mut mean = EncoderLosses::default();
-        for _ in 0..k {
-            let buffers = &self.trainer.buffers;
-            let mut learner = |m: usize,
-                               rng: &mut rand_chacha::ChaCha8Rng,
-                               obs: &mut Vec<f32>,
-                               phase: &mut Vec<f32>| {
-                buffers[m].sample_states(rng, 1, window, obs, phase)
-            };
-            let mut batch = sample_batch(
-                &self.pool,
-                n,
-                sampling,
-                &mut rng,
-                &self.ctx_ids,
-                &mut learner,
-            );
-            add_state_noise(&mut batch, self.config.encoder.state_noise, &mut rng);
-            let l = self.model.update(self.b, &batch)?;
-            let w = 1.0 / k as f32;
-            mean.structure_d += w * l.structure_d;
-            mean.structure_g += w * l.structure_g;
-            mean.expert_learner_d += w * l.expert_learner_d;
-            mean.expert_learner_g += w * l.expert_learner_g;
-            mean.calib_expert += w * l.calib_expert;
-            mean.calib_learner += w * l.calib_learner;
-        }
-        Ok(mean)
-    }
-
     fn summary(&self) -> String {
         let md = markdown(
+            self.method.title(),
             &self.table.env.to_string(),
             &self.device,
             &self.rows,
@@ -519,7 +482,7 @@ impl<'a, B: Backend> State<'a, B> {
             .collect::<anyhow::Result<Vec<_>>>()?;
         evaluate(
             self.b,
-            &mut self.model,
+            self.model.as_mut(),
             &self.pool.norm,
             &self.table,
             &self.table.contexts,
@@ -535,7 +498,7 @@ impl<'a, B: Backend> State<'a, B> {
         &mut self,
         epoch: usize,
         evals: &[ContextEval],
-        losses: &EncoderLosses,
+        losses: &Losses,
         wall: f64,
     ) -> anyhow::Result<String> {
         let (x, y): (Vec<f64>, Vec<f64>) = evals
@@ -579,17 +542,16 @@ impl<'a, B: Backend> State<'a, B> {
                     .get(m)
                     .copied()
                     .unwrap_or(f32::NAN) as f64,
-                loss_total: losses.total() as f64,
-                loss_structure_d: losses.structure_d as f64,
-                loss_structure_g: losses.structure_g as f64,
-                loss_expert_learner_d: losses.expert_learner_d as f64,
-                loss_expert_learner_g: losses.expert_learner_g as f64,
-                loss_calib_expert: losses.calib_expert as f64,
-                loss_calib_learner: losses.calib_learner as f64,
+                loss_total: losses.total as f64,
+                losses: losses
+                    .parts
+                    .iter()
+                    .map(|&(n, v)| (n.to_string(), v as f64))
+                    .collect(),
                 pearson_r_epoch: r_epoch,
             });
         }
-        write_all(&self.dir, &self.rows)?;
+        write_all(&self.dir, &self.rows, self.model.loss_names())?;
         write_atomic(&self.dir.join("summary.md"), self.summary().as_bytes())?;
         let this_epoch: Vec<MetricsRow> = self
             .rows
@@ -625,7 +587,7 @@ impl<'a, B: Backend> State<'a, B> {
             mean("target", &|r| r.normalized_score),
             mean("source", &|r| r.normalized_score),
             r_epoch.map(|r| format!("{r:.3}")).unwrap_or_else(|| "n/a".into()),
-            losses.total(),
+            losses.total,
             self.trainer.timesteps,
         ))
     }
@@ -637,6 +599,7 @@ impl<'a, B: Backend> State<'a, B> {
         let b = self.b;
         let mut reward = Checkpoint::default();
         self.model.save(b, &mut reward)?;
+        reward.meta(METHOD_META, self.method);
         save_norm(&mut reward, &self.pool.norm);
         reward.meta("env", self.table.env);
         reward.meta("epoch", epoch);
@@ -674,17 +637,18 @@ fn save_norm(ck: &mut Checkpoint, norm: &StateNorm) {
 }
 
 /// A trained reward, loaded from a run directory for reuse (e.g. on other pairings).
-pub struct TrainedReward<B: Backend> {
-    pub model: ContraModel<B>,
+pub struct TrainedReward<B: Backend + 'static> {
+    pub model: Box<dyn RewardModel<B>>,
     pub norm: StateNorm,
     pub table: ContextTable,
-    /// What the run trained on (env, demo directory, contexts file).
+    /// What the run trained on (method, env, demo directory, contexts file).
     pub spec: RunSpec,
     pub epoch: usize,
 }
 
-impl<B: Backend> TrainedReward<B> {
-    /// R(s, d, g) of Eq. 6 for raw states `(n, obs)` in `context` at phases `phase`.
+impl<B: Backend + 'static> TrainedReward<B> {
+    /// The reward of being in raw states `(n, obs)` of `context` at phases `phase` (each row
+    /// taken as s = s′, not terminal; ConTraIRL: R(s, d, g) of Eq. 6), as evaluation sees it.
     pub fn reward(
         &mut self,
         b: &B,
@@ -696,18 +660,22 @@ impl<B: Backend> TrainedReward<B> {
         let mut x = raw_states.to_vec();
         self.norm.apply(&mut x);
         let n = phase.len();
-        self.model.reward(
-            b,
-            &x,
-            &vec![c.dynamics as u32; n],
-            &vec![c.goal as u32; n],
-            phase,
-        )
+        let rows = RewardRows {
+            states: x.clone(),
+            next_states: x,
+            context: vec![c.id as u32; n],
+            dynamics: vec![c.dynamics as u32; n],
+            goal: vec![c.goal as u32; n],
+            next_phase: phase.to_vec(),
+            terminated: vec![false; n],
+        };
+        self.model.reward(b, &rows, RewardUse::Evaluate)
     }
 }
 
-/// Loads `<run>/checkpoints/reward.safetensors` with the run's config and context table.
-pub fn load_reward<B: Backend>(b: &B, dir: &Path) -> anyhow::Result<TrainedReward<B>> {
+/// Loads `<run>/checkpoints/reward.safetensors` with the run's config and context table; a
+/// checkpoint of another method than the run's is refused.
+pub fn load_reward<B: Backend + 'static>(b: &B, dir: &Path) -> anyhow::Result<TrainedReward<B>> {
     let (spec, config) = read_run(dir)?;
     let (kind, table) = context_table(&spec)?;
     let path = dir.join("checkpoints/reward.safetensors");
@@ -717,7 +685,8 @@ pub fn load_reward<B: Backend>(b: &B, dir: &Path) -> anyhow::Result<TrainedRewar
         dir.display()
     );
     let ck = Checkpoint::load_verified(&path)?;
-    let mut model = build_model(b, &config, &table)?;
+    ensure_method(&ck, &path, spec.method)?;
+    let mut model = spec.method.build(b, &config, &table, None)?;
     model.load(b, &ck, &path)?;
     let o = kind.obs_dim();
     let norm = StateNorm {

@@ -46,8 +46,10 @@ fn split_line(scores: &[ContextScore], split: &str) -> String {
     )
 }
 
-/// Markdown for the run so far: scores over the last `score_epochs` epochs of `rows`.
+/// Markdown for the run of `method` (its title, e.g. `ConTraIRL`) so far: scores over the
+/// last `score_epochs` epochs of `rows`.
 pub fn markdown(
+    method: &str,
     env: &str,
     device: &str,
     rows: &[MetricsRow],
@@ -65,7 +67,7 @@ pub fn markdown(
     let scores = context_scores(rows, score_epochs, eval_episodes, oracle);
     let k = scores.first().map_or(0, |s| s.epochs);
     let mut out = format!(
-        "# ConTraIRL on {env}: epoch {last}, {steps} env steps per context ({device})\n\nScores are means over the last {k} epochs ({} evaluation episodes per context); oracle-normalised = (R − R_random) / (R_oracle − R_random), expert-normalised = R / R_expert; r = Pearson r of learned vs ground-truth return across all epochs of the context.\n",
+        "# {method} on {env}: epoch {last}, {steps} env steps per context ({device})\n\nScores are means over the last {k} epochs ({} evaluation episodes per context); oracle-normalised = (R − R_random) / (R_oracle − R_random), expert-normalised = R / R_expert; r = Pearson r of learned vs ground-truth return across all epochs of the context.\n",
         k * eval_episodes
     );
     if oracle.is_none() {

@@ -26,8 +26,8 @@ use crate::engine::nn::{Adam, AdamConfig, Encoder, EncoderSpec};
 use crate::engine::Backend;
 
 use super::centroids::PhaseCentroids;
-use super::config::{Sampling, SpaceConfig, TrainConfig};
-use super::expert_data::ExpertPool;
+use crate::irl::config::{Sampling, SpaceConfig, TrainConfig};
+use crate::irl::expert_data::ExpertPool;
 
 /// Losses of one encoder update (means over the batch).
 #[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
@@ -363,7 +363,7 @@ impl<B: Backend> Space<B> {
         Ok(out)
     }
 
-    fn save(&self, b: &B, ck: &mut Checkpoint, name: &str) -> anyhow::Result<()> {
+    pub(super) fn save(&self, b: &B, ck: &mut Checkpoint, name: &str) -> anyhow::Result<()> {
         put(
             ck,
             format!("{name}.hyper"),
@@ -389,7 +389,7 @@ impl<B: Backend> Space<B> {
         Ok(())
     }
 
-    fn load(
+    pub(super) fn load(
         &mut self,
         b: &B,
         ck: &Checkpoint,
@@ -698,21 +698,6 @@ impl<B: Backend> ContraModel<B> {
         }
         let sg = self.goal.similarity(b, states, &ids_g, &phase)?;
         Ok(sd.iter().zip(&sg).map(|(a, c)| 0.5 * (a + c)).collect())
-    }
-
-    /// Encoders, their optimiser moments and the centroid buffers.
-    pub fn save(&self, b: &B, ck: &mut Checkpoint) -> anyhow::Result<()> {
-        self.dynamics.save(b, ck, "dynamics")?;
-        self.goal.save(b, ck, "goal")?;
-        ck.meta("encoder_updates", self.updates);
-        Ok(())
-    }
-
-    pub fn load(&mut self, b: &B, ck: &Checkpoint, path: &std::path::Path) -> anyhow::Result<()> {
-        self.dynamics.load(b, ck, path, "dynamics")?;
-        self.goal.load(b, ck, path, "goal")?;
-        self.updates = ck.get_meta(path, "encoder_updates")?.parse()?;
-        Ok(())
     }
 }
 

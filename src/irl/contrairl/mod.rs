@@ -1,0 +1,152 @@
+//! ConTraIRL behind the method interface (paper Sec. 3–4, Algorithm 1 phases 1–2).
+//!
+//! - [`model`]: the dual encoders, L_total = L_E − L_L (Eq. 10) and the reward (Eq. 6).
+//! - [`centroids`]: phase-binned expert abstraction buffers (Eq. 7–8).
+//! - this file: [`ContraModel`] as a [`RewardModel`]: an epoch's encoder phase and centroid
+//!   refresh, the reward R(s′, d, g) of a row at the phase of s′.
+
+pub mod centroids;
+pub mod model;
+
+use std::path::Path;
+
+use crate::data::checkpoint::Checkpoint;
+use crate::engine::Backend;
+use crate::envs::ContextTable;
+use crate::irl::config::TrainConfig;
+use crate::irl::expert_data::ExpertPool;
+use crate::irl::method::{EpochData, Losses, Method, RewardModel, RewardRows, RewardUse};
+
+pub use model::{
+    add_state_noise, epoch_rng, sample_batch, ContraModel, EncoderBatch, EncoderLosses,
+};
+
+/// The model of `config` for the contexts of `table` (inference passes of `infer_rows`);
+/// with `pool`, its first centroids from the untrained encoders.
+pub fn build<B: Backend>(
+    b: &B,
+    config: &TrainConfig,
+    table: &ContextTable,
+    pool: Option<&ExpertPool>,
+    infer_rows: usize,
+) -> anyhow::Result<ContraModel<B>> {
+    let mut model = ContraModel::new(
+        b,
+        config,
+        table.env.obs_dim(),
+        table.dynamics.len(),
+        table.goals.len(),
+        &crate::irl::run::context_ids(table),
+        infer_rows,
+        config.run.seed,
+    )?;
+    if let Some(pool) = pool {
+        model.refresh_centroids(b, pool)?;
+    }
+    Ok(model)
+}
+
+/// Metric names of [`EncoderLosses`], in the metrics columns' order.
+const LOSS_NAMES: [&str; 6] = [
+    "loss_structure_d",
+    "loss_structure_g",
+    "loss_expert_learner_d",
+    "loss_expert_learner_g",
+    "loss_calib_expert",
+    "loss_calib_learner",
+];
+
+impl From<EncoderLosses> for Losses {
+    fn from(l: EncoderLosses) -> Self {
+        let v = [
+            l.structure_d,
+            l.structure_g,
+            l.expert_learner_d,
+            l.expert_learner_g,
+            l.calib_expert,
+            l.calib_learner,
+        ];
+        Losses {
+            total: l.total(),
+            parts: LOSS_NAMES.iter().copied().zip(v).collect(),
+        }
+    }
+}
+
+impl<B: Backend> RewardModel<B> for ContraModel<B> {
+    fn method(&self) -> Method {
+        Method::Contrairl
+    }
+
+    fn loss_names(&self) -> &'static [&'static str] {
+        &LOSS_NAMES
+    }
+
+    /// Phase 1: K_enc encoder updates on expert and learner states; then phase 2, the
+    /// centroids from the updated encoders. The mean losses of phase 1.
+    fn learn(&mut self, b: &B, data: &EpochData<'_>) -> anyhow::Result<Losses> {
+        let mut rng = epoch_rng(data.seed, data.epoch);
+        let n = self.config.encoder.batch;
+        let k = self.config.encoder.updates_per_epoch;
+        let (sampling, window) = (
+            self.config.encoder.sampling,
+            self.config.encoder.learner_window,
+        );
+        let mut mean = EncoderLosses::default();
+        for _ in 0..k {
+            let buffers = data.buffers;
+            let mut learner = |m: usize,
+                               rng: &mut rand_chacha::ChaCha8Rng,
+                               obs: &mut Vec<f32>,
+                               phase: &mut Vec<f32>| {
+                buffers[m].sample_states(rng, 1, window, obs, phase)
+            };
+            let mut batch = sample_batch(
+                data.pool,
+                n,
+                sampling,
+                &mut rng,
+                data.contexts,
+                &mut learner,
+            );
+            add_state_noise(&mut batch, self.config.encoder.state_noise, &mut rng);
+            let l = self.update(b, &batch)?;
+            let w = 1.0 / k as f32;
+            mean.structure_d += w * l.structure_d;
+            mean.structure_g += w * l.structure_g;
+            mean.expert_learner_d += w * l.expert_learner_d;
+            mean.expert_learner_g += w * l.expert_learner_g;
+            mean.calib_expert += w * l.calib_expert;
+            mean.calib_learner += w * l.calib_learner;
+        }
+        self.refresh_centroids(b, data.pool)?;
+        Ok(mean.into())
+    }
+
+    /// R(s′, d, g) of Eq. 6 at the phase of s′ (s and the termination do not enter).
+    fn reward(&mut self, b: &B, rows: &RewardRows, _why: RewardUse) -> anyhow::Result<Vec<f32>> {
+        ContraModel::reward(
+            self,
+            b,
+            &rows.next_states,
+            &rows.dynamics,
+            &rows.goal,
+            &rows.next_phase,
+        )
+    }
+
+    /// Both encoders, their optimiser moments and the centroid buffers.
+    fn save(&self, b: &B, ck: &mut Checkpoint) -> anyhow::Result<()> {
+        self.dynamics.save(b, ck, "dynamics")?;
+        self.goal.save(b, ck, "goal")?;
+        ck.meta("encoder_updates", self.updates);
+        Ok(())
+    }
+
+    fn load(&mut self, b: &B, ck: &Checkpoint, path: &Path) -> anyhow::Result<()> {
+        self.dynamics.load(b, ck, path, "dynamics")?;
+        self.goal.load(b, ck, path, "goal")?;
+        self.updates = ck.get_meta(path, "encoder_updates")?.parse()?;
+        Ok(())
+    }
+}

@@ -1,0 +1,218 @@
+//! The one interface every reward-learning method implements, and what the run loop hands it:
+//! the reward-learning phase of an epoch on expert states and learner samples, the reward of
+//! a batch of rows, save/load for a bit-exact resume, a name and its losses by metric name.
+//! The run loop, evaluation, probe, inspection, metrics and summary know only this trait.
+
+use std::path::Path;
+
+use serde::{Deserialize, Serialize};
+
+use crate::algo::sac::replay::ReplayBuffer;
+use crate::data::checkpoint::Checkpoint;
+use crate::engine::Backend;
+use crate::envs::ContextTable;
+
+use super::config::TrainConfig;
+use super::expert_data::{ExpertPool, StateNorm};
+
+/// Which reward-learning method a run trains (recorded in `<run>/run.toml`).
+#[derive(
+    Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Serialize, Deserialize, clap::ValueEnum,
+)]
+#[serde(rename_all = "kebab-case")]
+pub enum Method {
+    /// ConTraIRL (the paper): factorised contrastive abstractions, reward of Eq. 6.
+    #[default]
+    Contrairl,
+}
+
+impl Method {
+    /// The name in run.toml, checkpoints and `--method` (`contrairl`, `c-airl`).
+    pub fn key(self) -> &'static str {
+        match self {
+            Method::Contrairl => "contrairl",
+        }
+    }
+
+    /// The name in titles (`ConTraIRL`, `C-AIRL`).
+    pub fn title(self) -> &'static str {
+        match self {
+            Method::Contrairl => "ConTraIRL",
+        }
+    }
+
+    /// The method's model for the contexts of `table`; `pool` (training) lets it start from
+    /// the expert data (ConTraIRL: the first phase centroids); without it (loading a trained
+    /// reward) the checkpoint supplies that state. `infer_rows` sizes its inference passes
+    /// (the SAC batch of all agents).
+    pub fn build<'a, B: Backend + 'a>(
+        self,
+        b: &B,
+        config: &TrainConfig,
+        table: &ContextTable,
+        pool: Option<&ExpertPool>,
+    ) -> anyhow::Result<Box<dyn RewardModel<B> + 'a>> {
+        let infer_rows = config.policy.batch_size * table.contexts.len();
+        Ok(match self {
+            Method::Contrairl => {
+                Box::new(super::contrairl::build(b, config, table, pool, infer_rows)?)
+            }
+        })
+    }
+}
+
+impl std::fmt::Display for Method {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.key())
+    }
+}
+
+impl std::str::FromStr for Method {
+    type Err = anyhow::Error;
+    fn from_str(s: &str) -> anyhow::Result<Self> {
+        match s {
+            "contrairl" => Ok(Method::Contrairl),
+            _ => anyhow::bail!("unknown method `{s}`; the methods are: contrairl"),
+        }
+    }
+}
+
+/// The checkpoint metadata key naming the method that wrote a checkpoint.
+pub const METHOD_META: &str = "method";
+
+/// The method a checkpoint was written by; checkpoints from before the key existed are
+/// ConTraIRL's.
+pub fn checkpoint_method(ck: &Checkpoint) -> anyhow::Result<Method> {
+    ck.metadata
+        .get(METHOD_META)
+        .map_or(Ok(Method::Contrairl), |m| m.parse())
+}
+
+/// Refuses a checkpoint at `path` written by another method than `expected`.
+pub fn ensure_method(ck: &Checkpoint, path: &Path, expected: Method) -> anyhow::Result<()> {
+    let found = checkpoint_method(ck)?;
+    anyhow::ensure!(
+        found == expected,
+        "{}: written by method {found}, but the run is {expected}",
+        path.display()
+    );
+    Ok(())
+}
+
+/// A method's losses of one reward-learning phase (means over its updates): the total and
+/// the parts, each under its metric name (`loss_…`, a metrics column).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Losses {
+    pub total: f32,
+    pub parts: Vec<(&'static str, f32)>,
+}
+
+impl Losses {
+    /// All zero (a ground-truth run, which learns no reward), with the method's part names.
+    pub fn zero(names: &[&'static str]) -> Self {
+        Losses {
+            total: 0.0,
+            parts: names.iter().map(|&n| (n, 0.0)).collect(),
+        }
+    }
+}
+
+/// What the reward-learning phase of one epoch draws from.
+pub struct EpochData<'a> {
+    /// 1-based epoch (seeds the phase's batches, so a resumed epoch draws the same).
+    pub epoch: usize,
+    pub seed: u64,
+    /// Normalised expert states of every context (the protocol's target subset included).
+    pub pool: &'a ExpertPool,
+    /// Each context's learner replay, in table order (raw states).
+    pub buffers: &'a [ReplayBuffer],
+    /// `(dynamics id, goal id)` of every context, in table order.
+    pub contexts: &'a [(u32, u32)],
+}
+
+/// Transitions `s → s′` whose reward a model gives, `n` rows, states normalised with the
+/// pool's [`StateNorm`].
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct RewardRows {
+    /// `(n, obs)`: s and s′.
+    pub states: Vec<f32>,
+    pub next_states: Vec<f32>,
+    /// `(n,)`: context id (table index), its dynamics and goal ids.
+    pub context: Vec<u32>,
+    pub dynamics: Vec<u32>,
+    pub goal: Vec<u32>,
+    /// `(n,)`: phase ψ of s′.
+    pub next_phase: Vec<f32>,
+    /// `(n,)`: the episode terminated at s′ (a time-limit truncation is not a termination).
+    pub terminated: Vec<bool>,
+}
+
+impl RewardRows {
+    pub fn len(&self) -> usize {
+        self.next_phase.len()
+    }
+    pub fn is_empty(&self) -> bool {
+        self.next_phase.is_empty()
+    }
+
+    /// The `T` transitions of one trajectory `obs: (T+1, o)` (raw) in context `context` =
+    /// `(id, dynamics, goal)`, at phases `next_phase: (T,)`; no termination inside it, the
+    /// last one terminal when `terminated`.
+    pub fn trajectory(
+        obs: &[f32],
+        obs_dim: usize,
+        norm: &StateNorm,
+        context: (u32, u32, u32),
+        next_phase: Vec<f32>,
+        terminated: bool,
+    ) -> Self {
+        let steps = next_phase.len();
+        debug_assert_eq!(obs.len(), (steps + 1) * obs_dim);
+        let mut states = obs[..steps * obs_dim].to_vec();
+        let mut next_states = obs[obs_dim..].to_vec();
+        norm.apply(&mut states);
+        norm.apply(&mut next_states);
+        let mut term = vec![false; steps];
+        if let Some(last) = term.last_mut() {
+            *last = terminated;
+        }
+        RewardRows {
+            states,
+            next_states,
+            context: vec![context.0; steps],
+            dynamics: vec![context.1; steps],
+            goal: vec![context.2; steps],
+            next_phase,
+            terminated: term,
+        }
+    }
+}
+
+/// Why a reward is asked for: SAC's training batches may update statistics the reward
+/// keeps (C-AIRL's running normaliser); evaluation and inspection see them frozen.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum RewardUse {
+    Train,
+    Evaluate,
+}
+
+/// A learned reward: trained once per epoch, asked for rewards by SAC and evaluation.
+pub trait RewardModel<B: Backend> {
+    fn method(&self) -> Method;
+
+    /// Metric names of [`Losses::parts`], in metrics-column order (`loss_total` is first).
+    fn loss_names(&self) -> &'static [&'static str];
+
+    /// The reward-learning phase of an epoch (e.g. K_enc encoder updates and the centroid
+    /// refresh of Algorithm 1): the mean losses.
+    fn learn(&mut self, b: &B, data: &EpochData<'_>) -> anyhow::Result<Losses>;
+
+    /// The reward `(n,)` of every row.
+    fn reward(&mut self, b: &B, rows: &RewardRows, why: RewardUse) -> anyhow::Result<Vec<f32>>;
+
+    /// Everything a resume needs (parameters, optimiser moments, statistics).
+    fn save(&self, b: &B, ck: &mut Checkpoint) -> anyhow::Result<()>;
+
+    /// Restores what [`RewardModel::save`] wrote.
+    fn load(&mut self, b: &B, ck: &Checkpoint, path: &Path) -> anyhow::Result<()>;
+}
