@@ -43,7 +43,8 @@ pub struct Args {
     /// Edited context table (default: the built-in one of the env).
     #[arg(long)]
     pub contexts: Option<PathBuf>,
-    /// Run directory; default `runs/<env>-<preset>-seed<S>`.
+    /// Run directory; default `runs/<env>-<preset>-seed<S>` (`runs/<env>-c-airl-<preset>-seed<S>`
+    /// for C-AIRL).
     #[arg(long)]
     pub out: Option<PathBuf>,
     /// Worker threads of the CPU backend and the envs; overrides `run.threads` (0 = all
@@ -169,6 +170,10 @@ fn new_job(args: &Args, hardware_gpu: bool) -> Result<Job> {
         config.run.threads = t;
     }
     let method = args.method.unwrap_or_default();
+    if method == Method::CAirl {
+        // the run's config.toml records every C-AIRL value it trains with
+        config.c_airl.get_or_insert_with(Default::default);
+    }
     config.validate()?;
     let env_name = kind.to_string();
     let spec = RunSpec {
@@ -181,9 +186,14 @@ fn new_job(args: &Args, hardware_gpu: bool) -> Result<Job> {
         contexts: args.contexts.clone(),
         oracle_cache: args.oracle_cache.clone(),
     };
+    // ConTraIRL's runs keep their names; another method's name says which
+    let tag = match method {
+        Method::Contrairl => String::new(),
+        m => format!("-{m}"),
+    };
     let dir = args.out.clone().unwrap_or_else(|| {
         PathBuf::from(format!(
-            "runs/{env_name}-{}-seed{}",
+            "runs/{env_name}{tag}-{}-seed{}",
             config.run.preset, config.run.seed
         ))
     });

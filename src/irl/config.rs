@@ -8,6 +8,8 @@ use serde::{Deserialize, Serialize};
 use crate::algo::sac::SacConfig;
 use crate::engine::shapes::{CrossSpec, PairwiseSpec};
 
+pub use super::c_airl::CAirlConfig;
+
 pub use super::expert_data::TargetSubset;
 
 /// One latent space (dynamics or goal): encoder sizes and the margins of its losses.
@@ -166,8 +168,13 @@ pub enum RewardKind {
 #[serde(deny_unknown_fields)]
 pub struct TrainConfig {
     pub run: RunConfig,
+    /// ConTraIRL's encoders (read by `--method contrairl` only).
     pub encoder: EncoderConfig,
     pub policy: PolicyConfig,
+    /// C-AIRL's section (`--method c-airl`; its defaults where absent). Not written for
+    /// other methods' runs.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub c_airl: Option<CAirlConfig>,
 }
 
 /// The presets shipped in `assets/presets/`.
@@ -322,6 +329,9 @@ impl TrainConfig {
             p.buffer_size >= p.learning_starts,
             "policy.buffer_size must hold the learning_starts warm-up"
         );
+        if let Some(c) = &self.c_airl {
+            c.validate()?;
+        }
         Ok(())
     }
 

@@ -127,6 +127,9 @@ pub struct ExpertPool {
     pub dynamics: Vec<u32>,
     pub goal: Vec<u32>,
     pub phase: Vec<f32>,
+    /// The row of the state that follows this one in its trajectory, when the pool holds it
+    /// (the expert transitions (s, s′) of methods with a next-state term, e.g. C-AIRL).
+    pub next: Vec<Option<usize>>,
     pub norm: StateNorm,
     /// States given per context (index = context id).
     pub per_context: Vec<usize>,
@@ -146,6 +149,7 @@ impl ExpertPool {
         let mut raw = Vec::new();
         let (mut context, mut dynamics, mut goal, mut phase) =
             (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+        let mut next: Vec<Option<usize>> = Vec::new();
         let mut per_context = vec![0; table.contexts.len()];
         for set in demos {
             let c = &set.context;
@@ -168,7 +172,10 @@ impl ExpertPool {
                     } else {
                         (0..states).collect()
                     };
-                for &t in &steps {
+                for (j, &t) in steps.iter().enumerate() {
+                    let row = next.len();
+                    let follows = steps.get(j + 1) == Some(&(t + 1));
+                    next.push(follows.then_some(row + 1));
                     raw.extend_from_slice(&tr.obs[t * obs_dim..(t + 1) * obs_dim]);
                     context.push(c.id as u32);
                     dynamics.push(c.dynamics as u32);
@@ -193,6 +200,7 @@ impl ExpertPool {
             dynamics,
             goal,
             phase,
+            next,
             norm,
             per_context,
         })

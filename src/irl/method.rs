@@ -24,6 +24,9 @@ pub enum Method {
     /// ConTraIRL (the paper): factorised contrastive abstractions, reward of Eq. 6.
     #[default]
     Contrairl,
+    /// C-AIRL: context-conditioned AIRL-ME, `f = g(s; c) + γ(1 − term) h_c(s′) − h_c(s)`
+    /// (`../shared/baselines.md` §3).
+    CAirl,
 }
 
 impl Method {
@@ -31,6 +34,7 @@ impl Method {
     pub fn key(self) -> &'static str {
         match self {
             Method::Contrairl => "contrairl",
+            Method::CAirl => "c-airl",
         }
     }
 
@@ -38,13 +42,14 @@ impl Method {
     pub fn title(self) -> &'static str {
         match self {
             Method::Contrairl => "ConTraIRL",
+            Method::CAirl => "C-AIRL",
         }
     }
 
-    /// The method's model for the contexts of `table`; `pool` (training) lets it start from
-    /// the expert data (ConTraIRL: the first phase centroids); without it (loading a trained
-    /// reward) the checkpoint supplies that state. `infer_rows` sizes its inference passes
-    /// (the SAC batch of all agents).
+    /// The method's model for the contexts of `table`, its inference passes sized to the SAC
+    /// batch of all agents; `pool` (training) lets it start from the expert data (ConTraIRL:
+    /// the first phase centroids); without it (loading a trained reward) the checkpoint
+    /// supplies that state.
     pub fn build<'a, B: Backend + 'a>(
         self,
         b: &B,
@@ -57,6 +62,7 @@ impl Method {
             Method::Contrairl => {
                 Box::new(super::contrairl::build(b, config, table, pool, infer_rows)?)
             }
+            Method::CAirl => Box::new(super::c_airl::CAirl::new(b, config, table, pool)?),
         })
     }
 }
@@ -72,7 +78,8 @@ impl std::str::FromStr for Method {
     fn from_str(s: &str) -> anyhow::Result<Self> {
         match s {
             "contrairl" => Ok(Method::Contrairl),
-            _ => anyhow::bail!("unknown method `{s}`; the methods are: contrairl"),
+            "c-airl" => Ok(Method::CAirl),
+            _ => anyhow::bail!("unknown method `{s}`; the methods are: contrairl, c-airl"),
         }
     }
 }

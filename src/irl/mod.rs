@@ -3,6 +3,7 @@
 //!
 //! - [`method`]: the [`method::RewardModel`] trait every method implements, and [`method::Method`].
 //! - [`contrairl`]: ConTraIRL — dual encoders, L_total (Eq. 10), phase centroids, reward Eq. 6.
+//! - [`c_airl`]: C-AIRL — context-conditioned AIRL-ME (the paper's baseline).
 //! - [`config`]: the `train` configuration and its presets (`assets/presets/`).
 //! - [`expert_data`]: source trajectories and the fixed target-context subsets, normalised.
 //! - [`reward`]: a method's learned reward as a SAC [`crate::algo::sac::RewardSource`].
@@ -13,6 +14,7 @@
 //! - [`metrics`], [`summary`]: the per-epoch rows (losses by name) and the run's markdown.
 //! - [`run`]: the epoch loop, run directory, checkpoints and resume.
 
+pub mod c_airl;
 pub mod config;
 pub mod contrairl;
 pub mod eval;

@@ -1,0 +1,423 @@
+//! C-AIRL (the paper's context-conditioned AIRL-ME baseline) on the shipped Swimmer demos: a
+//! tiny CPU run that writes the run directory, resumes bit for bit and whose reward-check
+//! works; its loss gradient against central finite differences; CPU and software adapter
+//! agreeing; the expert transitions of the protocol; and a mismatched method refused with
+//! one clear error line.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use rand::{Rng, SeedableRng};
+
+use contrairl_gpu::data::checkpoint::Checkpoint;
+use contrairl_gpu::data::demos::load_dir;
+use contrairl_gpu::engine::testing::{assert_close32, software_or_skip, Tol, TOL_FD};
+use contrairl_gpu::engine::{Backend, CpuBackend};
+use contrairl_gpu::envs::{ContextTable, EnvKind, Split};
+use contrairl_gpu::irl::c_airl::{CAirl, CAirlConfig, DiscBatch, Discriminator};
+use contrairl_gpu::irl::config::{TargetSubset, TrainConfig};
+use contrairl_gpu::irl::expert_data::{ExpertPool, TargetStates};
+use contrairl_gpu::irl::method::Method;
+use contrairl_gpu::irl::metrics::read_rows;
+use contrairl_gpu::irl::run::{resume, train_new, Quiet, RunSpec};
+
+const BIN: &str = env!("CARGO_BIN_EXE_contrairl-gpu");
+
+/// Losses of one update on two backends (f32, different summation orders).
+const TOL_LOSS: Tol = Tol {
+    rel: 1e-4,
+    abs: 1e-5,
+};
+/// Gradients and rewards across backends.
+const TOL_GRAD: Tol = Tol {
+    rel: 2e-3,
+    abs: 1e-5,
+};
+
+fn demos() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/demos/swimmer")
+}
+
+fn spec(method: Method) -> RunSpec {
+    RunSpec {
+        method,
+        env: "swimmer".into(),
+        demos: demos(),
+        contexts: None,
+        oracle_cache: None,
+    }
+}
+
+const TINY: &str = r#"
+[run]
+epochs = 2
+eval_episodes = 1
+[policy]
+updates_per_epoch = 150
+learning_starts = 100
+batch_size = 32
+hidden = [16, 16]
+[c_airl]
+batch = 48
+updates_per_epoch = 3
+reward_hidden = [16, 16]
+shaping_hidden = [16, 16]
+"#;
+
+fn tiny() -> TrainConfig {
+    TrainConfig::from_file_over(TINY, "tiny", "quick").unwrap()
+}
+
+fn cli(args: &[&str], paths: &[&Path]) -> (i32, String, String) {
+    let out = Command::new(BIN)
+        .args(args)
+        .args(paths)
+        .env("XDG_RUNTIME_DIR", "/tmp")
+        .output()
+        .unwrap();
+    let s = |b: Vec<u8>| String::from_utf8_lossy(&b).into_owned();
+    (
+        out.status.code().unwrap_or(-1),
+        s(out.stdout),
+        s(out.stderr),
+    )
+}
+
+/// A clear error: exit 2 and one `error:` line containing every one of `words`.
+fn assert_one_line_error((code, _, err): (i32, String, String), words: &[&str]) {
+    assert_eq!(code, 2, "{err}");
+    assert_eq!(err.lines().count(), 1, "{err}");
+    assert!(err.starts_with("error:"), "{err}");
+    for w in words {
+        assert!(err.contains(w), "{w:?} not in {err}");
+    }
+}
+
+fn tensors_equal(a: &Path, b: &Path) {
+    let (x, y) = (Checkpoint::load(a).unwrap(), Checkpoint::load(b).unwrap());
+    assert_eq!(
+        x.tensors.keys().collect::<Vec<_>>(),
+        y.tensors.keys().collect::<Vec<_>>()
+    );
+    for (k, t) in &x.tensors {
+        let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        assert!(
+            bits(&t.data) == bits(&y.tensors[k].data),
+            "tensor {k} differs after resume"
+        );
+    }
+}
+
+#[test]
+fn tiny_c_airl_run_writes_resumes_and_inspects() {
+    let cpu = CpuBackend::new();
+    let dir = tempfile::tempdir().unwrap();
+    let (full, split) = (dir.path().join("full"), dir.path().join("split"));
+    let md = train_new(&cpu, &full, &spec(Method::CAirl), &tiny(), &mut Quiet).unwrap();
+    assert!(
+        md.contains("# C-AIRL on swimmer") && md.contains("Target contexts"),
+        "{md}"
+    );
+    for f in [
+        "config.toml",
+        "run.toml",
+        "metrics.csv",
+        "metrics.jsonl",
+        "summary.md",
+        "probe.jsonl",
+        "checkpoints/state.safetensors",
+        "checkpoints/reward.safetensors",
+        "checkpoints/policies/joint-1/forward.policy.safetensors",
+    ] {
+        assert!(full.join(f).is_file(), "{f} missing");
+    }
+    let run_toml = std::fs::read_to_string(full.join("run.toml")).unwrap();
+    assert!(run_toml.contains("method = \"c-airl\""), "{run_toml}");
+    let rows = read_rows(&full.join("metrics.jsonl")).unwrap();
+    assert_eq!(rows.len(), 2 * 6);
+    for r in &rows {
+        assert!(r.loss_total.is_finite() && r.loss_total > 0.0, "{r:?}");
+        let (e, l) = (r.losses["loss_disc_expert"], r.losses["loss_disc_learner"]);
+        assert!((r.loss_total - 0.5 * (e + l)).abs() < 1e-5, "{r:?}");
+        assert!(r.learned_return.is_finite());
+    }
+    let csv = std::fs::read_to_string(full.join("metrics.csv")).unwrap();
+    let header = csv.lines().next().unwrap();
+    assert!(
+        header.contains(",loss_total,loss_disc_expert,loss_disc_learner,pearson_r_epoch"),
+        "{header}"
+    );
+    assert_eq!(csv.lines().count(), 1 + 12);
+    // the config written is the one trained, [c_airl] included
+    let back = TrainConfig::parse(
+        &std::fs::read_to_string(full.join("config.toml")).unwrap(),
+        "config.toml",
+    )
+    .unwrap();
+    assert_eq!(back, tiny());
+
+    // resume equals no interruption, bit for bit
+    let mut first = tiny();
+    first.run.epochs = 1;
+    train_new(&cpu, &split, &spec(Method::CAirl), &first, &mut Quiet).unwrap();
+    resume(&cpu, &split, Some(2), &mut Quiet).unwrap();
+    for f in ["state", "reward"] {
+        tensors_equal(
+            &full.join(format!("checkpoints/{f}.safetensors")),
+            &split.join(format!("checkpoints/{f}.safetensors")),
+        );
+    }
+    let strip = |p: &Path| {
+        read_rows(&p.join("metrics.jsonl"))
+            .unwrap()
+            .into_iter()
+            .map(|mut r| {
+                r.wall_s = 0.0;
+                serde_json::to_string(&r).unwrap()
+            })
+            .collect::<Vec<_>>()
+    };
+    assert_eq!(strip(&full), strip(&split));
+
+    // reward-check reads the C-AIRL reward
+    let (code, out, err) = cli(&["reward-check", "--episodes", "1", "--run"], &[&full]);
+    assert_eq!(code, 0, "{err}");
+    assert!(
+        out.contains("(C-AIRL)")
+            && out.contains("swimmer/joint-2/backward")
+            && out.contains("Pearson r")
+            && out.contains("Cross-context preference"),
+        "{out}"
+    );
+    assert!(full.join("inspect/preference.csv").is_file());
+
+    // a mismatched method is refused, by reward-check and by --resume
+    assert_one_line_error(
+        cli(
+            &["reward-check", "--method", "contrairl", "--run"],
+            &[&full],
+        ),
+        &["c-airl", "contrairl"],
+    );
+    assert_one_line_error(
+        cli(
+            &[
+                "train",
+                "--device",
+                "cpu",
+                "--method",
+                "contrairl",
+                "--resume",
+            ],
+            &[&full],
+        ),
+        &["c-airl", "--method contrairl"],
+    );
+    // a run.toml that names another method than its checkpoints
+    let forged = dir.path().join("forged");
+    std::fs::create_dir_all(forged.join("checkpoints")).unwrap();
+    std::fs::write(
+        forged.join("run.toml"),
+        run_toml.replace("method = \"c-airl\"", "method = \"contrairl\""),
+    )
+    .unwrap();
+    for f in ["config.toml", "checkpoints/reward.safetensors"] {
+        std::fs::copy(full.join(f), forged.join(f)).unwrap();
+    }
+    assert_one_line_error(
+        cli(&["reward-check", "--run"], &[&forged]),
+        &["written by method c-airl", "contrairl"],
+    );
+}
+
+/// A ConTraIRL run directory (its first epoch not finished: run.toml and config.toml) is not
+/// resumed as C-AIRL.
+#[test]
+fn a_contrairl_run_is_not_resumed_as_c_airl() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = dir.path().join("run");
+    std::fs::create_dir_all(&run).unwrap();
+    let spec = toml::to_string(&spec(Method::Contrairl)).unwrap();
+    std::fs::write(run.join("run.toml"), spec).unwrap();
+    std::fs::write(run.join("config.toml"), tiny().to_toml()).unwrap();
+    assert_one_line_error(
+        cli(
+            &["train", "--device", "cpu", "--method", "c-airl", "--resume"],
+            &[&run],
+        ),
+        &["contrairl run", "--method c-airl"],
+    );
+}
+
+fn pool(config: &TrainConfig) -> (ContextTable, ExpertPool) {
+    let table = ContextTable::builtin(EnvKind::Swimmer).unwrap();
+    let sets = load_dir(&demos(), &table).unwrap();
+    let pool = ExpertPool::build(
+        &table,
+        &sets,
+        TargetStates::of(&config.run),
+        config.run.source_trajectories,
+    )
+    .unwrap();
+    (table, pool)
+}
+
+/// The expert transitions are consecutive states of one trajectory: 200 in a target's
+/// 201-state prefix, none across trajectories; a strided target subset has none, which
+/// C-AIRL refuses by name.
+#[test]
+fn expert_transitions_follow_the_protocol() {
+    let config = tiny();
+    let (table, pool) = pool(&config);
+    for c in &table.contexts {
+        let rows = &pool.rows_of_context[c.id];
+        let pairs = rows.iter().filter(|&&i| pool.next[i].is_some()).count();
+        if c.split == Split::Target {
+            assert_eq!(rows.len(), 201, "{}", c.name);
+            assert_eq!(pairs, 200, "{}", c.name);
+        } else {
+            let trajectories = rows.iter().filter(|&&i| pool.phase[i] == 0.0).count();
+            assert_eq!(pairs, rows.len() - trajectories, "{}", c.name);
+        }
+        for &i in rows {
+            if let Some(j) = pool.next[i] {
+                assert_eq!(j, i + 1);
+                assert!((pool.phase[j] - pool.phase[i] - 1e-3).abs() < 1e-6);
+            }
+        }
+    }
+    let mut strided = tiny();
+    strided.run.target_subset = TargetSubset::Strided;
+    let (table, pool) = self::pool(&strided);
+    let err = CAirl::new(&CpuBackend::new(), &strided, &table, Some(&pool))
+        .err()
+        .expect("a strided subset has no transitions")
+        .to_string();
+    assert!(
+        err.contains("consecutive") && err.contains("prefix"),
+        "{err}"
+    );
+}
+
+const OBS: usize = 5;
+const CONTEXTS: usize = 3;
+const PER: usize = 4;
+
+fn small_config() -> CAirlConfig {
+    CAirlConfig {
+        reward_hidden: vec![7, 6],
+        hyper_hidden: vec![4],
+        shaping_hidden: vec![6, 5],
+        ..CAirlConfig::default()
+    }
+}
+
+fn disc<B: Backend>(b: &B) -> Discriminator<B> {
+    // joint one-hot descriptors of 3 contexts
+    let mut desc = vec![0.0; CONTEXTS * CONTEXTS];
+    for k in 0..CONTEXTS {
+        desc[k * CONTEXTS + k] = 1.0;
+    }
+    Discriminator::new(b, &small_config(), 0.9, OBS, &desc, CONTEXTS, PER, 3, 17).unwrap()
+}
+
+/// A batch of `2 · PER · CONTEXTS` rows, every third learner row terminated.
+fn random_batch() -> DiscBatch {
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+    let rows = 2 * PER * CONTEXTS;
+    let mut x = || (0..rows * OBS).map(|_| rng.gen_range(-1.5..1.5)).collect();
+    DiscBatch {
+        states: x(),
+        next_states: x(),
+        terminated: (0..rows)
+            .map(|i| i % (2 * PER) >= PER && i % 3 == 0)
+            .collect(),
+    }
+}
+
+/// dL/dθ of the BCE on the shaped logit against central differences, for the hypernetwork,
+/// g's trunk and the shaping nets (whose parameters enter through h(s) and h(s′)).
+#[test]
+fn loss_gradient_matches_finite_differences() {
+    let cpu = CpuBackend::new();
+    let batch = random_batch();
+    assert!(batch.terminated.iter().any(|&t| t));
+    let mut d = disc(&cpu);
+    d.loss_and_grads(&cpu, &batch).unwrap();
+    let grads = [
+        d.g.input.ctx.grads.clone(),
+        d.g.trunk.grads.clone(),
+        d.h.grads.clone(),
+    ];
+    fn param(d: &mut Discriminator<CpuBackend>, part: usize) -> &mut Vec<f32> {
+        match part {
+            0 => &mut d.g.input.ctx.params,
+            1 => &mut d.g.trunk.params,
+            _ => &mut d.h.params,
+        }
+    }
+    let h = 1e-2f32;
+    let mut checked = 0;
+    for (part, g) in grads.iter().enumerate() {
+        for j in (0..g.len()).step_by((g.len() / 8).max(1)) {
+            let mut eval = |delta: f32| {
+                param(&mut d, part)[j] += delta;
+                d.sync(&cpu).unwrap();
+                let l = d.loss_and_grads(&cpu, &batch).unwrap().total();
+                param(&mut d, part)[j] -= delta;
+                d.sync(&cpu).unwrap();
+                l as f64
+            };
+            let fd = (eval(h) - eval(-h)) / (2.0 * h as f64);
+            assert_close32(
+                &format!("part {part} param {j}"),
+                &[g[j]],
+                &[fd as f32],
+                TOL_FD,
+            );
+            checked += 1;
+        }
+    }
+    assert!(checked >= 24, "{checked}");
+}
+
+#[test]
+fn losses_gradients_and_rewards_match_between_backends() {
+    let Some(gpu) = software_or_skip() else {
+        return;
+    };
+    let cpu = CpuBackend::new();
+    let batch = random_batch();
+    let (mut dc, mut dg) = (disc(&cpu), disc(&gpu));
+    let lc = dc.loss_and_grads(&cpu, &batch).unwrap();
+    let lg = dg.loss_and_grads(&gpu, &batch).unwrap();
+    assert_close32(
+        "losses",
+        &[lg.expert, lg.learner],
+        &[lc.expert, lc.learner],
+        TOL_LOSS,
+    );
+    for (what, c, g) in [
+        ("hyper grads", &dc.g.input.ctx.grads, &dg.g.input.ctx.grads),
+        ("trunk grads", &dc.g.trunk.grads, &dg.g.trunk.grads),
+        ("shaping grads", &dc.h.grads, &dg.h.grads),
+    ] {
+        assert_close32(what, &gpu.read(g).unwrap(), c, TOL_GRAD);
+    }
+    dc.update(&cpu, &batch).unwrap();
+    dg.update(&gpu, &batch).unwrap();
+    // 11 rows: not a multiple of the inference pass (9 rows) or of a context's block (3)
+    let n = 11;
+    let states = &batch.states[..n * OBS];
+    let ctx: Vec<u32> = (0..n).map(|i| (i % 5 % CONTEXTS) as u32).collect();
+    let (gc, gg) = (
+        dc.reward_g(&cpu, states, &ctx).unwrap(),
+        dg.reward_g(&gpu, states, &ctx).unwrap(),
+    );
+    assert_close32("g", &gg, &gc, TOL_GRAD);
+    let (hc, hg) = (
+        dc.shaping(&cpu, states, &ctx).unwrap(),
+        dg.shaping(&gpu, states, &ctx).unwrap(),
+    );
+    assert_close32("h", &hg, &hc, TOL_GRAD);
+}
