@@ -1,6 +1,6 @@
 //! C-AIRL (the paper's context-conditioned AIRL-ME baseline) on the shipped Swimmer demos: a
 //! tiny CPU run that writes the run directory, resumes bit for bit and whose reward-check
-//! works; its loss gradient against central finite differences; CPU and software adapter
+//! works, and a tiny run on the software adapter; its loss gradient against central finite differences; CPU and software adapter
 //! agreeing; the expert transitions of the protocol; and a mismatched method refused with
 //! one clear error line.
 
@@ -228,6 +228,25 @@ fn tiny_c_airl_run_writes_resumes_and_inspects() {
         cli(&["reward-check", "--run"], &[&forged]),
         &["written by method c-airl", "contrairl"],
     );
+}
+
+/// The same run on the software adapter (WGSL kernels end to end), one short epoch.
+#[test]
+fn tiny_c_airl_run_on_the_software_adapter() {
+    let Some(b) = software_or_skip() else { return };
+    let mut config = tiny();
+    config.run.epochs = 1;
+    config.policy.updates_per_epoch = 20;
+    config.policy.learning_starts = 40;
+    let dir = tempfile::tempdir().unwrap();
+    let run = dir.path().join("run");
+    let md = train_new(&b, &run, &spec(Method::CAirl), &config, &mut Quiet).unwrap();
+    assert!(md.contains("# C-AIRL on swimmer"), "{md}");
+    let rows = read_rows(&run.join("metrics.jsonl")).unwrap();
+    assert_eq!(rows.len(), 6);
+    assert!(rows
+        .iter()
+        .all(|r| r.loss_total.is_finite() && r.learned_return.is_finite()));
 }
 
 /// A ConTraIRL run directory (its first epoch not finished: run.toml and config.toml) is not
