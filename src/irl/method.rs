@@ -24,8 +24,8 @@ pub enum Method {
     /// ConTraIRL (the paper): factorised contrastive abstractions, reward of Eq. 6.
     #[default]
     Contrairl,
-    /// C-AIRL: context-conditioned AIRL-ME, `f = g(s; c) + γ(1 − term) h_c(s′) − h_c(s)`
-    /// (`../shared/baselines.md` §3).
+    /// C-AIRL, the paper's baseline: context-conditioned AIRL-ME,
+    /// f = g(s; c) + γ(1 − term) h_c(s′) − h_c(s) (README "Methods").
     CAirl,
 }
 
