@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
 # The main job: installs what is missing (scripts/setup.sh), builds contrairl-gpu in release
-# mode and trains ConTraIRL on Swimmer from the shipped demos with the embedded default preset
-# (`quick` on a CPU, `paper` when a hardware GPU is present), then prints the target-context
-# table. Run again without arguments, it continues (or just re-prints) the default run
+# mode and trains ConTraIRL on HalfCheetah from the shipped demos with the embedded default
+# preset (`quick` on a CPU, `paper` when a hardware GPU is present) for 20 epochs — the protocol
+# of the shipped oracle, so the table is oracle-normalised — then prints the target-context
+# table (HalfCheetah is where the quick preset shows transfer; README: The reward's slope). Run again without arguments, it continues (or just re-prints) the default run
 # directory. Extra arguments go to `train`, e.g. `scripts/run.sh --epochs 5 --out runs/try`.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -12,9 +13,9 @@ bin=target/release/contrairl-gpu
 if [ $# -eq 0 ]; then
   # the directory `train` picks by default for this preset and seed
   if "$bin" devices 2>/dev/null | grep -q -- "--device auto → wgpu"; then preset=paper; else preset=quick; fi
-  default="runs/swimmer-$preset-seed0"
+  default="runs/halfcheetah-$preset-seed0"
   if [ -f "$default/run.toml" ]; then
     exec "$bin" train --resume "$default"
   fi
 fi
-exec "$bin" train --env swimmer --demos assets/demos/swimmer "$@"
+exec "$bin" train --env halfcheetah --demos assets/demos/halfcheetah --epochs 20 "$@"
