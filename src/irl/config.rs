@@ -135,6 +135,12 @@ pub struct RunConfig {
     pub all_contexts_full_demos: bool,
     /// Expert trajectories used per source context (all of the demo file when larger).
     pub source_trajectories: usize,
+    /// Factor-label noise, in [0, 1): a fraction p of the expert states' dynamics labels and,
+    /// drawn independently, of their goal labels are replaced by another value of the factor
+    /// (state level; the context follows the labels; seeded from `seed`; every method reads
+    /// the same noisy pool). 0 = clean labels, no RNG draws (`irl::label_noise`).
+    #[serde(default)]
+    pub label_noise: f64,
     pub seed: u64,
     /// What SAC optimises (see [`RewardKind`]).
     #[serde(default)]
@@ -244,6 +250,7 @@ impl TrainConfig {
         );
         anyhow::ensure!(r.eval_episodes > 0, "run.eval_episodes must be positive");
         anyhow::ensure!(r.score_epochs > 0, "run.score_epochs must be positive");
+        in_range("run.label_noise", r.label_noise, Closed(0.0), Open(1.0))?;
         let e = &self.encoder;
         anyhow::ensure!(e.batch >= 2, "encoder.batch must be at least 2");
         anyhow::ensure!(

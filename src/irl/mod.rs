@@ -6,6 +6,7 @@
 //! - [`c_airl`]: C-AIRL — context-conditioned AIRL-ME (the paper's baseline).
 //! - [`config`]: the `train` configuration and its presets (`assets/presets/`).
 //! - [`expert_data`]: source trajectories and the fixed target-context subsets, normalised.
+//! - [`label_noise`]: `run.label_noise`, corrupted factor labels of the expert pool.
 //! - [`reward`]: a method's learned reward as a SAC [`crate::algo::sac::RewardSource`].
 //! - [`eval`]: ground-truth and learned returns, normalised scores, Pearson r.
 //! - [`probe`]: the learned reward on expert, random and learner episodes (reward quality).
@@ -20,6 +21,7 @@ pub mod contrairl;
 pub mod eval;
 pub mod expert_data;
 pub mod inspect;
+pub mod label_noise;
 pub mod method;
 pub mod metrics;
 pub mod probe;

@@ -320,13 +320,23 @@ impl<'a, B: Backend> State<'a, B> {
                 c.name
             );
         }
-        let pool = ExpertPool::build(
+        let mut pool = ExpertPool::build(
             &table,
             &demos,
             TargetStates::of(&config.run),
             config.run.source_trajectories,
         )?;
         let seed = config.run.seed;
+        let noisy = super::label_noise::corrupt(&mut pool, &table, config.run.label_noise, seed)?;
+        if noisy.dynamics + noisy.goal > 0 {
+            tracing::info!(
+                "label noise {}: {} dynamics and {} goal labels of {} expert states corrupted",
+                config.run.label_noise,
+                noisy.dynamics,
+                noisy.goal,
+                noisy.states
+            );
+        }
         let model = spec.method.build(b, config, &table, Some(&pool))?;
         let env_model = Env::load_model(kind)?;
         let envs = table
