@@ -6,6 +6,7 @@ mod devices;
 mod envs;
 mod eval;
 mod expert;
+mod report;
 mod reward_check;
 mod rollout;
 mod train;
@@ -40,6 +41,9 @@ pub enum Command {
     /// Probe and inspect the learned reward of a run: expert, random and learner states per
     /// context, reward by phase and across contexts (CSV, markdown, PNG in RUN/inspect).
     RewardCheck(reward_check::Args),
+    /// Tables (markdown, CSV), learning curves and heat maps from run directories, runs
+    /// grouped over seeds.
+    Report(report::Args),
     /// Ground-truth return of a policy checkpoint in a context.
     Eval(eval::Args),
     /// List GPU adapters (hardware and software) and what `--device auto` would choose.
@@ -57,6 +61,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         Command::Expert(a) => expert::run(&a).map(|_| ExitCode::SUCCESS),
         Command::Train(a) => train::run(&a).map(|_| ExitCode::SUCCESS),
         Command::RewardCheck(a) => reward_check::run(&a).map(|_| ExitCode::SUCCESS),
+        Command::Report(a) => report::run(&a).map(|_| ExitCode::SUCCESS),
         Command::Eval(a) => eval::run(&a).map(|_| ExitCode::SUCCESS),
         Command::Devices(a) => devices::run(&a).map(|_| ExitCode::SUCCESS),
         Command::Bench(a) => bench::run(&a).map(|_| ExitCode::SUCCESS),

@@ -2,22 +2,16 @@
 //! vertically, one shared viridis colour scale with a colour bar beside each panel, the value
 //! printed in every cell, and optional framed cells (e.g. the winner of a row).
 //!
-//! Text is drawn with DejaVu Sans embedded in the binary (`assets/fonts/`, Bitstream Vera
-//! licence) through plotters' `ab_glyph` renderer, so figures render the same on a bare machine
-//! without system fonts or fontconfig.
+//! Text is drawn with the embedded font ([`super::font`]).
 
 use std::path::Path;
-use std::sync::OnceLock;
 
 use anyhow::anyhow;
 use plotters::prelude::*;
 use plotters::style::colors::colormaps::ViridisRGB;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
-use plotters::style::{register_font, FontDesc, FontStyle};
 
-/// Family name the embedded font is registered under.
-const FAMILY: &str = "DejaVu Sans";
-const FONT: &[u8] = include_bytes!("../../assets/fonts/DejaVuSans.ttf");
+use super::font::{ensure_font, font, text_width};
 
 const PAD: i32 = 12;
 const TITLE_H: i32 = 30;
@@ -68,29 +62,6 @@ impl Heatmap {
     fn value(&self, r: usize, c: usize) -> f64 {
         self.values[r * self.cols.len() + c]
     }
-}
-
-/// Registers the embedded font once (plotters keeps a process-wide font table).
-fn ensure_font() -> anyhow::Result<()> {
-    static DONE: OnceLock<bool> = OnceLock::new();
-    let ok = *DONE.get_or_init(|| register_font(FAMILY, FontStyle::Normal, FONT).is_ok());
-    anyhow::ensure!(
-        ok,
-        "the embedded font assets/fonts/DejaVuSans.ttf does not parse"
-    );
-    Ok(())
-}
-
-fn font(size: f64) -> FontDesc<'static> {
-    FontDesc::new(FontFamily::Name(FAMILY), size, FontStyle::Normal)
-}
-
-/// Width in pixels of `text` at `size`.
-fn text_width(text: &str, size: f64) -> anyhow::Result<i32> {
-    let (w, _) = font(size)
-        .box_size(text)
-        .map_err(|e| anyhow!("cannot lay out text `{text}`: {e:?}"))?;
-    Ok(w as i32)
 }
 
 /// The finite range of all values, widened when flat so the scale stays defined.

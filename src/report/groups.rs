@@ -1,0 +1,239 @@
+//! Runs that differ only in their seed form one group (a row of the report); any other
+//! config value that differs makes another group, labelled by the keys in which it differs
+//! from its preset among those that vary between the env's groups (e.g.
+//! `encoder.dynamics.bandwidth=1`), so ablations, target fractions and label noise come out
+//! as rows of the same table. Seeds are summarised as mean ± std over the runs' split means.
+
+use std::collections::BTreeMap;
+
+use crate::algo::episodes::mean_std;
+use crate::irl::config::{CAirlConfig, TrainConfig};
+use crate::irl::method::Method;
+use crate::irl::scores::{split_mean, ContextScore};
+
+use super::runs::RunRecord;
+
+/// Config keys that do not change a run's results or that are what a group spans.
+const NOT_GROUPED: [&str; 2] = ["run.seed", "run.threads"];
+/// Keys shown in their own column rather than the variant label.
+const NOT_LABELLED: [&str; 3] = ["method", "env", "run.reward"];
+
+/// `key=value` of every leaf of `config` (dotted TOML paths), arrays as their TOML text.
+pub fn flatten(config: &TrainConfig) -> BTreeMap<String, String> {
+    fn walk(prefix: &str, v: &toml::Value, out: &mut BTreeMap<String, String>) {
+        match v {
+            toml::Value::Table(t) => {
+                for (k, v) in t {
+                    let key = if prefix.is_empty() {
+                        k.clone()
+                    } else {
+                        format!("{prefix}.{k}")
+                    };
+                    walk(&key, v, out);
+                }
+            }
+            toml::Value::String(s) => {
+                out.insert(prefix.to_string(), s.clone());
+            }
+            other => {
+                out.insert(prefix.to_string(), other.to_string());
+            }
+        }
+    }
+    let mut out = BTreeMap::new();
+    let v = toml::Value::try_from(config).expect("a TrainConfig always serialises");
+    walk("", &v, &mut out);
+    out
+}
+
+/// What identifies a group: the run's spec and config without the seed.
+fn identity(r: &RunRecord) -> BTreeMap<String, String> {
+    let mut id = flatten(&r.config);
+    for k in NOT_GROUPED {
+        id.remove(k);
+    }
+    id.insert("method".into(), r.spec.method.key().into());
+    id.insert("env".into(), r.spec.env.clone());
+    id.insert("demos".into(), r.spec.demos.display().to_string());
+    if let Some(c) = &r.spec.contexts {
+        id.insert("contexts".into(), c.display().to_string());
+    }
+    id
+}
+
+/// The preset a run was built from, flattened (with C-AIRL's defaults when the run has a
+/// `[c_airl]` section); empty for an unknown preset name.
+fn preset_of(r: &RunRecord) -> BTreeMap<String, String> {
+    let Ok(mut p) = TrainConfig::preset(&r.config.run.preset) else {
+        return BTreeMap::new();
+    };
+    if r.config.c_airl.is_some() {
+        p.c_airl = Some(CAirlConfig::default());
+    }
+    flatten(&p)
+}
+
+/// Runs of one method, env and config, any seeds.
+#[derive(Clone, Debug)]
+pub struct Group {
+    /// `G1`, `G2`, … in report order (the key between tables, figures and CSVs).
+    pub id: String,
+    pub env: String,
+    /// `ConTraIRL`, `C-AIRL`, or `oracle` (SAC on the ground-truth reward).
+    pub method: String,
+    /// `key=value, …` where the group differs from its preset among the keys that vary
+    /// between the env's groups; `preset` when it differs in none.
+    pub label: String,
+    /// Indices of its runs, by seed.
+    pub runs: Vec<usize>,
+}
+
+impl Group {
+    /// `method` plus the label unless it is the preset.
+    pub fn title(&self) -> String {
+        if self.label == "preset" {
+            self.method.clone()
+        } else {
+            format!("{} {}", self.method, self.label)
+        }
+    }
+}
+
+fn method_title(r: &RunRecord) -> String {
+    if r.is_oracle() {
+        "oracle".into()
+    } else {
+        r.spec.method.title().into()
+    }
+}
+
+fn method_rank(r: &RunRecord) -> usize {
+    match (r.is_oracle(), r.spec.method) {
+        (true, _) => 9,
+        (false, Method::Contrairl) => 0,
+        (false, Method::CAirl) => 1,
+    }
+}
+
+/// Groups `runs`; also returns, per env, the keys common to all its groups that differ
+/// from the preset (`key=value`, the settings every row shares).
+pub fn group(runs: &[RunRecord]) -> (Vec<Group>, BTreeMap<String, Vec<String>>) {
+    let mut by_id: Vec<(BTreeMap<String, String>, Vec<usize>)> = Vec::new();
+    for (i, r) in runs.iter().enumerate() {
+        let id = identity(r);
+        match by_id.iter_mut().find(|(k, _)| *k == id) {
+            Some((_, v)) => v.push(i),
+            None => by_id.push((id, vec![i])),
+        }
+    }
+    let mut groups = Vec::new();
+    let mut common = BTreeMap::new();
+    let envs: std::collections::BTreeSet<String> =
+        runs.iter().map(|r| r.spec.env.clone()).collect();
+    for env in envs {
+        let of_env: Vec<&(BTreeMap<String, String>, Vec<usize>)> =
+            by_id.iter().filter(|(k, _)| k["env"] == env).collect();
+        let keys: std::collections::BTreeSet<&String> =
+            of_env.iter().flat_map(|(k, _)| k.keys()).collect();
+        let varies = |k: &str| {
+            let first = of_env[0].0.get(k);
+            of_env.iter().any(|(id, _)| id.get(k) != first)
+        };
+        let preset0 = preset_of(&runs[of_env[0].1[0]]);
+        common.insert(
+            env.clone(),
+            keys.iter()
+                .filter(|k| !varies(k) && !NOT_LABELLED.contains(&k.as_str()))
+                .filter_map(|k| {
+                    let v = &of_env[0].0[*k];
+                    (preset0.get(*k) != Some(v) && preset0.contains_key(*k))
+                        .then(|| format!("{k}={v}"))
+                })
+                .collect(),
+        );
+        let mut rows: Vec<Group> = of_env
+            .iter()
+            .map(|(id, members)| {
+                let r0 = &runs[members[0]];
+                let preset = preset_of(r0);
+                let diff: Vec<String> = id
+                    .iter()
+                    .filter(|(k, _)| varies(k) && !NOT_LABELLED.contains(&k.as_str()))
+                    .filter(|(k, v)| preset.get(*k) != Some(*v))
+                    .map(|(k, v)| format!("{k}={v}"))
+                    .collect();
+                let mut members = members.clone();
+                members.sort_by_key(|&i| runs[i].config.run.seed);
+                Group {
+                    id: String::new(),
+                    env: env.clone(),
+                    method: method_title(r0),
+                    label: if diff.is_empty() {
+                        "preset".into()
+                    } else {
+                        diff.join(", ")
+                    },
+                    runs: members,
+                }
+            })
+            .collect();
+        rows.sort_by(|a, b| {
+            let rank = |g: &Group| method_rank(&runs[g.runs[0]]);
+            (rank(a), a.label != "preset", &a.label).cmp(&(rank(b), b.label != "preset", &b.label))
+        });
+        groups.extend(rows);
+    }
+    for (i, g) in groups.iter_mut().enumerate() {
+        g.id = format!("G{}", i + 1);
+    }
+    (groups, common)
+}
+
+/// Mean ± std over seeds of a per-run value, and how many runs had it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Stat {
+    pub mean: f64,
+    pub std: f64,
+    pub n: usize,
+}
+
+impl Stat {
+    pub fn of(values: &[f64]) -> Option<Stat> {
+        (!values.is_empty()).then(|| {
+            let (mean, std) = mean_std(values);
+            Stat {
+                mean,
+                std,
+                n: values.len(),
+            }
+        })
+    }
+}
+
+/// A run's mean over one split of one score (`None` without any).
+pub type Score = fn(&ContextScore) -> Option<f64>;
+
+/// The six columns of a group row: (split, score name, score).
+pub const COLUMNS: [(&str, &str, Score); 6] = [
+    ("target", "oracle", |c| c.oracle_normalized),
+    ("target", "expert", |c| c.expert_normalized),
+    ("source", "oracle", |c| c.oracle_normalized),
+    ("source", "expert", |c| c.expert_normalized),
+    ("target", "r", |c| c.pearson_r),
+    ("source", "r", |c| c.pearson_r),
+];
+
+/// The run's split mean of `score` (a mean over the split's contexts).
+pub fn run_value(r: &RunRecord, split: &str, score: Score) -> Option<f64> {
+    split_mean(&r.scores, split, score).map(|(m, _, _)| m)
+}
+
+/// Mean ± std over the group's runs of their split means.
+pub fn group_stat(runs: &[RunRecord], g: &Group, split: &str, score: Score) -> Option<Stat> {
+    let v: Vec<f64> = g
+        .runs
+        .iter()
+        .filter_map(|&i| run_value(&runs[i], split, score))
+        .collect();
+    Stat::of(&v)
+}
