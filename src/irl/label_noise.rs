@@ -1,4 +1,4 @@
-//! Factor-label noise (paper Sec. 5.3, "Effect of noise in factor labels", the noise figure):
+//! Factor-label noise (paper Sec. 5.2, "Effect of noise in factor labels", Fig. noise_performance):
 //! `run.label_noise = p` corrupts a fraction p of the expert states' factor labels before any
 //! method sees the pool, so ConTraIRL and C-AIRL read the same noisy labels.
 //!
