@@ -46,6 +46,15 @@ pub fn flatten(config: &TrainConfig) -> BTreeMap<String, String> {
     out
 }
 
+/// A value as a label shows it: an `f32` key widened to `f64` by TOML (`0.20000000298023224`)
+/// back to its short form (`0.2`); everything else as it is.
+pub fn pretty(v: &str) -> String {
+    match v.parse::<f64>() {
+        Ok(x) if v.contains(['.', 'e']) && (x as f32) as f64 == x => format!("{:?}", x as f32),
+        _ => v.to_string(),
+    }
+}
+
 /// What identifies a group: the run's spec and config without the seed.
 fn identity(r: &RunRecord) -> BTreeMap<String, String> {
     let mut id = flatten(&r.config);
@@ -147,7 +156,7 @@ pub fn group(runs: &[RunRecord]) -> (Vec<Group>, BTreeMap<String, Vec<String>>) 
                 .filter_map(|k| {
                     let v = &of_env[0].0[*k];
                     (preset0.get(*k) != Some(v) && preset0.contains_key(*k))
-                        .then(|| format!("{k}={v}"))
+                        .then(|| format!("{k}={}", pretty(v)))
                 })
                 .collect(),
         );
@@ -160,7 +169,7 @@ pub fn group(runs: &[RunRecord]) -> (Vec<Group>, BTreeMap<String, Vec<String>>) 
                     .iter()
                     .filter(|(k, _)| varies(k) && !NOT_LABELLED.contains(&k.as_str()))
                     .filter(|(k, v)| preset.get(*k) != Some(*v))
-                    .map(|(k, v)| format!("{k}={v}"))
+                    .map(|(k, v)| format!("{k}={}", pretty(v)))
                     .collect();
                 let mut members = members.clone();
                 members.sort_by_key(|&i| runs[i].config.run.seed);
@@ -236,4 +245,19 @@ pub fn group_stat(runs: &[RunRecord], g: &Group, split: &str, score: Score) -> O
         .filter_map(|&i| run_value(&runs[i], split, score))
         .collect();
     Stat::of(&v)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::pretty;
+
+    #[test]
+    fn labels_show_f32_keys_short_and_leave_the_rest() {
+        assert_eq!(pretty("0.20000000298023224"), "0.2");
+        assert_eq!(pretty("1.0"), "1.0");
+        assert_eq!(pretty("0.1"), "0.1");
+        assert_eq!(pretty("4000"), "4000");
+        assert_eq!(pretty("balanced"), "balanced");
+        assert_eq!(pretty("[64, 64]"), "[64, 64]");
+    }
 }

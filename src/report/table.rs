@@ -152,7 +152,35 @@ pub fn env_table(runs: &[RunRecord], groups: &[Group], env: &str) -> String {
             unfinished(runs, g),
         );
     }
+    for g in groups.iter().filter(|g| g.env == env) {
+        if let Some(note) = repeated_seeds(runs, g) {
+            let _ = writeln!(out, "\n{}: {note}", g.id);
+        }
+    }
     out
+}
+
+/// A note when a group holds one seed twice (same config and seed: demos or code may have
+/// changed between the runs, which the run directory does not record).
+pub fn repeated_seeds(runs: &[RunRecord], g: &Group) -> Option<String> {
+    let mut by_seed: BTreeMap<u64, Vec<&str>> = BTreeMap::new();
+    for &i in &g.runs {
+        by_seed
+            .entry(runs[i].config.run.seed)
+            .or_default()
+            .push(runs[i].name.as_str());
+    }
+    let twice: Vec<String> = by_seed
+        .iter()
+        .filter(|(_, v)| v.len() > 1)
+        .map(|(s, v)| format!("seed {s} in {}", v.join(", ")))
+        .collect();
+    (!twice.is_empty()).then(|| {
+        format!(
+            "{} — the same config and seed more than once; check that the demos or the code did not change between them.",
+            twice.join("; ")
+        )
+    })
 }
 
 /// `table.csv`: one line per group.
