@@ -229,16 +229,7 @@ fn losses_gradients_and_reward_match_between_backends() {
     );
     let lc = mc.loss_and_grads(&cpu, &batch).unwrap();
     let lg = mg.loss_and_grads(&gpu, &batch).unwrap();
-    let v = |l: &contrairl_gpu::irl::contrairl::EncoderLosses| {
-        vec![
-            l.structure_d,
-            l.structure_g,
-            l.expert_learner_d,
-            l.expert_learner_g,
-            l.calib_expert,
-            l.calib_learner,
-        ]
-    };
+    let v = |l: &contrairl_gpu::irl::contrairl::EncoderLosses| l.parts().to_vec();
     assert_close32("losses", &v(&lg), &v(&lc), TOL_LOSS);
     for (what, gc, gg) in [
         (

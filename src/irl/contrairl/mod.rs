@@ -58,17 +58,9 @@ const LOSS_NAMES: [&str; 6] = [
 
 impl From<EncoderLosses> for Losses {
     fn from(l: EncoderLosses) -> Self {
-        let v = [
-            l.structure_d,
-            l.structure_g,
-            l.expert_learner_d,
-            l.expert_learner_g,
-            l.calib_expert,
-            l.calib_learner,
-        ];
         Losses {
             total: l.total(),
-            parts: LOSS_NAMES.iter().copied().zip(v).collect(),
+            parts: LOSS_NAMES.iter().copied().zip(l.parts()).collect(),
         }
     }
 }

@@ -44,6 +44,18 @@ pub struct EncoderLosses {
 }
 
 impl EncoderLosses {
+    /// The six parts in metric order (the names are `contrairl::LOSS_NAMES`).
+    pub fn parts(&self) -> [f32; 6] {
+        [
+            self.structure_d,
+            self.structure_g,
+            self.expert_learner_d,
+            self.expert_learner_g,
+            self.calib_expert,
+            self.calib_learner,
+        ]
+    }
+
     /// L_total = L_E − L_L (Eq. 10).
     pub fn total(&self) -> f32 {
         self.structure_d
