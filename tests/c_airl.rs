@@ -45,6 +45,7 @@ fn spec(method: Method) -> RunSpec {
         demos: demos(),
         contexts: None,
         oracle_cache: None,
+        demos_sha256: None,
     }
 }
 

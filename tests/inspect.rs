@@ -34,6 +34,7 @@ fn spec() -> RunSpec {
         demos: Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/demos/swimmer"),
         contexts: None,
         oracle_cache: None,
+        demos_sha256: None,
     }
 }
 

@@ -108,6 +108,7 @@ fn training_is_identical_under_load_and_with_another_thread_count() {
         demos: demos(),
         contexts: None,
         oracle_cache: None,
+        demos_sha256: None,
     };
     let dir = tempfile::tempdir().unwrap();
     let run = |name: &str, threads: usize| {

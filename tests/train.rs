@@ -10,7 +10,7 @@ use std::process::Command;
 
 use contrairl_gpu::algo::sac::SacPolicy;
 use contrairl_gpu::data::checkpoint::Checkpoint;
-use contrairl_gpu::data::demos::load_dir;
+use contrairl_gpu::data::demos::{digest, load_dir};
 use contrairl_gpu::engine::testing::software_or_skip;
 use contrairl_gpu::engine::testing::{assert_close32, Tol, TOL_FD};
 use contrairl_gpu::engine::{Backend, CpuBackend};
@@ -43,6 +43,7 @@ fn spec() -> RunSpec {
         demos: demos(),
         contexts: None,
         oracle_cache: None,
+        demos_sha256: None,
     }
 }
 
@@ -154,6 +155,14 @@ fn tiny_run_on_cpu_writes_the_run_directory() {
     )
     .unwrap();
     assert_eq!(back, tiny());
+    // run.toml records the digest of the demo files the run read
+    let recorded: RunSpec =
+        toml::from_str(&std::fs::read_to_string(run.join("run.toml")).unwrap()).unwrap();
+    let table = ContextTable::builtin(EnvKind::Swimmer).unwrap();
+    assert_eq!(
+        recorded.demos_sha256.as_deref(),
+        Some(digest(&demos(), &table).unwrap().as_str())
+    );
     // the agents' policies are loadable by `eval`
     let out = Command::new(env!("CARGO_BIN_EXE_contrairl-gpu"))
         .args([
@@ -443,6 +452,30 @@ fn cli(args: &[&str]) -> (i32, String) {
         out.status.code().unwrap_or(-1),
         String::from_utf8_lossy(&out.stderr).into_owned(),
     )
+}
+
+#[test]
+fn resume_refuses_demo_files_that_changed() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = dir.path().join("run");
+    std::fs::create_dir_all(&run).unwrap();
+    let stale = RunSpec {
+        demos_sha256: Some("0".repeat(64)),
+        ..spec()
+    };
+    std::fs::write(run.join("run.toml"), toml::to_string(&stale).unwrap()).unwrap();
+    std::fs::write(run.join("config.toml"), tiny().to_toml()).unwrap();
+    let full = format!(
+        "{:#}",
+        resume(&CpuBackend::new(), &run, None, &mut Quiet).unwrap_err()
+    );
+    assert!(
+        full.contains("cannot resume")
+            && full.contains("changed since the run started")
+            && full.contains(&"0".repeat(64)),
+        "{full}"
+    );
+    assert!(!run.join("metrics.jsonl").exists(), "nothing was trained");
 }
 
 #[test]

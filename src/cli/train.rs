@@ -185,6 +185,7 @@ fn new_job(args: &Args, hardware_gpu: bool) -> Result<Job> {
             .unwrap_or_else(|| PathBuf::from(format!("assets/demos/{env_name}"))),
         contexts: args.contexts.clone(),
         oracle_cache: args.oracle_cache.clone(),
+        demos_sha256: None,
     };
     // ConTraIRL's runs keep their names; another method's name says which
     let tag = match method {

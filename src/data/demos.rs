@@ -53,6 +53,8 @@ pub enum DemoError {
     Invalid { path: String, message: String },
     #[error("{path}: cannot create the demo directory: {err}")]
     Io { path: String, err: std::io::Error },
+    #[error("{path}: cannot read the demo file: {err}")]
+    Read { path: String, err: std::io::Error },
 }
 
 /// The trajectories of one context.
@@ -208,6 +210,32 @@ impl DemoSet {
         self.trajectories.iter().map(Trajectory::ret).sum::<f64>()
             / self.trajectories.len().max(1) as f64
     }
+}
+
+/// SHA-256 (hex) of the demo files a run over `table` reads from `dir`: each context's
+/// `<dynamics>/<goal>.npz` in table order, as its relative path, byte length and bytes. A run
+/// records it in `run.toml` so that a resume refuses changed demos and reports do not pool
+/// runs made with different demo sets.
+pub fn digest(dir: &Path, table: &ContextTable) -> Result<String, DemoError> {
+    use sha2::{Digest, Sha256};
+    let mut h = Sha256::new();
+    for c in &table.contexts {
+        let path = demo_path(dir, table, c);
+        let bytes = std::fs::read(&path).map_err(|err| DemoError::Read {
+            path: path.display().to_string(),
+            err,
+        })?;
+        let rel = format!(
+            "{}/{}.npz",
+            table.dynamics_of(c).name,
+            table.goal_of(c).name
+        );
+        h.update((rel.len() as u64).to_le_bytes());
+        h.update(rel.as_bytes());
+        h.update((bytes.len() as u64).to_le_bytes());
+        h.update(&bytes);
+    }
+    Ok(h.finalize().iter().map(|b| format!("{b:02x}")).collect())
 }
 
 /// Loads the demo set of every context of `table` from `dir`; a missing context is an error

@@ -4,7 +4,7 @@
 //!
 //! ```text
 //! <run>/config.toml        the resolved TrainConfig
-//! <run>/run.toml           method, env, demo directory, contexts file of the run
+//! <run>/run.toml           method, env, demo directory and its digest, contexts file
 //! <run>/metrics.jsonl|csv  one row per (epoch, context)
 //! <run>/summary.md         target-context table of the last epoch (paper Table 1 style)
 //! <run>/checkpoints/state.safetensors   everything needed to resume (after each epoch)
@@ -57,6 +57,10 @@ pub struct RunSpec {
     /// Where oracle runs are cached ([`super::scores`]); default [`DEFAULT_ORACLE_CACHE`].
     #[serde(default)]
     pub oracle_cache: Option<PathBuf>,
+    /// SHA-256 of the demo files ([`crate::data::demos::digest`]), recorded when the run
+    /// starts and checked on resume; `None` in runs from before it was recorded.
+    #[serde(default)]
+    pub demos_sha256: Option<String>,
 }
 
 /// The oracle cache when a run names none (relative to the working directory).
@@ -172,8 +176,12 @@ pub fn train_new<B: Backend>(
     std::fs::create_dir_all(dir.join("checkpoints/policies"))
         .map_err(|e| anyhow::anyhow!("cannot create the run directory {}: {e}", dir.display()))?;
     let result = State::new(b, dir, spec, config).and_then(|mut st| {
+        let spec = RunSpec {
+            demos_sha256: Some(checked_demos_digest(spec, &st.table)?),
+            ..spec.clone()
+        };
         write_atomic(&dir.join("config.toml"), config.to_toml().as_bytes())?;
-        write_atomic(&dir.join("run.toml"), toml::to_string(spec)?.as_bytes())?;
+        write_atomic(&dir.join("run.toml"), toml::to_string(&spec)?.as_bytes())?;
         st.run(1, progress)
     });
     result.map_err(|e| {
@@ -195,6 +203,19 @@ pub fn train_new<B: Backend>(
             )),
         }
     })
+}
+
+/// The digest of the run's demo files, checked against the one `spec` records (if any).
+fn checked_demos_digest(spec: &RunSpec, table: &ContextTable) -> anyhow::Result<String> {
+    let found = crate::data::demos::digest(&spec.demos, table)?;
+    if let Some(recorded) = &spec.demos_sha256 {
+        anyhow::ensure!(
+            *recorded == found,
+            "the demo files in {} changed since the run started (run.toml records demos_sha256 = {recorded}, the files now hash to {found}); restore the demos the run was made with, or start a new run",
+            spec.demos.display()
+        );
+    }
+    Ok(found)
 }
 
 /// `checkpoints/state.safetensors`: written last in every epoch, so it is the commit point of
@@ -283,6 +304,8 @@ pub fn resume<B: Backend>(
         write_atomic(&dir.join("config.toml"), config.to_toml().as_bytes())?;
     }
     let mut st = State::new(b, dir, &spec, &config)?;
+    checked_demos_digest(&spec, &st.table)
+        .map_err(|e| e.context(format!("cannot resume {}", dir.display())))?;
     let path = dir.join(STATE);
     if !path.exists() {
         // interrupted before the first epoch finished: start over

@@ -64,6 +64,10 @@ fn identity(r: &RunRecord) -> BTreeMap<String, String> {
     id.insert("method".into(), r.spec.method.key().into());
     id.insert("env".into(), r.spec.env.clone());
     id.insert("demos".into(), r.spec.demos.display().to_string());
+    if let Some(h) = &r.spec.demos_sha256 {
+        // runs on different demo files in the same directory are different groups
+        id.insert("demos_sha256".into(), h[..h.len().min(12)].to_string());
+    }
     if let Some(c) = &r.spec.contexts {
         id.insert("contexts".into(), c.display().to_string());
     }
