@@ -1,18 +1,20 @@
 //! `reward-check` inspection after a tiny CPU run on the shipped Swimmer demos: the
 //! reward-by-phase and preference CSVs have the right shapes and data in every cell, the
 //! markdown and the PNG heat maps are written (and decode), `--out` and `--phase-bins` are
-//! honoured, and a run without checkpoints is one clear `error:` line.
+//! honoured, the learning curve under the final reward replays the recorded returns, and a
+//! run without checkpoints is one clear `error:` line.
 
 use std::path::Path;
 use std::process::{Command, Output};
 
 use contrairl_gpu::engine::CpuBackend;
 use contrairl_gpu::irl::config::TrainConfig;
+use contrairl_gpu::irl::metrics::read_rows;
 use contrairl_gpu::irl::run::{train_new, Quiet, RunSpec};
 
 const TINY: &str = r#"
 [run]
-epochs = 1
+epochs = 3
 eval_episodes = 1
 [encoder]
 batch = 96
@@ -156,6 +158,8 @@ fn reward_check_writes_the_inspection() {
         "| p = 0 | p = 0.5 | p = 1 |",
         "Monotone in ",
         "slope.csv",
+        "Learning curve under the final reward (epochs 1–3)",
+        "hindsight.csv",
     ] {
         assert!(text.contains(s), "`{s}` missing:\n{text}");
     }
@@ -166,6 +170,28 @@ fn reward_check_writes_the_inspection() {
         assert_eq!(r.len(), 5, "{r:?}");
         assert!(r[3].parse::<f64>().unwrap().is_finite(), "{r:?}");
         assert!(r[4].parse::<f64>().unwrap().is_finite(), "{r:?}");
+    }
+    // every epoch's policies replayed: the recorded ground-truth returns exactly, and at the
+    // last epoch (whose reward is the final one) the recorded learned returns
+    let rows = read_rows(&run.join("metrics.jsonl")).unwrap();
+    let curve = csv(&ins.join("hindsight.csv"));
+    assert_eq!(curve.len(), 1 + M * 3, "a row per context and epoch");
+    for r in &curve[1..] {
+        let (epoch, context) = (r[0].parse::<usize>().unwrap(), &r[1]);
+        let recorded = rows
+            .iter()
+            .find(|m| m.epoch == epoch && &m.context == context)
+            .unwrap();
+        let (gt, learned) = (r[3].parse::<f64>().unwrap(), r[4].parse::<f64>().unwrap());
+        assert_eq!(gt, recorded.ground_truth_return, "{r:?}");
+        if epoch == 3 {
+            assert!(
+                (learned - recorded.learned_return).abs()
+                    <= 1e-9 * recorded.learned_return.abs().max(1.0),
+                "{r:?} vs {}",
+                recorded.learned_return
+            );
+        }
     }
     check_phase_csv(&ins.join("reward_by_phase.csv"), 5);
     check_preference_csv(&ins.join("preference.csv"));

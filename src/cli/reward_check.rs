@@ -2,8 +2,9 @@
 //! [`crate::irl::probe`]) and the reward inspection (see [`crate::irl::inspect`]): held-out
 //! expert, uniform-random and learner episodes per context, their learned and ground-truth
 //! returns, the mean learned reward by phase, the cross-context preference matrix, and the
-//! slope of the reward along a degraded expert policy (see [`crate::irl::slope`]), written as
-//! CSV, markdown and PNG heat maps.
+//! slope of the reward along a degraded expert policy (see [`crate::irl::slope`]), the
+//! learning curve under the final reward (see [`crate::irl::hindsight`]), written as CSV,
+//! markdown and PNG heat maps.
 
 use std::path::{Path, PathBuf};
 
@@ -16,10 +17,11 @@ use crate::data::demos::{demo_path, load_dir};
 use crate::engine::CpuBackend;
 use crate::envs::{ContextTable, MAX_EPISODE_STEPS};
 use crate::irl::eval::learned_return;
+use crate::irl::hindsight;
 use crate::irl::inspect::inspect;
 use crate::irl::method::Method;
 use crate::irl::probe::{collect, markdown, score};
-use crate::irl::run::load_reward;
+use crate::irl::run::{eval_seed, load_reward, read_run};
 use crate::irl::slope;
 
 #[derive(clap::Args, Debug)]
@@ -148,19 +150,45 @@ pub fn run(args: &Args) -> Result<()> {
             args.seed,
         )?)
     };
+    let (_, config) = read_run(&args.run)?;
+    let kept = hindsight::epochs_kept(&args.run, &table, reward.epoch);
+    let curve = hindsight::measure(
+        &b,
+        reward.model.as_mut(),
+        &reward.norm,
+        &table,
+        &args.run,
+        &kept,
+        config.run.eval_episodes,
+        eval_seed(config.run.seed),
+    )?;
+    let curve_md = match &curve {
+        Some(h) => h.markdown(),
+        None => format!(
+            "\n(No learning curve under the final reward: {} keeps no per-epoch policies in {}; runs started before they were kept have none.)\n",
+            args.run.display(),
+            hindsight::HISTORY
+        ),
+    };
     let header = format!(
-        "# Reward of {} ({}) at epoch {}\n{}{}",
+        "# Reward of {} ({}) at epoch {}\n{}{}{}",
         args.run.display(),
         reward.spec.method.title(),
         reward.epoch,
         markdown(&episodes, &table),
-        slope.as_ref().map(|s| s.markdown()).unwrap_or_default()
+        slope.as_ref().map(|s| s.markdown()).unwrap_or_default(),
+        curve_md
     );
     let out = args.out.clone().unwrap_or_else(|| args.run.join("inspect"));
     let mut written = inspection.write(&out, &header)?;
     if let Some(s) = &slope {
         let path = out.join("slope.csv");
         write_durably(&path, s.csv().as_bytes())?;
+        written.push(path);
+    }
+    if let Some(h) = &curve {
+        let path = out.join("hindsight.csv");
+        write_durably(&path, h.csv().as_bytes())?;
         written.push(path);
     }
     print!("{header}{}", inspection.markdown());

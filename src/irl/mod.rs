@@ -20,6 +20,7 @@ pub mod config;
 pub mod contrairl;
 pub mod eval;
 pub mod expert_data;
+pub mod hindsight;
 pub mod inspect;
 pub mod label_noise;
 pub mod method;

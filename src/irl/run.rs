@@ -10,6 +10,9 @@
 //! <run>/checkpoints/state.safetensors   everything needed to resume (after each epoch)
 //! <run>/checkpoints/reward.safetensors  the method's reward model, state normaliser
 //! <run>/checkpoints/policies/<dynamics>/<goal>.policy.safetensors   (loadable by `eval`)
+//! <run>/checkpoints/history/epoch-NNNN/<dynamics>/<goal>.policy.safetensors   every epoch's
+//!                          policies, for the learning curve under the final reward
+//!                          (`reward-check`, [`super::hindsight`])
 //! ```
 //!
 //! Each epoch restarts every env's episode from a seed derived from (seed, epoch) and the
@@ -133,6 +136,12 @@ pub fn context_table(spec: &RunSpec) -> anyhow::Result<(EnvKind, ContextTable)> 
         kind.gym_id()
     );
     Ok((kind, table))
+}
+
+/// Reset seed of the evaluation episodes of every epoch of a run with seed `run_seed` (the
+/// same each epoch, so epochs are compared on the same start states).
+pub fn eval_seed(run_seed: u64) -> u64 {
+    mix(run_seed, 777)
 }
 
 /// Everything a training run holds.
@@ -522,7 +531,7 @@ impl<'a, B: Backend> State<'a, B> {
             &policies,
             &self.expert_returns,
             self.config.run.eval_episodes,
-            mix(self.config.run.seed, 777),
+            eval_seed(self.config.run.seed),
         )
     }
 
@@ -638,17 +647,19 @@ impl<'a, B: Backend> State<'a, B> {
         reward.meta("epoch", epoch);
         let ck_dir = self.dir.join("checkpoints");
         reward.save(&ck_dir.join("reward.safetensors"))?;
+        let history = super::hindsight::epoch_dir(&self.dir, epoch);
         for (m, c) in self.table.contexts.iter().enumerate() {
             let mut ck = self.trainer.policy(b, m)?.to_checkpoint();
             ck.meta("env", self.table.env);
             ck.meta("context", &c.name);
             ck.meta("epoch", epoch);
-            let path = demo_path(&ck_dir.join("policies"), &self.table, c)
-                .with_extension("policy.safetensors");
-            if let Some(p) = path.parent() {
-                std::fs::create_dir_all(p)?;
+            for dir in [&ck_dir.join("policies"), &history] {
+                let path = super::hindsight::policy_path(dir, &self.table, c);
+                if let Some(p) = path.parent() {
+                    std::fs::create_dir_all(p)?;
+                }
+                ck.save(&path)?;
             }
-            ck.save(&path)?;
         }
         let mut state = reward;
         self.trainer.save_state(b, &mut state, "sac.")?;
