@@ -43,8 +43,8 @@ pub struct Args {
     /// Edited context table (default: the built-in one of the env).
     #[arg(long)]
     pub contexts: Option<PathBuf>,
-    /// Run directory; default `runs/<env>-<preset>-seed<S>` (`runs/<env>-c-airl-<preset>-seed<S>`
-    /// for C-AIRL).
+    /// Run directory; default `runs/<env>-<preset>-seed<S>` (`runs/<env>-<method>-<preset>-seed<S>`
+    /// for C-AIRL and TraIRL).
     #[arg(long)]
     pub out: Option<PathBuf>,
     /// Worker threads of the CPU backend and the envs; overrides `run.threads` (0 = all
@@ -170,9 +170,15 @@ fn new_job(args: &Args, hardware_gpu: bool) -> Result<Job> {
         config.run.threads = t;
     }
     let method = args.method.unwrap_or_default();
-    if method == Method::CAirl {
-        // the run's config.toml records every C-AIRL value it trains with
-        config.c_airl.get_or_insert_with(Default::default);
+    // the run's config.toml records every value of the method's section it trains with
+    match method {
+        Method::CAirl => {
+            config.c_airl.get_or_insert_with(Default::default);
+        }
+        Method::Trairl => {
+            config.trairl.get_or_insert_with(Default::default);
+        }
+        Method::Contrairl => {}
     }
     config.validate()?;
     let env_name = kind.to_string();

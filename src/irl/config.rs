@@ -9,6 +9,7 @@ use crate::algo::sac::SacConfig;
 use crate::engine::shapes::{CrossSpec, PairwiseSpec};
 
 pub use super::c_airl::CAirlConfig;
+pub use super::trairl::TrairlConfig;
 
 pub use super::expert_data::TargetSubset;
 
@@ -181,6 +182,10 @@ pub struct TrainConfig {
     /// other methods' runs.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub c_airl: Option<CAirlConfig>,
+    /// TraIRL's section (`--method trairl`; its defaults where absent). Not written for
+    /// other methods' runs.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub trairl: Option<TrairlConfig>,
 }
 
 /// The presets shipped in `assets/presets/`.
@@ -337,6 +342,9 @@ impl TrainConfig {
             "policy.buffer_size must hold the learning_starts warm-up"
         );
         if let Some(c) = &self.c_airl {
+            c.validate()?;
+        }
+        if let Some(c) = &self.trairl {
             c.validate()?;
         }
         Ok(())

@@ -27,22 +27,28 @@ pub enum Method {
     /// C-AIRL, the paper's baseline: context-conditioned AIRL-ME,
     /// f = g(s; c) + γ(1 − term) h_c(s′) − h_c(s) (README "Methods").
     CAirl,
+    /// TraIRL, the paper's transfer-IRL baseline: a VAE abstraction with a conditioned
+    /// encoder and per-context decoders, a WGAN-GP critic and an f-IRL reward on it
+    /// (README "Methods").
+    Trairl,
 }
 
 impl Method {
-    /// The name in run.toml, checkpoints and `--method` (`contrairl`, `c-airl`).
+    /// The name in run.toml, checkpoints and `--method` (`contrairl`, `c-airl`, `trairl`).
     pub fn key(self) -> &'static str {
         match self {
             Method::Contrairl => "contrairl",
             Method::CAirl => "c-airl",
+            Method::Trairl => "trairl",
         }
     }
 
-    /// The name in titles (`ConTraIRL`, `C-AIRL`).
+    /// The name in titles (`ConTraIRL`, `C-AIRL`, `TraIRL`).
     pub fn title(self) -> &'static str {
         match self {
             Method::Contrairl => "ConTraIRL",
             Method::CAirl => "C-AIRL",
+            Method::Trairl => "TraIRL",
         }
     }
 
@@ -63,6 +69,7 @@ impl Method {
                 Box::new(super::contrairl::build(b, config, table, pool, infer_rows)?)
             }
             Method::CAirl => Box::new(super::c_airl::CAirl::new(b, config, table, pool)?),
+            Method::Trairl => Box::new(super::trairl::Trairl::new(b, config, table, pool)?),
         })
     }
 }
@@ -79,7 +86,8 @@ impl std::str::FromStr for Method {
         match s {
             "contrairl" => Ok(Method::Contrairl),
             "c-airl" => Ok(Method::CAirl),
-            _ => anyhow::bail!("unknown method `{s}`; the methods are: contrairl, c-airl"),
+            "trairl" => Ok(Method::Trairl),
+            _ => anyhow::bail!("unknown method `{s}`; the methods are: contrairl, c-airl, trairl"),
         }
     }
 }

@@ -4,6 +4,7 @@
 //! - [`method`]: the [`method::RewardModel`] trait every method implements, and [`method::Method`].
 //! - [`contrairl`]: ConTraIRL — dual encoders, L_total (Eq. 10), phase centroids, reward Eq. 6.
 //! - [`c_airl`]: C-AIRL — context-conditioned AIRL-ME (the paper's baseline).
+//! - [`trairl`]: TraIRL — VAE abstraction, WGAN-GP critic, f-IRL reward (the paper's baseline).
 //! - [`config`]: the `train` configuration and its presets (`assets/presets/`).
 //! - [`expert_data`]: source trajectories and the fixed target-context subsets, normalised.
 //! - [`label_noise`]: `run.label_noise`, corrupted factor labels of the expert pool.
@@ -30,3 +31,4 @@ pub mod run;
 pub mod scores;
 pub mod slope;
 pub mod summary;
+pub mod trairl;

@@ -7,7 +7,7 @@
 use std::collections::BTreeMap;
 
 use crate::algo::episodes::mean_std;
-use crate::irl::config::{CAirlConfig, TrainConfig};
+use crate::irl::config::{CAirlConfig, TrainConfig, TrairlConfig};
 use crate::irl::method::Method;
 use crate::irl::scores::{split_mean, ContextScore};
 
@@ -74,14 +74,17 @@ fn identity(r: &RunRecord) -> BTreeMap<String, String> {
     id
 }
 
-/// The preset a run was built from, flattened (with C-AIRL's defaults when the run has a
-/// `[c_airl]` section); empty for an unknown preset name.
+/// The preset a run was built from, flattened (with C-AIRL's / TraIRL's defaults when the
+/// run has a `[c_airl]` / `[trairl]` section); empty for an unknown preset name.
 fn preset_of(r: &RunRecord) -> BTreeMap<String, String> {
     let Ok(mut p) = TrainConfig::preset(&r.config.run.preset) else {
         return BTreeMap::new();
     };
     if r.config.c_airl.is_some() {
         p.c_airl = Some(CAirlConfig::default());
+    }
+    if r.config.trairl.is_some() {
+        p.trairl = Some(TrairlConfig::default());
     }
     flatten(&p)
 }
@@ -125,6 +128,7 @@ fn method_rank(r: &RunRecord) -> usize {
         (true, _) => 9,
         (false, Method::Contrairl) => 0,
         (false, Method::CAirl) => 1,
+        (false, Method::Trairl) => 2,
     }
 }
 

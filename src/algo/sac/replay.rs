@@ -158,6 +158,42 @@ impl ReplayBuffer {
         }
     }
 
+    /// The storage indices of the most recent `max` episode segments, oldest first, each in
+    /// step order — the learner *trajectories* of a trajectory-level loss (TraIRL's f-IRL
+    /// covariance, baselines.md §2.3). A segment is a maximal run of consecutive transitions
+    /// of one episode: it starts where `next_phase` is that of step 1 and ends at a
+    /// termination, a truncation, or where the next segment starts (an episode cut by the
+    /// epoch's restart, or the one still running, ends where its transitions end). A segment
+    /// whose start the ring has overwritten is left out.
+    pub fn episode_segments(&self, max: usize) -> Vec<Vec<usize>> {
+        let first = crate::envs::phase_of_step(1);
+        let start = if self.len < self.capacity {
+            0
+        } else {
+            self.pos
+        };
+        let mut segments: Vec<Vec<usize>> = Vec::new();
+        let mut current: Option<Vec<usize>> = None;
+        for j in 0..self.len {
+            let i = (start + j) % self.capacity;
+            if self.next_phase[i] == first {
+                if let Some(s) = current.take() {
+                    segments.push(s);
+                }
+                current = Some(Vec::new());
+            }
+            if let Some(s) = current.as_mut() {
+                s.push(i);
+                if self.terminated[i] || self.truncated[i] {
+                    segments.extend(current.take());
+                }
+            }
+        }
+        segments.extend(current);
+        let skip = segments.len().saturating_sub(max);
+        segments.split_off(skip)
+    }
+
     /// The whole buffer as named arrays (for checkpoints): `(name, shape, data)`; flags as 0/1.
     pub fn to_arrays(&self) -> Vec<(&'static str, Vec<usize>, Vec<f32>)> {
         let (n, o, a) = (self.len, self.obs_dim, self.act_dim);
@@ -284,6 +320,45 @@ mod tests {
         rb.sample_into(&mut rand_chacha::ChaCha8Rng::seed_from_u64(0), 8, &mut out);
         assert_eq!(out.obs.len(), 8);
         assert!(out.env_reward.iter().all(|&r| r == 1.0 || r == 2.0));
+    }
+
+    /// Segments split at episode starts and ends, the ring's overwritten start dropped, the
+    /// most recent kept.
+    #[test]
+    fn episode_segments_follow_the_episodes() {
+        let mut rb = ReplayBuffer::new(1, 1, 10);
+        // steps (1-based within the episode) and the end flags: an episode of 3 ending in
+        // truncation, one of 2 terminated, one of 4 cut (restart), then one still running
+        let steps = [1, 2, 3, 1, 2, 1, 2, 3, 4, 1, 2, 3];
+        let ends = [3, 5];
+        for (n, &t) in steps.iter().enumerate() {
+            let x = [n as f64];
+            rb.push(&Transition {
+                obs: &x,
+                action: &[0.0],
+                reward: 0.0,
+                next_obs: &x,
+                terminated: n + 1 == ends[1],
+                truncated: n + 1 == ends[0],
+                next_phase: crate::envs::phase_of_step(t),
+            });
+        }
+        // 12 pushed into 10 slots: the first episode lost its first two steps
+        let obs = |segs: Vec<Vec<usize>>| -> Vec<Vec<f32>> {
+            segs.iter()
+                .map(|s| s.iter().map(|&i| rb.get(i).0[0]).collect())
+                .collect()
+        };
+        assert_eq!(
+            obs(rb.episode_segments(10)),
+            vec![
+                vec![3.0, 4.0],
+                vec![5.0, 6.0, 7.0, 8.0],
+                vec![9.0, 10.0, 11.0]
+            ]
+        );
+        assert_eq!(obs(rb.episode_segments(1)), vec![vec![9.0, 10.0, 11.0]]);
+        assert!(rb.episode_segments(0).is_empty());
     }
 
     /// A window draws only the most recent transitions, across the ring's wrap-around.
