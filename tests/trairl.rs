@@ -20,7 +20,7 @@ use contrairl_gpu::irl::method::Method;
 use contrairl_gpu::irl::metrics::read_rows;
 use contrairl_gpu::irl::run::{resume, train_new, Quiet, RunSpec};
 use contrairl_gpu::irl::trairl::model::GradPenalty;
-use contrairl_gpu::irl::trairl::{ModelBatch, Nets, Part, Trajectories, TrairlConfig};
+use contrairl_gpu::irl::trairl::{ModelBatch, Nets, Part, TrairlConfig, Trajectories};
 
 const BIN: &str = env!("CARGO_BIN_EXE_contrairl-gpu");
 
@@ -210,7 +210,14 @@ fn tiny_trairl_run_writes_resumes_and_inspects() {
     );
     assert_one_line_error(
         cli(
-            &["train", "--device", "cpu", "--method", "contrairl", "--resume"],
+            &[
+                "train",
+                "--device",
+                "cpu",
+                "--method",
+                "contrairl",
+                "--resume",
+            ],
             &[&full],
         ),
         &["trairl", "--method contrairl"],
@@ -258,7 +265,11 @@ fn a_c_airl_run_is_not_resumed_as_trairl() {
     let dir = tempfile::tempdir().unwrap();
     let run = dir.path().join("run");
     std::fs::create_dir_all(&run).unwrap();
-    std::fs::write(run.join("run.toml"), toml::to_string(&spec(Method::CAirl)).unwrap()).unwrap();
+    std::fs::write(
+        run.join("run.toml"),
+        toml::to_string(&spec(Method::CAirl)).unwrap(),
+    )
+    .unwrap();
     std::fs::write(run.join("config.toml"), tiny().to_toml()).unwrap();
     assert_one_line_error(
         cli(
@@ -273,20 +284,29 @@ fn a_c_airl_run_is_not_resumed_as_trairl() {
 fn config_errors_name_the_key() {
     for (text, key) in [
         ("[trairl]\nlatent = 0\n", "trairl.latent"),
-        ("[trairl]\ncritic_hidden = [8, 8, 8]\n", "trairl.critic_hidden"),
+        (
+            "[trairl]\ncritic_hidden = [8, 8, 8]\n",
+            "trairl.critic_hidden",
+        ),
         ("[trairl]\nlambda_gp = nan\n", "trairl.lambda_gp"),
         ("[trairl]\nreward_lr = 0.0\n", "trairl.reward_lr"),
         ("[trairl]\ntrajectories = 0\n", "trairl.trajectories"),
         ("[trairl]\nreward_clamp = -1.0\n", "trairl.reward_clamp"),
         ("[trairl]\nencoder_hidden = []\n", "trairl.encoder_hidden"),
         // serde names the value and the variants, not the key (as for run.reward)
-        ("[trairl]\nconditioning = \"both\"\n", "`both`, expected one of `joint`"),
+        (
+            "[trairl]\nconditioning = \"both\"\n",
+            "`both`, expected one of `joint`",
+        ),
         ("[trairl]\nlatnet = 4\n", "latnet"),
     ] {
         let err = TrainConfig::from_file_over(text, "my.toml", "quick")
             .unwrap_err()
             .to_string();
-        assert!(err.contains("my.toml") && err.contains(key), "{text}: {err}");
+        assert!(
+            err.contains("my.toml") && err.contains(key),
+            "{text}: {err}"
+        );
     }
     let c = TrainConfig::from_file_over("[trairl]\nconditioning = \"none\"\n", "my.toml", "quick")
         .unwrap();
@@ -512,7 +532,9 @@ fn covariance_reward_loss_gradient_matches_finite_differences() {
         r.iter_mut().for_each(|x| *x = x.abs());
         r.sort_by(f32::total_cmp);
         let q = r.len() / 4;
-        let i = (q..3 * q).max_by(|&a, &b| (r[a + 1] - r[a]).total_cmp(&(r[b + 1] - r[b]))).unwrap();
+        let i = (q..3 * q)
+            .max_by(|&a, &b| (r[a + 1] - r[a]).total_cmp(&(r[b + 1] - r[b])))
+            .unwrap();
         assert!(r[i + 1] - r[i] > 4e-3, "{r:?}");
         let clamp = 0.5 * (r[i] + r[i + 1]);
         n.config.reward_clamp = clamp;
@@ -541,4 +563,116 @@ fn covariance_reward_loss_gradient_matches_finite_differences() {
             });
         }
     }
+}
+
+/// Losses across backends (f32, different summation orders).
+const TOL_LOSS: Tol = Tol {
+    rel: 1e-4,
+    abs: 1e-5,
+};
+/// Gradients and rewards across backends.
+const TOL_GRAD: Tol = Tol {
+    rel: 2e-3,
+    abs: 1e-5,
+};
+
+/// The three losses, their gradients and the rewards on the CPU and the software adapter
+/// (batches of 24 rows, penalty on 12, inference passes of 7: none a multiple of a tile).
+#[test]
+fn losses_gradients_and_rewards_match_between_backends() {
+    let Some(gpu) = software_or_skip() else {
+        return;
+    };
+    use contrairl_gpu::engine::Backend;
+    let cpu = CpuBackend::new();
+    let mut config = small_config();
+    config.encoder_reward_grad = true;
+    let mut desc = vec![0.0; CONTEXTS * CONTEXTS];
+    for k in 0..CONTEXTS {
+        desc[k * CONTEXTS + k] = 1.0;
+    }
+    let mut ng = Nets::new(&gpu, &config, OBS, &desc, CONTEXTS, PER, INFER, 10, 23).unwrap();
+    let mut nc = nets(&config);
+    let batch = random_batch(config.latent);
+    let (lc, lg) = (
+        nc.critic_loss_and_grads(&cpu, &batch).unwrap(),
+        ng.critic_loss_and_grads(&gpu, &batch).unwrap(),
+    );
+    assert_close(
+        "critic losses",
+        &[lg.gap, lg.penalty],
+        &[lc.gap as f64, lc.penalty as f64],
+        TOL_LOSS,
+    );
+    let close = |what: &str, g: Vec<f32>, c: &[f32]| {
+        assert_close(
+            what,
+            &g,
+            &c.iter().map(|&x| x as f64).collect::<Vec<_>>(),
+            TOL_GRAD,
+        )
+    };
+    close(
+        "critic grads",
+        gpu.read(&ng.critic.grads).unwrap(),
+        &nc.critic.grads,
+    );
+    let (vc, vg) = (
+        nc.vae_loss_and_grads(&cpu, &batch).unwrap(),
+        ng.vae_loss_and_grads(&gpu, &batch).unwrap(),
+    );
+    assert_close(
+        "vae losses",
+        &[vg.recon, vg.kl, vg.gap],
+        &[vc.recon as f64, vc.kl as f64, vc.gap as f64],
+        TOL_LOSS,
+    );
+    close(
+        "hyper grads",
+        gpu.read(&ng.encoder.input.ctx.grads).unwrap(),
+        &nc.encoder.input.ctx.grads,
+    );
+    close(
+        "trunk grads",
+        gpu.read(&ng.encoder.trunk.grads).unwrap(),
+        &nc.encoder.trunk.grads,
+    );
+    close(
+        "decoder grads",
+        gpu.read(&ng.decoders.grads).unwrap(),
+        &nc.decoders.grads,
+    );
+    nc.critic_update(&cpu, &batch).unwrap();
+    ng.critic_update(&gpu, &batch).unwrap();
+    nc.vae_update(&cpu, &batch).unwrap();
+    ng.vae_update(&gpu, &batch).unwrap();
+    let traj = random_trajectories();
+    let zc = nc.encode_mean(&cpu, &traj.states, &traj.contexts).unwrap();
+    let zg = ng.encode_mean(&gpu, &traj.states, &traj.contexts).unwrap();
+    close("latents", zg.clone(), &zc);
+    let wc = nc.covariance_weights(&cpu, &traj, &zc).unwrap();
+    let wg = ng.covariance_weights(&gpu, &traj, &zg).unwrap();
+    close("covariance weights", wg.clone(), &wc);
+    let (rc, rg) = (
+        nc.reward_loss_and_grads(&cpu, &traj, &zc, &wc).unwrap(),
+        ng.reward_loss_and_grads(&gpu, &traj, &zg, &wg).unwrap(),
+    );
+    assert_close("reward loss", &[rg], &[rc as f64], TOL_GRAD);
+    close(
+        "reward grads",
+        gpu.read(&ng.reward.grads).unwrap(),
+        &nc.reward.grads,
+    );
+    close(
+        "encoder grads (reward)",
+        gpu.read(&ng.encoder.trunk.grads).unwrap(),
+        &nc.encoder.trunk.grads,
+    );
+    let rewards_c = nc
+        .reward_of_states(&cpu, &traj.states, &traj.contexts)
+        .unwrap();
+    let rewards_g = ng
+        .reward_of_states(&gpu, &traj.states, &traj.contexts)
+        .unwrap();
+    close("rewards", rewards_g, &rewards_c);
 }
