@@ -208,6 +208,7 @@ impl<B: Backend> RewardModel<B> for Trairl<B> {
         let mut rng = epoch_rng(self.seed, data.epoch);
         let traj = trajectories(data, c.trajectories)?;
         let r = self.nets.per_context;
+        let clock = std::time::Instant::now();
         let mut critic = CriticLosses::default();
         for _ in 0..c.critic_updates {
             let batch = sample_batch(data.pool, &traj, r, c.latent, &mut rng);
@@ -225,6 +226,7 @@ impl<B: Backend> RewardModel<B> for Trairl<B> {
             vae.kl += w * l.kl;
             vae.gap += w * l.gap;
         }
+        let t_models = clock.elapsed().as_secs_f64();
         // the critic (and, by default, the encoder) are frozen: latents and weights once
         let z = self.nets.encode_mean(b, &traj.states, &traj.contexts)?;
         let weights = self.nets.covariance_weights(b, &traj, &z)?;
@@ -232,6 +234,13 @@ impl<B: Backend> RewardModel<B> for Trairl<B> {
         for _ in 0..c.reward_updates {
             reward += self.nets.reward_update(b, &traj, &z, &weights)? / c.reward_updates as f32;
         }
+        tracing::debug!(
+            "trairl epoch {}: critic + VAE steps {t_models:.2} s, reward steps {:.2} s on {} trajectories ({} states)",
+            data.epoch,
+            clock.elapsed().as_secs_f64() - t_models,
+            traj.lens.len(),
+            traj.len()
+        );
         Ok(Losses {
             total: critic.gap + critic.penalty + vae.total(&c) + reward,
             parts: LOSS_NAMES
