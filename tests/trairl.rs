@@ -676,3 +676,29 @@ fn losses_gradients_and_rewards_match_between_backends() {
         .unwrap();
     close("rewards", rewards_g, &rewards_c);
 }
+
+/// `conditioning = "none"`: one descriptor for every context, so the encoder maps a state to
+/// the same z̄ whatever its context; the joint descriptor tells the contexts apart.
+#[test]
+fn unconditioned_encoder_ignores_the_context() {
+    use contrairl_gpu::envs::{ContextTable, EnvKind};
+    use contrairl_gpu::irl::trairl::{descriptors, Conditioning};
+    let cpu = CpuBackend::new();
+    let table = ContextTable::builtin(EnvKind::Swimmer).unwrap();
+    let m = table.contexts.len();
+    let states = uniform(12, m * OBS, -1.0, 1.0);
+    let one_state: Vec<f32> = states[..OBS].repeat(m);
+    let contexts: Vec<u32> = (0..m as u32).collect();
+    for (kind, same) in [(Conditioning::None, true), (Conditioning::Joint, false)] {
+        let config = TrairlConfig {
+            conditioning: kind,
+            ..small_config()
+        };
+        let desc = descriptors(&table, kind);
+        let mut n = Nets::new(&cpu, &config, OBS, &desc, m, 2, 5, 10, 1).unwrap();
+        let z = n.encode_mean(&cpu, &one_state, &contexts).unwrap();
+        let l = config.latent;
+        let all_equal = (1..m).all(|k| z[k * l..(k + 1) * l] == z[..l]);
+        assert_eq!(all_equal, same, "{kind:?}: {z:?}");
+    }
+}
