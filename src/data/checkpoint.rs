@@ -5,43 +5,87 @@
 //! file is an error naming it, never a silently wrong resume.
 
 use safetensors::tensor::{Dtype, SafeTensors, TensorView};
+use std::borrow::Cow;
 use std::collections::{BTreeMap, HashMap};
 use std::path::Path;
 
-/// One stored tensor: shape and values (stored as float64 or float32).
+/// The values of a stored tensor, in the precision they are stored in (a replay buffer
+/// of f32 stays f32 in memory: saving it makes no widened copy).
+#[derive(Clone, Debug, PartialEq)]
+pub enum Values {
+    F64(Vec<f64>),
+    F32(Vec<f32>),
+}
+
+/// One stored tensor: shape and values (float64 or float32).
 #[derive(Clone, Debug, PartialEq)]
 pub struct Tensor {
     pub shape: Vec<usize>,
-    pub data: Vec<f64>,
-    /// Store as float32 instead of float64.
-    pub f32: bool,
+    pub values: Values,
+}
+
+fn check_len(shape: &[usize], n: usize) {
+    assert_eq!(
+        shape.iter().product::<usize>(),
+        n,
+        "tensor shape {shape:?} vs {n} values"
+    );
 }
 
 impl Tensor {
     pub fn f64(shape: &[usize], data: Vec<f64>) -> Self {
-        assert_eq!(
-            shape.iter().product::<usize>(),
-            data.len(),
-            "tensor shape {shape:?} vs {} values",
-            data.len()
-        );
+        check_len(shape, data.len());
         Tensor {
             shape: shape.to_vec(),
-            data,
-            f32: false,
+            values: Values::F64(data),
         }
     }
+    /// A float32 tensor holding a copy of `data` (see [`Tensor::f32_owned`] to move it in).
     pub fn f32(shape: &[usize], data: &[f32]) -> Self {
-        assert_eq!(
-            shape.iter().product::<usize>(),
-            data.len(),
-            "tensor shape {shape:?} vs {} values",
-            data.len()
-        );
+        Self::f32_owned(shape, data.to_vec())
+    }
+    pub fn f32_owned(shape: &[usize], data: Vec<f32>) -> Self {
+        check_len(shape, data.len());
         Tensor {
             shape: shape.to_vec(),
-            data: data.iter().map(|&x| f64::from(x)).collect(),
-            f32: true,
+            values: Values::F32(data),
+        }
+    }
+    pub fn is_f32(&self) -> bool {
+        matches!(self.values, Values::F32(_))
+    }
+    /// The values as float64 (borrowed when stored as float64).
+    pub fn to_f64(&self) -> Cow<'_, [f64]> {
+        match &self.values {
+            Values::F64(v) => Cow::Borrowed(v),
+            Values::F32(v) => Cow::Owned(v.iter().map(|&x| f64::from(x)).collect()),
+        }
+    }
+    /// The values as float32 (borrowed when stored as float32; float64 rounded).
+    pub fn to_f32(&self) -> Cow<'_, [f32]> {
+        match &self.values {
+            Values::F32(v) => Cow::Borrowed(v),
+            Values::F64(v) => Cow::Owned(v.iter().map(|&x| x as f32).collect()),
+        }
+    }
+    /// The stored bytes, little-endian (borrowed on a little-endian machine): what the file
+    /// holds and what its checksum covers; two tensors are bit-identical when these are equal.
+    pub fn le_bytes(&self) -> Cow<'_, [u8]> {
+        if cfg!(target_endian = "little") {
+            return Cow::Borrowed(match &self.values {
+                Values::F64(v) => bytemuck::cast_slice(v),
+                Values::F32(v) => bytemuck::cast_slice(v),
+            });
+        }
+        Cow::Owned(match &self.values {
+            Values::F64(v) => v.iter().flat_map(|x| x.to_le_bytes()).collect(),
+            Values::F32(v) => v.iter().flat_map(|x| x.to_le_bytes()).collect(),
+        })
+    }
+    fn all_finite(&self) -> bool {
+        match &self.values {
+            Values::F64(v) => v.iter().all(|x| x.is_finite()),
+            Values::F32(v) => v.iter().all(|x| x.is_finite()),
         }
     }
 }
@@ -155,33 +199,21 @@ impl Checkpoint {
         if let Some(parent) = path.parent() {
             std::fs::create_dir_all(parent).map_err(io)?;
         }
-        let bytes: Vec<(String, Dtype, Vec<usize>, Vec<u8>)> = self
+        // borrowed views of the tensors' own bytes: no copy before serialisation
+        let bytes: Vec<(&String, Dtype, &Tensor, Cow<'_, [u8]>)> = self
             .tensors
             .iter()
             .map(|(n, t)| {
-                let (dtype, b) = if t.f32 {
-                    (
-                        Dtype::F32,
-                        t.data
-                            .iter()
-                            .flat_map(|&x| (x as f32).to_le_bytes())
-                            .collect(),
-                    )
-                } else {
-                    (
-                        Dtype::F64,
-                        t.data.iter().flat_map(|&x| x.to_le_bytes()).collect(),
-                    )
-                };
-                (n.clone(), dtype, t.shape.clone(), b)
+                let dtype = if t.is_f32() { Dtype::F32 } else { Dtype::F64 };
+                (n, dtype, t, t.le_bytes())
             })
             .collect();
         let views: Vec<(String, TensorView)> = bytes
             .iter()
-            .map(|(n, d, s, b)| {
+            .map(|(n, d, t, b)| {
                 (
-                    n.clone(),
-                    TensorView::new(*d, s.clone(), b).expect("consistent tensor view"),
+                    (*n).clone(),
+                    TensorView::new(*d, t.shape.clone(), b).expect("consistent tensor view"),
                 )
             })
             .collect();
@@ -247,48 +279,57 @@ impl Checkpoint {
         }
         for name in st.names() {
             let v = st.tensor(name).map_err(|e| format(e.to_string()))?;
-            let data: Vec<f64> = match v.dtype() {
-                Dtype::F64 => v
-                    .data()
-                    .chunks_exact(8)
-                    .map(|c| f64::from_le_bytes(c.try_into().unwrap()))
-                    .collect(),
-                Dtype::F32 => v
-                    .data()
-                    .chunks_exact(4)
-                    .map(|c| f64::from(f32::from_le_bytes(c.try_into().unwrap())))
-                    .collect(),
+            let values = match v.dtype() {
+                Dtype::F64 => Values::F64(
+                    v.data()
+                        .chunks_exact(8)
+                        .map(|c| f64::from_le_bytes(c.try_into().unwrap()))
+                        .collect(),
+                ),
+                Dtype::F32 => Values::F32(
+                    v.data()
+                        .chunks_exact(4)
+                        .map(|c| f32::from_le_bytes(c.try_into().unwrap()))
+                        .collect(),
+                ),
                 other => {
                     return Err(format(format!(
                         "tensor `{name}` has dtype {other:?}; only F32/F64 are used here"
                     )))
                 }
             };
-            if data.iter().any(|x| !x.is_finite()) {
+            let t = Tensor {
+                shape: v.shape().to_vec(),
+                values,
+            };
+            if !t.all_finite() {
                 return Err(CheckpointError::NonFinite {
                     path: p.clone(),
                     name: name.clone(),
                 });
             }
-            ck.tensors.insert(
-                name.clone(),
-                Tensor {
-                    shape: v.shape().to_vec(),
-                    data,
-                    f32: v.dtype() == Dtype::F32,
-                },
-            );
+            ck.tensors.insert(name.clone(), t);
         }
         Ok(ck)
     }
 
-    /// Tensor `name`, checked to have `shape`.
+    /// Tensor `name` as float64, checked to have `shape`.
     pub fn tensor(
         &self,
         path: &Path,
         name: &str,
         shape: &[usize],
-    ) -> Result<&[f64], CheckpointError> {
+    ) -> Result<Cow<'_, [f64]>, CheckpointError> {
+        Ok(self.checked(path, name, shape)?.to_f64())
+    }
+
+    /// Tensor `name`, checked to have `shape`.
+    pub fn checked(
+        &self,
+        path: &Path,
+        name: &str,
+        shape: &[usize],
+    ) -> Result<&Tensor, CheckpointError> {
         let p = path.display().to_string();
         let t = self
             .tensors
@@ -305,7 +346,7 @@ impl Checkpoint {
                 want: shape.to_vec(),
             });
         }
-        Ok(&t.data)
+        Ok(t)
     }
 
     /// Metadata `key`.

@@ -35,7 +35,7 @@ pub(crate) fn take(
         "{}: tensor `{name}` has {n} values, expected {len} (was the checkpoint written with another config?)",
         path.display()
     );
-    Ok(t.data.iter().map(|&x| x as f32).collect())
+    Ok(t.to_f32().into_owned())
 }
 
 /// An optimiser's moments as `<name>.m`, `<name>.v` and its step count as metadata `<name>.t`.
@@ -160,7 +160,7 @@ impl<B: Backend> SacTrainer<B> {
             for (name, shape, data) in rb.to_arrays() {
                 ck.insert(
                     &format!("{prefix}replay.{k}.{name}"),
-                    Tensor::f32(&shape, &data),
+                    Tensor::f32_owned(&shape, data),
                 );
             }
         }

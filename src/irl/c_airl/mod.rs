@@ -242,7 +242,7 @@ impl<B: Backend> RewardModel<B> for CAirl<B> {
     fn load(&mut self, b: &B, ck: &Checkpoint, path: &Path) -> anyhow::Result<()> {
         self.disc.load(b, ck, path, NAME)?;
         self.norm =
-            RunningNorm::from_array(ck.tensor(path, &format!("{NAME}.reward_norm"), &[3])?);
+            RunningNorm::from_array(&ck.tensor(path, &format!("{NAME}.reward_norm"), &[3])?);
         Ok(())
     }
 }
