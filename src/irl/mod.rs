@@ -5,6 +5,7 @@
 //! - [`contrairl`]: ConTraIRL — dual encoders, L_total (Eq. 10), phase centroids, reward Eq. 6.
 //! - [`c_airl`]: C-AIRL — context-conditioned AIRL-ME (the paper's baseline).
 //! - [`trairl`]: TraIRL — VAE abstraction, WGAN-GP critic, f-IRL reward (the paper's baseline).
+//! - [`sfm`]: SFM — successor feature matching (the paper's baseline): its features, ops and learner.
 //! - [`config`]: the `train` configuration and its presets (`assets/presets/`).
 //! - [`expert_data`]: source trajectories and the fixed target-context subsets, normalised.
 //! - [`label_noise`]: `run.label_noise`, corrupted factor labels of the expert pool.
@@ -30,6 +31,7 @@ pub mod probe;
 pub mod reward;
 pub mod run;
 pub mod scores;
+pub mod sfm;
 pub mod slope;
 pub mod summary;
 pub mod trairl;
