@@ -18,7 +18,7 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 
 use crate::algo::sac::state::{load_adam, put, save_adam, take};
-use crate::data::checkpoint::Checkpoint;
+use crate::data::checkpoint::{Checkpoint, Tensor};
 use crate::engine::nn::{Adam, AdamConfig, Mlp, MlpSpec};
 use crate::engine::shapes::Act;
 use crate::engine::Backend;
@@ -466,12 +466,8 @@ impl<B: Backend> SfLearner<B> {
             );
             save_adam(b, ck, &format!("{prefix}psi{k}.adam"), &self.psi_opt[k])?;
         }
-        let sums: Vec<f32> = self
-            .ema
-            .iter()
-            .flat_map(|e| e.sum.iter().map(|&v| v as f32))
-            .collect();
-        put(ck, format!("{prefix}ema"), &sums);
+        let sums: Vec<f64> = self.ema.iter().flat_map(|e| e.sum.clone()).collect();
+        ck.insert(&format!("{prefix}ema"), Tensor::f64(&[sums.len()], sums));
         ck.meta(
             &format!("{prefix}ema.n"),
             self.ema.first().map_or(0, |e| e.n),
@@ -520,10 +516,12 @@ impl<B: Backend> SfLearner<B> {
             )?;
         }
         let d = self.config.features;
-        let sums = take(ck, path, &format!("{prefix}ema"), self.models * d)?;
+        let sums = ck
+            .tensor(path, &format!("{prefix}ema"), &[self.models * d])?
+            .to_vec();
         let n_ema: u32 = ck.get_meta(path, &format!("{prefix}ema.n"))?.parse()?;
         for (k, e) in self.ema.iter_mut().enumerate() {
-            e.sum = sums[k * d..(k + 1) * d].iter().map(|&v| v as f64).collect();
+            e.sum = sums[k * d..(k + 1) * d].to_vec();
             e.n = n_ema;
         }
         self.updates = ck.get_meta(path, &format!("{prefix}updates"))?.parse()?;

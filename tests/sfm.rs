@@ -1,0 +1,359 @@
+//! SFM's pieces (the paper's successor-feature-matching baseline, baselines.md §4): central
+//! finite differences of every backward SFM adds — the base features' BCE discriminator loss
+//! (hyper input layer, tanh trunk, √d-scaled L2 normalisation, head), the twin SF TD loss and
+//! the actor's semi-gradient SF-gap objective (with a check that the bootstrapped next-state
+//! term carries no gradient); the learner's save/load round trip; and the CPU backend against
+//! the software adapter at shapes that do not tile evenly.
+
+use rand::{Rng, SeedableRng};
+
+use contrairl_gpu::data::checkpoint::Checkpoint;
+use contrairl_gpu::engine::testing::{assert_close, software_or_skip, Tol};
+use contrairl_gpu::engine::{Backend, CpuBackend};
+use contrairl_gpu::irl::sfm::features::{FeaturePart, Features};
+use contrairl_gpu::irl::sfm::learner::{SfBatch, SfLearner};
+use contrairl_gpu::irl::sfm::SfmConfig;
+
+/// Central differences of f32 losses (step given per test).
+const TOL_FD: Tol = Tol {
+    rel: 3e-2,
+    abs: 3e-3,
+};
+/// Losses and gradients between backends (f32 GEMMs, different accumulation orders).
+const TOL_LOSS: Tol = Tol {
+    rel: 1e-4,
+    abs: 1e-5,
+};
+const TOL_GRAD: Tol = Tol {
+    rel: 2e-3,
+    abs: 2e-5,
+};
+
+const OBS: usize = 5;
+const ACT: usize = 3;
+const CONTEXTS: usize = 3;
+/// Rows per model: not a multiple of any workgroup size.
+const PER: usize = 7;
+
+fn small_config() -> SfmConfig {
+    SfmConfig {
+        feature_hidden: vec![6, 5],
+        hyper_hidden: vec![4],
+        features: 3,
+        sf_hidden: vec![7, 6],
+        actor_hidden: vec![6],
+        // a short horizon so that ψ stays O(1) and every term weighs in the checks
+        gamma: 0.7,
+        ..SfmConfig::default()
+    }
+}
+
+fn descriptors() -> Vec<f32> {
+    let mut desc = vec![0.0; CONTEXTS * CONTEXTS];
+    for k in 0..CONTEXTS {
+        desc[k * CONTEXTS + k] = 1.0;
+    }
+    desc
+}
+
+/// `2 · PER · CONTEXTS` states: expert rows first (label 1), learner rows after (label 0).
+fn feature_batch() -> (Vec<f32>, Vec<u32>, Vec<f32>) {
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+    let rows = 2 * PER * CONTEXTS;
+    let states = (0..rows * OBS).map(|_| rng.gen_range(-1.5..1.5)).collect();
+    let groups = (0..rows).map(|i| ((i / PER) % CONTEXTS) as u32).collect();
+    let labels = (0..rows)
+        .map(|i| if i < rows / 2 { 1.0 } else { 0.0 })
+        .collect();
+    (states, groups, labels)
+}
+
+fn features<B: Backend>(b: &B, config: &SfmConfig) -> Features<B> {
+    Features::new(b, config, OBS, CONTEXTS, CONTEXTS, 2 * PER * CONTEXTS, 31).unwrap()
+}
+
+fn learner<B: Backend>(b: &B, config: &SfmConfig) -> SfLearner<B> {
+    SfLearner::new(b, config, OBS, ACT, PER, 2, &[11, 12, 13]).unwrap()
+}
+
+fn sf_batch(config: &SfmConfig, terminated_every: usize) -> SfBatch {
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
+    let rows = CONTEXTS * PER;
+    let mut u = |n: usize, lo: f32, hi: f32| -> Vec<f32> {
+        (0..n).map(|_| rng.gen_range(lo..hi)).collect()
+    };
+    SfBatch {
+        obs: u(rows * OBS, -1.5, 1.5),
+        next_obs: u(rows * OBS, -1.5, 1.5),
+        actions: u(rows * ACT, -1.0, 1.0),
+        phi: u(rows * config.features, -1.0, 1.0),
+        noise: u(rows * ACT, -2.0, 2.0),
+        terminated: (0..rows).map(|i| i % terminated_every == 0).collect(),
+    }
+}
+
+/// Checks `grads` against central differences of `loss` in parameter `j` of `params`.
+fn check(
+    what: &str,
+    grads: &[f32],
+    h: f32,
+    params: &mut dyn FnMut(usize, f32),
+    loss: &mut dyn FnMut() -> f64,
+) {
+    let (mut got, mut want) = (Vec::new(), Vec::new());
+    for (j, &g) in grads.iter().enumerate() {
+        params(j, h);
+        let up = loss();
+        params(j, -2.0 * h);
+        let down = loss();
+        params(j, h);
+        got.push(g);
+        want.push((up - down) / (2.0 * h as f64));
+    }
+    assert_close(what, &got, &want, TOL_FD);
+    assert!(
+        want.iter().any(|w| w.abs() > 1e-3),
+        "{what}: every derivative is ~0"
+    );
+}
+
+/// The BCE discriminator loss through the head, φ = √d x/‖x‖, the tanh trunk and the
+/// hyper-generated input layer, against central differences of every parameter.
+#[test]
+fn feature_discriminator_loss_gradient_matches_finite_differences() {
+    let cpu = CpuBackend::new();
+    let config = small_config();
+    let mut f = features(&cpu, &config);
+    let (states, groups, labels) = feature_batch();
+    let desc = descriptors();
+    let loss = f
+        .loss_and_grads(&cpu, &desc, &states, &groups, &labels)
+        .unwrap();
+    assert!(loss > 0.0);
+    // φ has norm √d on every row
+    let phi = f.phi().clone();
+    for row in phi.chunks_exact(config.features) {
+        let n: f32 = row.iter().map(|x| x * x).sum::<f32>().sqrt();
+        assert!((n - (config.features as f32).sqrt()).abs() < 1e-4, "{n}");
+    }
+    for part in FeaturePart::ALL {
+        let grads = f.grads(part).clone();
+        let f = std::cell::RefCell::new(&mut f);
+        check(
+            &format!("{part:?}"),
+            &grads,
+            1e-2,
+            &mut |j, dv| f.borrow_mut().params_mut(part)[j] += dv,
+            &mut || {
+                f.borrow_mut()
+                    .loss_and_grads(&cpu, &desc, &states, &groups, &labels)
+                    .unwrap() as f64
+            },
+        );
+    }
+}
+
+/// L_ψ = Σ_twins mean (ψ(s,a) − y)² with the twin-mean target from the frozen targets,
+/// against central differences of both critics (summed over the models).
+#[test]
+fn sf_td_loss_gradient_matches_finite_differences() {
+    let cpu = CpuBackend::new();
+    let config = small_config();
+    let mut l = learner(&cpu, &config);
+    let batch = sf_batch(&config, 3);
+    l.sf_loss_and_grads(&cpu, &batch).unwrap();
+    for k in 0..2 {
+        let grads = l.psi[k].grads.clone();
+        let l = std::cell::RefCell::new(&mut l);
+        check(
+            &format!("psi{k}"),
+            &grads,
+            1e-3,
+            &mut |j, dv| l.borrow_mut().psi[k].params[j] += dv,
+            &mut || {
+                let losses = l.borrow_mut().sf_loss_and_grads(&cpu, &batch).unwrap();
+                losses.iter().map(|&x| x as f64).sum()
+            },
+        );
+    }
+}
+
+/// The actor's semi-gradient objective (1−γ)² wᵀ(ψ^E − ψ̂^π) with w fixed, against central
+/// differences of every actor parameter (summed over the models). The bootstrapped term
+/// γ ψ̄₁(s′, π(s′)) carries no gradient by design, so the finite differences run with every
+/// transition terminal; a second check shows the gradient ignores s′ when it is not.
+#[test]
+fn actor_gap_objective_gradient_matches_finite_differences() {
+    let cpu = CpuBackend::new();
+    let config = small_config();
+    let d = config.features;
+    let mut l = learner(&cpu, &config);
+    let batch = sf_batch(&config, 1);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+    let w: Vec<f64> = (0..CONTEXTS * d)
+        .map(|_| rng.gen_range(-2.0..2.0))
+        .collect();
+    let expert: Vec<f64> = (0..CONTEXTS * d)
+        .map(|_| rng.gen_range(-2.0..2.0))
+        .collect();
+    let mut fixed = |_: &[f64]| (w.clone(), expert.clone());
+    let before = l.psi[0].grads.clone();
+    l.actor_objective_and_grads(&cpu, &batch, &mut fixed)
+        .unwrap();
+    assert_eq!(
+        l.psi[0].grads, before,
+        "the actor step leaves ψ's gradients"
+    );
+    let grads = l.actor.grads.clone();
+    {
+        let l = std::cell::RefCell::new(&mut l);
+        check(
+            "actor",
+            &grads,
+            1e-3,
+            &mut |j, dv| l.borrow_mut().actor.params[j] += dv,
+            &mut || {
+                let obj = l
+                    .borrow_mut()
+                    .actor_objective_and_grads(&cpu, &batch, &mut fixed)
+                    .unwrap();
+                obj.iter().sum()
+            },
+        );
+    }
+    // not terminal: other next states change ψ̂^π (the value), not the gradient
+    let mut open = sf_batch(&config, usize::MAX);
+    l.actor_objective_and_grads(&cpu, &open, &mut fixed)
+        .unwrap();
+    let g1 = l.actor.grads.clone();
+    let v1 = l
+        .actor_objective_and_grads(&cpu, &open, &mut fixed)
+        .unwrap();
+    open.next_obs.iter_mut().for_each(|x| *x = -*x);
+    let v2 = l
+        .actor_objective_and_grads(&cpu, &open, &mut fixed)
+        .unwrap();
+    assert_eq!(l.actor.grads, g1);
+    assert_ne!(v1, v2);
+}
+
+/// A few updates on one batch lower its SF loss; save → load into a fresh learner continues
+/// bit for bit.
+#[test]
+fn learner_updates_and_resumes_bit_for_bit() {
+    let cpu = CpuBackend::new();
+    let config = small_config();
+    let d = config.features;
+    let mut l = learner(&cpu, &config);
+    let batch = sf_batch(&config, 4);
+    let expert = vec![1.0; CONTEXTS * d];
+    let first = l.update(&cpu, &batch, &expert).unwrap();
+    assert!(
+        first.actor_objective.is_none(),
+        "the actor waits for the delay"
+    );
+    for _ in 0..40 {
+        l.update(&cpu, &batch, &expert).unwrap();
+    }
+    let later = l.update(&cpu, &batch, &expert).unwrap();
+    let sum = |v: &[f32]| v.iter().sum::<f32>();
+    assert!(
+        sum(&later.sf_loss) < sum(&first.sf_loss),
+        "{:?} → {:?}",
+        first.sf_loss,
+        later.sf_loss
+    );
+    let mut ck = Checkpoint::default();
+    l.save(&cpu, &mut ck, "sfm.").unwrap();
+    let mut r = learner(&cpu, &config);
+    r.load(&cpu, &ck, std::path::Path::new("mem"), "sfm.")
+        .unwrap();
+    for _ in 0..3 {
+        let a = l.update(&cpu, &batch, &expert).unwrap();
+        let b = r.update(&cpu, &batch, &expert).unwrap();
+        assert_eq!(a, b);
+    }
+    assert_eq!(l.actor.params, r.actor.params);
+    assert_eq!(l.direction(&expert), r.direction(&expert));
+}
+
+/// The feature loss and gradients, φ, and the learner's losses, objective and gradients on
+/// the CPU backend and the software adapter.
+#[test]
+fn features_and_learner_match_between_backends() {
+    let Some(gpu) = software_or_skip() else {
+        return;
+    };
+    let cpu = CpuBackend::new();
+    let config = small_config();
+    let d = config.features;
+    let (states, groups, labels) = feature_batch();
+    let desc = descriptors();
+    let mut fc = features(&cpu, &config);
+    let mut fg = features(&gpu, &config);
+    let (dg, sg, gg) = (
+        gpu.upload(&desc).unwrap(),
+        gpu.upload(&states).unwrap(),
+        gpu.upload_u32(&groups).unwrap(),
+    );
+    let lc = fc
+        .loss_and_grads(&cpu, &desc, &states, &groups, &labels)
+        .unwrap();
+    let lg = fg.loss_and_grads(&gpu, &dg, &sg, &gg, &labels).unwrap();
+    assert_close("feature loss", &[lg], &[lc as f64], TOL_LOSS);
+    let close = |what: &str, g: Vec<f32>, c: &[f32], tol: Tol| {
+        assert_close(
+            what,
+            &g,
+            &c.iter().map(|&x| x as f64).collect::<Vec<_>>(),
+            tol,
+        )
+    };
+    close("phi", gpu.read(fg.phi()).unwrap(), fc.phi(), TOL_LOSS);
+    for part in FeaturePart::ALL {
+        close(
+            &format!("{part:?} grads"),
+            gpu.read(fg.grads(part)).unwrap(),
+            fc.grads(part),
+            TOL_GRAD,
+        );
+    }
+    let mut lc = learner(&cpu, &config);
+    let mut lg = learner(&gpu, &config);
+    let batch = sf_batch(&config, 3);
+    let (sc, sg) = (
+        lc.sf_loss_and_grads(&cpu, &batch).unwrap(),
+        lg.sf_loss_and_grads(&gpu, &batch).unwrap(),
+    );
+    close("sf loss", sg, &sc, TOL_LOSS);
+    for k in 0..2 {
+        close(
+            &format!("psi{k} grads"),
+            gpu.read(&lg.psi[k].grads).unwrap(),
+            &lc.psi[k].grads,
+            TOL_GRAD,
+        );
+    }
+    let w = vec![0.5; CONTEXTS * d];
+    let e = vec![-0.25; CONTEXTS * d];
+    let mut fixed = |_: &[f64]| (w.clone(), e.clone());
+    let oc = lc
+        .actor_objective_and_grads(&cpu, &batch, &mut fixed)
+        .unwrap();
+    let og = lg
+        .actor_objective_and_grads(&gpu, &batch, &mut fixed)
+        .unwrap();
+    let og: Vec<f32> = og.iter().map(|&x| x as f32).collect();
+    assert_close("actor objective", &og, &oc, TOL_LOSS);
+    close(
+        "actor grads",
+        gpu.read(&lg.actor.grads).unwrap(),
+        &lc.actor.grads,
+        TOL_GRAD,
+    );
+    let obs: Vec<f32> = batch.obs[..CONTEXTS * 2 * OBS].to_vec();
+    let (ac, pc) = lc.policy_sf(&cpu, &obs, 2).unwrap();
+    let (ag, pg) = lg.policy_sf(&gpu, &obs, 2).unwrap();
+    close("policy actions", ag, &ac, TOL_LOSS);
+    close("policy sf", pg, &pc, TOL_LOSS);
+}
