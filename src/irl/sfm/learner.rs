@@ -42,6 +42,9 @@ pub struct SfBatch {
     pub noise: Vec<f32>,
 }
 
+/// Maps the telescoped ψ̂^π `(M, d)` to `(w, ψ^E)`, both `(M, d)`.
+pub type Direction<'a> = dyn FnMut(&[f64]) -> (Vec<f64>, Vec<f64>) + 'a;
+
 /// What one update measured, per model.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct SfStats {
@@ -294,7 +297,7 @@ impl<B: Backend> SfLearner<B> {
         &mut self,
         b: &B,
         batch: &SfBatch,
-        direction: &mut dyn FnMut(&[f64]) -> (Vec<f64>, Vec<f64>),
+        direction: &mut Direction<'_>,
     ) -> anyhow::Result<Vec<f64>> {
         let (m, bs, rows, o, a, d) = (
             self.models,
