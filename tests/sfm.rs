@@ -1,18 +1,265 @@
-//! SFM's pieces (the paper's successor-feature-matching baseline, baselines.md §4): central
+//! SFM (the paper's successor-feature-matching baseline, baselines.md §4) on the shipped
+//! Swimmer demos: a tiny CPU run that writes the run directory, resumes bit for bit and whose
+//! reward-check works; a tiny run on the software adapter; a mismatched method refused; config
+//! errors naming the key. And its pieces: central
 //! finite differences of every backward SFM adds — the base features' BCE discriminator loss
 //! (hyper input layer, tanh trunk, √d-scaled L2 normalisation, head), the twin SF TD loss and
 //! the actor's semi-gradient SF-gap objective (with a check that the bootstrapped next-state
 //! term carries no gradient); the learner's save/load round trip; and the CPU backend against
 //! the software adapter at shapes that do not tile evenly.
 
+use std::path::Path;
+use std::process::Command;
+
 use rand::{Rng, SeedableRng};
 
 use contrairl_gpu::data::checkpoint::Checkpoint;
 use contrairl_gpu::engine::testing::{assert_close, software_or_skip, Tol};
 use contrairl_gpu::engine::{Backend, CpuBackend};
+use contrairl_gpu::irl::config::TrainConfig;
+use contrairl_gpu::irl::method::Method;
+use contrairl_gpu::irl::metrics::read_rows;
+use contrairl_gpu::irl::run::{resume, train_new, Quiet, RunSpec};
 use contrairl_gpu::irl::sfm::features::{FeaturePart, Features};
 use contrairl_gpu::irl::sfm::learner::{SfBatch, SfLearner};
 use contrairl_gpu::irl::sfm::SfmConfig;
+
+const BIN: &str = env!("CARGO_BIN_EXE_contrairl-gpu");
+
+fn spec(method: Method) -> RunSpec {
+    RunSpec {
+        method,
+        env: "swimmer".into(),
+        demos: Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/demos/swimmer"),
+        contexts: None,
+        oracle_cache: None,
+        demos_sha256: None,
+    }
+}
+
+const TINY: &str = r#"
+[run]
+epochs = 2
+eval_episodes = 1
+[policy]
+updates_per_epoch = 150
+learning_starts = 100
+batch_size = 32
+[sfm]
+feature_batch = 48
+feature_updates = 3
+feature_hidden = [16, 16]
+features = 8
+sf_hidden = [16, 16]
+actor_hidden = [16, 16]
+"#;
+
+fn tiny() -> TrainConfig {
+    TrainConfig::from_file_over(TINY, "tiny", "quick").unwrap()
+}
+
+fn cli(args: &[&str], paths: &[&Path]) -> (i32, String, String) {
+    let out = Command::new(BIN)
+        .args(args)
+        .args(paths)
+        .env("XDG_RUNTIME_DIR", "/tmp")
+        .output()
+        .unwrap();
+    let s = |b: Vec<u8>| String::from_utf8_lossy(&b).into_owned();
+    (
+        out.status.code().unwrap_or(-1),
+        s(out.stdout),
+        s(out.stderr),
+    )
+}
+
+/// A clear error: exit 2 and one `error:` line containing every one of `words`.
+fn assert_one_line_error((code, _, err): (i32, String, String), words: &[&str]) {
+    assert_eq!(code, 2, "{err}");
+    assert_eq!(err.lines().count(), 1, "{err}");
+    assert!(err.starts_with("error:"), "{err}");
+    for w in words {
+        assert!(err.contains(w), "{w:?} not in {err}");
+    }
+}
+
+fn tensors_equal(a: &Path, b: &Path) {
+    let (x, y) = (Checkpoint::load(a).unwrap(), Checkpoint::load(b).unwrap());
+    assert_eq!(
+        x.tensors.keys().collect::<Vec<_>>(),
+        y.tensors.keys().collect::<Vec<_>>()
+    );
+    for (k, t) in &x.tensors {
+        let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        assert!(
+            bits(&t.data) == bits(&y.tensors[k].data),
+            "tensor {k} differs after resume"
+        );
+    }
+}
+
+const PARTS: [&str; 4] = ["loss_features", "loss_sf", "loss_actor", "sf_gap"];
+
+#[test]
+fn tiny_sfm_run_writes_resumes_and_inspects() {
+    let cpu = CpuBackend::new();
+    let dir = tempfile::tempdir().unwrap();
+    let (full, split) = (dir.path().join("full"), dir.path().join("split"));
+    let md = train_new(&cpu, &full, &spec(Method::Sfm), &tiny(), &mut Quiet).unwrap();
+    assert!(
+        md.contains("# SFM on swimmer") && md.contains("Target contexts"),
+        "{md}"
+    );
+    for f in [
+        "config.toml",
+        "run.toml",
+        "metrics.csv",
+        "metrics.jsonl",
+        "summary.md",
+        "probe.jsonl",
+        "checkpoints/state.safetensors",
+        "checkpoints/reward.safetensors",
+        "checkpoints/policies/joint-1/forward.policy.safetensors",
+    ] {
+        assert!(full.join(f).is_file(), "{f} missing");
+    }
+    let run_toml = std::fs::read_to_string(full.join("run.toml")).unwrap();
+    assert!(run_toml.contains("method = \"sfm\""), "{run_toml}");
+    let rows = read_rows(&full.join("metrics.jsonl")).unwrap();
+    assert_eq!(rows.len(), 2 * 6);
+    for r in &rows {
+        assert!(r.loss_total.is_finite(), "{r:?}");
+        for p in PARTS {
+            assert!(r.losses[p].is_finite(), "{p}: {r:?}");
+        }
+        assert!(r.losses["loss_features"] > 0.0);
+        assert!(r.learned_return.is_finite() && r.train_reward.is_finite());
+    }
+    // the second epoch reports the SF statistics of the first epoch's policy phase
+    assert!(rows
+        .iter()
+        .any(|r| r.epoch == 2 && r.losses["loss_sf"] > 0.0));
+    let csv = std::fs::read_to_string(full.join("metrics.csv")).unwrap();
+    let header = csv.lines().next().unwrap();
+    assert!(
+        header.contains(&format!(",loss_total,{},pearson_r_epoch", PARTS.join(","))),
+        "{header}"
+    );
+    let back = TrainConfig::parse(
+        &std::fs::read_to_string(full.join("config.toml")).unwrap(),
+        "config.toml",
+    )
+    .unwrap();
+    assert_eq!(back, tiny());
+
+    // resume equals no interruption, bit for bit
+    let mut first = tiny();
+    first.run.epochs = 1;
+    train_new(&cpu, &split, &spec(Method::Sfm), &first, &mut Quiet).unwrap();
+    resume(&cpu, &split, Some(2), &mut Quiet).unwrap();
+    for f in ["state", "reward"] {
+        tensors_equal(
+            &full.join(format!("checkpoints/{f}.safetensors")),
+            &split.join(format!("checkpoints/{f}.safetensors")),
+        );
+    }
+    let strip = |p: &Path| {
+        read_rows(&p.join("metrics.jsonl"))
+            .unwrap()
+            .into_iter()
+            .map(|mut r| {
+                r.wall_s = 0.0;
+                serde_json::to_string(&r).unwrap()
+            })
+            .collect::<Vec<_>>()
+    };
+    assert_eq!(strip(&full), strip(&split));
+
+    // reward-check reads SFM's implied reward
+    let (code, out, err) = cli(&["reward-check", "--episodes", "1", "--run"], &[&full]);
+    assert_eq!(code, 0, "{err}");
+    assert!(
+        out.contains("(SFM)")
+            && out.contains("swimmer/joint-2/backward")
+            && out.contains("Pearson r"),
+        "{out}"
+    );
+
+    // a mismatched method is refused, by reward-check and by --resume
+    assert_one_line_error(
+        cli(&["reward-check", "--method", "trairl", "--run"], &[&full]),
+        &["sfm", "trairl"],
+    );
+    assert_one_line_error(
+        cli(
+            &["train", "--device", "cpu", "--method", "c-airl", "--resume"],
+            &[&full],
+        ),
+        &["sfm", "--method c-airl"],
+    );
+}
+
+/// The same run on the software adapter, one short epoch.
+#[test]
+fn tiny_sfm_run_on_the_software_adapter() {
+    let Some(b) = software_or_skip() else { return };
+    let mut config = tiny();
+    config.run.epochs = 1;
+    config.policy.updates_per_epoch = 20;
+    config.policy.learning_starts = 40;
+    let dir = tempfile::tempdir().unwrap();
+    let run = dir.path().join("run");
+    let md = train_new(&b, &run, &spec(Method::Sfm), &config, &mut Quiet).unwrap();
+    assert!(md.contains("# SFM on swimmer"), "{md}");
+    let rows = read_rows(&run.join("metrics.jsonl")).unwrap();
+    assert_eq!(rows.len(), 6);
+    assert!(rows
+        .iter()
+        .all(|r| r.loss_total.is_finite() && r.learned_return.is_finite()));
+}
+
+/// A TraIRL run directory (its first epoch not finished) is not resumed as SFM.
+#[test]
+fn a_trairl_run_is_not_resumed_as_sfm() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = dir.path().join("run");
+    std::fs::create_dir_all(&run).unwrap();
+    std::fs::write(
+        run.join("run.toml"),
+        toml::to_string(&spec(Method::Trairl)).unwrap(),
+    )
+    .unwrap();
+    std::fs::write(run.join("config.toml"), tiny().to_toml()).unwrap();
+    assert_one_line_error(
+        cli(
+            &["train", "--device", "cpu", "--method", "sfm", "--resume"],
+            &[&run],
+        ),
+        &["trairl run", "--method sfm"],
+    );
+}
+
+#[test]
+fn config_errors_name_the_key() {
+    for (text, key) in [
+        ("[sfm]\nfeatures = 0\n", "sfm.features"),
+        ("[sfm]\ngamma = 1.0\n", "sfm.gamma"),
+        ("[sfm]\nsf_lr = nan\n", "sfm.sf_lr"),
+        ("[sfm]\nnoise_clip = -0.5\n", "sfm.noise_clip"),
+        ("[sfm]\npolicy_delay = 0\n", "sfm.policy_delay"),
+        ("[sfm]\nactor_hidden = []\n", "sfm.actor_hidden"),
+        ("[sfm]\nema = 1.0\n", "sfm.ema"),
+        ("[sfm]\ntarget_noize = 0.2\n", "target_noize"),
+    ] {
+        let err = TrainConfig::from_file_over(text, "my.toml", "quick")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("my.toml") && err.contains(key),
+            "{text}: {err}"
+        );
+    }
+}
 
 /// Central differences of f32 losses (step given per test).
 const TOL_FD: Tol = Tol {

@@ -178,6 +178,9 @@ fn new_job(args: &Args, hardware_gpu: bool) -> Result<Job> {
         Method::Trairl => {
             config.trairl.get_or_insert_with(Default::default);
         }
+        Method::Sfm => {
+            config.sfm.get_or_insert_with(Default::default);
+        }
         Method::Contrairl => {}
     }
     config.validate()?;

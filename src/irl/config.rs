@@ -9,6 +9,7 @@ use crate::algo::sac::SacConfig;
 use crate::engine::shapes::{CrossSpec, PairwiseSpec};
 
 pub use super::c_airl::CAirlConfig;
+pub use super::sfm::SfmConfig;
 pub use super::trairl::TrairlConfig;
 
 pub use super::expert_data::TargetSubset;
@@ -186,6 +187,10 @@ pub struct TrainConfig {
     /// other methods' runs.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub trairl: Option<TrairlConfig>,
+    /// SFM's section (`--method sfm`; its defaults where absent). Not written for other
+    /// methods' runs.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sfm: Option<SfmConfig>,
 }
 
 /// The presets shipped in `assets/presets/`.
@@ -345,6 +350,9 @@ impl TrainConfig {
             c.validate()?;
         }
         if let Some(c) = &self.trairl {
+            c.validate()?;
+        }
+        if let Some(c) = &self.sfm {
             c.validate()?;
         }
         Ok(())

@@ -14,6 +14,7 @@ use crate::envs::ContextTable;
 
 use super::config::TrainConfig;
 use super::expert_data::{ExpertPool, StateNorm};
+use super::sfm::SfAgent;
 
 /// Which reward-learning method a run trains (recorded in `<run>/run.toml`).
 #[derive(
@@ -31,24 +32,30 @@ pub enum Method {
     /// encoder and per-context decoders, a WGAN-GP critic and an f-IRL reward on it
     /// (README "Methods").
     Trairl,
+    /// SFM, the paper's non-adversarial baseline: successor feature matching with shared
+    /// adversarial base features and TD3-style per-context actors (README "Methods").
+    Sfm,
 }
 
 impl Method {
-    /// The name in run.toml, checkpoints and `--method` (`contrairl`, `c-airl`, `trairl`).
+    /// The name in run.toml, checkpoints and `--method` (`contrairl`, `c-airl`, `trairl`,
+    /// `sfm`).
     pub fn key(self) -> &'static str {
         match self {
             Method::Contrairl => "contrairl",
             Method::CAirl => "c-airl",
             Method::Trairl => "trairl",
+            Method::Sfm => "sfm",
         }
     }
 
-    /// The name in titles (`ConTraIRL`, `C-AIRL`, `TraIRL`).
+    /// The name in titles (`ConTraIRL`, `C-AIRL`, `TraIRL`, `SFM`).
     pub fn title(self) -> &'static str {
         match self {
             Method::Contrairl => "ConTraIRL",
             Method::CAirl => "C-AIRL",
             Method::Trairl => "TraIRL",
+            Method::Sfm => "SFM",
         }
     }
 
@@ -70,6 +77,7 @@ impl Method {
             }
             Method::CAirl => Box::new(super::c_airl::CAirl::new(b, config, table, pool)?),
             Method::Trairl => Box::new(super::trairl::Trairl::new(b, config, table, pool)?),
+            Method::Sfm => Box::new(super::sfm::Sfm::new(b, config, table, pool)?),
         })
     }
 }
@@ -87,7 +95,10 @@ impl std::str::FromStr for Method {
             "contrairl" => Ok(Method::Contrairl),
             "c-airl" => Ok(Method::CAirl),
             "trairl" => Ok(Method::Trairl),
-            _ => anyhow::bail!("unknown method `{s}`; the methods are: contrairl, c-airl, trairl"),
+            "sfm" => Ok(Method::Sfm),
+            _ => anyhow::bail!(
+                "unknown method `{s}`; the methods are: contrairl, c-airl, trairl, sfm"
+            ),
         }
     }
 }
@@ -230,4 +241,10 @@ pub trait RewardModel<B: Backend> {
 
     /// Restores what [`RewardModel::save`] wrote.
     fn load(&mut self, b: &B, ck: &Checkpoint, path: &Path) -> anyhow::Result<()>;
+
+    /// The TD3-style agent of a method whose policies train on its own successor features
+    /// instead of SAC on a reward (SFM); `None` for every reward-for-SAC method.
+    fn sf_agent(&mut self) -> Option<&mut dyn SfAgent<B>> {
+        None
+    }
 }

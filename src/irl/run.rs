@@ -25,7 +25,9 @@ use std::time::Instant;
 
 use serde::{Deserialize, Serialize};
 
-use crate::algo::sac::{GroundTruth, RewardSource, SacTrainer};
+use crate::algo::sac::replay::ReplayBuffer;
+use crate::algo::sac::trainer::RewardLog;
+use crate::algo::sac::{GroundTruth, RewardSource, SacPolicy, SacTrainer};
 use crate::data::checkpoint::{Checkpoint, Tensor};
 use crate::data::demos::{demo_path, load_dir};
 use crate::engine::Backend;
@@ -44,6 +46,7 @@ use super::scores::{
     find_oracle, last_epochs_mean, load_oracle, normalize, oracle_dir, oracle_key, random_returns,
     Oracle,
 };
+use super::sfm::{SfAgent, Td3Trainer};
 use super::summary::markdown;
 
 /// What a run trains on, stored in `<run>/run.toml`.
@@ -144,6 +147,91 @@ pub fn eval_seed(run_seed: u64) -> u64 {
     mix(run_seed, 777)
 }
 
+/// The policy learner the loop drives (issue 11 part 1): SAC on the method's relabelled
+/// reward, or, for SFM, its TD3-style actors and SF critics, which train on the model's own
+/// successor features (the networks live in the model; this holds the envs and replay).
+enum Learner<B: Backend> {
+    Sac(SacTrainer<B>),
+    Td3(Td3Trainer),
+}
+
+/// SFM's agent in `model`, or why a TD3 learner has none.
+fn sf_agent<'m, B: Backend>(
+    model: &'m mut dyn RewardModel<B>,
+) -> anyhow::Result<&'m mut dyn SfAgent<B>> {
+    let method = model.method();
+    model
+        .sf_agent()
+        .ok_or_else(|| anyhow::anyhow!("method {method} has no SF agent for the TD3 learner"))
+}
+
+impl<B: Backend> Learner<B> {
+    fn models(&self) -> usize {
+        match self {
+            Learner::Sac(t) => t.models(),
+            Learner::Td3(t) => t.models(),
+        }
+    }
+
+    fn buffers(&self) -> &[ReplayBuffer] {
+        match self {
+            Learner::Sac(t) => &t.buffers,
+            Learner::Td3(t) => &t.buffers,
+        }
+    }
+
+    fn timesteps(&self) -> usize {
+        match self {
+            Learner::Sac(t) => t.timesteps,
+            Learner::Td3(t) => t.timesteps,
+        }
+    }
+
+    fn last_rewards(&self) -> &RewardLog {
+        match self {
+            Learner::Sac(t) => &t.last_rewards,
+            Learner::Td3(t) => &t.last_rewards,
+        }
+    }
+
+    fn restart_episodes(
+        &mut self,
+        model: &mut dyn RewardModel<B>,
+        seed: u64,
+    ) -> anyhow::Result<()> {
+        match self {
+            Learner::Sac(t) => t.restart_episodes(seed),
+            Learner::Td3(t) => t.restart_episodes(sf_agent(model)?, seed),
+        }
+    }
+
+    fn policy(&self, b: &B, model: &mut dyn RewardModel<B>, m: usize) -> anyhow::Result<SacPolicy> {
+        match self {
+            Learner::Sac(t) => t.policy(b, m),
+            Learner::Td3(t) => t.policy(b, sf_agent(model)?, m),
+        }
+    }
+
+    /// SAC's state under `sac.`, the TD3 learner's replay under `td3.` (its networks are in
+    /// the model's part of the checkpoint).
+    fn save_state(&self, b: &B, ck: &mut Checkpoint) -> anyhow::Result<()> {
+        match self {
+            Learner::Sac(t) => t.save_state(b, ck, "sac."),
+            Learner::Td3(t) => {
+                t.save_state(ck, "td3.");
+                Ok(())
+            }
+        }
+    }
+
+    fn load_state(&mut self, b: &B, ck: &Checkpoint, path: &Path) -> anyhow::Result<()> {
+        match self {
+            Learner::Sac(t) => t.load_state(b, ck, path, "sac."),
+            Learner::Td3(t) => t.load_state(ck, path, "td3."),
+        }
+    }
+}
+
 /// Everything a training run holds.
 struct State<'a, B: Backend> {
     b: &'a B,
@@ -160,7 +248,7 @@ struct State<'a, B: Backend> {
     ctx_ids: Vec<(u32, u32)>,
     method: Method,
     model: Box<dyn RewardModel<B> + 'a>,
-    trainer: SacTrainer<B>,
+    trainer: Learner<B>,
     rows: Vec<MetricsRow>,
     wall_before: f64,
     device: String,
@@ -324,7 +412,7 @@ pub fn resume<B: Backend>(
     ensure_method(&ck, &path, spec.method)?;
     let done: usize = ck.get_meta(&path, "epoch")?.parse()?;
     st.model.load(b, &ck, &path)?;
-    st.trainer.load_state(b, &ck, &path, "sac.")?;
+    st.trainer.load_state(b, &ck, &path)?;
     st.wall_before = ck.get_meta(&path, "wall_s")?.parse()?;
     st.rows = read_rows(&dir.join("metrics.jsonl"))?
         .into_iter()
@@ -381,7 +469,28 @@ impl<'a, B: Backend> State<'a, B> {
             .iter()
             .map(|c| mix(seed ^ 0x5AC, c.id as u64))
             .collect();
-        let trainer = SacTrainer::new(b, config.sac(), envs, &seeds, config.run.threads)?;
+        let trainer = if spec.method == Method::Sfm {
+            anyhow::ensure!(
+                config.run.reward != RewardKind::GroundTruth,
+                "run.reward = ground-truth trains SAC on the env reward; SFM learns no reward for SAC (run the oracle with another method)"
+            );
+            let noise = config.sfm.clone().unwrap_or_default().action_noise;
+            Learner::Td3(Td3Trainer::new(
+                config.sac(),
+                noise,
+                envs,
+                &seeds,
+                config.run.threads,
+            )?)
+        } else {
+            Learner::Sac(SacTrainer::new(
+                b,
+                config.sac(),
+                envs,
+                &seeds,
+                config.run.threads,
+            )?)
+        };
         let key = oracle_key(&spec.env, spec.contexts.as_deref(), config);
         let (oracle, oracle_file) = find_oracle(&spec.oracle_cache(), &key)?.unzip();
         Ok(State {
@@ -418,21 +527,10 @@ impl<'a, B: Backend> State<'a, B> {
             };
             progress.epoch_start(epoch, epochs, warmup + k_policy);
             self.trainer
-                .restart_episodes(mix(seed, 1_000_000 + epoch as u64))?;
+                .restart_episodes(self.model.as_mut(), mix(seed, 1_000_000 + epoch as u64))?;
             let b = self.b;
-            if warmup > 0 {
-                // fills the learner buffer with random-action states (SAC's learning_starts)
-                let mut reward = LearnedReward {
-                    backend: b,
-                    model: self.model.as_mut(),
-                    norm: &self.pool.norm,
-                    contexts: &self.ctx_ids,
-                };
-                for _ in 0..warmup {
-                    self.trainer.step(b, &mut reward)?;
-                    progress.policy_step();
-                }
-            }
+            // fills the learner buffer with random-action states (SAC's learning_starts)
+            self.policy_steps(warmup, false, progress)?;
             // the oracle (ground-truth reward) does not need the reward model trained
             let losses = if self.config.run.reward == RewardKind::GroundTruth {
                 Losses::zero(self.model.loss_names())
@@ -441,30 +539,13 @@ impl<'a, B: Backend> State<'a, B> {
                     epoch,
                     seed,
                     pool: &self.pool,
-                    buffers: &self.trainer.buffers,
+                    buffers: self.trainer.buffers(),
                     contexts: &self.ctx_ids,
                 };
                 self.model.learn(b, &data)?
             };
-            {
-                let mut learned = LearnedReward {
-                    backend: b,
-                    model: self.model.as_mut(),
-                    norm: &self.pool.norm,
-                    contexts: &self.ctx_ids,
-                };
-                let mut truth = GroundTruth;
-                let reward: &mut dyn RewardSource =
-                    if self.config.run.reward == RewardKind::GroundTruth {
-                        &mut truth
-                    } else {
-                        &mut learned
-                    };
-                for _ in 0..k_policy {
-                    self.trainer.step(b, reward)?;
-                    progress.policy_step();
-                }
-            }
+            let truth = self.config.run.reward == RewardKind::GroundTruth;
+            self.policy_steps(k_policy, truth, progress)?;
             let evals = self.evaluate()?;
             let wall = self.wall_before + start.elapsed().as_secs_f64();
             let line = self.record(epoch, &evals, &losses, wall)?;
@@ -474,12 +555,55 @@ impl<'a, B: Backend> State<'a, B> {
         self.final_summary()
     }
 
+    /// `n` env steps of every agent, SAC on the learned reward (the env's with
+    /// `ground_truth`) or SFM's TD3 learner on its own features.
+    fn policy_steps(
+        &mut self,
+        n: usize,
+        ground_truth: bool,
+        progress: &mut dyn Progress,
+    ) -> anyhow::Result<()> {
+        let b = self.b;
+        match &mut self.trainer {
+            Learner::Sac(t) => {
+                let mut learned = LearnedReward {
+                    backend: b,
+                    model: self.model.as_mut(),
+                    norm: &self.pool.norm,
+                    contexts: &self.ctx_ids,
+                };
+                let mut truth = GroundTruth;
+                let reward: &mut dyn RewardSource = if ground_truth {
+                    &mut truth
+                } else {
+                    &mut learned
+                };
+                for _ in 0..n {
+                    t.step(b, reward)?;
+                    progress.policy_step();
+                }
+            }
+            Learner::Td3(t) => {
+                let agent = sf_agent(self.model.as_mut())?;
+                for _ in 0..n {
+                    t.step(b, agent, &self.pool.norm, &self.ctx_ids)?;
+                    progress.policy_step();
+                }
+            }
+        }
+        Ok(())
+    }
+
+    fn policies(&mut self) -> anyhow::Result<Vec<SacPolicy>> {
+        (0..self.trainer.models())
+            .map(|m| self.trainer.policy(self.b, self.model.as_mut(), m))
+            .collect()
+    }
+
     /// The summary of the last epoch plus the reward probe, written to `summary.md` and
     /// `probe.jsonl`.
     fn final_summary(&mut self) -> anyhow::Result<String> {
-        let policies = (0..self.trainer.models())
-            .map(|m| self.trainer.policy(self.b, m))
-            .collect::<anyhow::Result<Vec<_>>>()?;
+        let policies = self.policies()?;
         let episodes = probe(
             self.b,
             self.model.as_mut(),
@@ -519,9 +643,7 @@ impl<'a, B: Backend> State<'a, B> {
     }
 
     fn evaluate(&mut self) -> anyhow::Result<Vec<ContextEval>> {
-        let policies = (0..self.trainer.models())
-            .map(|m| self.trainer.policy(self.b, m))
-            .collect::<anyhow::Result<Vec<_>>>()?;
+        let policies = self.policies()?;
         evaluate(
             self.b,
             self.model.as_mut(),
@@ -553,7 +675,7 @@ impl<'a, B: Backend> State<'a, B> {
             })
             .unzip();
         let r_epoch = pearson(&x, &y);
-        let rewards = &self.trainer.last_rewards;
+        let rewards = self.trainer.last_rewards().clone();
         for (m, e) in evals.iter().enumerate() {
             let (gt, gt_std) = e.ground_truth();
             let (lr, lr_std) = e.learned();
@@ -570,7 +692,7 @@ impl<'a, B: Backend> State<'a, B> {
                 epoch,
                 context: e.context.clone(),
                 split: e.split.clone(),
-                env_steps: self.trainer.timesteps,
+                env_steps: self.trainer.timesteps(),
                 wall_s: wall,
                 ground_truth_return: gt,
                 ground_truth_return_std: gt_std,
@@ -630,14 +752,14 @@ impl<'a, B: Backend> State<'a, B> {
             mean("source", &|r| r.normalized_score),
             r_epoch.map(|r| format!("{r:.3}")).unwrap_or_else(|| "n/a".into()),
             losses.total,
-            self.trainer.timesteps,
+            self.trainer.timesteps(),
         ))
     }
 
     /// Writes the epoch's checkpoints: the reward and the policies first, the training state
     /// last — it is the commit point ([`STATE`]): a kill before it leaves the previous epoch's
     /// state, and resuming recomputes this epoch and rewrites the rest.
-    fn checkpoint(&self, epoch: usize, wall: f64) -> anyhow::Result<()> {
+    fn checkpoint(&mut self, epoch: usize, wall: f64) -> anyhow::Result<()> {
         let b = self.b;
         let mut reward = Checkpoint::default();
         self.model.save(b, &mut reward)?;
@@ -648,8 +770,9 @@ impl<'a, B: Backend> State<'a, B> {
         let ck_dir = self.dir.join("checkpoints");
         reward.save(&ck_dir.join("reward.safetensors"))?;
         let history = super::hindsight::epoch_dir(&self.dir, epoch);
-        for (m, c) in self.table.contexts.iter().enumerate() {
-            let mut ck = self.trainer.policy(b, m)?.to_checkpoint();
+        let policies = self.policies()?;
+        for (c, policy) in self.table.contexts.iter().zip(policies) {
+            let mut ck = policy.to_checkpoint();
             ck.meta("env", self.table.env);
             ck.meta("context", &c.name);
             ck.meta("epoch", epoch);
@@ -662,7 +785,7 @@ impl<'a, B: Backend> State<'a, B> {
             }
         }
         let mut state = reward;
-        self.trainer.save_state(b, &mut state, "sac.")?;
+        self.trainer.save_state(b, &mut state)?;
         state.meta("wall_s", wall);
         state.save(&self.dir.join(STATE))?;
         Ok(())

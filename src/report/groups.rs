@@ -129,6 +129,7 @@ fn method_rank(r: &RunRecord) -> usize {
         (false, Method::Contrairl) => 0,
         (false, Method::CAirl) => 1,
         (false, Method::Trairl) => 2,
+        (false, Method::Sfm) => 3,
     }
 }
 

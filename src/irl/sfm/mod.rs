@@ -9,10 +9,17 @@
 //! - [`ops`]: host pieces: target smoothing, twin-mean TD target, expert SF, EMA, reward.
 //! - [`features`]: φ and its BCE discriminator head.
 //! - [`learner`]: the TD3-style actors and SF critics.
+//! - [`model`]: SFM as a [`crate::irl::method::RewardModel`] (features phase, expert SFs,
+//!   implied reward) and the [`SfAgent`] the run loop's TD3 learner drives.
+//! - [`trainer`]: that learner's env loop and replay.
 
 pub mod config;
 pub mod features;
 pub mod learner;
+pub mod model;
 pub mod ops;
+pub mod trainer;
 
 pub use config::SfmConfig;
+pub use model::{SfAgent, Sfm};
+pub use trainer::Td3Trainer;
