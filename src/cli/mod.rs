@@ -35,7 +35,7 @@ pub enum Command {
     CheckEnv(check_env::Args),
     /// Train an expert per context (ARS or batched SAC), evaluate it and write its demo set. Resumable.
     Expert(expert::Args),
-    /// Train a reward-learning method (ConTraIRL, Algorithm 1, or `--method c-airl|trairl`) on every
+    /// Train a reward-learning method (ConTraIRL, Algorithm 1, or `--method c-airl|trairl|sfm`) on every
     /// context of an env; resumable run directory.
     Train(train::Args),
     /// Probe and inspect the learned reward of a run: expert, random and learner states per

@@ -75,7 +75,8 @@ pub struct Sfm<B: Backend> {
     infer: Features<B>,
     opt: FeatureOpt<B>,
     pub learner: SfLearner<B>,
-    desc: Vec<f32>,
+    /// Descriptor rows `(M, M)` of the joint contexts, on the backend.
+    desc: B::Buf,
     /// ψ^E of every context `(M, d)`.
     pub expert_sf: Vec<f64>,
     /// The pool's state statistics (every input of φ, ψ, π).
@@ -136,7 +137,7 @@ impl<B: Backend> Sfm<B> {
                 );
             }
         }
-        let desc = descriptors(table, Descriptor::Joint);
+        let desc = b.upload(&descriptors(table, Descriptor::Joint))?;
         let seed = config.run.seed;
         let per = c.feature_batch.div_ceil(m);
         let features = Features::new(b, &c, o, m, m, 2 * per * m, seed ^ 0x5F3)?;
@@ -176,8 +177,8 @@ impl<B: Backend> Sfm<B> {
             g.iter_mut().for_each(|v| *v = 0);
             x[..len * o].copy_from_slice(&states[start * o..(start + len) * o]);
             g[..len].copy_from_slice(&context[start..start + len]);
-            let (desc, xs, gs) = (b.upload(&self.desc)?, b.upload(&x)?, b.upload_u32(&g)?);
-            self.infer.forward(b, &desc, &xs, &gs)?;
+            let (xs, gs) = (b.upload(&x)?, b.upload_u32(&g)?);
+            self.infer.forward(b, &self.desc, &xs, &gs)?;
             out.extend_from_slice(&b.read(self.infer.phi())?[..len * d]);
         }
         Ok(out)
@@ -258,7 +259,6 @@ impl<B: Backend> RewardModel<B> for Sfm<B> {
         let per = self.features.rows / (2 * m);
         let mut labels = vec![1.0f32; per * m];
         labels.extend(vec![0.0f32; per * m]);
-        let desc = b.upload(&self.desc)?;
         let mut feature_loss = 0.0f64;
         let k_steps = self.config.feature_updates;
         for _ in 0..k_steps {
@@ -280,7 +280,9 @@ impl<B: Backend> RewardModel<B> for Sfm<B> {
                 groups.extend(std::iter::repeat_n(k as u32, per));
             }
             let (xs, gs) = (b.upload(&states)?, b.upload_u32(&groups)?);
-            let l = self.features.loss_and_grads(b, &desc, &xs, &gs, &labels)?;
+            let l = self
+                .features
+                .loss_and_grads(b, &self.desc, &xs, &gs, &labels)?;
             self.opt.step(b, &mut self.features)?;
             feature_loss += l as f64 / k_steps.max(1) as f64;
         }
