@@ -151,14 +151,12 @@ pub fn eval_seed(run_seed: u64) -> u64 {
 /// reward, or, for SFM, its TD3-style actors and SF critics, which train on the model's own
 /// successor features (the networks live in the model; this holds the envs and replay).
 enum Learner<B: Backend> {
-    Sac(SacTrainer<B>),
-    Td3(Td3Trainer),
+    Sac(Box<SacTrainer<B>>),
+    Td3(Box<Td3Trainer>),
 }
 
 /// SFM's agent in `model`, or why a TD3 learner has none.
-fn sf_agent<'m, B: Backend>(
-    model: &'m mut dyn RewardModel<B>,
-) -> anyhow::Result<&'m mut dyn SfAgent<B>> {
+fn sf_agent<B: Backend>(model: &mut dyn RewardModel<B>) -> anyhow::Result<&mut dyn SfAgent<B>> {
     let method = model.method();
     model
         .sf_agent()
@@ -475,21 +473,21 @@ impl<'a, B: Backend> State<'a, B> {
                 "run.reward = ground-truth trains SAC on the env reward; SFM learns no reward for SAC (run the oracle with another method)"
             );
             let noise = config.sfm.clone().unwrap_or_default().action_noise;
-            Learner::Td3(Td3Trainer::new(
+            Learner::Td3(Box::new(Td3Trainer::new(
                 config.sac(),
                 noise,
                 envs,
                 &seeds,
                 config.run.threads,
-            )?)
+            )?))
         } else {
-            Learner::Sac(SacTrainer::new(
+            Learner::Sac(Box::new(SacTrainer::new(
                 b,
                 config.sac(),
                 envs,
                 &seeds,
                 config.run.threads,
-            )?)
+            )?))
         };
         let key = oracle_key(&spec.env, spec.contexts.as_deref(), config);
         let (oracle, oracle_file) = find_oracle(&spec.oracle_cache(), &key)?.unzip();
