@@ -524,6 +524,45 @@ fn learner_updates_and_resumes_bit_for_bit() {
     assert_eq!(l.direction(&expert), r.direction(&expert));
 }
 
+/// The exported actor (SAC's deterministic policy form, used by evaluation, the probe and the
+/// policy checkpoints) acts as the learner's own π_m, for every model.
+#[test]
+fn exported_policy_acts_as_the_actor() {
+    use contrairl_gpu::algo::sac::obs_norm::ObsNorm;
+    use contrairl_gpu::algo::sac::SacPolicy;
+    let cpu = CpuBackend::new();
+    let config = small_config();
+    let mut l = learner(&cpu, &config);
+    // trained a little, so that the weights are not the init
+    let batch = sf_batch(&config, 4);
+    for _ in 0..4 {
+        l.update(&cpu, &batch, &vec![1.0; CONTEXTS * config.features])
+            .unwrap();
+    }
+    let obs: Vec<f32> = batch.obs[..CONTEXTS * 2 * OBS].to_vec();
+    let (acts, _) = l.policy_sf(&cpu, &obs, 2).unwrap();
+    for m in 0..CONTEXTS {
+        let (spec, params) = l.sac_head(&cpu, m).unwrap();
+        let p = SacPolicy {
+            spec,
+            params,
+            obs_norm: ObsNorm::new(OBS, 10.0, false),
+            ctrl_range: vec![(-1.0, 1.0); ACT],
+        };
+        for i in 0..2 {
+            let row = (m * 2 + i) * OBS;
+            let x: Vec<f64> = obs[row..row + OBS].iter().map(|&v| v as f64).collect();
+            let mut a = vec![0.0f32; ACT];
+            p.act(&x, &mut a);
+            let want: Vec<f64> = acts[(m * 2 + i) * ACT..(m * 2 + i + 1) * ACT]
+                .iter()
+                .map(|&v| v as f64)
+                .collect();
+            assert_close(&format!("model {m} row {i}"), &a, &want, TOL_LOSS);
+        }
+    }
+}
+
 /// The feature loss and gradients, φ, and the learner's losses, objective and gradients on
 /// the CPU backend and the software adapter.
 #[test]

@@ -18,6 +18,7 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 
 use crate::algo::sac::state::{load_adam, put, save_adam, take};
+use crate::algo::sac::update::unstack_params;
 use crate::data::checkpoint::{Checkpoint, Tensor};
 use crate::engine::nn::{Adam, AdamConfig, Mlp, MlpSpec};
 use crate::engine::shapes::Act;
@@ -454,6 +455,39 @@ impl<B: Backend> SfLearner<B> {
             out_s.extend_from_slice(&sf[k * er * d..(k * er + n) * d]);
         }
         Ok((out_a, out_s))
+    }
+
+    /// Actor `m` as a one-model SAC actor network `(spec, params)`: the same layers with a
+    /// `2·act` identity head `[pre-tanh mean | log σ = 0]`, so that SAC's deterministic
+    /// `tanh(mean)` ([`crate::algo::sac::SacPolicy`]) is π_m(s).
+    pub fn sac_head(&self, b: &B, m: usize) -> anyhow::Result<(MlpSpec, Vec<f32>)> {
+        let one = MlpSpec {
+            models: 1,
+            ..self.actor.spec.clone()
+        };
+        let p = unstack_params(&one, self.models, &b.read(&self.actor.params)?, m);
+        let mut sizes = one.sizes.clone();
+        *sizes.last_mut().expect("an MLP has sizes") = 2 * self.act_dim;
+        let spec = MlpSpec {
+            models: 1,
+            sizes,
+            hidden: Act::Relu,
+            output: Act::Identity,
+        };
+        let mut out = Vec::with_capacity(spec.param_count());
+        let layers = one.layers(1);
+        let last = layers.len() - 1;
+        for (l, (d, at, _)) in layers.into_iter().enumerate() {
+            out.extend_from_slice(&p[at.w..at.w + d.w_len()]);
+            if l == last {
+                out.extend(std::iter::repeat_n(0.0, d.w_len()));
+            }
+            out.extend_from_slice(&p[at.b..at.b + d.b_len()]);
+            if l == last {
+                out.extend(std::iter::repeat_n(0.0, d.b_len()));
+            }
+        }
+        Ok((spec, out))
     }
 
     /// Every learned quantity under `prefix` (parameters, targets, moments, EMAs, counts).

@@ -14,11 +14,9 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use crate::algo::sac::obs_norm::ObsNorm;
-use crate::algo::sac::update::unstack_params;
 use crate::algo::sac::SampledBatch;
 use crate::data::checkpoint::{Checkpoint, Tensor};
 use crate::engine::nn::MlpSpec;
-use crate::engine::shapes::Act;
 use crate::engine::Backend;
 use crate::envs::ContextTable;
 use crate::irl::c_airl::{descriptors, Descriptor};
@@ -396,36 +394,8 @@ impl<B: Backend> SfAgent<B> for Sfm<B> {
     }
 
     fn policy(&self, b: &B, m: usize) -> anyhow::Result<(MlpSpec, Vec<f32>, ObsNorm)> {
-        let l = &self.learner;
-        let (o, a) = (l.obs_dim, l.act_dim);
-        let one = MlpSpec {
-            models: 1,
-            ..l.actor.spec.clone()
-        };
-        let p = unstack_params(&one, l.models, &b.read(&l.actor.params)?, m);
-        // the same net with a `2·act` identity head: [pre-tanh mean | log σ = 0], so that
-        // SacPolicy's deterministic tanh(mean) is π_m(s)
-        let mut sizes = one.sizes.clone();
-        *sizes.last_mut().unwrap() = 2 * a;
-        let spec = MlpSpec {
-            models: 1,
-            sizes,
-            hidden: Act::Relu,
-            output: Act::Identity,
-        };
-        let mut out = Vec::with_capacity(spec.param_count());
-        let layers = one.layers(1);
-        let last = layers.len() - 1;
-        for (l_i, (d, at, _)) in layers.into_iter().enumerate() {
-            out.extend_from_slice(&p[at.w..at.w + d.w_len()]);
-            if l_i == last {
-                out.extend(vec![0.0; d.w_len()]);
-            }
-            out.extend_from_slice(&p[at.b..at.b + d.b_len()]);
-            if l_i == last {
-                out.extend(vec![0.0; d.b_len()]);
-            }
-        }
+        let o = self.learner.obs_dim;
+        let (spec, out) = self.learner.sac_head(b, m)?;
         let norm = self.norm.as_ref().ok_or_else(|| {
             anyhow::anyhow!("sfm: no state statistics (the model was not trained here)")
         })?;
