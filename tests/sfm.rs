@@ -90,9 +90,8 @@ fn tensors_equal(a: &Path, b: &Path) {
         y.tensors.keys().collect::<Vec<_>>()
     );
     for (k, t) in &x.tensors {
-        let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
         assert!(
-            bits(&t.data) == bits(&y.tensors[k].data),
+            t.le_bytes() == y.tensors[k].le_bytes(),
             "tensor {k} differs after resume"
         );
     }
