@@ -15,7 +15,7 @@ use contrairl_gpu::engine::testing::software_or_skip;
 use contrairl_gpu::engine::testing::{assert_close32, Tol, TOL_FD};
 use contrairl_gpu::engine::{Backend, CpuBackend};
 use contrairl_gpu::envs::{ContextTable, EnvKind, Split};
-use contrairl_gpu::irl::config::TrainConfig;
+use contrairl_gpu::irl::config::{RewardCombination, TrainConfig};
 use contrairl_gpu::irl::contrairl::{epoch_rng, sample_batch, ContraModel, EncoderBatch};
 use contrairl_gpu::irl::expert_data::{ExpertPool, TargetStates};
 use contrairl_gpu::irl::metrics::read_rows;
@@ -594,4 +594,28 @@ fn ablations_change_what_the_model_conditions_on() {
         .loss_and_grads(&cpu, &batch(&config, &table, &pool))
         .unwrap();
     assert!(l.structure_d > 0.0 && l.structure_g == 0.0 && l.expert_learner_g == 0.0);
+}
+
+#[test]
+fn reward_combination_joins_the_two_similarities() {
+    let cpu = CpuBackend::new();
+    let config = tiny();
+    let (table, pool) = pool(&config);
+    let mut m = model(&cpu, &config, &table);
+    m.refresh_centroids(&cpu, &pool).unwrap();
+    let n = 300;
+    let s = &pool.states[..n * pool.obs_dim];
+    let (d, g, p) = (&pool.dynamics[..n], &pool.goal[..n], &pool.phase[..n]);
+    let sd = m.dynamics.similarity(&cpu, s, d, p).unwrap();
+    let sg = m.goal.similarity(&cpu, s, g, p).unwrap();
+    let mean = m.reward(&cpu, s, d, g, p).unwrap();
+    m.config.encoder.reward_combination = RewardCombination::Min;
+    let min = m.reward(&cpu, s, d, g, p).unwrap();
+    let mut differ = 0;
+    for i in 0..n {
+        assert_eq!(mean[i], 0.5 * (sd[i] + sg[i]), "Eq. 6 at row {i}");
+        assert_eq!(min[i], sd[i].min(sg[i]), "min at row {i}");
+        differ += usize::from((sd[i] - sg[i]).abs() > 1e-3);
+    }
+    assert!(differ > n / 2, "the spaces agree on {} of {n} rows", n - differ);
 }

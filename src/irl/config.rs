@@ -78,6 +78,24 @@ pub struct EncoderConfig {
     /// Phase grid of the expert abstraction buffers ("expert buffer update steps", 500):
     /// centroids at ψ_k = k / (bins − 1).
     pub phase_bins: usize,
+    /// How the policy's reward joins the two spaces' similarities (see [`RewardCombination`]);
+    /// L_L always calibrates the paper's mean.
+    #[serde(default)]
+    pub reward_combination: RewardCombination,
+}
+
+/// How the reward given to SAC joins `sim_d = cos(Φ_d, z̄_d(ψ))` and `sim_g = cos(Φ_g, z̄_g(ψ))`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum RewardCombination {
+    /// `R = ½ (sim_d + sim_g)`, the paper's Eq. 6. Half of it pays for the right dynamics
+    /// alone: the same-dynamics, opposite-goal gait scores R ≈ ½ (1 − 1) = 0, far above a
+    /// random or standing learner's ≈ −0.8 (README: "The wrong-direction trap").
+    #[default]
+    Mean,
+    /// `R = min(sim_d, sim_g)`: a state scores only as well as its worse factor, so the
+    /// wrong-direction gait scores as low as random. Not in the paper.
+    Min,
 }
 
 /// How an encoder batch draws its N expert rows (the learner rows are always context

@@ -26,7 +26,7 @@ use crate::engine::nn::{Adam, AdamConfig, Encoder, EncoderSpec};
 use crate::engine::Backend;
 
 use super::centroids::PhaseCentroids;
-use crate::irl::config::{Sampling, SpaceConfig, TrainConfig};
+use crate::irl::config::{RewardCombination, Sampling, SpaceConfig, TrainConfig};
 use crate::irl::expert_data::ExpertPool;
 
 /// Losses of one encoder update (means over the batch).
@@ -692,8 +692,9 @@ impl<B: Backend> ContraModel<B> {
         Ok(())
     }
 
-    /// The reward of Eq. 6, `R = ½ (sim_d + sim_g)`, of normalised `states: (n, obs)`
-    /// (without factorisation: the one joint space's similarity).
+    /// The reward of Eq. 6, `R = ½ (sim_d + sim_g)` (or `min(sim_d, sim_g)` as
+    /// `encoder.reward_combination` says), of normalised `states: (n, obs)` (without
+    /// factorisation: the one joint space's similarity).
     pub fn reward(
         &mut self,
         b: &B,
@@ -709,7 +710,11 @@ impl<B: Backend> ContraModel<B> {
             return Ok(sd);
         }
         let sg = self.goal.similarity(b, states, &ids_g, &phase)?;
-        Ok(sd.iter().zip(&sg).map(|(a, c)| 0.5 * (a + c)).collect())
+        let join = match self.config.encoder.reward_combination {
+            RewardCombination::Mean => |a: f32, c: f32| 0.5 * (a + c),
+            RewardCombination::Min => |a: f32, c: f32| a.min(c),
+        };
+        Ok(sd.iter().zip(&sg).map(|(&a, &c)| join(a, c)).collect())
     }
 }
 
