@@ -617,5 +617,9 @@ fn reward_combination_joins_the_two_similarities() {
         assert_eq!(min[i], sd[i].min(sg[i]), "min at row {i}");
         differ += usize::from((sd[i] - sg[i]).abs() > 1e-3);
     }
-    assert!(differ > n / 2, "the spaces agree on {} of {n} rows", n - differ);
+    assert!(
+        differ > n / 2,
+        "the spaces agree on {} of {n} rows",
+        n - differ
+    );
 }

@@ -8,6 +8,9 @@
 //! - **Cross-context preference**: entry (c, c') is the mean per-step R(·; d_c, g_c) over the
 //!   expert states of context c'. A reward that has learned its context scores its own
 //!   context's experts highest: the diagonal wins its row.
+//! - **What else each reward pays for**: per row, the best other context's experts against the
+//!   row's own experts and its uniform-random episodes. A runner-up far above random is a
+//!   behaviour SAC can settle in (README: "The wrong-direction trap").
 //!
 //! [`Inspection::write`] puts `reward_by_phase.csv`, `preference.csv`, `inspect.md` and the
 //! PNG heat maps `reward_by_phase_expert.png`, `reward_by_phase.png` and `preference.png`
@@ -110,6 +113,15 @@ impl Preference {
             .filter_map(|c| self.value(row, c).map(|v| (c, v)))
             .max_by(|a, b| a.1.total_cmp(&b.1))
             .map(|(c, _)| c)
+    }
+
+    /// The other context whose experts score highest under row `row`'s reward: the behaviour
+    /// this reward pays for besides its own (`None`: no other column has data).
+    pub fn runner_up(&self, row: usize) -> Option<(usize, f64)> {
+        (0..self.m)
+            .filter(|&c| c != row)
+            .filter_map(|c| self.value(row, c).map(|v| (c, v)))
+            .max_by(|a, b| a.1.total_cmp(&b.1))
     }
 
     /// `(K, M)`: rows whose own context wins, of the rows with data.
@@ -369,6 +381,35 @@ impl Inspection {
         }
         let (k, rows) = p.diagonal_wins();
         s.push_str(&format!("\nDiagonal wins in {k} of {rows} rows.\n"));
+        s + &self.runner_up_markdown()
+    }
+
+    /// Per context: its reward on its own experts, on the best other context's experts and on
+    /// its own uniform-random episodes; "trap" = runner-up − random, in reward per step.
+    fn runner_up_markdown(&self) -> String {
+        let p = &self.preference;
+        let mut s = String::from(
+            "\n### What else each reward pays for (mean per-step R of the row's reward; trap = runner-up − random: \
+             how much better than random another context's behaviour scores)\n\n\
+             | reward of | own experts | runner-up experts | runner-up | random | trap |\n|---|---:|---|---:|---:|---:|\n",
+        );
+        let fmt = |v: Option<f64>| v.map_or_else(|| "n/a".into(), |v| format!("{v:+.3}"));
+        for r in 0..p.m {
+            let random = self.profile(r, Behaviour::Random).overall().value();
+            let (name, value) = match p.runner_up(r) {
+                Some((c, v)) => (short(&self.contexts[c]).to_string(), Some(v)),
+                None => ("n/a".to_string(), None),
+            };
+            let trap = value.zip(random).map(|(v, q)| v - q);
+            s.push_str(&format!(
+                "| {} | {} | {name} | {} | {} | {} |\n",
+                self.row_label(r),
+                fmt(p.value(r, r)),
+                fmt(value),
+                fmt(random),
+                fmt(trap)
+            ));
+        }
         s
     }
 
@@ -500,6 +541,17 @@ mod tests {
         assert_eq!(p.winner(2), Some(2));
         assert_eq!(p.value(2, 0), None);
         assert_eq!(p.diagonal_wins(), (2, 3));
+        assert_eq!(p.runner_up(0), Some((2, 0.2)));
+        assert_eq!(
+            p.runner_up(1),
+            Some((0, 0.5)),
+            "the winner when the diagonal loses"
+        );
+        assert_eq!(
+            p.runner_up(2),
+            Some((1, 0.0)),
+            "columns without data are skipped"
+        );
         let empty = matrix(&[[f64::NAN; 3], [0.0, 1.0, 0.0], [f64::NAN; 3]]);
         assert_eq!(empty.winner(0), None);
         assert_eq!(empty.diagonal_wins(), (1, 1));
@@ -536,5 +588,10 @@ mod tests {
         );
         assert!(md.contains("Diagonal wins in 2 of 3 rows."), "{md}");
         assert!(md.contains("| 0.0–0.5 | 0.5–1.0 |"), "{md}");
+        // row a/x: random episodes (profile 1) average 1.0, runner-up c/z's experts 0.2
+        assert!(
+            md.contains("| +0.900 | c/z | +0.200 | +1.000 | -0.800 |"),
+            "{md}"
+        );
     }
 }

@@ -166,6 +166,10 @@ pub struct ContextScore {
     pub oracle_normalized: Option<f64>,
     /// R / R_expert (the paper's score); `None` when the expert return is not positive.
     pub expert_normalized: Option<f64>,
+    /// The expert's own oracle-normalised score, (R_expert − R_random) / (R_oracle −
+    /// R_random): what a learner that imitates the demos exactly scores. Below 1 where the
+    /// oracle outruns the expert, so it bounds what a reward learned from those demos can reach.
+    pub expert_level: Option<f64>,
     /// Pearson r of learned vs ground-truth return across all epochs of this context.
     pub pearson_r: Option<f64>,
 }
@@ -207,6 +211,8 @@ pub fn context_scores(
                 expert: r0.expert_return,
                 oracle_normalized: oracle_r.and_then(|o| normalize(learner, r0.random_return, o)),
                 expert_normalized: (r0.expert_return > 0.0).then(|| learner / r0.expert_return),
+                expert_level: oracle_r
+                    .and_then(|o| normalize(r0.expert_return, r0.random_return, o)),
                 pearson_r: pearson(&x, &y),
             }
         })
@@ -268,8 +274,11 @@ mod tests {
         assert!((s[0].oracle_normalized.unwrap() - 0.6).abs() < 1e-12);
         assert!((s[0].expert_normalized.unwrap() - 0.5).abs() < 1e-12);
         assert!((s[0].pearson_r.unwrap() - 1.0).abs() < 1e-12);
+        // the expert (100) against the oracle (90): (100 + 10) / (90 + 10) = 1.1
+        assert!((s[0].expert_level.unwrap() - 1.1).abs() < 1e-12);
         // b: an oracle no better than random gives no oracle score; a flat curve no r
         assert_eq!(s[1].oracle_normalized, None);
+        assert_eq!(s[1].expert_level, None);
         assert_eq!(s[1].pearson_r, None);
         let (m, _, n) = split_mean(&s, "target", |c| c.expert_normalized).unwrap();
         assert_eq!(n, 2);

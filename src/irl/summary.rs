@@ -12,11 +12,11 @@ fn cell(x: Option<f64>) -> String {
 
 fn section(out: &mut String, title: &str, scores: &[&ContextScore]) {
     out.push_str(&format!(
-        "\n### {title}\n\n| context | random | expert | oracle | learner (mean ± std of epochs) | oracle-normalised | expert-normalised | r (epochs) |\n|---|---:|---:|---:|---:|---:|---:|---:|\n"
+        "\n### {title}\n\n| context | random | expert | oracle | learner (mean ± std of epochs) | oracle-normalised | expert-normalised | r (epochs) | expert level |\n|---|---:|---:|---:|---:|---:|---:|---:|---:|\n"
     ));
     for s in scores {
         out.push_str(&format!(
-            "| {} | {:.1} | {:.1} | {} | {:.1} ± {:.1} | {} | {} | {} |\n",
+            "| {} | {:.1} | {:.1} | {} | {:.1} ± {:.1} | {} | {} | {} | {} |\n",
             s.context,
             s.random,
             s.expert,
@@ -28,6 +28,7 @@ fn section(out: &mut String, title: &str, scores: &[&ContextScore]) {
             cell(s.oracle_normalized),
             cell(s.expert_normalized),
             cell(s.pearson_r),
+            cell(s.expert_level),
         ));
     }
 }
@@ -39,10 +40,11 @@ fn split_line(scores: &[ContextScore], split: &str) -> String {
             .unwrap_or_else(|| "n/a".into())
     };
     format!(
-        "oracle-normalised {}, expert-normalised {}, per-context r {}",
+        "oracle-normalised {}, expert-normalised {}, per-context r {}; expert level {}",
         f(split_mean(scores, split, |c| c.oracle_normalized)),
         f(split_mean(scores, split, |c| c.expert_normalized)),
         f(split_mean(scores, split, |c| c.pearson_r)),
+        f(split_mean(scores, split, |c| c.expert_level)),
     )
 }
 
@@ -67,7 +69,7 @@ pub fn markdown(
     let scores = context_scores(rows, score_epochs, eval_episodes, oracle);
     let k = scores.first().map_or(0, |s| s.epochs);
     let mut out = format!(
-        "# {method} on {env}: epoch {last}, {steps} env steps per context ({device})\n\nScores are means over the last {k} epochs ({} evaluation episodes per context); oracle-normalised = (R − R_random) / (R_oracle − R_random), expert-normalised = R / R_expert; r = Pearson r of learned vs ground-truth return across all epochs of the context.\n",
+        "# {method} on {env}: epoch {last}, {steps} env steps per context ({device})\n\nScores are means over the last {k} epochs ({} evaluation episodes per context); oracle-normalised = (R − R_random) / (R_oracle − R_random), expert-normalised = R / R_expert; r = Pearson r of learned vs ground-truth return across all epochs of the context; expert level = the expert's own oracle-normalised score, what exact imitation of the demos reaches.\n",
         k * eval_episodes
     );
     if oracle.is_none() {
