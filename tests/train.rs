@@ -604,7 +604,13 @@ fn reward_combination_joins_the_two_similarities() {
     let mut m = model(&cpu, &config, &table);
     m.refresh_centroids(&cpu, &pool).unwrap();
     let n = 300;
-    let s = &pool.states[..n * pool.obs_dim];
+    // expert states moved off the demos, where the two spaces' similarities part
+    let moved: Vec<f32> = pool.states[..n * pool.obs_dim]
+        .iter()
+        .enumerate()
+        .map(|(i, x)| -1.5 * x + (i % 5) as f32 * 0.4)
+        .collect();
+    let s = &moved[..];
     let (d, g, p) = (&pool.dynamics[..n], &pool.goal[..n], &pool.phase[..n]);
     let sd = m.dynamics.similarity(&cpu, s, d, p).unwrap();
     let sg = m.goal.similarity(&cpu, s, g, p).unwrap();
