@@ -4,24 +4,19 @@
 //! agreeing; the expert transitions of the protocol; and a mismatched method refused with
 //! one clear error line.
 
-use std::path::{Path, PathBuf};
-use std::process::Command;
-
 use rand::{Rng, SeedableRng};
 
-use contrairl_gpu::data::checkpoint::Checkpoint;
-use contrairl_gpu::data::demos::load_dir;
 use contrairl_gpu::engine::testing::{assert_close32, software_or_skip, Tol, TOL_FD};
 use contrairl_gpu::engine::{Backend, CpuBackend};
-use contrairl_gpu::envs::{ContextTable, EnvKind, Split};
+use contrairl_gpu::envs::Split;
 use contrairl_gpu::irl::c_airl::{CAirl, CAirlConfig, DiscBatch, Discriminator};
 use contrairl_gpu::irl::config::{TargetSubset, TrainConfig};
-use contrairl_gpu::irl::expert_data::{ExpertPool, TargetStates};
 use contrairl_gpu::irl::method::Method;
 use contrairl_gpu::irl::metrics::read_rows;
-use contrairl_gpu::irl::run::{resume, train_new, Quiet, RunSpec};
+use contrairl_gpu::irl::run::{train_new, Quiet};
 
-const BIN: &str = env!("CARGO_BIN_EXE_contrairl-gpu");
+mod common;
+use common::{assert_one_line_error, assert_resume_matches, cli, config, pool, spec};
 
 /// Losses of one update on two backends (f32, different summation orders).
 const TOL_LOSS: Tol = Tol {
@@ -33,21 +28,6 @@ const TOL_GRAD: Tol = Tol {
     rel: 2e-3,
     abs: 1e-5,
 };
-
-fn demos() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/demos/swimmer")
-}
-
-fn spec(method: Method) -> RunSpec {
-    RunSpec {
-        method,
-        env: "swimmer".into(),
-        demos: demos(),
-        contexts: None,
-        oracle_cache: None,
-        demos_sha256: None,
-    }
-}
 
 const TINY: &str = r#"
 [run]
@@ -66,46 +46,7 @@ shaping_hidden = [16, 16]
 "#;
 
 fn tiny() -> TrainConfig {
-    TrainConfig::from_file_over(TINY, "tiny", "quick").unwrap()
-}
-
-fn cli(args: &[&str], paths: &[&Path]) -> (i32, String, String) {
-    let out = Command::new(BIN)
-        .args(args)
-        .args(paths)
-        .env("XDG_RUNTIME_DIR", "/tmp")
-        .output()
-        .unwrap();
-    let s = |b: Vec<u8>| String::from_utf8_lossy(&b).into_owned();
-    (
-        out.status.code().unwrap_or(-1),
-        s(out.stdout),
-        s(out.stderr),
-    )
-}
-
-/// A clear error: exit 2 and one `error:` line containing every one of `words`.
-fn assert_one_line_error((code, _, err): (i32, String, String), words: &[&str]) {
-    assert_eq!(code, 2, "{err}");
-    assert_eq!(err.lines().count(), 1, "{err}");
-    assert!(err.starts_with("error:"), "{err}");
-    for w in words {
-        assert!(err.contains(w), "{w:?} not in {err}");
-    }
-}
-
-fn tensors_equal(a: &Path, b: &Path) {
-    let (x, y) = (Checkpoint::load(a).unwrap(), Checkpoint::load(b).unwrap());
-    assert_eq!(
-        x.tensors.keys().collect::<Vec<_>>(),
-        y.tensors.keys().collect::<Vec<_>>()
-    );
-    for (k, t) in &x.tensors {
-        assert!(
-            t.le_bytes() == y.tensors[k].le_bytes(),
-            "tensor {k} differs after resume"
-        );
-    }
+    config(TINY)
 }
 
 #[test]
@@ -157,27 +98,7 @@ fn tiny_c_airl_run_writes_resumes_and_inspects() {
     assert_eq!(back, tiny());
 
     // resume equals no interruption, bit for bit
-    let mut first = tiny();
-    first.run.epochs = 1;
-    train_new(&cpu, &split, &spec(Method::CAirl), &first, &mut Quiet).unwrap();
-    resume(&cpu, &split, Some(2), &mut Quiet).unwrap();
-    for f in ["state", "reward"] {
-        tensors_equal(
-            &full.join(format!("checkpoints/{f}.safetensors")),
-            &split.join(format!("checkpoints/{f}.safetensors")),
-        );
-    }
-    let strip = |p: &Path| {
-        read_rows(&p.join("metrics.jsonl"))
-            .unwrap()
-            .into_iter()
-            .map(|mut r| {
-                r.wall_s = 0.0;
-                serde_json::to_string(&r).unwrap()
-            })
-            .collect::<Vec<_>>()
-    };
-    assert_eq!(strip(&full), strip(&split));
+    assert_resume_matches(&cpu, &full, &split, &spec(Method::CAirl), &tiny());
 
     // reward-check reads the C-AIRL reward
     let (code, out, err) = cli(&["reward-check", "--episodes", "1", "--run"], &[&full]);
@@ -266,19 +187,6 @@ fn a_contrairl_run_is_not_resumed_as_c_airl() {
         ),
         &["contrairl run", "--method c-airl"],
     );
-}
-
-fn pool(config: &TrainConfig) -> (ContextTable, ExpertPool) {
-    let table = ContextTable::builtin(EnvKind::Swimmer).unwrap();
-    let sets = load_dir(&demos(), &table).unwrap();
-    let pool = ExpertPool::build(
-        &table,
-        &sets,
-        TargetStates::of(&config.run),
-        config.run.source_trajectories,
-    )
-    .unwrap();
-    (table, pool)
 }
 
 /// The expert transitions are consecutive states of one trajectory: 200 in a target's

@@ -9,8 +9,12 @@ use std::process::{Command, Output};
 
 use contrairl_gpu::engine::CpuBackend;
 use contrairl_gpu::irl::config::TrainConfig;
+use contrairl_gpu::irl::method::Method;
 use contrairl_gpu::irl::metrics::read_rows;
-use contrairl_gpu::irl::run::{train_new, Quiet, RunSpec};
+use contrairl_gpu::irl::run::{train_new, Quiet};
+
+mod common;
+use common::{config, png_pixels, spec, BIN};
 
 const TINY: &str = r#"
 [run]
@@ -29,24 +33,13 @@ hidden = [16, 16]
 /// Contexts of the built-in Swimmer table.
 const M: usize = 6;
 
-fn spec() -> RunSpec {
-    RunSpec {
-        method: contrairl_gpu::irl::method::Method::Contrairl,
-        env: "swimmer".into(),
-        demos: Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/demos/swimmer"),
-        contexts: None,
-        oracle_cache: None,
-        demos_sha256: None,
-    }
-}
-
 fn tiny() -> TrainConfig {
-    TrainConfig::from_file_over(TINY, "tiny", "quick").unwrap()
+    config(TINY)
 }
 
 /// `reward-check ARGS` plus `--flag PATH` pairs.
 fn reward_check(args: &[&str], paths: &[(&str, &Path)]) -> Output {
-    let mut cmd = Command::new(env!("CARGO_BIN_EXE_contrairl-gpu"));
+    let mut cmd = Command::new(BIN);
     cmd.arg("reward-check").args(args);
     for (flag, path) in paths {
         cmd.arg(flag).arg(path);
@@ -72,15 +65,9 @@ fn decode_png(path: &Path) -> (u32, u32, usize) {
         bytes.len()
     );
     assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n", "{}", path.display());
-    let mut reader = png::Decoder::new(bytes.as_slice()).read_info().unwrap();
-    let mut buf = vec![0; reader.output_buffer_size()];
-    let info = reader.next_frame(&mut buf).unwrap();
-    let px = info.color_type.samples();
-    let colours: std::collections::HashSet<&[u8]> = buf[..info.buffer_size()]
-        .chunks_exact(px)
-        .map(|p| &p[..3])
-        .collect();
-    (info.width, info.height, colours.len())
+    let (width, height, pixels) = png_pixels(path);
+    let colours: std::collections::HashSet<[u8; 3]> = pixels.into_iter().collect();
+    (width, height, colours.len())
 }
 
 fn check_phase_csv(path: &Path, bins: usize) {
@@ -128,7 +115,14 @@ fn check_preference_csv(path: &Path) {
 fn reward_check_writes_the_inspection() {
     let dir = tempfile::tempdir().unwrap();
     let run = dir.path().join("run");
-    train_new(&CpuBackend::new(), &run, &spec(), &tiny(), &mut Quiet).unwrap();
+    train_new(
+        &CpuBackend::new(),
+        &run,
+        &spec(Method::Contrairl),
+        &tiny(),
+        &mut Quiet,
+    )
+    .unwrap();
     let out = reward_check(
         &[
             "--episodes",
@@ -249,7 +243,11 @@ fn a_run_without_checkpoints_is_one_error_line() {
     let dir = tempfile::tempdir().unwrap();
     let bare = dir.path().join("bare");
     std::fs::create_dir_all(&bare).unwrap();
-    std::fs::write(bare.join("run.toml"), toml::to_string(&spec()).unwrap()).unwrap();
+    std::fs::write(
+        bare.join("run.toml"),
+        toml::to_string(&spec(Method::Contrairl)).unwrap(),
+    )
+    .unwrap();
     std::fs::write(bare.join("config.toml"), tiny().to_toml()).unwrap();
     let out = reward_check(&[], &[("--run", &bare)]);
     let err = String::from_utf8_lossy(&out.stderr);

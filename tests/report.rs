@@ -8,9 +8,12 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
 use contrairl_gpu::engine::CpuBackend;
-use contrairl_gpu::irl::config::TrainConfig;
+use contrairl_gpu::irl::method::Method;
 use contrairl_gpu::irl::metrics::read_rows;
-use contrairl_gpu::irl::run::{train_new, Quiet, RunSpec};
+use contrairl_gpu::irl::run::{train_new, Quiet};
+
+mod common;
+use common::{config, png_pixels, spec, BIN};
 
 const TINY: &str = r#"
 [run]
@@ -27,29 +30,21 @@ batch_size = 32
 hidden = [16, 16]
 "#;
 
-fn spec() -> RunSpec {
-    RunSpec {
-        method: contrairl_gpu::irl::method::Method::Contrairl,
-        env: "swimmer".into(),
-        demos: Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/demos/swimmer"),
-        contexts: None,
-        oracle_cache: None,
-        demos_sha256: None,
-    }
-}
-
 fn train(dir: &Path, seed: u64, extra: &str) {
     let text = TINY.replace("[encoder]", &format!("seed = {seed}\n{extra}[encoder]"));
-    let config = TrainConfig::from_file_over(&text, "tiny", "quick").unwrap();
-    train_new(&CpuBackend::new(), dir, &spec(), &config, &mut Quiet).unwrap();
+    let config = config(&text);
+    train_new(
+        &CpuBackend::new(),
+        dir,
+        &spec(Method::Contrairl),
+        &config,
+        &mut Quiet,
+    )
+    .unwrap();
 }
 
 fn report(args: &[&Path]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_contrairl-gpu"))
-        .arg("report")
-        .args(args)
-        .output()
-        .unwrap()
+    Command::new(BIN).arg("report").args(args).output().unwrap()
 }
 
 /// Splits CSV lines, honouring quoted fields.
@@ -82,20 +77,12 @@ fn col<'a>(rows: &'a [Vec<String>], row: &'a [String], name: &str) -> &'a str {
 
 /// Decodes a PNG fully; `(width, height, distinct RGB colours, share of non-white pixels)`.
 fn decode_png(path: &Path) -> (u32, u32, usize, f64) {
-    let bytes = std::fs::read(path).unwrap();
-    let mut reader = png::Decoder::new(bytes.as_slice()).read_info().unwrap();
-    let mut buf = vec![0; reader.output_buffer_size()];
-    let info = reader.next_frame(&mut buf).unwrap();
-    let px = info.color_type.samples();
-    let pixels: Vec<&[u8]> = buf[..info.buffer_size()]
-        .chunks_exact(px)
-        .map(|p| &p[..3])
-        .collect();
-    let colours: std::collections::HashSet<&[u8]> = pixels.iter().copied().collect();
+    let (width, height, pixels) = png_pixels(path);
+    let colours: std::collections::HashSet<[u8; 3]> = pixels.iter().copied().collect();
     let ink = pixels.iter().filter(|p| **p != [255, 255, 255]).count();
     (
-        info.width,
-        info.height,
+        width,
+        height,
         colours.len(),
         ink as f64 / pixels.len() as f64,
     )
@@ -294,7 +281,7 @@ fn bad_input_is_one_error_line() {
         "{err}"
     );
     // no directory at all: clap's usage error
-    let out = Command::new(env!("CARGO_BIN_EXE_contrairl-gpu"))
+    let out = Command::new(BIN)
         .args(["report", "--out"])
         .arg(&out_dir)
         .output()

@@ -13,14 +13,11 @@ use contrairl_gpu::data::checkpoint::Checkpoint;
 use contrairl_gpu::engine::testing::CpuHog;
 use contrairl_gpu::engine::CpuBackend;
 use contrairl_gpu::irl::config::TrainConfig;
-use contrairl_gpu::irl::metrics::{read_rows, MetricsRow};
-use contrairl_gpu::irl::run::{train_new, Quiet, RunSpec};
+use contrairl_gpu::irl::method::Method;
+use contrairl_gpu::irl::run::{train_new, Quiet};
 
-const BIN: &str = env!("CARGO_BIN_EXE_contrairl-gpu");
-
-fn demos() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/demos/swimmer")
-}
+mod common;
+use common::{config, demos, rows_without_wall, spec, tensors_equal, BIN};
 
 /// Big enough that every parallel reduction of the CPU backend splits into several chunks
 /// (pairwise: 128 row tasks; gathered layer: 1024 rows), small enough for the debug profile.
@@ -39,7 +36,7 @@ hidden = [32, 32]
 "#;
 
 fn small() -> TrainConfig {
-    TrainConfig::from_file_over(SMALL, "small", "quick").unwrap()
+    config(SMALL)
 }
 
 fn in_pool<T: Send>(threads: usize, f: impl FnOnce() -> T + Send) -> T {
@@ -50,46 +47,16 @@ fn in_pool<T: Send>(threads: usize, f: impl FnOnce() -> T + Send) -> T {
         .install(f)
 }
 
-/// Every tensor of two checkpoints, compared bit for bit.
-fn assert_same_checkpoint(a: &Path, b: &Path) {
-    let (x, y) = (Checkpoint::load(a).unwrap(), Checkpoint::load(b).unwrap());
-    assert_eq!(
-        x.tensors.keys().collect::<Vec<_>>(),
-        y.tensors.keys().collect::<Vec<_>>()
-    );
-    for (k, t) in &x.tensors {
-        assert!(
-            t.le_bytes() == y.tensors[k].le_bytes(),
-            "tensor {k} differs: {} vs {}",
-            a.display(),
-            b.display()
-        );
-    }
-}
-
-/// Metrics rows without the wall-clock column; floats compared through their bits (via
-/// their shortest round-trip text, which is exact for f64).
-fn rows(dir: &Path) -> Vec<String> {
-    read_rows(&dir.join("metrics.jsonl"))
-        .unwrap()
-        .into_iter()
-        .map(|mut r: MetricsRow| {
-            r.wall_s = 0.0;
-            serde_json::to_string(&r).unwrap()
-        })
-        .collect()
-}
-
 fn assert_same_run(a: &Path, b: &Path) {
-    assert_same_checkpoint(
+    tensors_equal(
         &a.join("checkpoints/state.safetensors"),
         &b.join("checkpoints/state.safetensors"),
     );
-    assert_same_checkpoint(
+    tensors_equal(
         &a.join("checkpoints/reward.safetensors"),
         &b.join("checkpoints/reward.safetensors"),
     );
-    let (ra, rb) = (rows(a), rows(b));
+    let (ra, rb) = (rows_without_wall(a), rows_without_wall(b));
     assert!(!ra.is_empty());
     for (x, y) in ra.iter().zip(&rb) {
         assert_eq!(x, y, "metrics rows differ");
@@ -101,14 +68,7 @@ fn assert_same_run(a: &Path, b: &Path) {
 /// thread instead of two: the same checkpoints and metrics, bit for bit.
 #[test]
 fn training_is_identical_under_load_and_with_another_thread_count() {
-    let spec = RunSpec {
-        method: contrairl_gpu::irl::method::Method::Contrairl,
-        env: "swimmer".into(),
-        demos: demos(),
-        contexts: None,
-        oracle_cache: None,
-        demos_sha256: None,
-    };
+    let spec = spec(Method::Contrairl);
     let dir = tempfile::tempdir().unwrap();
     let run = |name: &str, threads: usize| {
         let out = dir.path().join(name);

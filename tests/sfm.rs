@@ -8,9 +8,6 @@
 //! term carries no gradient); the learner's save/load round trip; and the CPU backend against
 //! the software adapter at shapes that do not tile evenly.
 
-use std::path::Path;
-use std::process::Command;
-
 use rand::{Rng, SeedableRng};
 
 use contrairl_gpu::data::checkpoint::Checkpoint;
@@ -19,23 +16,13 @@ use contrairl_gpu::engine::{Backend, CpuBackend};
 use contrairl_gpu::irl::config::TrainConfig;
 use contrairl_gpu::irl::method::Method;
 use contrairl_gpu::irl::metrics::read_rows;
-use contrairl_gpu::irl::run::{resume, train_new, Quiet, RunSpec};
+use contrairl_gpu::irl::run::{train_new, Quiet};
 use contrairl_gpu::irl::sfm::features::{FeaturePart, Features};
 use contrairl_gpu::irl::sfm::learner::{SfBatch, SfLearner};
 use contrairl_gpu::irl::sfm::SfmConfig;
 
-const BIN: &str = env!("CARGO_BIN_EXE_contrairl-gpu");
-
-fn spec(method: Method) -> RunSpec {
-    RunSpec {
-        method,
-        env: "swimmer".into(),
-        demos: Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/demos/swimmer"),
-        contexts: None,
-        oracle_cache: None,
-        demos_sha256: None,
-    }
-}
+mod common;
+use common::{assert_one_line_error, assert_resume_matches, cli, config, spec};
 
 const TINY: &str = r#"
 [run]
@@ -55,46 +42,7 @@ actor_hidden = [16, 16]
 "#;
 
 fn tiny() -> TrainConfig {
-    TrainConfig::from_file_over(TINY, "tiny", "quick").unwrap()
-}
-
-fn cli(args: &[&str], paths: &[&Path]) -> (i32, String, String) {
-    let out = Command::new(BIN)
-        .args(args)
-        .args(paths)
-        .env("XDG_RUNTIME_DIR", "/tmp")
-        .output()
-        .unwrap();
-    let s = |b: Vec<u8>| String::from_utf8_lossy(&b).into_owned();
-    (
-        out.status.code().unwrap_or(-1),
-        s(out.stdout),
-        s(out.stderr),
-    )
-}
-
-/// A clear error: exit 2 and one `error:` line containing every one of `words`.
-fn assert_one_line_error((code, _, err): (i32, String, String), words: &[&str]) {
-    assert_eq!(code, 2, "{err}");
-    assert_eq!(err.lines().count(), 1, "{err}");
-    assert!(err.starts_with("error:"), "{err}");
-    for w in words {
-        assert!(err.contains(w), "{w:?} not in {err}");
-    }
-}
-
-fn tensors_equal(a: &Path, b: &Path) {
-    let (x, y) = (Checkpoint::load(a).unwrap(), Checkpoint::load(b).unwrap());
-    assert_eq!(
-        x.tensors.keys().collect::<Vec<_>>(),
-        y.tensors.keys().collect::<Vec<_>>()
-    );
-    for (k, t) in &x.tensors {
-        assert!(
-            t.le_bytes() == y.tensors[k].le_bytes(),
-            "tensor {k} differs after resume"
-        );
-    }
+    config(TINY)
 }
 
 const PARTS: [&str; 4] = ["loss_features", "loss_sf", "loss_actor", "sf_gap"];
@@ -152,27 +100,7 @@ fn tiny_sfm_run_writes_resumes_and_inspects() {
     assert_eq!(back, tiny());
 
     // resume equals no interruption, bit for bit
-    let mut first = tiny();
-    first.run.epochs = 1;
-    train_new(&cpu, &split, &spec(Method::Sfm), &first, &mut Quiet).unwrap();
-    resume(&cpu, &split, Some(2), &mut Quiet).unwrap();
-    for f in ["state", "reward"] {
-        tensors_equal(
-            &full.join(format!("checkpoints/{f}.safetensors")),
-            &split.join(format!("checkpoints/{f}.safetensors")),
-        );
-    }
-    let strip = |p: &Path| {
-        read_rows(&p.join("metrics.jsonl"))
-            .unwrap()
-            .into_iter()
-            .map(|mut r| {
-                r.wall_s = 0.0;
-                serde_json::to_string(&r).unwrap()
-            })
-            .collect::<Vec<_>>()
-    };
-    assert_eq!(strip(&full), strip(&split));
+    assert_resume_matches(&cpu, &full, &split, &spec(Method::Sfm), &tiny());
 
     // reward-check reads SFM's implied reward
     let (code, out, err) = cli(&["reward-check", "--episodes", "1", "--run"], &[&full]);

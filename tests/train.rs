@@ -3,7 +3,7 @@
 //! against finite differences, resume equal to an uninterrupted run, the learned reward's
 //! ranking on held-out target-context states, and clean errors for bad inputs.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use rand::{Rng, SeedableRng};
 use std::process::Command;
@@ -17,9 +17,13 @@ use contrairl_gpu::engine::{Backend, CpuBackend};
 use contrairl_gpu::envs::{ContextTable, EnvKind, Split};
 use contrairl_gpu::irl::config::{RewardCombination, TrainConfig};
 use contrairl_gpu::irl::contrairl::{epoch_rng, sample_batch, ContraModel, EncoderBatch};
-use contrairl_gpu::irl::expert_data::{ExpertPool, TargetStates};
+use contrairl_gpu::irl::expert_data::ExpertPool;
+use contrairl_gpu::irl::method::Method;
 use contrairl_gpu::irl::metrics::read_rows;
 use contrairl_gpu::irl::run::{load_reward, resume, train_new, Quiet, RunSpec};
+
+mod common;
+use common::{cli, config, demos, pool, spec, BIN};
 
 /// The losses of one encoder update on two backends (f32, different summation orders).
 const TOL_LOSS: Tol = Tol {
@@ -31,21 +35,6 @@ const TOL_GRAD: Tol = Tol {
     rel: 2e-3,
     abs: 1e-5,
 };
-
-fn demos() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/demos/swimmer")
-}
-
-fn spec() -> RunSpec {
-    RunSpec {
-        method: contrairl_gpu::irl::method::Method::Contrairl,
-        env: "swimmer".into(),
-        demos: demos(),
-        contexts: None,
-        oracle_cache: None,
-        demos_sha256: None,
-    }
-}
 
 const TINY: &str = r#"
 [run]
@@ -62,20 +51,7 @@ hidden = [16, 16]
 "#;
 
 fn tiny() -> TrainConfig {
-    TrainConfig::from_file_over(TINY, "tiny", "quick").unwrap()
-}
-
-fn pool(config: &TrainConfig) -> (ContextTable, ExpertPool) {
-    let table = ContextTable::builtin(EnvKind::Swimmer).unwrap();
-    let sets = load_dir(&demos(), &table).unwrap();
-    let pool = ExpertPool::build(
-        &table,
-        &sets,
-        TargetStates::of(&config.run),
-        config.run.source_trajectories,
-    )
-    .unwrap();
-    (table, pool)
+    config(TINY)
 }
 
 /// An encoder batch whose "learner" rows are expert states with noise, labelled by context.
@@ -123,7 +99,14 @@ fn model<B: Backend>(b: &B, config: &TrainConfig, table: &ContextTable) -> Contr
 fn tiny_run_on_cpu_writes_the_run_directory() {
     let dir = tempfile::tempdir().unwrap();
     let run = dir.path().join("run");
-    let md = train_new(&CpuBackend::new(), &run, &spec(), &tiny(), &mut Quiet).unwrap();
+    let md = train_new(
+        &CpuBackend::new(),
+        &run,
+        &spec(Method::Contrairl),
+        &tiny(),
+        &mut Quiet,
+    )
+    .unwrap();
     assert!(
         md.contains("Target contexts") && md.contains("swimmer/all-joints/forward"),
         "{md}"
@@ -164,7 +147,7 @@ fn tiny_run_on_cpu_writes_the_run_directory() {
         Some(digest(&demos(), &table).unwrap().as_str())
     );
     // the agents' policies are loadable by `eval`
-    let out = Command::new(env!("CARGO_BIN_EXE_contrairl-gpu"))
+    let out = Command::new(BIN)
         .args([
             "eval",
             "--episodes",
@@ -182,7 +165,7 @@ fn tiny_run_on_cpu_writes_the_run_directory() {
         String::from_utf8_lossy(&out.stderr)
     );
     // and the reward probe of the run
-    let out = Command::new(env!("CARGO_BIN_EXE_contrairl-gpu"))
+    let out = Command::new(BIN)
         .args(["reward-check", "--episodes", "1", "--run"])
         .arg(&run)
         .output()
@@ -210,7 +193,14 @@ fn tiny_run_on_the_software_adapter() {
     config.policy.updates_per_epoch = 20;
     config.policy.learning_starts = 40;
     let dir = tempfile::tempdir().unwrap();
-    let md = train_new(&b, &dir.path().join("run"), &spec(), &config, &mut Quiet).unwrap();
+    let md = train_new(
+        &b,
+        &dir.path().join("run"),
+        &spec(Method::Contrairl),
+        &config,
+        &mut Quiet,
+    )
+    .unwrap();
     assert!(md.contains("Target contexts"), "{md}");
     let rows = read_rows(&dir.path().join("run/metrics.jsonl")).unwrap();
     assert_eq!(rows.len(), 6);
@@ -358,10 +348,10 @@ fn resume_reaches_the_uninterrupted_result() {
     let cpu = CpuBackend::new();
     let dir = tempfile::tempdir().unwrap();
     let (full, split) = (dir.path().join("full"), dir.path().join("split"));
-    train_new(&cpu, &full, &spec(), &tiny(), &mut Quiet).unwrap();
+    train_new(&cpu, &full, &spec(Method::Contrairl), &tiny(), &mut Quiet).unwrap();
     let mut first = tiny();
     first.run.epochs = 1;
-    train_new(&cpu, &split, &spec(), &first, &mut Quiet).unwrap();
+    train_new(&cpu, &split, &spec(Method::Contrairl), &first, &mut Quiet).unwrap();
     resume(&cpu, &split, Some(2), &mut Quiet).unwrap();
     tensors_equal(
         &full.join("checkpoints/state.safetensors"),
@@ -393,7 +383,7 @@ fn learned_reward_ranks_expert_states_first_on_targets() {
     config.encoder.updates_per_epoch = 50;
     let dir = tempfile::tempdir().unwrap();
     let run = dir.path().join("run");
-    train_new(&cpu, &run, &spec(), &config, &mut Quiet).unwrap();
+    train_new(&cpu, &run, &spec(Method::Contrairl), &config, &mut Quiet).unwrap();
     let mut reward = load_reward(&cpu, &run).unwrap();
     let table = reward.table.clone();
     let sets = load_dir(&demos(), &table).unwrap();
@@ -443,17 +433,6 @@ fn learned_reward_ranks_expert_states_first_on_targets() {
     assert!(expert > random && expert > learner, "{report}");
 }
 
-fn cli(args: &[&str]) -> (i32, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_contrairl-gpu"))
-        .args(args)
-        .output()
-        .unwrap();
-    (
-        out.status.code().unwrap_or(-1),
-        String::from_utf8_lossy(&out.stderr).into_owned(),
-    )
-}
-
 #[test]
 fn resume_refuses_demo_files_that_changed() {
     let dir = tempfile::tempdir().unwrap();
@@ -461,7 +440,7 @@ fn resume_refuses_demo_files_that_changed() {
     std::fs::create_dir_all(&run).unwrap();
     let stale = RunSpec {
         demos_sha256: Some("0".repeat(64)),
-        ..spec()
+        ..spec(Method::Contrairl)
     };
     std::fs::write(run.join("run.toml"), toml::to_string(&stale).unwrap()).unwrap();
     std::fs::write(run.join("config.toml"), tiny().to_toml()).unwrap();
@@ -488,7 +467,7 @@ fn bad_demo_dirs_and_runs_are_clear_errors() {
         let mut all = vec!["train"];
         all.extend_from_slice(args);
         all.extend_from_slice(&["--out", &out, "--device", "cpu"]);
-        let (code, err) = cli(&all);
+        let (code, _, err) = cli(&all, &[]);
         assert_eq!(code, 2, "{args:?}: {err}");
         err
     };
@@ -541,14 +520,17 @@ fn bad_demo_dirs_and_runs_are_clear_errors() {
     let taken = d.join("taken");
     std::fs::create_dir_all(&taken).unwrap();
     std::fs::write(taken.join("run.toml"), "env = \"swimmer\"\n").unwrap();
-    let (code, err) = cli(&["train", "--out", taken.to_str().unwrap(), "--device", "cpu"]);
+    let (code, _, err) = cli(
+        &["train", "--out", taken.to_str().unwrap(), "--device", "cpu"],
+        &[],
+    );
     assert_eq!(code, 2);
     assert!(
         err.contains("already holds a run") && err.contains("--resume"),
         "{err}"
     );
     // resume of a directory that holds no run
-    let (code, err) = cli(&["train", "--resume", &missing, "--device", "cpu"]);
+    let (code, _, err) = cli(&["train", "--resume", &missing, "--device", "cpu"], &[]);
     assert_eq!(code, 2);
     assert!(err.contains("not a run directory"), "{err}");
 }

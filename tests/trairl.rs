@@ -5,12 +5,8 @@
 //! double backprop), the VAE loss and the covariance reward loss (with the clamp active, and
 //! into the encoder with `encoder_reward_grad`).
 
-use std::path::{Path, PathBuf};
-use std::process::Command;
-
 use rand::{Rng, SeedableRng};
 
-use contrairl_gpu::data::checkpoint::Checkpoint;
 use contrairl_gpu::engine::nn::MlpSpec;
 use contrairl_gpu::engine::shapes::Act;
 use contrairl_gpu::engine::testing::{assert_close, software_or_skip, uniform, Tol};
@@ -18,11 +14,12 @@ use contrairl_gpu::engine::CpuBackend;
 use contrairl_gpu::irl::config::TrainConfig;
 use contrairl_gpu::irl::method::Method;
 use contrairl_gpu::irl::metrics::read_rows;
-use contrairl_gpu::irl::run::{resume, train_new, Quiet, RunSpec};
+use contrairl_gpu::irl::run::{train_new, Quiet};
 use contrairl_gpu::irl::trairl::model::GradPenalty;
 use contrairl_gpu::irl::trairl::{ModelBatch, Nets, Part, TrairlConfig, Trajectories};
 
-const BIN: &str = env!("CARGO_BIN_EXE_contrairl-gpu");
+mod common;
+use common::{assert_one_line_error, assert_resume_matches, cli, config, spec};
 
 /// Central differences of f32 losses with step 1e-2 (second derivatives of tanh nets in the
 /// penalty make the truncation error larger than for a plain backward).
@@ -30,21 +27,6 @@ const TOL_FD: Tol = Tol {
     rel: 3e-2,
     abs: 3e-3,
 };
-
-fn demos() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/demos/swimmer")
-}
-
-fn spec(method: Method) -> RunSpec {
-    RunSpec {
-        method,
-        env: "swimmer".into(),
-        demos: demos(),
-        contexts: None,
-        oracle_cache: None,
-        demos_sha256: None,
-    }
-}
 
 const TINY: &str = r#"
 [run]
@@ -69,46 +51,7 @@ latent = 4
 "#;
 
 fn tiny() -> TrainConfig {
-    TrainConfig::from_file_over(TINY, "tiny", "quick").unwrap()
-}
-
-fn cli(args: &[&str], paths: &[&Path]) -> (i32, String, String) {
-    let out = Command::new(BIN)
-        .args(args)
-        .args(paths)
-        .env("XDG_RUNTIME_DIR", "/tmp")
-        .output()
-        .unwrap();
-    let s = |b: Vec<u8>| String::from_utf8_lossy(&b).into_owned();
-    (
-        out.status.code().unwrap_or(-1),
-        s(out.stdout),
-        s(out.stderr),
-    )
-}
-
-/// A clear error: exit 2 and one `error:` line containing every one of `words`.
-fn assert_one_line_error((code, _, err): (i32, String, String), words: &[&str]) {
-    assert_eq!(code, 2, "{err}");
-    assert_eq!(err.lines().count(), 1, "{err}");
-    assert!(err.starts_with("error:"), "{err}");
-    for w in words {
-        assert!(err.contains(w), "{w:?} not in {err}");
-    }
-}
-
-fn tensors_equal(a: &Path, b: &Path) {
-    let (x, y) = (Checkpoint::load(a).unwrap(), Checkpoint::load(b).unwrap());
-    assert_eq!(
-        x.tensors.keys().collect::<Vec<_>>(),
-        y.tensors.keys().collect::<Vec<_>>()
-    );
-    for (k, t) in &x.tensors {
-        assert!(
-            t.le_bytes() == y.tensors[k].le_bytes(),
-            "tensor {k} differs after resume"
-        );
-    }
+    config(TINY)
 }
 
 const PARTS: [&str; 6] = [
@@ -170,27 +113,7 @@ fn tiny_trairl_run_writes_resumes_and_inspects() {
     assert_eq!(back, tiny());
 
     // resume equals no interruption, bit for bit
-    let mut first = tiny();
-    first.run.epochs = 1;
-    train_new(&cpu, &split, &spec(Method::Trairl), &first, &mut Quiet).unwrap();
-    resume(&cpu, &split, Some(2), &mut Quiet).unwrap();
-    for f in ["state", "reward"] {
-        tensors_equal(
-            &full.join(format!("checkpoints/{f}.safetensors")),
-            &split.join(format!("checkpoints/{f}.safetensors")),
-        );
-    }
-    let strip = |p: &Path| {
-        read_rows(&p.join("metrics.jsonl"))
-            .unwrap()
-            .into_iter()
-            .map(|mut r| {
-                r.wall_s = 0.0;
-                serde_json::to_string(&r).unwrap()
-            })
-            .collect::<Vec<_>>()
-    };
-    assert_eq!(strip(&full), strip(&split));
+    assert_resume_matches(&cpu, &full, &split, &spec(Method::Trairl), &tiny());
 
     // reward-check reads the TraIRL reward
     let (code, out, err) = cli(&["reward-check", "--episodes", "1", "--run"], &[&full]);

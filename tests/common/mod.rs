@@ -1,0 +1,151 @@
+//! What the integration tests that train tiny runs on the shipped Swimmer demos share: the
+//! demos and the run spec, configs over the `quick` preset, the binary and its one-line
+//! errors, and bit-for-bit comparisons of checkpoints, metrics and a resumed run.
+
+// each test file (its own crate) uses a part of this module
+#![allow(dead_code)]
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use contrairl_gpu::data::checkpoint::Checkpoint;
+use contrairl_gpu::data::demos::load_dir;
+use contrairl_gpu::engine::Backend;
+use contrairl_gpu::envs::{ContextTable, EnvKind};
+use contrairl_gpu::irl::config::TrainConfig;
+use contrairl_gpu::irl::expert_data::{ExpertPool, TargetStates};
+use contrairl_gpu::irl::method::Method;
+use contrairl_gpu::irl::metrics::read_rows;
+use contrairl_gpu::irl::run::{resume, train_new, Quiet, RunSpec};
+
+/// The `contrairl-gpu` binary cargo built for these tests.
+pub const BIN: &str = env!("CARGO_BIN_EXE_contrairl-gpu");
+
+/// The shipped Swimmer demos.
+pub fn demos() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/demos/swimmer")
+}
+
+/// A run of `method` on the shipped Swimmer demos with the built-in contexts.
+pub fn spec(method: Method) -> RunSpec {
+    RunSpec {
+        method,
+        env: "swimmer".into(),
+        demos: demos(),
+        contexts: None,
+        oracle_cache: None,
+        demos_sha256: None,
+    }
+}
+
+/// A config file's `text` over the `quick` preset.
+pub fn config(text: &str) -> TrainConfig {
+    TrainConfig::from_file_over(text, "tiny", "quick").unwrap()
+}
+
+/// The Swimmer context table and the expert pool of `config`'s protocol.
+pub fn pool(config: &TrainConfig) -> (ContextTable, ExpertPool) {
+    let table = ContextTable::builtin(EnvKind::Swimmer).unwrap();
+    let sets = load_dir(&demos(), &table).unwrap();
+    let pool = ExpertPool::build(
+        &table,
+        &sets,
+        TargetStates::of(&config.run),
+        config.run.source_trajectories,
+    )
+    .unwrap();
+    (table, pool)
+}
+
+/// `contrairl-gpu ARGS PATHS`: `(exit code, stdout, stderr)`.
+pub fn cli(args: &[&str], paths: &[&Path]) -> (i32, String, String) {
+    let out = Command::new(BIN)
+        .args(args)
+        .args(paths)
+        .env("XDG_RUNTIME_DIR", "/tmp")
+        .output()
+        .unwrap();
+    let s = |b: Vec<u8>| String::from_utf8_lossy(&b).into_owned();
+    (
+        out.status.code().unwrap_or(-1),
+        s(out.stdout),
+        s(out.stderr),
+    )
+}
+
+/// A clear error: exit 2 and one `error:` line containing every one of `words`.
+pub fn assert_one_line_error((code, _, err): (i32, String, String), words: &[&str]) {
+    assert_eq!(code, 2, "{err}");
+    assert_eq!(err.lines().count(), 1, "{err}");
+    assert!(err.starts_with("error:"), "{err}");
+    for w in words {
+        assert!(err.contains(w), "{w:?} not in {err}");
+    }
+}
+
+/// Every tensor of two checkpoints, compared bit for bit.
+pub fn tensors_equal(a: &Path, b: &Path) {
+    let (x, y) = (Checkpoint::load(a).unwrap(), Checkpoint::load(b).unwrap());
+    assert_eq!(
+        x.tensors.keys().collect::<Vec<_>>(),
+        y.tensors.keys().collect::<Vec<_>>()
+    );
+    for (k, t) in &x.tensors {
+        assert!(
+            t.le_bytes() == y.tensors[k].le_bytes(),
+            "tensor {k} differs: {} vs {}",
+            a.display(),
+            b.display()
+        );
+    }
+}
+
+/// A run's metrics rows without the wall-clock column; floats compared through their bits
+/// (via their shortest round-trip text, which is exact for f64).
+pub fn rows_without_wall(dir: &Path) -> Vec<String> {
+    read_rows(&dir.join("metrics.jsonl"))
+        .unwrap()
+        .into_iter()
+        .map(|mut r| {
+            r.wall_s = 0.0;
+            serde_json::to_string(&r).unwrap()
+        })
+        .collect()
+}
+
+/// Resume equals no interruption, bit for bit: `config` trained for one epoch into `split`,
+/// then resumed to `config.run.epochs`, ends with the checkpoints (state and reward) and the
+/// metrics rows of the uninterrupted run already in `full`.
+pub fn assert_resume_matches<B: Backend>(
+    b: &B,
+    full: &Path,
+    split: &Path,
+    spec: &RunSpec,
+    config: &TrainConfig,
+) {
+    let mut first = config.clone();
+    first.run.epochs = 1;
+    train_new(b, split, spec, &first, &mut Quiet).unwrap();
+    resume(b, split, Some(config.run.epochs), &mut Quiet).unwrap();
+    for f in ["state", "reward"] {
+        tensors_equal(
+            &full.join(format!("checkpoints/{f}.safetensors")),
+            &split.join(format!("checkpoints/{f}.safetensors")),
+        );
+    }
+    assert_eq!(rows_without_wall(full), rows_without_wall(split));
+}
+
+/// Decodes a PNG fully: `(width, height, RGB of every pixel)`.
+pub fn png_pixels(path: &Path) -> (u32, u32, Vec<[u8; 3]>) {
+    let bytes = std::fs::read(path).unwrap();
+    let mut reader = png::Decoder::new(bytes.as_slice()).read_info().unwrap();
+    let mut buf = vec![0; reader.output_buffer_size()];
+    let info = reader.next_frame(&mut buf).unwrap();
+    let px = info.color_type.samples();
+    let pixels = buf[..info.buffer_size()]
+        .chunks_exact(px)
+        .map(|p| [p[0], p[1], p[2]])
+        .collect();
+    (info.width, info.height, pixels)
+}
