@@ -68,6 +68,43 @@ pub(crate) fn load_adam<B: Backend>(
     Ok(())
 }
 
+/// Trained buffers and their optimisers: each `(part, parameters, optimiser)` as the tensor
+/// `<name>.<part>` and the moments [`save_adam`] writes under `<name>.<part>.adam`.
+pub(crate) fn save_trained<B: Backend>(
+    b: &B,
+    ck: &mut Checkpoint,
+    name: &str,
+    parts: &[(&str, &B::Buf, &Adam<B>)],
+) -> anyhow::Result<()> {
+    for (part, params, opt) in parts {
+        put(ck, format!("{name}.{part}"), &b.read(params)?);
+        save_adam(b, ck, &format!("{name}.{part}.adam"), opt)?;
+    }
+    Ok(())
+}
+
+/// Restores what [`save_trained`] wrote into the same parts: every tensor is read (and
+/// checked against its buffer's length) before any is written, then every optimiser.
+pub(crate) fn load_trained<B: Backend>(
+    b: &B,
+    ck: &Checkpoint,
+    path: &Path,
+    name: &str,
+    parts: &mut [(&str, &mut B::Buf, &mut Adam<B>)],
+) -> anyhow::Result<()> {
+    let mut values = Vec::with_capacity(parts.len());
+    for (part, params, _) in parts.iter() {
+        values.push(take(ck, path, &format!("{name}.{part}"), b.len(params))?);
+    }
+    for ((_, params, _), v) in parts.iter_mut().zip(&values) {
+        b.write(params, v)?;
+    }
+    for ((part, _, opt), v) in parts.iter_mut().zip(&values) {
+        load_adam(b, ck, path, &format!("{name}.{part}.adam"), v.len(), opt)?;
+    }
+    Ok(())
+}
+
 impl<B: Backend> Sac<B> {
     /// Writes every learned quantity under `prefix`.
     pub fn save_state(&self, b: &B, ck: &mut Checkpoint, prefix: &str) -> anyhow::Result<()> {
@@ -78,15 +115,8 @@ impl<B: Backend> Sac<B> {
             format!("{prefix}critic_target"),
             &b.read(&self.critic_target.params)?,
         );
-        for (name, opt) in [
-            ("actor_opt", &self.actor_opt),
-            ("critic_opt", &self.critic_opt),
-        ] {
-            let (m, v, t) = opt.export(b)?;
-            put(ck, format!("{prefix}{name}.m"), &m);
-            put(ck, format!("{prefix}{name}.v"), &v);
-            ck.meta(&format!("{prefix}{name}.t"), t);
-        }
+        save_adam(b, ck, &format!("{prefix}actor_opt"), &self.actor_opt)?;
+        save_adam(b, ck, &format!("{prefix}critic_opt"), &self.critic_opt)?;
         put(ck, format!("{prefix}log_alpha"), &self.log_alpha);
         let alpha: Vec<f64> = self
             .alpha_opt

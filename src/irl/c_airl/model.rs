@@ -18,7 +18,7 @@
 //! dim 1. Backward: dL/df = (σ(f) − y)/(2Mr); dL/dg = dL/df, dL/dh = −dL/df,
 //! dL/dh′ = γ (1 − term) ⊙ dL/df; the two h passes' gradients are summed into one step.
 
-use crate::algo::sac::state::{load_adam, put, save_adam, take};
+use crate::algo::sac::state::{load_trained, save_trained};
 use crate::data::checkpoint::Checkpoint;
 use crate::engine::nn::{Adam, AdamConfig, HyperLayer, Mlp, MlpSpec};
 use crate::engine::shapes::Act;
@@ -387,21 +387,14 @@ impl<B: Backend> Discriminator<B> {
         Ok(out)
     }
 
+    /// Both networks under `<name>.<part>`, their optimisers' moments under `<name>.<part>.adam`.
     pub fn save(&self, b: &B, ck: &mut Checkpoint, name: &str) -> anyhow::Result<()> {
-        put(
-            ck,
-            format!("{name}.g.hyper"),
-            &b.read(&self.g.input.ctx.params)?,
-        );
-        put(
-            ck,
-            format!("{name}.g.trunk"),
-            &b.read(&self.g.trunk.params)?,
-        );
-        put(ck, format!("{name}.h"), &b.read(&self.h.params)?);
-        save_adam(b, ck, &format!("{name}.g.hyper.adam"), &self.opt_hyper)?;
-        save_adam(b, ck, &format!("{name}.g.trunk.adam"), &self.opt_trunk)?;
-        save_adam(b, ck, &format!("{name}.h.adam"), &self.opt_h)?;
+        let parts = [
+            ("g.hyper", &self.g.input.ctx.params, &self.opt_hyper),
+            ("g.trunk", &self.g.trunk.params, &self.opt_trunk),
+            ("h", &self.h.params, &self.opt_h),
+        ];
+        save_trained(b, ck, name, &parts)?;
         ck.meta(&format!("{name}.updates"), self.updates);
         Ok(())
     }
@@ -413,22 +406,12 @@ impl<B: Backend> Discriminator<B> {
         path: &std::path::Path,
         name: &str,
     ) -> anyhow::Result<()> {
-        let parts = [
-            ("g.hyper", b.len(&self.g.input.ctx.params)),
-            ("g.trunk", b.len(&self.g.trunk.params)),
-            ("h", b.len(&self.h.params)),
+        let mut parts = [
+            ("g.hyper", &mut self.g.input.ctx.params, &mut self.opt_hyper),
+            ("g.trunk", &mut self.g.trunk.params, &mut self.opt_trunk),
+            ("h", &mut self.h.params, &mut self.opt_h),
         ];
-        let mut values = Vec::new();
-        for (part, len) in parts {
-            values.push(take(ck, path, &format!("{name}.{part}"), len)?);
-        }
-        b.write(&mut self.g.input.ctx.params, &values[0])?;
-        b.write(&mut self.g.trunk.params, &values[1])?;
-        b.write(&mut self.h.params, &values[2])?;
-        let p = |part: &str| format!("{name}.{part}.adam");
-        load_adam(b, ck, path, &p("g.hyper"), parts[0].1, &mut self.opt_hyper)?;
-        load_adam(b, ck, path, &p("g.trunk"), parts[1].1, &mut self.opt_trunk)?;
-        load_adam(b, ck, path, &p("h"), parts[2].1, &mut self.opt_h)?;
+        load_trained(b, ck, path, name, &mut parts)?;
         self.updates = ck.get_meta(path, &format!("{name}.updates"))?.parse()?;
         self.sync(b)
     }

@@ -20,7 +20,7 @@
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
-use crate::algo::sac::state::{load_adam, put, save_adam, take};
+use crate::algo::sac::state::{load_trained, save_trained};
 use crate::data::checkpoint::{Checkpoint, Tensor};
 use crate::engine::nn::{Adam, AdamConfig, Encoder, EncoderSpec};
 use crate::engine::Backend;
@@ -375,19 +375,14 @@ impl<B: Backend> Space<B> {
         Ok(out)
     }
 
+    /// The encoder and its optimisers under `<name>.<part>` (see [`save_trained`]), and the
+    /// centroid buffers.
     pub(super) fn save(&self, b: &B, ck: &mut Checkpoint, name: &str) -> anyhow::Result<()> {
-        put(
-            ck,
-            format!("{name}.hyper"),
-            &b.read(&self.encoder.input.ctx.params)?,
-        );
-        put(
-            ck,
-            format!("{name}.trunk"),
-            &b.read(&self.encoder.trunk.params)?,
-        );
-        save_adam(b, ck, &format!("{name}.hyper.adam"), &self.opt_ctx)?;
-        save_adam(b, ck, &format!("{name}.trunk.adam"), &self.opt_trunk)?;
+        let parts = [
+            ("hyper", &self.encoder.input.ctx.params, &self.opt_ctx),
+            ("trunk", &self.encoder.trunk.params, &self.opt_trunk),
+        ];
+        save_trained(b, ck, name, &parts)?;
         let c = &self.centroids;
         ck.insert(
             &format!("{name}.centroids"),
@@ -408,37 +403,15 @@ impl<B: Backend> Space<B> {
         path: &std::path::Path,
         name: &str,
     ) -> anyhow::Result<()> {
-        let hyper = take(
-            ck,
-            path,
-            &format!("{name}.hyper"),
-            b.len(&self.encoder.input.ctx.params),
-        )?;
-        b.write(&mut self.encoder.input.ctx.params, &hyper)?;
-        let trunk = take(
-            ck,
-            path,
-            &format!("{name}.trunk"),
-            b.len(&self.encoder.trunk.params),
-        )?;
-        b.write(&mut self.encoder.trunk.params, &trunk)?;
-        let (nh, nt) = (hyper.len(), trunk.len());
-        load_adam(
-            b,
-            ck,
-            path,
-            &format!("{name}.hyper.adam"),
-            nh,
-            &mut self.opt_ctx,
-        )?;
-        load_adam(
-            b,
-            ck,
-            path,
-            &format!("{name}.trunk.adam"),
-            nt,
-            &mut self.opt_trunk,
-        )?;
+        let mut parts = [
+            (
+                "hyper",
+                &mut self.encoder.input.ctx.params,
+                &mut self.opt_ctx,
+            ),
+            ("trunk", &mut self.encoder.trunk.params, &mut self.opt_trunk),
+        ];
+        load_trained(b, ck, path, name, &mut parts)?;
         self.sync_infer(b)?;
         let c = &mut self.centroids;
         let data = ck.tensor(

@@ -10,7 +10,7 @@
 //! L_φ = mean BCE(D, y)                         expert rows y = 1, learner rows y = 0
 //! ```
 
-use crate::algo::sac::state::{load_adam, put, save_adam, take};
+use crate::algo::sac::state::{load_trained, save_trained};
 use crate::data::checkpoint::Checkpoint;
 use crate::engine::nn::{Adam, AdamConfig, HyperLayer, Mlp, MlpSpec};
 use crate::engine::shapes::Act;
@@ -266,7 +266,7 @@ impl<B: Backend> FeatureOpt<B> {
         Ok(())
     }
 
-    /// Parameters and moments under `<name>.<part>`.
+    /// Parameters under `<name>.<part>`, moments under `<name>.<part>.adam`.
     pub fn save(
         &self,
         b: &B,
@@ -274,12 +274,12 @@ impl<B: Backend> FeatureOpt<B> {
         ck: &mut Checkpoint,
         name: &str,
     ) -> anyhow::Result<()> {
-        for (p, opt) in FeaturePart::ALL.iter().zip(&self.opts) {
-            let key = format!("{name}.{}", p.key());
-            put(ck, key.clone(), &b.read(f.params(*p))?);
-            save_adam(b, ck, &format!("{key}.adam"), opt)?;
-        }
-        Ok(())
+        let parts: Vec<_> = FeaturePart::ALL
+            .iter()
+            .zip(&self.opts)
+            .map(|(p, opt)| (p.key(), f.params(*p), opt))
+            .collect();
+        save_trained(b, ck, name, &parts)
     }
 
     pub fn load(
@@ -290,13 +290,17 @@ impl<B: Backend> FeatureOpt<B> {
         path: &std::path::Path,
         name: &str,
     ) -> anyhow::Result<()> {
-        for (p, opt) in FeaturePart::ALL.iter().zip(&mut self.opts) {
-            let key = format!("{name}.{}", p.key());
-            let len = b.len(f.params(*p));
-            let v = take(ck, path, &key, len)?;
-            b.write(f.params_mut(*p), &v)?;
-            load_adam(b, ck, path, &format!("{key}.adam"), len, opt)?;
-        }
-        Ok(())
+        let Features {
+            input, trunk, head, ..
+        } = f;
+        // in the order of `FeaturePart::ALL`
+        let params = [&mut input.ctx.params, &mut trunk.params, &mut head.params];
+        let mut parts: Vec<_> = FeaturePart::ALL
+            .iter()
+            .zip(params)
+            .zip(&mut self.opts)
+            .map(|((p, params), opt)| (p.key(), params, opt))
+            .collect();
+        load_trained(b, ck, path, name, &mut parts)
     }
 }

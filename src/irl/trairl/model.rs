@@ -23,7 +23,7 @@ use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
 
-use crate::algo::sac::state::{load_adam, put, save_adam, take};
+use crate::algo::sac::state::{load_trained, save_trained};
 use crate::data::checkpoint::Checkpoint;
 use crate::engine::nn::{Adam, AdamConfig, HyperLayer, Mlp, MlpSpec};
 use crate::engine::shapes::{Act, LinearDims, ParamAt};
@@ -1031,9 +1031,10 @@ impl<B: Backend> Nets<B> {
         Ok(loss)
     }
 
-    /// (name, parameters, optimiser) of every trained buffer.
-    fn parts(&self) -> [(&'static str, &B::Buf, &Adam<B>); 5] {
-        [
+    /// Every trained buffer under `<name>.<part>`, its optimiser's moments under
+    /// `<name>.<part>.adam`.
+    pub fn save(&self, b: &B, ck: &mut Checkpoint, name: &str) -> anyhow::Result<()> {
+        let parts = [
             (
                 "encoder.hyper",
                 &self.encoder.input.ctx.params,
@@ -1043,14 +1044,8 @@ impl<B: Backend> Nets<B> {
             ("decoders", &self.decoders.params, &self.opt_dec),
             ("critic", &self.critic.params, &self.opt_critic),
             ("reward", &self.reward.params, &self.opt_reward),
-        ]
-    }
-
-    pub fn save(&self, b: &B, ck: &mut Checkpoint, name: &str) -> anyhow::Result<()> {
-        for (part, params, opt) in self.parts() {
-            put(ck, format!("{name}.{part}"), &b.read(params)?);
-            save_adam(b, ck, &format!("{name}.{part}.adam"), opt)?;
-        }
+        ];
+        save_trained(b, ck, name, &parts)?;
         for (k, u) in ["critic", "vae", "reward"].iter().zip(self.updates) {
             ck.meta(&format!("{name}.updates.{k}"), u);
         }
@@ -1064,30 +1059,22 @@ impl<B: Backend> Nets<B> {
         path: &std::path::Path,
         name: &str,
     ) -> anyhow::Result<()> {
-        let lens: Vec<(&str, usize)> = self
-            .parts()
-            .iter()
-            .map(|(p, params, _)| (*p, b.len(params)))
-            .collect();
-        let mut values = Vec::new();
-        for &(part, len) in &lens {
-            values.push(take(ck, path, &format!("{name}.{part}"), len)?);
-        }
-        b.write(&mut self.encoder.input.ctx.params, &values[0])?;
-        b.write(&mut self.encoder.trunk.params, &values[1])?;
-        b.write(&mut self.decoders.params, &values[2])?;
-        b.write(&mut self.critic.params, &values[3])?;
-        b.write(&mut self.reward.params, &values[4])?;
-        let opts = [
-            &mut self.opt_hyper,
-            &mut self.opt_trunk,
-            &mut self.opt_dec,
-            &mut self.opt_critic,
-            &mut self.opt_reward,
+        let mut parts = [
+            (
+                "encoder.hyper",
+                &mut self.encoder.input.ctx.params,
+                &mut self.opt_hyper,
+            ),
+            (
+                "encoder.trunk",
+                &mut self.encoder.trunk.params,
+                &mut self.opt_trunk,
+            ),
+            ("decoders", &mut self.decoders.params, &mut self.opt_dec),
+            ("critic", &mut self.critic.params, &mut self.opt_critic),
+            ("reward", &mut self.reward.params, &mut self.opt_reward),
         ];
-        for ((part, len), opt) in lens.iter().zip(opts) {
-            load_adam(b, ck, path, &format!("{name}.{part}.adam"), *len, opt)?;
-        }
+        load_trained(b, ck, path, name, &mut parts)?;
         for (i, k) in ["critic", "vae", "reward"].iter().enumerate() {
             self.updates[i] = ck.get_meta(path, &format!("{name}.updates.{k}"))?.parse()?;
         }
