@@ -23,7 +23,7 @@ pub fn run(args: &Args) -> Result<()> {
     if args.episodes == 0 {
         bail!("--episodes must be at least 1");
     }
-    let (kind, policy, ck) = super::expert::load_policy(&args.policy)?;
+    let (kind, policy, ck) = crate::algo::expert::load_policy(&args.policy)?;
     let table = ContextTable::builtin(kind)?;
     let c = table.find(&args.context)?;
     let model = Env::load_model(kind)?;

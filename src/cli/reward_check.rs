@@ -10,8 +10,8 @@ use std::path::{Path, PathBuf};
 
 use anyhow::Result;
 
+use crate::algo::expert::{load_policy, outputs, ExpertPolicy};
 use crate::algo::sac::SacPolicy;
-use crate::cli::expert::{load_policy, ExpertPolicy};
 use crate::data::checkpoint::{write_durably, Checkpoint};
 use crate::data::demos::{demo_path, load_dir};
 use crate::engine::CpuBackend;
@@ -75,7 +75,7 @@ fn expert_policies(demos: &Path, table: &ContextTable) -> Result<Vec<ExpertPolic
         .contexts
         .iter()
         .map(|c| {
-            let path = demo_path(demos, table, c).with_extension("policy.safetensors");
+            let path = outputs(demos, table, c).policy;
             anyhow::ensure!(
                 path.exists(),
                 "{}: no expert policy for the slope view of {}; pass --slope-episodes 0 to skip it",
