@@ -1,6 +1,6 @@
 //! Environment semantics beyond the reference replay: contexts, determinism, bad input.
 
-use contrairl_gpu::envs::reference::ReferenceRollout;
+use contrairl_gpu::data::reference::ReferenceRollout;
 use contrairl_gpu::envs::{ContextTable, Env, EnvKind, Split, Task, VecEnv};
 use contrairl_gpu::mujoco::Model;
 

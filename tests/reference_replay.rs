@@ -1,6 +1,6 @@
 //! Every Gymnasium v5 reference rollout in `../shared/reference` replays within 1e-6.
 
-use contrairl_gpu::envs::reference::{replay, ReferenceRollout};
+use contrairl_gpu::data::reference::{replay, ReferenceRollout};
 use std::path::PathBuf;
 
 const REPLAY_TOL: f64 = 1e-6;

@@ -1,6 +1,6 @@
 //! `contrairl-gpu check-env FILE.npz...`: replay Gymnasium reference rollouts, report errors.
 
-use crate::envs::reference::{replay, ReferenceRollout};
+use crate::data::reference::{replay, ReferenceRollout};
 use anyhow::Result;
 use std::path::PathBuf;
 use std::process::ExitCode;

@@ -5,7 +5,6 @@ mod assets;
 mod context;
 mod env;
 mod kind;
-pub mod reference;
 mod task;
 mod vec_env;
 

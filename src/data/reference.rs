@@ -1,8 +1,8 @@
 //! Gymnasium reference rollouts (`.npz`, format in `shared/reference/README.md`) and their
 //! replay: set the recorded initial state, replay the actions, compare obs/reward/termination.
 
-use super::{Env, EnvError, EnvKind};
-use crate::data::npz::{NpzError, NpzIn};
+use super::npz::{NpzError, NpzIn};
+use crate::envs::{Env, EnvError, EnvKind};
 use std::path::Path;
 
 /// Why a reference file could not be used.
@@ -43,7 +43,7 @@ impl ReferenceRollout {
         let id = npz.string("env_id")?;
         let env: EnvKind = id
             .parse()
-            .map_err(|e: super::UnknownEnv| npz.malformed("env_id", e.to_string()))?;
+            .map_err(|e: crate::envs::UnknownEnv| npz.malformed("env_id", e.to_string()))?;
         let (_, qpos0) = npz.array::<f64>("qpos0")?;
         let (_, qvel0) = npz.array::<f64>("qvel0")?;
         let (ashape, actions) = npz.array::<f32>("actions")?;
