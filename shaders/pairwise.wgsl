@@ -1,4 +1,4 @@
-// pairwise.wgsl: fused pairwise margin loss (ConTraIRL Eq. 8-9) on unit vectors, never
+// pairwise.wgsl: fused pairwise margin loss (ConTraIRL Eq. 7-8) on unit vectors, never
 // materialising N x N. Grid x: blocks of 64 rows i of `rows_u`, one thread per row; grid y:
 // chunks of `col_chunk` columns j (N = 4800: 75 x 10 workgroups, 48 000 threads). The
 // workgroup stages 64 columns (with their factor ids and phases) in workgroup memory and

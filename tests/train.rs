@@ -601,7 +601,7 @@ fn reward_combination_joins_the_two_similarities() {
     let min = m.reward(&cpu, s, d, g, p).unwrap();
     let mut differ = 0;
     for i in 0..n {
-        assert_eq!(mean[i], 0.5 * (sd[i] + sg[i]), "Eq. 6 at row {i}");
+        assert_eq!(mean[i], 0.5 * (sd[i] + sg[i]), "Eq. 3 at row {i}");
         assert_eq!(min[i], sd[i].min(sg[i]), "min at row {i}");
         differ += usize::from((sd[i] - sg[i]).abs() > 1e-3);
     }

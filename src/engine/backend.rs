@@ -135,8 +135,8 @@ pub trait Backend {
     ) -> Result<()>;
 
     /// Backward of [`Backend::rowwise_dot`]: from `dout: (rows,)` writes `da = dout · b` and
-    /// `db = dout · a`, both `(rows, dim)` (e.g. through the reward's similarities, Eq. 4, into
-    /// the calibration loss, Eq. 10).
+    /// `db = dout · a`, both `(rows, dim)` (e.g. through the reward's similarities, Eq. 3, into
+    /// the calibration loss, Eq. 9).
     #[allow(clippy::too_many_arguments)]
     fn rowwise_dot_backward(
         &self,
@@ -149,9 +149,9 @@ pub trait Backend {
         db: &mut Self::Buf,
     ) -> Result<()>;
 
-    /// Fused pairwise margin loss over all pairs of one batch (Eq. 8 per pair, mean over the
-    /// `N(N−1)/2` pairs as in Eq. 9), on **unit** vectors `u: (N, d)` (see
-    /// [`Backend::l2_normalize`]), so `sim = u_i · u_j` (Eq. 7). `factor: (N,)`, `phase: (N,)`.
+    /// Fused pairwise margin loss over all pairs of one batch (Eq. 7 per pair, mean over the
+    /// `N(N−1)/2` pairs as in Eq. 8), on **unit** vectors `u: (N, d)` (see
+    /// [`Backend::l2_normalize`]), so `sim = u_i · u_j` (Eq. 6). `factor: (N,)`, `phase: (N,)`.
     /// Writes `du: (N, d)` = dL/du and `loss[loss_at]` = mean loss. Never materialises N×N.
     ///
     /// The normalisation is a separate kernel with its own backward, so the full pipeline

@@ -157,7 +157,7 @@ impl GatherDims {
     }
 }
 
-/// The fused pairwise margin loss over all `n(n-1)/2` pairs of one batch (Eq. 8, 9).
+/// The fused pairwise margin loss over all `n(n-1)/2` pairs of one batch (Eq. 7, 8).
 ///
 /// Labels come from `(factor id, phase ψ)`: a pair is positive when the factors match and
 /// `|Δψ| < delta`; otherwise negative with margin `ε = diff_margin` if the factors differ and

@@ -88,7 +88,7 @@ pub struct EncoderConfig {
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum RewardCombination {
-    /// `R = ½ (sim_d + sim_g)`, the paper's Eq. 6. Half of it pays for the right dynamics
+    /// `R = ½ (sim_d + sim_g)`, the paper's Eq. 3. Half of it pays for the right dynamics
     /// alone: the same-dynamics, opposite-goal gait scores R ≈ ½ (1 − 1) = 0, far above a
     /// random or standing learner's ≈ −0.8 (README: "The wrong-direction trap").
     #[default]
@@ -181,7 +181,7 @@ fn five() -> usize {
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum RewardKind {
-    /// The learned reward R of Eq. 6.
+    /// The learned reward R of Eq. 3.
     #[default]
     Contrairl,
     /// The env reward: an oracle reference on the same protocol (the encoders still train

@@ -66,7 +66,7 @@ pub fn step_phases(steps: usize) -> Vec<f32> {
 
 /// Per-step learned rewards of a trajectory `obs: (T+1, o)` in context `c`: `(T,)`, r_t the
 /// reward of the transition s_{t−1} → s_t at ψ_t from [`step_phases`], the same labelling
-/// SAC trains on (ConTraIRL: R(s_t, d, g) of Eq. 6). An episode shorter than the time limit
+/// SAC trains on (ConTraIRL: R(s_t, d, g) of Eq. 3). An episode shorter than the time limit
 /// ended by termination.
 pub fn learned_rewards<B: Backend>(
     b: &B,

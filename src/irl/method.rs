@@ -22,7 +22,7 @@ use super::sfm::SfAgent;
 )]
 #[serde(rename_all = "kebab-case")]
 pub enum Method {
-    /// ConTraIRL (the paper): factorised contrastive abstractions, reward of Eq. 6.
+    /// ConTraIRL (the paper): factorised contrastive abstractions, reward of Eq. 3.
     #[default]
     Contrairl,
     /// C-AIRL, the paper's baseline: context-conditioned AIRL-ME,

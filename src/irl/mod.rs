@@ -2,7 +2,7 @@
 //! they share (data protocol, run loop, evaluation, probe, inspection, metrics, summary).
 //!
 //! - [`method`]: the [`method::RewardModel`] trait every method implements, and [`method::Method`].
-//! - [`contrairl`]: ConTraIRL — dual encoders, L_total (Eq. 10), phase centroids, reward Eq. 6.
+//! - [`contrairl`]: ConTraIRL — dual encoders, L_total (Eq. 10), phase centroids (Eq. 4–5), reward Eq. 3.
 //! - [`c_airl`]: C-AIRL — context-conditioned AIRL-ME (the paper's baseline).
 //! - [`trairl`]: TraIRL — VAE abstraction, WGAN-GP critic, f-IRL reward (the paper's baseline).
 //! - [`sfm`]: SFM — successor feature matching (the paper's baseline): its features, ops and learner.

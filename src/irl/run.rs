@@ -813,7 +813,7 @@ pub struct TrainedReward<B: Backend + 'static> {
 
 impl<B: Backend + 'static> TrainedReward<B> {
     /// The reward of being in raw states `(n, obs)` of `context` at phases `phase` (each row
-    /// taken as s = s′, not terminal; ConTraIRL: R(s, d, g) of Eq. 6), as evaluation sees it.
+    /// taken as s = s′, not terminal; ConTraIRL: R(s, d, g) of Eq. 3), as evaluation sees it.
     pub fn reward(
         &mut self,
         b: &B,

@@ -1,4 +1,4 @@
-//! CPU fused pairwise margin loss (Eq. 8–9): a blocked, vectorised loop over the upper
+//! CPU fused pairwise margin loss (Eq. 7–8): a blocked, vectorised loop over the upper
 //! triangle of pairs with 16 independent lanes, rows in parallel, never materialising N×N.
 //!
 //! Layout: the unit vectors are transposed to structure-of-arrays columns (`d` columns of

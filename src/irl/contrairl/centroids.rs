@@ -1,8 +1,8 @@
-//! Phase-binned expert abstraction buffers (paper Sec. 4.2, Eq. 7–8): for every factor value
+//! Phase-binned expert abstraction buffers (paper Sec. 4.2, Eq. 4–5): for every factor value
 //! v and phase ψ_k on a grid of `bins` points, the centroid of the latents of the expert
 //! states of v whose phase lies within δ of ψ_k,
 //! `z̄_v(ψ_k) = mean { Φ(s', v) : s' expert under v, |ψ(s') − ψ_k| < δ }`,
-//! stored L2-normalised (the reward only takes cosines against it, Eq. 6).
+//! stored L2-normalised (the reward only takes cosines against it, Eq. 3).
 
 /// Centroids of one latent space, `(groups, bins, dim)` row-major.
 #[derive(Clone, Debug, PartialEq)]

@@ -1,9 +1,26 @@
 //! ConTraIRL behind the method interface (paper Sec. 3–4, Algorithm 1 phases 1–2).
 //!
-//! - [`model`]: the dual encoders, L_total = L_E − L_L (Eq. 10) and the reward (Eq. 6).
-//! - [`centroids`]: phase-binned expert abstraction buffers (Eq. 7–8).
+//! - [`model`]: the dual encoders, L_total = L_E − L_L (Eq. 10) and the reward (Eq. 3).
+//! - [`centroids`]: phase-binned expert abstraction buffers (Eq. 4–5).
 //! - this file: [`ContraModel`] as a [`RewardModel`]: an epoch's encoder phase and centroid
 //!   refresh, the reward R(s′, d, g) of a row at the phase of s′.
+//!
+//! Equation numbers everywhere in the code are the paper's own (`shared/paper/contrairl.tex`:
+//! every numbered `equation` / `align` line in order; the unnumbered context assumption of
+//! Sec. 3.1 does not count):
+//!
+//! | Eq. | what |
+//! |-----|------|
+//! | 1 | dynamics alignment criterion: Φ_d(s_i, d_i) ≈ Φ_d(s_j, d_j) ⇔ d_i = d_j and \|ψ_i − ψ_j\| < δ |
+//! | 2 | the same for goals in Z_g |
+//! | 3 | the reward R(s, d, g) = ½ (sim(Φ_d(s, d), z̄_d(ψ(s))) + sim(Φ_g(s, g), z̄_g(ψ(s)))) |
+//! | 4 | the dynamics centroid z̄^d(ψ): mean Φ_d(s′, d) over expert states of d with \|ψ(s′) − ψ\| < δ |
+//! | 5 | the goal centroid z̄^g(ψ), the same for g |
+//! | 6 | cosine similarity sim(z_i, z_j) = z_iᵀz_j / (‖z_i‖ ‖z_j‖) |
+//! | 7 | the pairwise margin loss: 1 − sim for positives (y = 1), max(0, sim − ε) for negatives |
+//! | 8 | L_E: Eq. 7 in both spaces, averaged over expert pairs |
+//! | 9 | L_L = E[log D(s_E)] + E[log(1 − D(s_L))], D = σ(R) |
+//! | 10 | L_total = L_E − L_L, minimised by the encoders |
 
 pub mod centroids;
 pub mod model;
@@ -115,7 +132,7 @@ impl<B: Backend> RewardModel<B> for ContraModel<B> {
         Ok(mean.into())
     }
 
-    /// R(s′, d, g) of Eq. 6 at the phase of s′ (s and the termination do not enter).
+    /// R(s′, d, g) of Eq. 3 at the phase of s′ (s and the termination do not enter).
     fn reward(&mut self, b: &B, rows: &RewardRows, _why: RewardUse) -> anyhow::Result<Vec<f32>> {
         ContraModel::reward(
             self,

@@ -1,5 +1,5 @@
 //! The ConTraIRL reward model (paper Sec. 3–4): the dual context-modulated encoders Φ_d, Φ_g,
-//! their objective L_total = L_E − L_L (Eq. 10) and the reward of Eq. 6, on any [`Backend`].
+//! their objective L_total = L_E − L_L (Eq. 10) and the reward of Eq. 3, on any [`Backend`].
 //!
 //! One encoder update, per space s ∈ {d, g}, on `N` expert states (rows `0..N`) and `N`
 //! learner states (rows `N..2N`) pushed through the encoder together:
@@ -7,15 +7,15 @@
 //! ```text
 //! z = Φ_s(x, c_s)                                (2N, k)
 //! u = z / ‖z‖                                    (2N, k)
-//! L_E,s = pairwise margin loss over expert pairs (Eq. 8–9; positives: same factor, |Δψ| < δ)
+//! L_E,s = pairwise margin loss over expert pairs (Eq. 7–8; positives: same factor, |Δψ| < δ)
 //!       + expert × learner margin loss           (every pair a negative, ε = expert-learner margin)
-//! sim_s = u · z̄_s(c_s, ψ)                         (2N,)  cosine to the phase centroid (Eq. 6)
+//! sim_s = u · z̄_s(c_s, ψ)                         (2N,)  cosine to the phase centroid (Eq. 3)
 //! ```
 //! then `logit = ½ (sim_d / τ_d + sim_g / τ_g)`, `D = σ(logit)` and
 //! `−L_L = BCE(D_expert, 1) + BCE(D_learner, 0)` (Eq. 9, each a mean over its N states), so
 //! `L_total = Σ_s L_E,s − L_L`. The gradients meet in dL/du and flow back through the
 //! normalisation and the encoder; AdamW updates both encoders. Without the bandwidths
-//! (τ = 1) the logit is exactly R of Eq. 6.
+//! (τ = 1) the logit is exactly R of Eq. 3.
 
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -32,7 +32,7 @@ use crate::irl::expert_data::ExpertPool;
 /// Losses of one encoder update (means over the batch).
 #[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
 pub struct EncoderLosses {
-    /// Expert-structure pairwise loss per space (Eq. 9).
+    /// Expert-structure pairwise loss per space (Eq. 8).
     pub structure_d: f32,
     pub structure_g: f32,
     /// Expert × learner margin loss per space.
@@ -330,7 +330,7 @@ impl<B: Backend> Space<B> {
         Ok(out)
     }
 
-    /// `sim(Φ(s, c), z̄_c(ψ))` of every row (one term of Eq. 6).
+    /// `sim(Φ(s, c), z̄_c(ψ))` of every row (one term of Eq. 3).
     pub fn similarity(
         &mut self,
         b: &B,
@@ -582,7 +582,7 @@ impl<B: Backend> ContraModel<B> {
         let (gd_e, gg_e) = (b.upload_u32(&ids_d[..n])?, b.upload_u32(&ids_g[..n])?);
         let cfg = self.config.clone();
         let factorized = cfg.encoder.factorized;
-        // R = ½ (sim_d + sim_g) (Eq. 6), or sim of the single joint space without factorisation
+        // R = ½ (sim_d + sim_g) (Eq. 3), or sim of the single joint space without factorisation
         let w = if factorized { 0.5 } else { 1.0 };
         self.dynamics
             .forward_and_margins(b, &cfg, &states, &gd, &gd_e, &phase_e, &cd)?;
@@ -665,7 +665,7 @@ impl<B: Backend> ContraModel<B> {
         Ok(())
     }
 
-    /// The reward of Eq. 6, `R = ½ (sim_d + sim_g)` (or `min(sim_d, sim_g)` as
+    /// The reward of Eq. 3, `R = ½ (sim_d + sim_g)` (or `min(sim_d, sim_g)` as
     /// `encoder.reward_combination` says), of normalised `states: (n, obs)` (without
     /// factorisation: the one joint space's similarity).
     pub fn reward(
