@@ -6,6 +6,7 @@ pub mod context;
 pub mod kernels;
 mod ops;
 mod recorder;
+mod uniforms;
 
 use std::cell::RefCell;
 use std::sync::mpsc;
@@ -17,6 +18,7 @@ pub use context::AdapterSummary;
 use context::ErrorSink;
 use kernels::Kernel;
 use recorder::{PipelineCache, Recorder};
+use uniforms::Uniform;
 
 use crate::engine::error::{check_len, EngineError, Result};
 use crate::engine::shapes::{
@@ -150,20 +152,26 @@ impl GpuBackend {
     }
 
     /// Records one dispatch (submitting first if the uniform arena is full).
-    pub(crate) fn dispatch(
+    pub(crate) fn dispatch<P: Uniform>(
         &self,
         kernel: Kernel,
-        params: &[u32],
+        params: &P,
         bufs: &[&wgpu::Buffer],
         groups: [u32; 3],
     ) -> Result<()> {
+        debug_assert_eq!(P::SHADER, kernel.shader(), "{kernel:?} uniform");
         if self.rec.borrow().full() {
             self.submit()?;
         }
         let compiled = self.cache.borrow_mut().get(&self.device, kernel);
-        self.rec
-            .borrow_mut()
-            .dispatch(&self.device, &compiled, kernel, params, bufs, groups);
+        self.rec.borrow_mut().dispatch(
+            &self.device,
+            &compiled,
+            kernel,
+            bytemuck::bytes_of(params),
+            bufs,
+            groups,
+        );
         Ok(())
     }
 

@@ -1,16 +1,13 @@
 //! The kernels of the wgpu backend: shape checks, uniform parameters and dispatches.
 
 use super::kernels::Kernel;
+use super::uniforms;
 use super::{GpuBackend, GpuBuf, GpuIdx};
 use crate::engine::checks;
 use crate::engine::error::{check_len, EngineError, Result};
 use crate::engine::shapes::{
     Act, AdamStep, CrossSpec, GatherDims, LinearDims, PairwiseSpec, ParamAt, PolicyDims, PolicyDraw,
 };
-
-fn f(x: f32) -> u32 {
-    x.to_bits()
-}
 
 fn u(x: usize, what: &'static str) -> Result<u32> {
     u32::try_from(x).map_err(|_| EngineError::Invalid {
@@ -40,24 +37,24 @@ fn gemm(
     bias: &wgpu::Buffer,
     c: &wgpu::Buffer,
 ) -> Result<()> {
-    let params = [
-        u(p.rows, "rows")?,
-        u(p.cols, "cols")?,
-        u(p.depth, "depth")?,
-        p.act.code(),
-        u(p.a.0, "offset")?,
-        u(p.a.1, "stride")?,
-        u(p.a.2, "stride")?,
-        u(p.a.3, "stride")?,
-        u(p.b.0, "offset")?,
-        u(p.b.1, "stride")?,
-        u(p.b.2, "stride")?,
-        u(p.b.3, "stride")?,
-        u(p.c_off, "offset")?,
-        u(p.bias_off.unwrap_or(0), "offset")?,
-        p.bias_off.is_some() as u32,
-        0,
-    ];
+    let params = uniforms::Gemm {
+        rows: u(p.rows, "rows")?,
+        cols: u(p.cols, "cols")?,
+        depth: u(p.depth, "depth")?,
+        act: p.act.code(),
+        a_off: u(p.a.0, "offset")?,
+        a_si: u(p.a.1, "stride")?,
+        a_sp: u(p.a.2, "stride")?,
+        a_sm: u(p.a.3, "stride")?,
+        b_off: u(p.b.0, "offset")?,
+        b_sp: u(p.b.1, "stride")?,
+        b_sj: u(p.b.2, "stride")?,
+        b_sm: u(p.b.3, "stride")?,
+        c_off: u(p.c_off, "offset")?,
+        bias_off: u(p.bias_off.unwrap_or(0), "offset")?,
+        has_bias: p.bias_off.is_some() as u32,
+        accumulate: 0,
+    };
     let groups = [
         u(p.cols.div_ceil(64), "groups")?,
         u(p.rows.div_ceil(64), "groups")?,
@@ -164,16 +161,14 @@ fn weight_grads(
 ) -> Result<()> {
     let (nb, ni, no, m) = (d.batch, d.inp, d.out, d.models);
     // db[m, o] = sum_b dz[m, b, o]
-    let params_bg = [
-        u(d.y_len(), "n")?,
-        0,
-        u(nb, "batch")?,
-        u(no, "out")?,
-        u(m, "models")?,
-        u(at.b, "offset")?,
-        0,
-        0,
-    ];
+    let params_bg = uniforms::Elem {
+        n: u(d.y_len(), "n")?,
+        rows: u(nb, "batch")?,
+        cols: u(no, "out")?,
+        models: u(m, "models")?,
+        dst_off: u(at.b, "offset")?,
+        ..Default::default()
+    };
     g.dispatch(
         Kernel::BiasGrad,
         &params_bg,
@@ -204,7 +199,11 @@ fn weight_grads(
 
 /// `dy ← dy · act'(y)` in place.
 fn act_backward(g: &GpuBackend, act: Act, y: &GpuBuf, dy: &mut GpuBuf) -> Result<()> {
-    let p = [u(y.len, "n")?, act.code(), 0, 0, 0, 0, 0, 0];
+    let p = uniforms::Elem {
+        n: u(y.len, "n")?,
+        act: act.code(),
+        ..Default::default()
+    };
     g.dispatch(
         Kernel::ActBackward,
         &p,
@@ -213,17 +212,15 @@ fn act_backward(g: &GpuBackend, act: Act, y: &GpuBuf, dy: &mut GpuBuf) -> Result
     )
 }
 
-fn gather_params(d: &GatherDims, act: Act) -> Result<[u32; 8]> {
-    Ok([
-        u(d.batch, "N")?,
-        u(d.inp, "in")?,
-        u(d.out, "out")?,
-        u(d.groups, "groups")?,
-        act.code(),
-        0,
-        0,
-        0,
-    ])
+fn gather_params(d: &GatherDims, act: Act) -> Result<uniforms::Gather> {
+    Ok(uniforms::Gather {
+        n: u(d.batch, "N")?,
+        inp: u(d.inp, "in")?,
+        outp: u(d.out, "out")?,
+        groups: u(d.groups, "groups")?,
+        act: act.code(),
+        ..Default::default()
+    })
 }
 
 pub fn gather_linear_forward(
@@ -311,7 +308,11 @@ pub fn l2_normalize(
             ("norms", norms.len, 1),
         ],
     )?;
-    let p = [u(rows, "rows")?, u(dim, "dim")?, 0, 0];
+    let p = uniforms::Norm {
+        rows: u(rows, "rows")?,
+        dim: u(dim, "dim")?,
+        ..Default::default()
+    };
     g.dispatch(
         Kernel::L2Normalize,
         &p,
@@ -340,7 +341,11 @@ pub fn l2_normalize_backward(
             ("dz", dz.len, dim),
         ],
     )?;
-    let p = [u(rows, "rows")?, u(dim, "dim")?, 0, 0];
+    let p = uniforms::NormB {
+        rows: u(rows, "rows")?,
+        dim: u(dim, "dim")?,
+        ..Default::default()
+    };
     g.dispatch(
         Kernel::L2NormalizeBackward,
         &p,
@@ -363,7 +368,11 @@ pub fn rowwise_dot(
         dim,
         &[("a", a.len, dim), ("b", b.len, dim), ("out", out.len, 1)],
     )?;
-    let p = [u(rows, "rows")?, u(dim, "dim")?, 0, 0];
+    let p = uniforms::NormB {
+        rows: u(rows, "rows")?,
+        dim: u(dim, "dim")?,
+        ..Default::default()
+    };
     let (ro, _) = g.dummies();
     g.dispatch(
         Kernel::RowwiseDot,
@@ -384,7 +393,12 @@ fn reduce(
     dst: &wgpu::Buffer,
     at: usize,
 ) -> Result<()> {
-    let p = [u(n, "n")?, u(at, "index")?, f(scale as f32), 0];
+    let p = uniforms::Red {
+        n: u(n, "n")?,
+        out_at: u(at, "index")?,
+        scale: scale as f32,
+        ..Default::default()
+    };
     g.dispatch(
         Kernel::ReduceFinal,
         &p,
@@ -444,20 +458,20 @@ fn pair_pass(
             s.margin_hi - s.margin_lo,
         )
     });
-    let p = [
-        u(n_rows, "rows")?,
-        u(n_cols, "cols")?,
-        u(dim, "dim")?,
-        mode_cross as u32,
-        f(delta),
-        f(diff),
-        f(hi),
-        f(drop),
-        u(col_chunk, "chunk")?,
-        loss.is_some() as u32,
-        f(margin),
-        0,
-    ];
+    let p = uniforms::Pair {
+        n_rows: u(n_rows, "rows")?,
+        n_cols: u(n_cols, "cols")?,
+        dim: u(dim, "dim")?,
+        mode: mode_cross as u32,
+        delta,
+        diff,
+        hi,
+        drop,
+        col_chunk: u(col_chunk, "chunk")?,
+        write_loss: loss.is_some() as u32,
+        margin,
+        ..Default::default()
+    };
     let partials = g.scratch(0, groups * chunks);
     let du_part = g.scratch(1, chunks * n_rows * dim);
     g.dispatch(
@@ -476,16 +490,12 @@ fn pair_pass(
         [groups as u32, chunks as u32, 1],
     )?;
     let n = n_rows * dim;
-    let sum = [
-        u(n, "n")?,
-        0,
-        u(chunks, "chunks")?,
-        0,
-        0,
-        0,
-        f(inv_pairs as f32),
-        0,
-    ];
+    let sum = uniforms::Elem {
+        n: u(n, "n")?,
+        rows: u(chunks, "chunks")?,
+        tau: inv_pairs as f32,
+        ..Default::default()
+    };
     g.dispatch(
         Kernel::SumBlocks,
         &sum,
@@ -612,7 +622,10 @@ fn loss_kernel(
     let partials = g.scratch(0, models * per_model);
     g.dispatch(
         kernel,
-        &[u(n, "n")?, 0, 0, 0],
+        &uniforms::Loss {
+            n: u(n, "n")?,
+            ..Default::default()
+        },
         &[x, y, grad, &partials],
         [per_model as u32, models as u32, 1],
     )?;
@@ -740,20 +753,17 @@ pub fn adam(
         &[("grads", grads.len), ("m", m.len), ("v", v.len)],
     )?;
     let (c1, c2) = s.corrections();
-    let p = [
-        u(params.len, "n")?,
-        0,
-        0,
-        0,
-        f(s.lr),
-        f(s.beta1),
-        f(s.beta2),
-        f(s.eps),
-        f(s.weight_decay),
-        f(c1),
-        f(c2),
-        0,
-    ];
+    let p = uniforms::Adam {
+        n: u(params.len, "n")?,
+        lr: s.lr,
+        beta1: s.beta1,
+        beta2: s.beta2,
+        eps: s.eps,
+        weight_decay: s.weight_decay,
+        c1,
+        c2,
+        ..Default::default()
+    };
     g.dispatch(
         Kernel::Adam,
         &p,
@@ -764,7 +774,11 @@ pub fn adam(
 
 pub fn polyak(g: &GpuBackend, tau: f32, source: &GpuBuf, target: &mut GpuBuf) -> Result<()> {
     checks::same_len("polyak", target.len, &[("source", source.len)])?;
-    let p = [u(target.len, "n")?, 0, 0, 0, 0, 0, f(tau), 0];
+    let p = uniforms::Elem {
+        n: u(target.len, "n")?,
+        tau,
+        ..Default::default()
+    };
     g.dispatch(
         Kernel::Polyak,
         &p,
@@ -775,7 +789,11 @@ pub fn polyak(g: &GpuBackend, tau: f32, source: &GpuBuf, target: &mut GpuBuf) ->
 
 pub fn axpy(g: &GpuBackend, n: usize, alpha: f32, x: &GpuBuf, y: &mut GpuBuf) -> Result<()> {
     checks::prefix("axpy", n, &[("x", x.len), ("y", y.len)])?;
-    let p = [u(n, "n")?, 0, 0, 0, 0, 0, f(alpha), 0];
+    let p = uniforms::Elem {
+        n: u(n, "n")?,
+        tau: alpha,
+        ..Default::default()
+    };
     g.dispatch(Kernel::Axpy, &p, &[&x.buffer, &y.buffer], g.grid(n, 256))
 }
 
@@ -798,16 +816,14 @@ pub fn policy_sample(
         ],
         &[("log_prob (M, B)", log_prob.len)],
     )?;
-    let p = [
-        u(d.rows(), "rows")?,
-        u(d.act_dim, "A")?,
-        draw.seed,
-        draw.counter,
-        draw.deterministic as u32,
-        0,
-        0,
-        0,
-    ];
+    let p = uniforms::Policy {
+        rows: u(d.rows(), "rows")?,
+        act_dim: u(d.act_dim, "A")?,
+        seed: draw.seed,
+        counter: draw.counter,
+        deterministic: draw.deterministic as u32,
+        ..Default::default()
+    };
     g.dispatch(
         Kernel::PolicySample,
         &p,
@@ -850,7 +866,11 @@ pub fn policy_backward(
         head.len,
         || d.describe(),
     )?;
-    let p = [u(d.rows(), "rows")?, u(d.act_dim, "A")?, 0, 0];
+    let p = uniforms::PolicyB {
+        rows: u(d.rows(), "rows")?,
+        act_dim: u(d.act_dim, "A")?,
+        ..Default::default()
+    };
     g.dispatch(
         Kernel::PolicyBackward,
         &p,
@@ -877,7 +897,12 @@ pub fn concat_cols(
 ) -> Result<()> {
     checks::concat("concat_cols", rows, da, db, a.len, b.len, out.len)?;
     let (_, rw) = g.dummies();
-    let p = [u(rows, "rows")?, u(da, "da")?, u(db, "db")?, 0];
+    let p = uniforms::Layout {
+        rows: u(rows, "rows")?,
+        da: u(da, "da")?,
+        db: u(db, "db")?,
+        ..Default::default()
+    };
     g.dispatch(
         Kernel::ConcatCols,
         &p,
@@ -897,7 +922,12 @@ pub fn split_cols(
 ) -> Result<()> {
     checks::concat("split_cols", rows, da, db, grad_a.len, grad_b.len, dout.len)?;
     let (ro, _) = g.dummies();
-    let p = [u(rows, "rows")?, u(da, "da")?, u(db, "db")?, 0];
+    let p = uniforms::Layout {
+        rows: u(rows, "rows")?,
+        da: u(da, "da")?,
+        db: u(db, "db")?,
+        ..Default::default()
+    };
     g.dispatch(
         Kernel::SplitCols,
         &p,
@@ -929,7 +959,11 @@ pub fn rowwise_dot_backward(
             ("db", db.len, dim),
         ],
     )?;
-    let p = [u(rows, "rows")?, u(dim, "dim")?, 0, 0];
+    let p = uniforms::NormB {
+        rows: u(rows, "rows")?,
+        dim: u(dim, "dim")?,
+        ..Default::default()
+    };
     let (ro, _) = g.dummies();
     let grid = g.grid(rows, 256);
     g.dispatch(

@@ -143,13 +143,14 @@ impl Recorder {
         self.slots >= SLOTS
     }
 
-    /// Records one dispatch: `params` into the next uniform slot, `bufs` at bindings `1..`.
+    /// Records one dispatch: the uniform's bytes `params` into the next slot, `bufs` at
+    /// bindings `1..`.
     pub fn dispatch(
         &mut self,
         device: &wgpu::Device,
         compiled: &Compiled,
         kernel: Kernel,
-        params: &[u32],
+        params: &[u8],
         bufs: &[&wgpu::Buffer],
         groups: [u32; 3],
     ) {
@@ -158,11 +159,10 @@ impl Recorder {
             kernel.shader().storage().len(),
             "{kernel:?} bindings"
         );
-        debug_assert!(params.len() * 4 <= SLOT as usize);
+        debug_assert!(params.len() <= SLOT as usize);
         let offset = self.slots * SLOT;
         self.uniforms.resize(offset as usize, 0);
-        self.uniforms
-            .extend_from_slice(bytemuck::cast_slice(params));
+        self.uniforms.extend_from_slice(params);
         self.uniforms.resize((offset + SLOT) as usize, 0);
         self.slots += 1;
         let mut entries = vec![wgpu::BindGroupEntry {
