@@ -1,13 +1,15 @@
-//! The kernels of the wgpu backend: shape checks, uniform parameters and dispatches.
+//! The wgpu backend's [`Backend`] implementation: its buffers, and for every op the shape
+//! checks, the uniform and the dispatches of its kernels.
 
 use super::kernels::Kernel;
 use super::uniforms;
-use super::{GpuBackend, GpuBuf, GpuIdx};
+use super::{GpuBackend, GpuBuf, GpuIdx, USAGE};
 use crate::engine::checks;
 use crate::engine::error::{check_len, EngineError, Result};
 use crate::engine::shapes::{
     Act, AdamStep, CrossSpec, GatherDims, LinearDims, PairwiseSpec, ParamAt, PolicyDims, PolicyDraw,
 };
+use crate::engine::Backend;
 
 fn u(x: usize, what: &'static str) -> Result<u32> {
     u32::try_from(x).map_err(|_| EngineError::Invalid {
@@ -63,93 +65,7 @@ fn gemm(
     g.dispatch(Kernel::Gemm, &params, &[a, b, bias, c], groups)
 }
 
-pub fn linear_forward(
-    g: &GpuBackend,
-    d: LinearDims,
-    act: Act,
-    x: &GpuBuf,
-    params: &GpuBuf,
-    at: ParamAt,
-    y: &mut GpuBuf,
-) -> Result<()> {
-    checks::linear_forward(&d, x.len, params.len, at, y.len)?;
-    let (nb, ni, no) = (d.batch, d.inp, d.out);
-    gemm(
-        g,
-        Gemm {
-            models: d.models,
-            rows: nb,
-            cols: no,
-            depth: ni,
-            act,
-            a: (0, ni, 1, nb * ni),
-            b: (at.w, 1, ni, no * ni),
-            c_off: 0,
-            bias_off: Some(at.b),
-        },
-        &x.buffer,
-        &params.buffer,
-        &params.buffer,
-        &y.buffer,
-    )
-}
-
-#[allow(clippy::too_many_arguments)]
-pub fn linear_backward(
-    g: &GpuBackend,
-    d: LinearDims,
-    act: Act,
-    x: &GpuBuf,
-    params: &GpuBuf,
-    at: ParamAt,
-    y: &GpuBuf,
-    dy: &mut GpuBuf,
-    grads: Option<&mut GpuBuf>,
-    dx: Option<&mut GpuBuf>,
-) -> Result<()> {
-    checks::linear_backward(
-        &d,
-        x.len,
-        params.len,
-        at,
-        y.len,
-        dy.len,
-        grads.as_ref().map(|b| b.len),
-        dx.as_ref().map(|b| b.len),
-    )?;
-    let (nb, ni, no, m) = (d.batch, d.inp, d.out, d.models);
-    if act != Act::Identity {
-        act_backward(g, act, y, dy)?;
-    }
-    let (ro, _) = g.dummies();
-    if let Some(grads) = grads {
-        weight_grads(g, d, at, x, dy, grads, ro)?;
-    }
-    if let Some(dx) = dx {
-        // dx (B, in) = dz (B, out) W (out, in)
-        gemm(
-            g,
-            Gemm {
-                models: m,
-                rows: nb,
-                cols: ni,
-                depth: no,
-                act: Act::Identity,
-                a: (0, no, 1, nb * no),
-                b: (at.w, ni, 1, no * ni),
-                c_off: 0,
-                bias_off: None,
-            },
-            &dy.buffer,
-            &params.buffer,
-            ro,
-            &dx.buffer,
-        )?;
-    }
-    Ok(())
-}
-
-/// db (M, out) and dW (M, out, in) of [`linear_backward`] from dz in `dy`.
+/// db (M, out) and dW (M, out, in) of [`Backend::linear_backward`] from dz in `dy`.
 fn weight_grads(
     g: &GpuBackend,
     d: LinearDims,
@@ -223,165 +139,6 @@ fn gather_params(d: &GatherDims, act: Act) -> Result<uniforms::Gather> {
     })
 }
 
-pub fn gather_linear_forward(
-    g: &GpuBackend,
-    d: GatherDims,
-    act: Act,
-    x: &GpuBuf,
-    groups: &GpuIdx,
-    table: &GpuBuf,
-    y: &mut GpuBuf,
-) -> Result<()> {
-    checks::gather(
-        "gather_linear_forward",
-        &d,
-        x.len,
-        groups.len,
-        table.len,
-        y.len,
-    )?;
-    let p = gather_params(&d, act)?;
-    g.dispatch(
-        Kernel::GatherForward,
-        &p,
-        &[&x.buffer, &groups.buffer, &table.buffer, &y.buffer],
-        g.grid(d.batch * d.out, 256),
-    )
-}
-
-#[allow(clippy::too_many_arguments)]
-pub fn gather_linear_backward(
-    g: &GpuBackend,
-    d: GatherDims,
-    act: Act,
-    x: &GpuBuf,
-    groups: &GpuIdx,
-    table: &GpuBuf,
-    y: &GpuBuf,
-    dy: &mut GpuBuf,
-    dtable: &mut GpuBuf,
-    dx: Option<&mut GpuBuf>,
-) -> Result<()> {
-    let k = "gather_linear_backward";
-    checks::gather(k, &d, x.len, groups.len, table.len, y.len)?;
-    check_len(k, "dy (N, out)", dy.len, y.len, || d.describe())?;
-    check_len(k, "dtable", dtable.len, table.len, || d.describe())?;
-    if let Some(dx) = dx.as_ref() {
-        check_len(k, "dx (N, in)", dx.len, x.len, || d.describe())?;
-    }
-    if act != Act::Identity {
-        act_backward(g, act, y, dy)?;
-    }
-    let p = gather_params(&d, act)?;
-    g.dispatch(
-        Kernel::GatherDtable,
-        &p,
-        &[&dy.buffer, &groups.buffer, &x.buffer, &dtable.buffer],
-        g.grid(d.groups * d.row_len(), 256),
-    )?;
-    if let Some(dx) = dx {
-        g.dispatch(
-            Kernel::GatherDx,
-            &p,
-            &[&dy.buffer, &groups.buffer, &table.buffer, &dx.buffer],
-            g.grid(d.batch * d.inp, 256),
-        )?;
-    }
-    Ok(())
-}
-
-pub fn l2_normalize(
-    g: &GpuBackend,
-    rows: usize,
-    dim: usize,
-    z: &GpuBuf,
-    un: &mut GpuBuf,
-    norms: &mut GpuBuf,
-) -> Result<()> {
-    checks::rows(
-        "l2_normalize",
-        rows,
-        dim,
-        &[
-            ("z", z.len, dim),
-            ("u", un.len, dim),
-            ("norms", norms.len, 1),
-        ],
-    )?;
-    let p = uniforms::Norm {
-        rows: u(rows, "rows")?,
-        dim: u(dim, "dim")?,
-        ..Default::default()
-    };
-    g.dispatch(
-        Kernel::L2Normalize,
-        &p,
-        &[&z.buffer, &un.buffer, &norms.buffer],
-        g.grid(rows, 256),
-    )
-}
-
-pub fn l2_normalize_backward(
-    g: &GpuBackend,
-    rows: usize,
-    dim: usize,
-    un: &GpuBuf,
-    norms: &GpuBuf,
-    du: &GpuBuf,
-    dz: &mut GpuBuf,
-) -> Result<()> {
-    checks::rows(
-        "l2_normalize_backward",
-        rows,
-        dim,
-        &[
-            ("u", un.len, dim),
-            ("norms", norms.len, 1),
-            ("du", du.len, dim),
-            ("dz", dz.len, dim),
-        ],
-    )?;
-    let p = uniforms::NormB {
-        rows: u(rows, "rows")?,
-        dim: u(dim, "dim")?,
-        ..Default::default()
-    };
-    g.dispatch(
-        Kernel::L2NormalizeBackward,
-        &p,
-        &[&un.buffer, &norms.buffer, &du.buffer, &dz.buffer],
-        g.grid(rows, 256),
-    )
-}
-
-pub fn rowwise_dot(
-    g: &GpuBackend,
-    rows: usize,
-    dim: usize,
-    a: &GpuBuf,
-    b: &GpuBuf,
-    out: &mut GpuBuf,
-) -> Result<()> {
-    checks::rows(
-        "rowwise_dot",
-        rows,
-        dim,
-        &[("a", a.len, dim), ("b", b.len, dim), ("out", out.len, 1)],
-    )?;
-    let p = uniforms::NormB {
-        rows: u(rows, "rows")?,
-        dim: u(dim, "dim")?,
-        ..Default::default()
-    };
-    let (ro, _) = g.dummies();
-    g.dispatch(
-        Kernel::RowwiseDot,
-        &p,
-        &[&a.buffer, &b.buffer, ro, &out.buffer],
-        g.grid(rows, 256),
-    )
-}
-
 /// `dst[at + m] = scale · Σ src[m n..(m + 1) n]` for each of `models` blocks.
 #[allow(clippy::too_many_arguments)]
 fn reduce(
@@ -409,6 +166,7 @@ fn reduce(
 
 /// Columns per workgroup row of the pairwise grid (grid y = column chunks).
 const COL_CHUNK: usize = 512;
+
 /// Most column chunks of one pass.
 const MAX_CHUNKS: usize = 64;
 
@@ -508,93 +266,6 @@ fn pair_pass(
     Ok(())
 }
 
-#[allow(clippy::too_many_arguments)]
-pub fn pairwise_margin(
-    g: &GpuBackend,
-    spec: &PairwiseSpec,
-    un: &GpuBuf,
-    factor: &GpuIdx,
-    phase: &GpuBuf,
-    du: &mut GpuBuf,
-    loss: &mut GpuBuf,
-    loss_at: usize,
-) -> Result<()> {
-    checks::pairwise(spec, un.len, factor.len, phase.len, du.len)?;
-    checks::loss_slot("pairwise_margin", loss.len, loss_at)?;
-    let pairs = spec.pairs() as f64;
-    let bufs = PairBufs {
-        rows_u: &un.buffer,
-        cols_u: &un.buffer,
-        rows_f: &factor.buffer,
-        cols_f: &factor.buffer,
-        rows_p: &phase.buffer,
-        cols_p: &phase.buffer,
-        du: &du.buffer,
-    };
-    // every pair is summed from both ends: the loss scale is 1 / 2P
-    let l = Some((&loss.buffer, loss_at, 0.5 / pairs));
-    pair_pass(
-        g,
-        false,
-        spec.n,
-        spec.n,
-        spec.dim,
-        Some(spec),
-        0.0,
-        1.0 / pairs,
-        bufs,
-        l,
-    )
-}
-
-#[allow(clippy::too_many_arguments)]
-pub fn cross_margin(
-    g: &GpuBackend,
-    spec: &CrossSpec,
-    ua: &GpuBuf,
-    ub: &GpuBuf,
-    dua: &mut GpuBuf,
-    dub: &mut GpuBuf,
-    loss: &mut GpuBuf,
-    loss_at: usize,
-) -> Result<()> {
-    checks::cross(spec, ua.len, ub.len, dua.len, dub.len)?;
-    checks::loss_slot("cross_margin", loss.len, loss_at)?;
-    let inv = 1.0 / spec.pairs() as f64;
-    let (ro, _) = g.dummies();
-    fn side<'a>(
-        ro: &'a wgpu::Buffer,
-        rows: &'a GpuBuf,
-        cols: &'a GpuBuf,
-        du: &'a GpuBuf,
-    ) -> PairBufs<'a> {
-        PairBufs {
-            rows_u: &rows.buffer,
-            cols_u: &cols.buffer,
-            rows_f: ro,
-            cols_f: ro,
-            rows_p: ro,
-            cols_p: ro,
-            du: &du.buffer,
-        }
-    }
-    let (na, nb, d, m) = (spec.na, spec.nb, spec.dim, spec.margin);
-    let l = Some((&loss.buffer, loss_at, inv));
-    pair_pass(g, true, na, nb, d, None, m, inv, side(ro, ua, ub, dua), l)?;
-    pair_pass(
-        g,
-        true,
-        nb,
-        na,
-        d,
-        None,
-        m,
-        inv,
-        side(ro, ub, ua, dub),
-        None,
-    )
-}
-
 /// Per-model mean losses: one row of workgroups per model (grid y), partial sums per
 /// workgroup, then one reduction workgroup per model.
 #[allow(clippy::too_many_arguments)]
@@ -644,338 +315,756 @@ fn loss_checks(
     checks::loss_slot(kernel, out, at + models - 1)
 }
 
-#[allow(clippy::too_many_arguments)]
-pub fn mse(
-    g: &GpuBackend,
-    models: usize,
-    n: usize,
-    pred: &GpuBuf,
-    target: &GpuBuf,
-    dpred: &mut GpuBuf,
-    loss: &mut GpuBuf,
-    at: usize,
-) -> Result<()> {
-    loss_checks(
-        "mse",
-        models,
-        n,
-        &[
-            ("pred", pred.len),
-            ("target", target.len),
-            ("dpred", dpred.len),
-        ],
-        loss.len,
-        at,
-    )?;
-    loss_kernel(
-        g,
-        Kernel::MsePartial,
-        models,
-        n,
-        &pred.buffer,
-        &target.buffer,
-        &dpred.buffer,
-        &loss.buffer,
-        at,
-    )
-}
+impl Backend for GpuBackend {
+    type Buf = GpuBuf;
+    type Idx = GpuIdx;
 
-#[allow(clippy::too_many_arguments)]
-pub fn bce_logits(
-    g: &GpuBackend,
-    models: usize,
-    n: usize,
-    logits: &GpuBuf,
-    labels: &GpuBuf,
-    dlogits: &mut GpuBuf,
-    loss: &mut GpuBuf,
-    at: usize,
-) -> Result<()> {
-    loss_checks(
-        "bce_logits",
-        models,
-        n,
-        &[
-            ("logits", logits.len),
-            ("labels", labels.len),
-            ("dlogits", dlogits.len),
-        ],
-        loss.len,
-        at,
-    )?;
-    loss_kernel(
-        g,
-        Kernel::BcePartial,
-        models,
-        n,
-        &logits.buffer,
-        &labels.buffer,
-        &dlogits.buffer,
-        &loss.buffer,
-        at,
-    )
-}
+    fn name(&self) -> String {
+        format!("wgpu {}", self.summary.short())
+    }
+    fn upload(&self, data: &[f32]) -> Result<GpuBuf> {
+        Ok(GpuBuf {
+            buffer: self.buffer(bytemuck::cast_slice(data)),
+            len: data.len(),
+        })
+    }
+    fn upload_u32(&self, data: &[u32]) -> Result<GpuIdx> {
+        Ok(GpuIdx {
+            buffer: self.buffer(bytemuck::cast_slice(data)),
+            len: data.len(),
+        })
+    }
+    fn zeros(&self, len: usize) -> Result<GpuBuf> {
+        Ok(GpuBuf {
+            buffer: self.device.create_buffer(&wgpu::BufferDescriptor {
+                label: None,
+                size: 4 * len.max(4) as u64,
+                usage: USAGE,
+                mapped_at_creation: false,
+            }),
+            len,
+        })
+    }
+    fn write(&self, buf: &mut GpuBuf, data: &[f32]) -> Result<()> {
+        check_len("write", "data", data.len(), buf.len, || {
+            "buffer length".into()
+        })?;
+        // Work recorded so far must see the old contents: submit it before the write.
+        self.submit()?;
+        self.queue
+            .write_buffer(&buf.buffer, 0, bytemuck::cast_slice(data));
+        Ok(())
+    }
+    fn read(&self, buf: &GpuBuf) -> Result<Vec<f32>> {
+        if buf.len == 0 {
+            return Ok(Vec::new());
+        }
+        let bytes = self.read_bytes(&buf.buffer, 4 * buf.len as u64)?;
+        Ok(bytemuck::pod_collect_to_vec(&bytes))
+    }
+    fn len(&self, buf: &GpuBuf) -> usize {
+        buf.len
+    }
+    fn idx_len(&self, idx: &GpuIdx) -> usize {
+        idx.len
+    }
+    fn sync(&self) -> Result<()> {
+        let index = self.submit()?;
+        self.wait(index)
+    }
+    fn copy(
+        &self,
+        src: &GpuBuf,
+        src_at: usize,
+        dst: &mut GpuBuf,
+        dst_at: usize,
+        len: usize,
+    ) -> Result<()> {
+        crate::engine::error::check_min_len("copy", "src", src.len, src_at + len, || {
+            format!("{len} from {src_at}")
+        })?;
+        crate::engine::error::check_min_len("copy", "dst", dst.len, dst_at + len, || {
+            format!("{len} at {dst_at}")
+        })?;
+        if len > 0 {
+            self.with_encoder(|e| {
+                e.copy_buffer_to_buffer(
+                    &src.buffer,
+                    4 * src_at as u64,
+                    &dst.buffer,
+                    4 * dst_at as u64,
+                    4 * len as u64,
+                )
+            });
+        }
+        Ok(())
+    }
+    fn fill_zero(&self, buf: &mut GpuBuf) -> Result<()> {
+        self.with_encoder(|e| e.clear_buffer(&buf.buffer, 0, None));
+        Ok(())
+    }
 
-pub fn mean(
-    g: &GpuBackend,
-    models: usize,
-    n: usize,
-    x: &GpuBuf,
-    out: &mut GpuBuf,
-    at: usize,
-) -> Result<()> {
-    loss_checks("mean", models, n, &[("x", x.len)], out.len, at)?;
-    let (ro, rw) = g.dummies();
-    loss_kernel(
-        g,
-        Kernel::MeanPartial,
-        models,
-        n,
-        &x.buffer,
-        ro,
-        rw,
-        &out.buffer,
-        at,
-    )
-}
+    fn linear_forward(
+        &self,
+        d: LinearDims,
+        act: Act,
+        x: &GpuBuf,
+        params: &GpuBuf,
+        at: ParamAt,
+        y: &mut GpuBuf,
+    ) -> Result<()> {
+        checks::linear_forward(&d, x.len, params.len, at, y.len)?;
+        let (nb, ni, no) = (d.batch, d.inp, d.out);
+        gemm(
+            self,
+            Gemm {
+                models: d.models,
+                rows: nb,
+                cols: no,
+                depth: ni,
+                act,
+                a: (0, ni, 1, nb * ni),
+                b: (at.w, 1, ni, no * ni),
+                c_off: 0,
+                bias_off: Some(at.b),
+            },
+            &x.buffer,
+            &params.buffer,
+            &params.buffer,
+            &y.buffer,
+        )
+    }
 
-pub fn adam(
-    g: &GpuBackend,
-    s: &AdamStep,
-    params: &mut GpuBuf,
-    grads: &GpuBuf,
-    m: &mut GpuBuf,
-    v: &mut GpuBuf,
-) -> Result<()> {
-    checks::same_len(
-        "adam",
-        params.len,
-        &[("grads", grads.len), ("m", m.len), ("v", v.len)],
-    )?;
-    let (c1, c2) = s.corrections();
-    let p = uniforms::Adam {
-        n: u(params.len, "n")?,
-        lr: s.lr,
-        beta1: s.beta1,
-        beta2: s.beta2,
-        eps: s.eps,
-        weight_decay: s.weight_decay,
-        c1,
-        c2,
-        ..Default::default()
-    };
-    g.dispatch(
-        Kernel::Adam,
-        &p,
-        &[&params.buffer, &grads.buffer, &m.buffer, &v.buffer],
-        g.grid(params.len, 256),
-    )
-}
+    fn linear_backward(
+        &self,
+        d: LinearDims,
+        act: Act,
+        x: &GpuBuf,
+        params: &GpuBuf,
+        at: ParamAt,
+        y: &GpuBuf,
+        dy: &mut GpuBuf,
+        grads: Option<&mut GpuBuf>,
+        dx: Option<&mut GpuBuf>,
+    ) -> Result<()> {
+        checks::linear_backward(
+            &d,
+            x.len,
+            params.len,
+            at,
+            y.len,
+            dy.len,
+            grads.as_ref().map(|b| b.len),
+            dx.as_ref().map(|b| b.len),
+        )?;
+        let (nb, ni, no, m) = (d.batch, d.inp, d.out, d.models);
+        if act != Act::Identity {
+            act_backward(self, act, y, dy)?;
+        }
+        let (ro, _) = self.dummies();
+        if let Some(grads) = grads {
+            weight_grads(self, d, at, x, dy, grads, ro)?;
+        }
+        if let Some(dx) = dx {
+            // dx (B, in) = dz (B, out) W (out, in)
+            gemm(
+                self,
+                Gemm {
+                    models: m,
+                    rows: nb,
+                    cols: ni,
+                    depth: no,
+                    act: Act::Identity,
+                    a: (0, no, 1, nb * no),
+                    b: (at.w, ni, 1, no * ni),
+                    c_off: 0,
+                    bias_off: None,
+                },
+                &dy.buffer,
+                &params.buffer,
+                ro,
+                &dx.buffer,
+            )?;
+        }
+        Ok(())
+    }
 
-pub fn polyak(g: &GpuBackend, tau: f32, source: &GpuBuf, target: &mut GpuBuf) -> Result<()> {
-    checks::same_len("polyak", target.len, &[("source", source.len)])?;
-    let p = uniforms::Elem {
-        n: u(target.len, "n")?,
-        tau,
-        ..Default::default()
-    };
-    g.dispatch(
-        Kernel::Polyak,
-        &p,
-        &[&source.buffer, &target.buffer],
-        g.grid(target.len, 256),
-    )
-}
+    fn gather_linear_forward(
+        &self,
+        d: GatherDims,
+        act: Act,
+        x: &GpuBuf,
+        groups: &GpuIdx,
+        table: &GpuBuf,
+        y: &mut GpuBuf,
+    ) -> Result<()> {
+        checks::gather(
+            "gather_linear_forward",
+            &d,
+            x.len,
+            groups.len,
+            table.len,
+            y.len,
+        )?;
+        let p = gather_params(&d, act)?;
+        self.dispatch(
+            Kernel::GatherForward,
+            &p,
+            &[&x.buffer, &groups.buffer, &table.buffer, &y.buffer],
+            self.grid(d.batch * d.out, 256),
+        )
+    }
 
-pub fn axpy(g: &GpuBackend, n: usize, alpha: f32, x: &GpuBuf, y: &mut GpuBuf) -> Result<()> {
-    checks::prefix("axpy", n, &[("x", x.len), ("y", y.len)])?;
-    let p = uniforms::Elem {
-        n: u(n, "n")?,
-        tau: alpha,
-        ..Default::default()
-    };
-    g.dispatch(Kernel::Axpy, &p, &[&x.buffer, &y.buffer], g.grid(n, 256))
-}
+    fn gather_linear_backward(
+        &self,
+        d: GatherDims,
+        act: Act,
+        x: &GpuBuf,
+        groups: &GpuIdx,
+        table: &GpuBuf,
+        y: &GpuBuf,
+        dy: &mut GpuBuf,
+        dtable: &mut GpuBuf,
+        dx: Option<&mut GpuBuf>,
+    ) -> Result<()> {
+        let k = "gather_linear_backward";
+        checks::gather(k, &d, x.len, groups.len, table.len, y.len)?;
+        check_len(k, "dy (N, out)", dy.len, y.len, || d.describe())?;
+        check_len(k, "dtable", dtable.len, table.len, || d.describe())?;
+        if let Some(dx) = dx.as_ref() {
+            check_len(k, "dx (N, in)", dx.len, x.len, || d.describe())?;
+        }
+        if act != Act::Identity {
+            act_backward(self, act, y, dy)?;
+        }
+        let p = gather_params(&d, act)?;
+        self.dispatch(
+            Kernel::GatherDtable,
+            &p,
+            &[&dy.buffer, &groups.buffer, &x.buffer, &dtable.buffer],
+            self.grid(d.groups * d.row_len(), 256),
+        )?;
+        if let Some(dx) = dx {
+            self.dispatch(
+                Kernel::GatherDx,
+                &p,
+                &[&dy.buffer, &groups.buffer, &table.buffer, &dx.buffer],
+                self.grid(d.batch * d.inp, 256),
+            )?;
+        }
+        Ok(())
+    }
 
-pub fn policy_sample(
-    g: &GpuBackend,
-    d: PolicyDims,
-    draw: PolicyDraw,
-    head: &GpuBuf,
-    actions: &mut GpuBuf,
-    noise: &mut GpuBuf,
-    log_prob: &mut GpuBuf,
-) -> Result<()> {
-    checks::policy(
-        "policy_sample",
-        &d,
-        head.len,
-        &[
-            ("actions (M, B, A)", actions.len),
-            ("noise (M, B, A)", noise.len),
-        ],
-        &[("log_prob (M, B)", log_prob.len)],
-    )?;
-    let p = uniforms::Policy {
-        rows: u(d.rows(), "rows")?,
-        act_dim: u(d.act_dim, "A")?,
-        seed: draw.seed,
-        counter: draw.counter,
-        deterministic: draw.deterministic as u32,
-        ..Default::default()
-    };
-    g.dispatch(
-        Kernel::PolicySample,
-        &p,
-        &[
-            &head.buffer,
-            &actions.buffer,
-            &noise.buffer,
-            &log_prob.buffer,
-        ],
-        g.grid(d.rows(), 256),
-    )
-}
+    fn l2_normalize(
+        &self,
+        rows: usize,
+        dim: usize,
+        z: &GpuBuf,
+        un: &mut GpuBuf,
+        norms: &mut GpuBuf,
+    ) -> Result<()> {
+        checks::rows(
+            "l2_normalize",
+            rows,
+            dim,
+            &[
+                ("z", z.len, dim),
+                ("u", un.len, dim),
+                ("norms", norms.len, 1),
+            ],
+        )?;
+        let p = uniforms::Norm {
+            rows: u(rows, "rows")?,
+            dim: u(dim, "dim")?,
+            ..Default::default()
+        };
+        self.dispatch(
+            Kernel::L2Normalize,
+            &p,
+            &[&z.buffer, &un.buffer, &norms.buffer],
+            self.grid(rows, 256),
+        )
+    }
 
-#[allow(clippy::too_many_arguments)]
-pub fn policy_backward(
-    g: &GpuBackend,
-    d: PolicyDims,
-    head: &GpuBuf,
-    actions: &GpuBuf,
-    noise: &GpuBuf,
-    dactions: &GpuBuf,
-    dlog_prob: &GpuBuf,
-    dhead: &mut GpuBuf,
-) -> Result<()> {
-    checks::policy(
-        "policy_backward",
-        &d,
-        head.len,
-        &[
-            ("actions", actions.len),
-            ("noise", noise.len),
-            ("dactions", dactions.len),
-        ],
-        &[("dlog_prob", dlog_prob.len)],
-    )?;
-    check_len(
-        "policy_backward",
-        "dhead (M, B, 2A)",
-        dhead.len,
-        head.len,
-        || d.describe(),
-    )?;
-    let p = uniforms::PolicyB {
-        rows: u(d.rows(), "rows")?,
-        act_dim: u(d.act_dim, "A")?,
-        ..Default::default()
-    };
-    g.dispatch(
-        Kernel::PolicyBackward,
-        &p,
-        &[
-            &head.buffer,
-            &actions.buffer,
-            &noise.buffer,
-            &dactions.buffer,
-            &dlog_prob.buffer,
-            &dhead.buffer,
-        ],
-        g.grid(d.rows() * d.act_dim, 256),
-    )
-}
+    fn l2_normalize_backward(
+        &self,
+        rows: usize,
+        dim: usize,
+        un: &GpuBuf,
+        norms: &GpuBuf,
+        du: &GpuBuf,
+        dz: &mut GpuBuf,
+    ) -> Result<()> {
+        checks::rows(
+            "l2_normalize_backward",
+            rows,
+            dim,
+            &[
+                ("u", un.len, dim),
+                ("norms", norms.len, 1),
+                ("du", du.len, dim),
+                ("dz", dz.len, dim),
+            ],
+        )?;
+        let p = uniforms::NormB {
+            rows: u(rows, "rows")?,
+            dim: u(dim, "dim")?,
+            ..Default::default()
+        };
+        self.dispatch(
+            Kernel::L2NormalizeBackward,
+            &p,
+            &[&un.buffer, &norms.buffer, &du.buffer, &dz.buffer],
+            self.grid(rows, 256),
+        )
+    }
 
-pub fn concat_cols(
-    g: &GpuBackend,
-    rows: usize,
-    da: usize,
-    db: usize,
-    a: &GpuBuf,
-    b: &GpuBuf,
-    out: &mut GpuBuf,
-) -> Result<()> {
-    checks::concat("concat_cols", rows, da, db, a.len, b.len, out.len)?;
-    let (_, rw) = g.dummies();
-    let p = uniforms::Layout {
-        rows: u(rows, "rows")?,
-        da: u(da, "da")?,
-        db: u(db, "db")?,
-        ..Default::default()
-    };
-    g.dispatch(
-        Kernel::ConcatCols,
-        &p,
-        &[&a.buffer, &b.buffer, &out.buffer, rw],
-        g.grid(rows * (da + db), 256),
-    )
-}
+    fn rowwise_dot(
+        &self,
+        rows: usize,
+        dim: usize,
+        a: &GpuBuf,
+        b: &GpuBuf,
+        out: &mut GpuBuf,
+    ) -> Result<()> {
+        checks::rows(
+            "rowwise_dot",
+            rows,
+            dim,
+            &[("a", a.len, dim), ("b", b.len, dim), ("out", out.len, 1)],
+        )?;
+        let p = uniforms::NormB {
+            rows: u(rows, "rows")?,
+            dim: u(dim, "dim")?,
+            ..Default::default()
+        };
+        let (ro, _) = self.dummies();
+        self.dispatch(
+            Kernel::RowwiseDot,
+            &p,
+            &[&a.buffer, &b.buffer, ro, &out.buffer],
+            self.grid(rows, 256),
+        )
+    }
 
-pub fn split_cols(
-    g: &GpuBackend,
-    rows: usize,
-    da: usize,
-    db: usize,
-    dout: &GpuBuf,
-    grad_a: &mut GpuBuf,
-    grad_b: &mut GpuBuf,
-) -> Result<()> {
-    checks::concat("split_cols", rows, da, db, grad_a.len, grad_b.len, dout.len)?;
-    let (ro, _) = g.dummies();
-    let p = uniforms::Layout {
-        rows: u(rows, "rows")?,
-        da: u(da, "da")?,
-        db: u(db, "db")?,
-        ..Default::default()
-    };
-    g.dispatch(
-        Kernel::SplitCols,
-        &p,
-        &[&dout.buffer, ro, &grad_a.buffer, &grad_b.buffer],
-        g.grid(rows * (da + db), 256),
-    )
-}
+    fn pairwise_margin(
+        &self,
+        spec: &PairwiseSpec,
+        un: &GpuBuf,
+        factor: &GpuIdx,
+        phase: &GpuBuf,
+        du: &mut GpuBuf,
+        loss: &mut GpuBuf,
+        loss_at: usize,
+    ) -> Result<()> {
+        checks::pairwise(spec, un.len, factor.len, phase.len, du.len)?;
+        checks::loss_slot("pairwise_margin", loss.len, loss_at)?;
+        let pairs = spec.pairs() as f64;
+        let bufs = PairBufs {
+            rows_u: &un.buffer,
+            cols_u: &un.buffer,
+            rows_f: &factor.buffer,
+            cols_f: &factor.buffer,
+            rows_p: &phase.buffer,
+            cols_p: &phase.buffer,
+            du: &du.buffer,
+        };
+        // every pair is summed from both ends: the loss scale is 1 / 2P
+        let l = Some((&loss.buffer, loss_at, 0.5 / pairs));
+        pair_pass(
+            self,
+            false,
+            spec.n,
+            spec.n,
+            spec.dim,
+            Some(spec),
+            0.0,
+            1.0 / pairs,
+            bufs,
+            l,
+        )
+    }
 
-#[allow(clippy::too_many_arguments)]
-pub fn rowwise_dot_backward(
-    g: &GpuBackend,
-    rows: usize,
-    dim: usize,
-    a: &GpuBuf,
-    b: &GpuBuf,
-    dout: &GpuBuf,
-    da: &mut GpuBuf,
-    db: &mut GpuBuf,
-) -> Result<()> {
-    checks::rows(
-        "rowwise_dot_backward",
-        rows,
-        dim,
-        &[
-            ("a", a.len, dim),
-            ("b", b.len, dim),
-            ("dout", dout.len, 1),
-            ("da", da.len, dim),
-            ("db", db.len, dim),
-        ],
-    )?;
-    let p = uniforms::NormB {
-        rows: u(rows, "rows")?,
-        dim: u(dim, "dim")?,
-        ..Default::default()
-    };
-    let (ro, _) = g.dummies();
-    let grid = g.grid(rows, 256);
-    g.dispatch(
-        Kernel::RowwiseScale,
-        &p,
-        &[&b.buffer, &dout.buffer, ro, &da.buffer],
-        grid,
-    )?;
-    g.dispatch(
-        Kernel::RowwiseScale,
-        &p,
-        &[&a.buffer, &dout.buffer, ro, &db.buffer],
-        grid,
-    )
+    fn cross_margin(
+        &self,
+        spec: &CrossSpec,
+        ua: &GpuBuf,
+        ub: &GpuBuf,
+        dua: &mut GpuBuf,
+        dub: &mut GpuBuf,
+        loss: &mut GpuBuf,
+        loss_at: usize,
+    ) -> Result<()> {
+        checks::cross(spec, ua.len, ub.len, dua.len, dub.len)?;
+        checks::loss_slot("cross_margin", loss.len, loss_at)?;
+        let inv = 1.0 / spec.pairs() as f64;
+        let (ro, _) = self.dummies();
+        fn side<'a>(
+            ro: &'a wgpu::Buffer,
+            rows: &'a GpuBuf,
+            cols: &'a GpuBuf,
+            du: &'a GpuBuf,
+        ) -> PairBufs<'a> {
+            PairBufs {
+                rows_u: &rows.buffer,
+                cols_u: &cols.buffer,
+                rows_f: ro,
+                cols_f: ro,
+                rows_p: ro,
+                cols_p: ro,
+                du: &du.buffer,
+            }
+        }
+        let (na, nb, d, m) = (spec.na, spec.nb, spec.dim, spec.margin);
+        let l = Some((&loss.buffer, loss_at, inv));
+        pair_pass(
+            self,
+            true,
+            na,
+            nb,
+            d,
+            None,
+            m,
+            inv,
+            side(ro, ua, ub, dua),
+            l,
+        )?;
+        pair_pass(
+            self,
+            true,
+            nb,
+            na,
+            d,
+            None,
+            m,
+            inv,
+            side(ro, ub, ua, dub),
+            None,
+        )
+    }
+
+    fn mse(
+        &self,
+        models: usize,
+        n: usize,
+        pred: &GpuBuf,
+        target: &GpuBuf,
+        dpred: &mut GpuBuf,
+        loss: &mut GpuBuf,
+        at: usize,
+    ) -> Result<()> {
+        loss_checks(
+            "mse",
+            models,
+            n,
+            &[
+                ("pred", pred.len),
+                ("target", target.len),
+                ("dpred", dpred.len),
+            ],
+            loss.len,
+            at,
+        )?;
+        loss_kernel(
+            self,
+            Kernel::MsePartial,
+            models,
+            n,
+            &pred.buffer,
+            &target.buffer,
+            &dpred.buffer,
+            &loss.buffer,
+            at,
+        )
+    }
+
+    fn bce_logits(
+        &self,
+        models: usize,
+        n: usize,
+        logits: &GpuBuf,
+        labels: &GpuBuf,
+        dlogits: &mut GpuBuf,
+        loss: &mut GpuBuf,
+        at: usize,
+    ) -> Result<()> {
+        loss_checks(
+            "bce_logits",
+            models,
+            n,
+            &[
+                ("logits", logits.len),
+                ("labels", labels.len),
+                ("dlogits", dlogits.len),
+            ],
+            loss.len,
+            at,
+        )?;
+        loss_kernel(
+            self,
+            Kernel::BcePartial,
+            models,
+            n,
+            &logits.buffer,
+            &labels.buffer,
+            &dlogits.buffer,
+            &loss.buffer,
+            at,
+        )
+    }
+
+    fn mean(&self, models: usize, n: usize, x: &GpuBuf, out: &mut GpuBuf, at: usize) -> Result<()> {
+        loss_checks("mean", models, n, &[("x", x.len)], out.len, at)?;
+        let (ro, rw) = self.dummies();
+        loss_kernel(
+            self,
+            Kernel::MeanPartial,
+            models,
+            n,
+            &x.buffer,
+            ro,
+            rw,
+            &out.buffer,
+            at,
+        )
+    }
+
+    fn adam(
+        &self,
+        s: &AdamStep,
+        params: &mut GpuBuf,
+        grads: &GpuBuf,
+        m: &mut GpuBuf,
+        v: &mut GpuBuf,
+    ) -> Result<()> {
+        checks::same_len(
+            "adam",
+            params.len,
+            &[("grads", grads.len), ("m", m.len), ("v", v.len)],
+        )?;
+        let (c1, c2) = s.corrections();
+        let p = uniforms::Adam {
+            n: u(params.len, "n")?,
+            lr: s.lr,
+            beta1: s.beta1,
+            beta2: s.beta2,
+            eps: s.eps,
+            weight_decay: s.weight_decay,
+            c1,
+            c2,
+            ..Default::default()
+        };
+        self.dispatch(
+            Kernel::Adam,
+            &p,
+            &[&params.buffer, &grads.buffer, &m.buffer, &v.buffer],
+            self.grid(params.len, 256),
+        )
+    }
+
+    fn polyak(&self, tau: f32, source: &GpuBuf, target: &mut GpuBuf) -> Result<()> {
+        checks::same_len("polyak", target.len, &[("source", source.len)])?;
+        let p = uniforms::Elem {
+            n: u(target.len, "n")?,
+            tau,
+            ..Default::default()
+        };
+        self.dispatch(
+            Kernel::Polyak,
+            &p,
+            &[&source.buffer, &target.buffer],
+            self.grid(target.len, 256),
+        )
+    }
+
+    fn axpy(&self, n: usize, alpha: f32, x: &GpuBuf, y: &mut GpuBuf) -> Result<()> {
+        checks::prefix("axpy", n, &[("x", x.len), ("y", y.len)])?;
+        let p = uniforms::Elem {
+            n: u(n, "n")?,
+            tau: alpha,
+            ..Default::default()
+        };
+        self.dispatch(Kernel::Axpy, &p, &[&x.buffer, &y.buffer], self.grid(n, 256))
+    }
+
+    fn policy_sample(
+        &self,
+        d: PolicyDims,
+        draw: PolicyDraw,
+        head: &GpuBuf,
+        actions: &mut GpuBuf,
+        noise: &mut GpuBuf,
+        log_prob: &mut GpuBuf,
+    ) -> Result<()> {
+        checks::policy(
+            "policy_sample",
+            &d,
+            head.len,
+            &[
+                ("actions (M, B, A)", actions.len),
+                ("noise (M, B, A)", noise.len),
+            ],
+            &[("log_prob (M, B)", log_prob.len)],
+        )?;
+        let p = uniforms::Policy {
+            rows: u(d.rows(), "rows")?,
+            act_dim: u(d.act_dim, "A")?,
+            seed: draw.seed,
+            counter: draw.counter,
+            deterministic: draw.deterministic as u32,
+            ..Default::default()
+        };
+        self.dispatch(
+            Kernel::PolicySample,
+            &p,
+            &[
+                &head.buffer,
+                &actions.buffer,
+                &noise.buffer,
+                &log_prob.buffer,
+            ],
+            self.grid(d.rows(), 256),
+        )
+    }
+
+    fn policy_backward(
+        &self,
+        d: PolicyDims,
+        head: &GpuBuf,
+        actions: &GpuBuf,
+        noise: &GpuBuf,
+        dactions: &GpuBuf,
+        dlog_prob: &GpuBuf,
+        dhead: &mut GpuBuf,
+    ) -> Result<()> {
+        checks::policy(
+            "policy_backward",
+            &d,
+            head.len,
+            &[
+                ("actions", actions.len),
+                ("noise", noise.len),
+                ("dactions", dactions.len),
+            ],
+            &[("dlog_prob", dlog_prob.len)],
+        )?;
+        check_len(
+            "policy_backward",
+            "dhead (M, B, 2A)",
+            dhead.len,
+            head.len,
+            || d.describe(),
+        )?;
+        let p = uniforms::PolicyB {
+            rows: u(d.rows(), "rows")?,
+            act_dim: u(d.act_dim, "A")?,
+            ..Default::default()
+        };
+        self.dispatch(
+            Kernel::PolicyBackward,
+            &p,
+            &[
+                &head.buffer,
+                &actions.buffer,
+                &noise.buffer,
+                &dactions.buffer,
+                &dlog_prob.buffer,
+                &dhead.buffer,
+            ],
+            self.grid(d.rows() * d.act_dim, 256),
+        )
+    }
+
+    fn concat_cols(
+        &self,
+        rows: usize,
+        da: usize,
+        db: usize,
+        a: &GpuBuf,
+        b: &GpuBuf,
+        out: &mut GpuBuf,
+    ) -> Result<()> {
+        checks::concat("concat_cols", rows, da, db, a.len, b.len, out.len)?;
+        let (_, rw) = self.dummies();
+        let p = uniforms::Layout {
+            rows: u(rows, "rows")?,
+            da: u(da, "da")?,
+            db: u(db, "db")?,
+            ..Default::default()
+        };
+        self.dispatch(
+            Kernel::ConcatCols,
+            &p,
+            &[&a.buffer, &b.buffer, &out.buffer, rw],
+            self.grid(rows * (da + db), 256),
+        )
+    }
+
+    fn split_cols(
+        &self,
+        rows: usize,
+        da: usize,
+        db: usize,
+        dout: &GpuBuf,
+        grad_a: &mut GpuBuf,
+        grad_b: &mut GpuBuf,
+    ) -> Result<()> {
+        checks::concat("split_cols", rows, da, db, grad_a.len, grad_b.len, dout.len)?;
+        let (ro, _) = self.dummies();
+        let p = uniforms::Layout {
+            rows: u(rows, "rows")?,
+            da: u(da, "da")?,
+            db: u(db, "db")?,
+            ..Default::default()
+        };
+        self.dispatch(
+            Kernel::SplitCols,
+            &p,
+            &[&dout.buffer, ro, &grad_a.buffer, &grad_b.buffer],
+            self.grid(rows * (da + db), 256),
+        )
+    }
+
+    fn rowwise_dot_backward(
+        &self,
+        rows: usize,
+        dim: usize,
+        a: &GpuBuf,
+        b: &GpuBuf,
+        dout: &GpuBuf,
+        da: &mut GpuBuf,
+        db: &mut GpuBuf,
+    ) -> Result<()> {
+        checks::rows(
+            "rowwise_dot_backward",
+            rows,
+            dim,
+            &[
+                ("a", a.len, dim),
+                ("b", b.len, dim),
+                ("dout", dout.len, 1),
+                ("da", da.len, dim),
+                ("db", db.len, dim),
+            ],
+        )?;
+        let p = uniforms::NormB {
+            rows: u(rows, "rows")?,
+            dim: u(dim, "dim")?,
+            ..Default::default()
+        };
+        let (ro, _) = self.dummies();
+        let grid = self.grid(rows, 256);
+        self.dispatch(
+            Kernel::RowwiseScale,
+            &p,
+            &[&b.buffer, &dout.buffer, ro, &da.buffer],
+            grid,
+        )?;
+        self.dispatch(
+            Kernel::RowwiseScale,
+            &p,
+            &[&a.buffer, &dout.buffer, ro, &db.buffer],
+            grid,
+        )
+    }
 }
