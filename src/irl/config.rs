@@ -98,6 +98,16 @@ pub enum RewardCombination {
     Min,
 }
 
+impl RewardCombination {
+    /// The reward of one state from its two similarities.
+    pub fn join(self, sim_d: f32, sim_g: f32) -> f32 {
+        match self {
+            RewardCombination::Mean => 0.5 * (sim_d + sim_g),
+            RewardCombination::Min => sim_d.min(sim_g),
+        }
+    }
+}
+
 /// How an encoder batch draws its N expert rows (the learner rows are always context
 /// `i mod M` for row `i`).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]

@@ -107,21 +107,24 @@ impl Preference {
         self.means[row * self.m + col].value()
     }
 
-    /// The column whose experts score highest under row `row`'s reward (`None`: no data).
-    pub fn winner(&self, row: usize) -> Option<usize> {
+    /// The column (and its value) scoring highest under row `row`'s reward among the columns
+    /// with data, leaving out `skip`.
+    fn best(&self, row: usize, skip: Option<usize>) -> Option<(usize, f64)> {
         (0..self.m)
+            .filter(|&c| Some(c) != skip)
             .filter_map(|c| self.value(row, c).map(|v| (c, v)))
             .max_by(|a, b| a.1.total_cmp(&b.1))
-            .map(|(c, _)| c)
+    }
+
+    /// The column whose experts score highest under row `row`'s reward (`None`: no data).
+    pub fn winner(&self, row: usize) -> Option<usize> {
+        self.best(row, None).map(|(c, _)| c)
     }
 
     /// The other context whose experts score highest under row `row`'s reward: the behaviour
     /// this reward pays for besides its own (`None`: no other column has data).
     pub fn runner_up(&self, row: usize) -> Option<(usize, f64)> {
-        (0..self.m)
-            .filter(|&c| c != row)
-            .filter_map(|c| self.value(row, c).map(|v| (c, v)))
-            .max_by(|a, b| a.1.total_cmp(&b.1))
+        self.best(row, Some(row))
     }
 
     /// `(K, M)`: rows whose own context wins, of the rows with data.
@@ -236,6 +239,11 @@ fn edge_digits(bins: usize) -> usize {
     }
 }
 
+/// A markdown cell: the signed value to 3 places, or `n/a`.
+fn signed(v: Option<f64>) -> String {
+    v.map_or_else(|| "n/a".into(), |v| format!("{v:+.3}"))
+}
+
 fn csv_value(v: Option<f64>) -> String {
     v.map_or_else(String::new, |v| format!("{v}"))
 }
@@ -311,11 +319,10 @@ impl Inspection {
             bins.join(" | "),
             "---:|".repeat(self.bins)
         );
-        let fmt = |v: Option<f64>| v.map_or_else(|| "n/a".into(), |v| format!("{v:+.3}"));
         for m in 0..self.contexts.len() {
             for b in Behaviour::ALL {
                 let p = self.profile(m, b);
-                let cells: Vec<String> = p.bins.iter().map(|x| fmt(x.value())).collect();
+                let cells: Vec<String> = p.bins.iter().map(|x| signed(x.value())).collect();
                 let (name, first) = match b {
                     Behaviour::Expert => (self.row_label(m), self.expert_first(m)),
                     _ => (String::new(), String::new()),
@@ -323,7 +330,7 @@ impl Inspection {
                 s.push_str(&format!(
                     "| {name} | {b} | {} | {} | {first} |\n",
                     cells.join(" | "),
-                    fmt(p.overall().value())
+                    signed(p.overall().value())
                 ));
             }
         }
@@ -393,7 +400,6 @@ impl Inspection {
              how much better than random another context's behaviour scores)\n\n\
              | reward of | own experts | runner-up experts | runner-up | random | trap |\n|---|---:|---|---:|---:|---:|\n",
         );
-        let fmt = |v: Option<f64>| v.map_or_else(|| "n/a".into(), |v| format!("{v:+.3}"));
         for r in 0..p.m {
             let random = self.profile(r, Behaviour::Random).overall().value();
             let (name, value) = match p.runner_up(r) {
@@ -404,10 +410,10 @@ impl Inspection {
             s.push_str(&format!(
                 "| {} | {} | {name} | {} | {} | {} |\n",
                 self.row_label(r),
-                fmt(p.value(r, r)),
-                fmt(value),
-                fmt(random),
-                fmt(trap)
+                signed(p.value(r, r)),
+                signed(value),
+                signed(random),
+                signed(trap)
             ));
         }
         s

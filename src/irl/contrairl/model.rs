@@ -26,7 +26,7 @@ use crate::engine::nn::{Adam, AdamConfig, Encoder, EncoderSpec};
 use crate::engine::Backend;
 
 use super::centroids::PhaseCentroids;
-use crate::irl::config::{RewardCombination, Sampling, SpaceConfig, TrainConfig};
+use crate::irl::config::{Sampling, SpaceConfig, TrainConfig};
 use crate::irl::expert_data::ExpertPool;
 
 /// Losses of one encoder update (means over the batch).
@@ -683,11 +683,8 @@ impl<B: Backend> ContraModel<B> {
             return Ok(sd);
         }
         let sg = self.goal.similarity(b, states, &ids_g, &phase)?;
-        let join = match self.config.encoder.reward_combination {
-            RewardCombination::Mean => |a: f32, c: f32| 0.5 * (a + c),
-            RewardCombination::Min => |a: f32, c: f32| a.min(c),
-        };
-        Ok(sd.iter().zip(&sg).map(|(&a, &c)| join(a, c)).collect())
+        let join = self.config.encoder.reward_combination;
+        Ok(sd.iter().zip(&sg).map(|(&d, &g)| join.join(d, g)).collect())
     }
 }
 
