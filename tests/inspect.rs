@@ -1,8 +1,9 @@
 //! `reward-check` inspection after a tiny CPU run on the shipped Swimmer demos: the
 //! reward-by-phase and preference CSVs have the right shapes and data in every cell, the
 //! markdown and the PNG heat maps are written (and decode), `--out` and `--phase-bins` are
-//! honoured, the learning curve under the final reward replays the recorded returns, and a
-//! run without checkpoints is one clear `error:` line.
+//! honoured, the learning curve under the final reward replays the recorded returns, the
+//! latent maps cover both spaces and every context, and a run without checkpoints is one
+//! clear `error:` line.
 
 use std::path::Path;
 use std::process::{Command, Output};
@@ -111,6 +112,28 @@ fn check_preference_csv(path: &Path) {
     }
 }
 
+/// The latent maps' points: both spaces over the same expert states, every context there,
+/// finite coordinates and phases in [0, 1].
+fn check_latent_csv(path: &Path) {
+    let rows = csv(path);
+    assert_eq!(rows[0].join(","), "space,context,dynamics,goal,phase,x,y");
+    let mut per_space = std::collections::BTreeMap::<String, usize>::new();
+    let mut contexts = std::collections::BTreeSet::new();
+    for r in &rows[1..] {
+        *per_space.entry(r[0].clone()).or_default() += 1;
+        contexts.insert(r[1].clone());
+        let phase: f64 = r[4].parse().unwrap();
+        assert!((0.0..=1.0).contains(&phase), "{r:?}");
+        assert!(
+            r[5].parse::<f64>().unwrap().is_finite() && r[6].parse::<f64>().unwrap().is_finite()
+        );
+    }
+    let counts: Vec<usize> = per_space.values().copied().collect();
+    assert_eq!(per_space.len(), 2, "{per_space:?}");
+    assert_eq!(counts[0], counts[1], "{per_space:?}");
+    assert_eq!(contexts.len(), M, "{contexts:?}");
+}
+
 #[test]
 fn reward_check_writes_the_inspection() {
     let dir = tempfile::tempdir().unwrap();
@@ -154,6 +177,10 @@ fn reward_check_writes_the_inspection() {
         "slope.csv",
         "Learning curve under the final reward (epochs 1–3)",
         "hindsight.csv",
+        "What each abstraction encodes",
+        "| Φ_d |",
+        "| Φ_g |",
+        "latent.png",
     ] {
         assert!(text.contains(s), "`{s}` missing:\n{text}");
     }
@@ -194,10 +221,12 @@ fn reward_check_writes_the_inspection() {
         md.contains("Pearson r") && md.contains("own experts first?"),
         "{md}"
     );
+    check_latent_csv(&ins.join("latent.csv"));
     for png in [
         "reward_by_phase_expert.png",
         "reward_by_phase.png",
         "preference.png",
+        "latent.png",
     ] {
         let (w, h, colours) = decode_png(&ins.join(png));
         assert!(w > 300 && h > 150, "{png}: {w}×{h}");
@@ -222,6 +251,7 @@ fn reward_check_writes_the_inspection() {
         !elsewhere.join("slope.csv").exists(),
         "--slope-episodes 0 skips it"
     );
+    assert!(elsewhere.join("latent.png").exists());
     assert!(String::from_utf8_lossy(&out.stdout).contains(&elsewhere.display().to_string()));
     // a level that is not a probability: one error line, nothing written
     let bad = dir.path().join("bad");

@@ -599,10 +599,15 @@ fn reward_combination_joins_the_two_similarities() {
     let mean = m.reward(&cpu, s, d, g, p).unwrap();
     m.config.encoder.reward_combination = RewardCombination::Min;
     let min = m.reward(&cpu, s, d, g, p).unwrap();
+    m.config.encoder.reward_combination = RewardCombination::Weighted;
+    m.config.encoder.reward_min_weight = 0.75;
+    let weighted = m.reward(&cpu, s, d, g, p).unwrap();
     let mut differ = 0;
     for i in 0..n {
         assert_eq!(mean[i], 0.5 * (sd[i] + sg[i]), "Eq. 3 at row {i}");
         assert_eq!(min[i], sd[i].min(sg[i]), "min at row {i}");
+        let (lo, hi) = (sd[i].min(sg[i]), sd[i].max(sg[i]));
+        assert_eq!(weighted[i], 0.75 * lo + 0.25 * hi, "weighted at row {i}");
         differ += usize::from((sd[i] - sg[i]).abs() > 1e-3);
     }
     assert!(

@@ -3,8 +3,8 @@
 //! expert, uniform-random and learner episodes per context, their learned and ground-truth
 //! returns, the mean learned reward by phase, the cross-context preference matrix, and the
 //! slope of the reward along a degraded expert policy (see [`crate::irl::slope`]), the
-//! learning curve under the final reward (see [`crate::irl::hindsight`]), written as CSV,
-//! markdown and PNG heat maps.
+//! learning curve under the final reward (see [`crate::irl::hindsight`]) and the latent maps
+//! of the abstractions (see [`crate::irl::latent`]), written as CSV, markdown and PNG.
 
 use std::path::{Path, PathBuf};
 
@@ -19,10 +19,12 @@ use crate::envs::{ContextTable, MAX_EPISODE_STEPS};
 use crate::irl::eval::learned_return;
 use crate::irl::hindsight;
 use crate::irl::inspect::inspect;
+use crate::irl::latent;
 use crate::irl::method::Method;
 use crate::irl::probe::{collect, markdown, score};
 use crate::irl::run::{eval_seed, load_reward, read_run};
 use crate::irl::slope;
+use crate::report::scatter;
 
 #[derive(clap::Args, Debug)]
 pub struct Args {
@@ -51,6 +53,10 @@ pub struct Args {
     /// Levels of the slope view: shares of uniform-random actions mixed into the expert policy.
     #[arg(long, value_delimiter = ',', default_values_t = slope::DEFAULT_LEVELS.to_vec())]
     pub slope_levels: Vec<f64>,
+    /// Expert states per context embedded for the latent maps (0 skips them; methods
+    /// without abstractions have none).
+    #[arg(long, default_value_t = 300)]
+    pub latent_states: usize,
     /// Where the inspection files go (default: RUN/inspect).
     #[arg(long)]
     pub out: Option<PathBuf>,
@@ -150,6 +156,18 @@ pub fn run(args: &Args) -> Result<()> {
             args.seed,
         )?)
     };
+    let latent = if args.latent_states == 0 {
+        None
+    } else {
+        latent::measure(
+            &b,
+            reward.model.as_mut(),
+            &reward.norm,
+            &table,
+            &trajectories,
+            args.latent_states,
+        )?
+    };
     let (_, config) = read_run(&args.run)?;
     let kept = hindsight::epochs_kept(&args.run, &table, reward.epoch);
     let curve = hindsight::measure(
@@ -171,19 +189,33 @@ pub fn run(args: &Args) -> Result<()> {
         ),
     };
     let header = format!(
-        "# Reward of {} ({}) at epoch {}\n{}{}{}",
+        "# Reward of {} ({}) at epoch {}\n{}{}{}{}",
         args.run.display(),
         reward.spec.method.title(),
         reward.epoch,
         markdown(&episodes, &table),
         slope.as_ref().map(|s| s.markdown()).unwrap_or_default(),
-        curve_md
+        curve_md,
+        latent.as_ref().map(|l| l.markdown()).unwrap_or_default()
     );
     let out = args.out.clone().unwrap_or_else(|| args.run.join("inspect"));
     let mut written = inspection.write(&out, &header)?;
     if let Some(s) = &slope {
         let path = out.join("slope.csv");
         write_durably(&path, s.csv().as_bytes())?;
+        written.push(path);
+    }
+    if let Some(l) = &latent {
+        let path = out.join("latent.csv");
+        write_durably(&path, l.csv().as_bytes())?;
+        written.push(path);
+        let path = out.join("latent.png");
+        let title = format!(
+            "Latent maps of {} at epoch {} (PCA of the unit latents, expert states)",
+            args.run.display(),
+            reward.epoch
+        );
+        scatter::write_png(&path, &title, l)?;
         written.push(path);
     }
     if let Some(h) = &curve {

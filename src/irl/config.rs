@@ -82,6 +82,15 @@ pub struct EncoderConfig {
     /// L_L always calibrates the paper's mean.
     #[serde(default)]
     pub reward_combination: RewardCombination,
+    /// The weight w of `min(sim_d, sim_g)` in `reward_combination = "weighted"`:
+    /// `R = w·min + (1 − w)·max`, w in [0.5, 1] (0.5 is Eq. 3's mean, 1 is "min"). Read only
+    /// by "weighted".
+    #[serde(default = "three_quarters")]
+    pub reward_min_weight: f32,
+}
+
+fn three_quarters() -> f32 {
+    0.75
 }
 
 /// How the reward given to SAC joins `sim_d = cos(Φ_d, z̄_d(ψ))` and `sim_g = cos(Φ_g, z̄_g(ψ))`.
@@ -96,14 +105,23 @@ pub enum RewardCombination {
     /// `R = min(sim_d, sim_g)`: a state scores only as well as its worse factor, so the
     /// wrong-direction gait scores as low as random. Not in the paper.
     Min,
+    /// `R = w·min(sim_d, sim_g) + (1 − w)·max(sim_d, sim_g)` with w =
+    /// `encoder.reward_min_weight`: between the two above. The wrong-direction gait
+    /// (sim_d ≈ 1, sim_g ≈ −1) scores 1 − 2w (−0.5 at w = 0.75) and both factors keep a
+    /// gradient. Not in the paper.
+    Weighted,
 }
 
 impl RewardCombination {
-    /// The reward of one state from its two similarities.
-    pub fn join(self, sim_d: f32, sim_g: f32) -> f32 {
+    /// The reward of one state from its two similarities; `min_weight` is read only by
+    /// [`RewardCombination::Weighted`].
+    pub fn join(self, sim_d: f32, sim_g: f32, min_weight: f32) -> f32 {
         match self {
             RewardCombination::Mean => 0.5 * (sim_d + sim_g),
             RewardCombination::Min => sim_d.min(sim_g),
+            RewardCombination::Weighted => {
+                min_weight * sim_d.min(sim_g) + (1.0 - min_weight) * sim_d.max(sim_g)
+            }
         }
     }
 }
@@ -315,6 +333,12 @@ impl TrainConfig {
             Closed(10.0),
         )?;
         anyhow::ensure!(e.phase_bins >= 2, "encoder.phase_bins must be at least 2");
+        in_range(
+            "encoder.reward_min_weight",
+            e.reward_min_weight as f64,
+            Closed(0.5),
+            Closed(1.0),
+        )?;
         for (name, s) in [("dynamics", &e.dynamics), ("goal", &e.goal)] {
             anyhow::ensure!(
                 (1..=crate::engine::shapes::MAX_PAIR_DIM).contains(&s.latent),

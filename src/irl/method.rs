@@ -222,6 +222,26 @@ pub enum RewardUse {
     Evaluate,
 }
 
+/// Which factor an abstraction is meant to encode (and its latent map colours by first).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Encodes {
+    Dynamics,
+    Goal,
+    /// The whole context (ConTraIRL without factorisation).
+    Context,
+}
+
+/// One learned abstraction of a batch of states: `z: (n, latent)`, row `i` the embedding of
+/// state `i` in its own context.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Abstraction {
+    /// Its name in tables and plots (`Φ_d`, `Φ_g`, `Φ`).
+    pub name: &'static str,
+    pub encodes: Encodes,
+    pub latent: usize,
+    pub z: Vec<f32>,
+}
+
 /// A learned reward: trained once per epoch, asked for rewards by SAC and evaluation.
 pub trait RewardModel<B: Backend> {
     fn method(&self) -> Method;
@@ -246,5 +266,18 @@ pub trait RewardModel<B: Backend> {
     /// instead of SAC on a reward (SFM); `None` for every reward-for-SAC method.
     fn sf_agent(&mut self) -> Option<&mut dyn SfAgent<B>> {
         None
+    }
+
+    /// The method's state abstractions of normalised `states: (n, obs)`, row `i` in the
+    /// context with `dynamics[i]` and `goal[i]` (ConTraIRL: Φ_d and Φ_g), for the latent maps
+    /// of `reward-check`; empty for a method that learns none.
+    fn abstractions(
+        &mut self,
+        _b: &B,
+        _states: &[f32],
+        _dynamics: &[u32],
+        _goal: &[u32],
+    ) -> anyhow::Result<Vec<Abstraction>> {
+        Ok(Vec::new())
     }
 }

@@ -14,6 +14,7 @@
 //! - [`probe`]: the learned reward on expert, random and learner episodes (reward quality).
 //! - [`scores`]: oracle- and expert-normalised scores over the last epochs, per-context r.
 //! - [`inspect`]: what the learned reward rewards: by phase, and across contexts.
+//! - [`latent`]: latent maps of the abstractions (PCA) and what factor each space carries.
 //! - [`metrics`], [`summary`]: the per-epoch rows (losses by name) and the run's markdown.
 //! - [`run`]: the epoch loop, run directory, checkpoints and resume.
 
@@ -25,6 +26,7 @@ pub mod expert_data;
 pub mod hindsight;
 pub mod inspect;
 pub mod label_noise;
+pub mod latent;
 pub mod method;
 pub mod metrics;
 pub mod probe;

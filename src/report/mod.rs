@@ -2,6 +2,7 @@
 //!
 //! - [`heatmap`]: labelled matrices (rows × columns) with a colour bar, stacked in panels.
 //! - [`font`]: the embedded DejaVu Sans every figure uses.
+//! - [`scatter`]: latent maps (`reward-check`'s `latent.png`): 2-D maps coloured by factor and phase.
 //! - [`runs`], [`groups`], [`table`], [`curves`]: `contrairl-gpu report` — run directories
 //!   read, grouped over seeds, tabulated (markdown, CSV) and drawn as learning curves;
 //!   [`write_report`] puts them together.
@@ -11,6 +12,7 @@ pub mod font;
 pub mod groups;
 pub mod heatmap;
 pub mod runs;
+pub mod scatter;
 pub mod table;
 
 use std::fmt::Write;

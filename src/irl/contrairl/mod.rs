@@ -32,7 +32,9 @@ use crate::engine::Backend;
 use crate::envs::ContextTable;
 use crate::irl::config::TrainConfig;
 use crate::irl::expert_data::ExpertPool;
-use crate::irl::method::{EpochData, Losses, Method, RewardModel, RewardRows, RewardUse};
+use crate::irl::method::{
+    Abstraction, EpochData, Losses, Method, RewardModel, RewardRows, RewardUse,
+};
 
 pub use model::{
     add_state_noise, epoch_rng, sample_batch, ContraModel, EncoderBatch, EncoderLosses,
@@ -157,5 +159,15 @@ impl<B: Backend> RewardModel<B> for ContraModel<B> {
         self.goal.load(b, ck, path, "goal")?;
         self.updates = ck.get_meta(path, "encoder_updates")?.parse()?;
         Ok(())
+    }
+
+    fn abstractions(
+        &mut self,
+        b: &B,
+        states: &[f32],
+        dynamics: &[u32],
+        goal: &[u32],
+    ) -> anyhow::Result<Vec<Abstraction>> {
+        ContraModel::abstractions(self, b, states, dynamics, goal)
     }
 }

@@ -28,6 +28,7 @@ use crate::engine::Backend;
 use super::centroids::PhaseCentroids;
 use crate::irl::config::{Sampling, SpaceConfig, TrainConfig};
 use crate::irl::expert_data::ExpertPool;
+use crate::irl::method::{Abstraction, Encodes};
 
 /// Losses of one encoder update (means over the batch).
 #[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
@@ -665,8 +666,44 @@ impl<B: Backend> ContraModel<B> {
         Ok(())
     }
 
-    /// The reward of Eq. 3, `R = ½ (sim_d + sim_g)` (or `min(sim_d, sim_g)` as
-    /// `encoder.reward_combination` says), of normalised `states: (n, obs)` (without
+    /// Φ_d(s, d) and Φ_g(s, g) of normalised `states: (n, obs)` (without factorisation: the
+    /// one joint space Φ(s, c)), `(n, latent)` as the encoders output them (Eq. 6 normalises).
+    pub fn abstractions(
+        &mut self,
+        b: &B,
+        states: &[f32],
+        dynamics: &[u32],
+        goal: &[u32],
+    ) -> anyhow::Result<Vec<Abstraction>> {
+        let (ids_d, ids_g) = self.space_ids(dynamics, goal)?;
+        let zd = Abstraction {
+            name: if self.config.encoder.factorized {
+                "Φ_d"
+            } else {
+                "Φ"
+            },
+            encodes: if self.config.encoder.factorized {
+                Encodes::Dynamics
+            } else {
+                Encodes::Context
+            },
+            latent: self.dynamics.config.latent,
+            z: self.dynamics.encode(b, states, &ids_d)?,
+        };
+        if !self.config.encoder.factorized {
+            return Ok(vec![zd]);
+        }
+        let zg = Abstraction {
+            name: "Φ_g",
+            encodes: Encodes::Goal,
+            latent: self.goal.config.latent,
+            z: self.goal.encode(b, states, &ids_g)?,
+        };
+        Ok(vec![zd, zg])
+    }
+
+    /// The reward of Eq. 3, `R = ½ (sim_d + sim_g)` (or the min or weighted join that
+    /// `encoder.reward_combination` names), of normalised `states: (n, obs)` (without
     /// factorisation: the one joint space's similarity).
     pub fn reward(
         &mut self,
@@ -683,8 +720,15 @@ impl<B: Backend> ContraModel<B> {
             return Ok(sd);
         }
         let sg = self.goal.similarity(b, states, &ids_g, &phase)?;
-        let join = self.config.encoder.reward_combination;
-        Ok(sd.iter().zip(&sg).map(|(&d, &g)| join.join(d, g)).collect())
+        let (join, w) = (
+            self.config.encoder.reward_combination,
+            self.config.encoder.reward_min_weight,
+        );
+        Ok(sd
+            .iter()
+            .zip(&sg)
+            .map(|(&d, &g)| join.join(d, g, w))
+            .collect())
     }
 }
 
