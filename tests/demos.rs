@@ -1,9 +1,9 @@
 //! Demo sets and checkpoints: round trips, NumPy compatibility, clean failures on bad files,
-//! and ARS runs that resume and parallelise without changing the result.
+//! outlier episodes named, and ARS runs that resume and parallelise without changing the result.
 
 use contrairl_gpu::algo::ars::{Ars, ArsConfig};
 use contrairl_gpu::data::checkpoint::Checkpoint;
-use contrairl_gpu::data::demos::{demo_path, load_dir, DemoSet, Trajectory};
+use contrairl_gpu::data::demos::{demo_path, load_dir, DemoSet, Trajectory, OUTLIER_SHARE};
 use contrairl_gpu::data::npz::NpzOut;
 use contrairl_gpu::envs::{ContextTable, Env, EnvKind};
 
@@ -219,4 +219,34 @@ fn shipped_demo_sets_cover_every_context_and_load() {
             }
         }
     }
+}
+
+#[test]
+fn outlier_episodes_are_named_and_consistent_ones_are_not() {
+    let table = ContextTable::builtin(EnvKind::Swimmer).unwrap();
+    let c = table.find("swimmer/joint-1/forward").unwrap().clone();
+    let (od, ad) = (EnvKind::Swimmer.obs_dim(), EnvKind::Swimmer.action_dim());
+    // one transition per trajectory, its reward the return
+    let traj = |ret: f64| Trajectory {
+        obs: vec![0.0; 2 * od],
+        actions: vec![0.0; ad],
+        rewards: vec![ret],
+    };
+    let set = |returns: &[f64]| DemoSet {
+        env: EnvKind::Swimmer,
+        context: c.clone(),
+        trajectories: returns.iter().map(|&r| traj(r)).collect(),
+    };
+    // the shipped HalfCheetah back-leg/run-forward returns: episode 3 flipped over
+    let flipped = set(&[3974.0, 4010.0, 3983.0, 2543.0, 3926.0]).outliers(OUTLIER_SHARE);
+    assert_eq!(flipped, vec![(3, 2543.0, 3974.0)]);
+    assert!(set(&[100.0, 90.0, 110.0, 80.0])
+        .outliers(OUTLIER_SHARE)
+        .is_empty());
+    // an even count uses the mean of the middle two; negative returns by magnitude
+    assert_eq!(
+        set(&[-100.0, -104.0, -40.0, -96.0]).outliers(OUTLIER_SHARE),
+        vec![(2, -40.0, -98.0)]
+    );
+    assert!(set(&[5.0]).outliers(OUTLIER_SHARE).is_empty());
 }

@@ -71,7 +71,35 @@ pub fn demo_path(dir: &Path, table: &ContextTable, context: &Context) -> PathBuf
         .join(format!("{}.npz", table.goal_of(context).name))
 }
 
+/// How far an episode's return may sit from the median of its demo set (as a share of the
+/// median's magnitude) before [`DemoSet::outliers`] names it: the 25% consistency bar.
+pub const OUTLIER_SHARE: f64 = 0.25;
+
 impl DemoSet {
+    /// `(episode, return, median)` of every trajectory whose return is more than `share` ×
+    /// |median| from the median return of the set — e.g. an episode in which the expert
+    /// flipped over, whose states would enter the expert pool as expert behaviour.
+    pub fn outliers(&self, share: f64) -> Vec<(usize, f64, f64)> {
+        let mut r: Vec<f64> = self.trajectories.iter().map(Trajectory::ret).collect();
+        if r.len() < 2 {
+            return Vec::new();
+        }
+        let returns = r.clone();
+        r.sort_by(f64::total_cmp);
+        let n = r.len();
+        let median = if n % 2 == 1 {
+            r[n / 2]
+        } else {
+            0.5 * (r[n / 2 - 1] + r[n / 2])
+        };
+        returns
+            .into_iter()
+            .enumerate()
+            .filter(|&(_, x)| (x - median).abs() > share * median.abs())
+            .map(|(i, x)| (i, x, median))
+            .collect()
+    }
+
     /// Writes the set (atomically: a partial file is renamed into place when complete).
     pub fn save(&self, path: &Path, table: &ContextTable) -> Result<(), DemoError> {
         if let Some(parent) = path.parent() {

@@ -29,7 +29,7 @@ use crate::algo::sac::replay::ReplayBuffer;
 use crate::algo::sac::trainer::RewardLog;
 use crate::algo::sac::{GroundTruth, RewardSource, SacPolicy, SacTrainer};
 use crate::data::checkpoint::{Checkpoint, Tensor};
-use crate::data::demos::{demo_path, load_dir};
+use crate::data::demos::{demo_path, load_dir, OUTLIER_SHARE};
 use crate::engine::Backend;
 use crate::envs::{ContextTable, Env, EnvKind};
 
@@ -437,6 +437,15 @@ impl<'a, B: Backend> State<'a, B> {
                 d.context.name,
                 c.name
             );
+        }
+        for d in &demos {
+            for (episode, ret, median) in d.outliers(OUTLIER_SHARE) {
+                tracing::warn!(
+                    "{}: demo episode {episode} has return {ret:.1}, more than {:.0}% from the set's median {median:.1}; its states enter the expert pool as expert behaviour (an inconsistent expert misleads the reward: replace the demos or cap run.source_trajectories)",
+                    d.context.name,
+                    100.0 * OUTLIER_SHARE
+                );
+            }
         }
         let mut pool = ExpertPool::build(
             &table,
