@@ -294,4 +294,138 @@ pub trait Backend {
         dlog_prob: &Self::Buf,
         dhead: &mut Self::Buf,
     ) -> Result<()>;
+
+    // ---- The baselines' elementwise pieces (baselines.md §6), between their GEMMs. ----
+
+    /// Reparameterised sample and KL of a diagonal Gaussian (TraIRL's VAE, baselines.md
+    /// §2.3–2.4): `lv = clamp(log σ², ±LOG_VAR_CLAMP)`, `z = μ + e^{lv/2} ⊙ ε` and per row
+    /// `kl = ½ Σ_j (μ_j² + e^{lv_j} − lv_j − 1)`. `mu, log_var, eps, z: (rows, dim)`,
+    /// `kl: (rows,)` (see [`crate::engine::shapes::LOG_VAR_CLAMP`]).
+    #[allow(clippy::too_many_arguments)]
+    fn vae_sample_kl(
+        &self,
+        rows: usize,
+        dim: usize,
+        mu: &Self::Buf,
+        log_var: &Self::Buf,
+        eps: &Self::Buf,
+        z: &mut Self::Buf,
+        kl: &mut Self::Buf,
+    ) -> Result<()>;
+
+    /// Backward of [`Backend::vae_sample_kl`] for `L = Σ dz ⊙ z + w_kl Σ_rows kl`:
+    /// `dμ = dz + w_kl μ`, `dlog σ² = [dz ⊙ ½ σ ⊙ ε + w_kl ½ (e^{lv} − 1)] ⊙ 1(|log σ²| < clamp)`
+    /// (the clamp's gradient mask). All `(rows, dim)`.
+    #[allow(clippy::too_many_arguments)]
+    fn vae_sample_kl_backward(
+        &self,
+        rows: usize,
+        dim: usize,
+        w_kl: f32,
+        mu: &Self::Buf,
+        log_var: &Self::Buf,
+        eps: &Self::Buf,
+        dz: &Self::Buf,
+        dmu: &mut Self::Buf,
+        dlog_var: &mut Self::Buf,
+    ) -> Result<()>;
+
+    /// `x ← clamp(x, ±bound)` in place, `mask = 1(|x| < bound)` of the input: the gradient
+    /// mask of the clamp (TraIRL's reward clamp ±10, baselines.md §2.4). `x, mask: (n,)`.
+    fn clamp_with_mask(
+        &self,
+        n: usize,
+        bound: f32,
+        x: &mut Self::Buf,
+        mask: &mut Self::Buf,
+    ) -> Result<()>;
+
+    /// `s = 1 − h²`: the slope of a tanh from its output (the gradient penalty's input
+    /// gradient, baselines.md §6.1). `h, s: (n,)`.
+    fn tanh_slope(&self, n: usize, h: &Self::Buf, s: &mut Self::Buf) -> Result<()>;
+
+    /// Backward of [`Backend::tanh_slope`] through `h = tanh(a)` to the pre-activation:
+    /// `ā = −2 h ⊙ s̄ ⊙ (1 − h²)` (baselines.md §6.1). `h, s_bar, a_bar: (n,)`.
+    fn tanh_slope_backward(
+        &self,
+        n: usize,
+        h: &Self::Buf,
+        s_bar: &Self::Buf,
+        a_bar: &mut Self::Buf,
+    ) -> Result<()>;
+
+    /// `out = a ⊙ b`, all `(n,)`.
+    fn mul(&self, n: usize, a: &Self::Buf, b: &Self::Buf, out: &mut Self::Buf) -> Result<()>;
+
+    /// `y += (α a) ⊙ b`, all `(n,)` (α = −2: `h̄ −= 2 h ⊙ s̄`, the backward of
+    /// [`Backend::tanh_slope`] into `h` where `h` has a second use).
+    fn add_mul(
+        &self,
+        n: usize,
+        alpha: f32,
+        a: &Self::Buf,
+        b: &Self::Buf,
+        y: &mut Self::Buf,
+    ) -> Result<()>;
+
+    /// `x ← α x`, `(n,)`.
+    fn scale(&self, n: usize, alpha: f32, x: &mut Self::Buf) -> Result<()>;
+
+    /// The WGAN-GP penalty's outer piece on input gradients `g: (rows, dim)` (baselines.md
+    /// §2.3, §6.1): `loss[loss_at] = P = 1/rows Σ_i (‖g_i‖ − 1)²` and
+    /// `gbar = weight · ∂P/∂g = weight · 2 (‖g_i‖ − 1) g_i / (‖g_i‖ rows)` `(rows, dim)`
+    /// (0 for a row with `g_i = 0`).
+    #[allow(clippy::too_many_arguments)]
+    fn penalty_outer(
+        &self,
+        rows: usize,
+        dim: usize,
+        weight: f32,
+        g: &Self::Buf,
+        gbar: &mut Self::Buf,
+        loss: &mut Self::Buf,
+        loss_at: usize,
+    ) -> Result<()>;
+
+    /// Row interpolation `out_i = α_i a_i + (1 − α_i) b_i` (the penalty's points
+    /// ẑ = α z̄_E + (1 − α) z̄_L, baselines.md §2.3). `alpha: (rows,)`, `a, b, out: (rows, dim)`.
+    #[allow(clippy::too_many_arguments)]
+    fn lerp_rows(
+        &self,
+        rows: usize,
+        dim: usize,
+        alpha: &Self::Buf,
+        a: &Self::Buf,
+        b: &Self::Buf,
+        out: &mut Self::Buf,
+    ) -> Result<()>;
+
+    /// TD3's target-policy smoothing (SFM, baselines.md §4.1):
+    /// `out = clip(a + clip(σ n, −clip, clip), −1, 1)` with given draws `n ~ N(0, 1)`.
+    /// `actions, noise, out: (n,)`.
+    #[allow(clippy::too_many_arguments)]
+    fn smooth_target_actions(
+        &self,
+        n: usize,
+        sigma: f32,
+        clip: f32,
+        actions: &Self::Buf,
+        noise: &Self::Buf,
+        out: &mut Self::Buf,
+    ) -> Result<()>;
+
+    /// SFM's vector TD target with the **mean** of the twin targets (baselines.md §4.1):
+    /// `y = φ + γ_i · ½ (ψ̄₁ + ψ̄₂)`, `γ_i = γ (1 − term_i)` given per row.
+    /// `phi, next1, next2, y: (rows, dim)`, `discount: (rows,)`.
+    #[allow(clippy::too_many_arguments)]
+    fn sf_td_target(
+        &self,
+        rows: usize,
+        dim: usize,
+        phi: &Self::Buf,
+        next1: &Self::Buf,
+        next2: &Self::Buf,
+        discount: &Self::Buf,
+        y: &mut Self::Buf,
+    ) -> Result<()>;
 }

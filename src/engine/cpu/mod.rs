@@ -1,6 +1,7 @@
 //! The CPU backend: the reference for every kernel and the fallback when there is no GPU.
 //! Buffers are plain `Vec`s; work runs on rayon's global pool.
 
+mod baselines;
 mod elementwise;
 mod gather;
 mod linear;
@@ -537,6 +538,229 @@ impl Backend for CpuBackend {
             || d.describe(),
         )?;
         policy::backward(d, head, actions, noise, dactions, dlog_prob, dhead);
+        Ok(())
+    }
+
+    fn vae_sample_kl(
+        &self,
+        rows: usize,
+        dim: usize,
+        mu: &Vec<f32>,
+        log_var: &Vec<f32>,
+        eps: &Vec<f32>,
+        z: &mut Vec<f32>,
+        kl: &mut Vec<f32>,
+    ) -> Result<()> {
+        checks::rows(
+            "vae_sample_kl",
+            rows,
+            dim,
+            &[
+                ("mu", mu.len(), dim),
+                ("log_var", log_var.len(), dim),
+                ("eps", eps.len(), dim),
+                ("z", z.len(), dim),
+                ("kl", kl.len(), 1),
+            ],
+        )?;
+        baselines::vae_sample_kl(dim, mu, log_var, eps, z, kl);
+        Ok(())
+    }
+
+    fn vae_sample_kl_backward(
+        &self,
+        rows: usize,
+        dim: usize,
+        w_kl: f32,
+        mu: &Vec<f32>,
+        log_var: &Vec<f32>,
+        eps: &Vec<f32>,
+        dz: &Vec<f32>,
+        dmu: &mut Vec<f32>,
+        dlog_var: &mut Vec<f32>,
+    ) -> Result<()> {
+        checks::rows(
+            "vae_sample_kl_backward",
+            rows,
+            dim,
+            &[
+                ("mu", mu.len(), dim),
+                ("log_var", log_var.len(), dim),
+                ("eps", eps.len(), dim),
+                ("dz", dz.len(), dim),
+                ("dmu", dmu.len(), dim),
+                ("dlog_var", dlog_var.len(), dim),
+            ],
+        )?;
+        baselines::vae_sample_kl_backward(w_kl, mu, log_var, eps, dz, dmu, dlog_var);
+        Ok(())
+    }
+
+    fn clamp_with_mask(
+        &self,
+        n: usize,
+        bound: f32,
+        x: &mut Vec<f32>,
+        mask: &mut Vec<f32>,
+    ) -> Result<()> {
+        checks::same_len(
+            "clamp_with_mask",
+            n,
+            &[("x", x.len()), ("mask", mask.len())],
+        )?;
+        baselines::clamp_with_mask(bound, x, mask);
+        Ok(())
+    }
+
+    fn tanh_slope(&self, n: usize, h: &Vec<f32>, s: &mut Vec<f32>) -> Result<()> {
+        checks::same_len("tanh_slope", n, &[("h", h.len()), ("s", s.len())])?;
+        baselines::tanh_slope(h, s);
+        Ok(())
+    }
+
+    fn tanh_slope_backward(
+        &self,
+        n: usize,
+        h: &Vec<f32>,
+        s_bar: &Vec<f32>,
+        a_bar: &mut Vec<f32>,
+    ) -> Result<()> {
+        checks::same_len(
+            "tanh_slope_backward",
+            n,
+            &[
+                ("h", h.len()),
+                ("s_bar", s_bar.len()),
+                ("a_bar", a_bar.len()),
+            ],
+        )?;
+        baselines::tanh_slope_backward(h, s_bar, a_bar);
+        Ok(())
+    }
+
+    fn mul(&self, n: usize, a: &Vec<f32>, b: &Vec<f32>, out: &mut Vec<f32>) -> Result<()> {
+        checks::same_len(
+            "mul",
+            n,
+            &[("a", a.len()), ("b", b.len()), ("out", out.len())],
+        )?;
+        baselines::mul(a, b, out);
+        Ok(())
+    }
+
+    fn add_mul(
+        &self,
+        n: usize,
+        alpha: f32,
+        a: &Vec<f32>,
+        b: &Vec<f32>,
+        y: &mut Vec<f32>,
+    ) -> Result<()> {
+        checks::same_len(
+            "add_mul",
+            n,
+            &[("a", a.len()), ("b", b.len()), ("y", y.len())],
+        )?;
+        baselines::add_mul(alpha, a, b, y);
+        Ok(())
+    }
+
+    fn scale(&self, n: usize, alpha: f32, x: &mut Vec<f32>) -> Result<()> {
+        checks::same_len("scale", n, &[("x", x.len())])?;
+        baselines::scale(alpha, x);
+        Ok(())
+    }
+
+    fn penalty_outer(
+        &self,
+        rows: usize,
+        dim: usize,
+        weight: f32,
+        g: &Vec<f32>,
+        gbar: &mut Vec<f32>,
+        loss: &mut Vec<f32>,
+        loss_at: usize,
+    ) -> Result<()> {
+        checks::rows(
+            "penalty_outer",
+            rows,
+            dim,
+            &[("g", g.len(), dim), ("gbar", gbar.len(), dim)],
+        )?;
+        checks::loss_slot("penalty_outer", loss.len(), loss_at)?;
+        loss[loss_at] = baselines::penalty_outer(dim, weight, g, gbar);
+        Ok(())
+    }
+
+    fn lerp_rows(
+        &self,
+        rows: usize,
+        dim: usize,
+        alpha: &Vec<f32>,
+        a: &Vec<f32>,
+        b: &Vec<f32>,
+        out: &mut Vec<f32>,
+    ) -> Result<()> {
+        checks::rows(
+            "lerp_rows",
+            rows,
+            dim,
+            &[
+                ("alpha", alpha.len(), 1),
+                ("a", a.len(), dim),
+                ("b", b.len(), dim),
+                ("out", out.len(), dim),
+            ],
+        )?;
+        baselines::lerp_rows(dim, alpha, a, b, out);
+        Ok(())
+    }
+
+    fn smooth_target_actions(
+        &self,
+        n: usize,
+        sigma: f32,
+        clip: f32,
+        actions: &Vec<f32>,
+        noise: &Vec<f32>,
+        out: &mut Vec<f32>,
+    ) -> Result<()> {
+        checks::same_len(
+            "smooth_target_actions",
+            n,
+            &[
+                ("actions", actions.len()),
+                ("noise", noise.len()),
+                ("out", out.len()),
+            ],
+        )?;
+        baselines::smooth_target_actions(sigma, clip, actions, noise, out);
+        Ok(())
+    }
+
+    fn sf_td_target(
+        &self,
+        rows: usize,
+        dim: usize,
+        phi: &Vec<f32>,
+        next1: &Vec<f32>,
+        next2: &Vec<f32>,
+        discount: &Vec<f32>,
+        y: &mut Vec<f32>,
+    ) -> Result<()> {
+        checks::rows(
+            "sf_td_target",
+            rows,
+            dim,
+            &[
+                ("phi", phi.len(), dim),
+                ("next1", next1.len(), dim),
+                ("next2", next2.len(), dim),
+                ("discount", discount.len(), 1),
+                ("y", y.len(), dim),
+            ],
+        )?;
+        baselines::sf_td_target(dim, phi, next1, next2, discount, y);
         Ok(())
     }
 }

@@ -17,10 +17,11 @@ pub enum Shader {
     PolicySample,
     PolicyBackward,
     Layout,
+    Baselines,
 }
 
 impl Shader {
-    pub const ALL: [Shader; 12] = [
+    pub const ALL: [Shader; 13] = [
         Shader::Linear,
         Shader::Elementwise,
         Shader::Optim,
@@ -33,6 +34,7 @@ impl Shader {
         Shader::PolicySample,
         Shader::PolicyBackward,
         Shader::Layout,
+        Shader::Baselines,
     ];
 
     pub fn file(self) -> &'static str {
@@ -49,6 +51,7 @@ impl Shader {
             Shader::PolicySample => "policy_sample.wgsl",
             Shader::PolicyBackward => "policy_backward.wgsl",
             Shader::Layout => "layout.wgsl",
+            Shader::Baselines => "baselines.wgsl",
         }
     }
 
@@ -74,6 +77,7 @@ impl Shader {
             }
             Shader::PolicyBackward => wgsl!("policy_backward.wgsl").into(),
             Shader::Layout => wgsl!("layout.wgsl").into(),
+            Shader::Baselines => wgsl!("baselines.wgsl").into(),
         }
     }
 
@@ -92,6 +96,7 @@ impl Shader {
             Shader::PolicySample => &[true, false, false, false],
             Shader::PolicyBackward => &[true, true, true, true, true, false],
             Shader::Layout => &[true, true, false, false],
+            Shader::Baselines => &[true, true, true, true, false, false],
         }
     }
 }
@@ -122,11 +127,23 @@ pub enum Kernel {
     PolicyBackward,
     ConcatCols,
     SplitCols,
+    VaeSampleKl,
+    VaeSampleKlBackward,
+    ClampWithMask,
+    TanhSlope,
+    TanhSlopeBackward,
+    Mul,
+    AddMul,
+    Scale,
+    PenaltyOuter,
+    LerpRows,
+    SmoothTargetActions,
+    SfTdTarget,
 }
 
 impl Kernel {
     /// Every kernel, in declaration order.
-    pub const ALL: [Kernel; 23] = [
+    pub const ALL: [Kernel; 35] = [
         Kernel::Gemm,
         Kernel::ActBackward,
         Kernel::BiasGrad,
@@ -150,6 +167,18 @@ impl Kernel {
         Kernel::PolicyBackward,
         Kernel::ConcatCols,
         Kernel::SplitCols,
+        Kernel::VaeSampleKl,
+        Kernel::VaeSampleKlBackward,
+        Kernel::ClampWithMask,
+        Kernel::TanhSlope,
+        Kernel::TanhSlopeBackward,
+        Kernel::Mul,
+        Kernel::AddMul,
+        Kernel::Scale,
+        Kernel::PenaltyOuter,
+        Kernel::LerpRows,
+        Kernel::SmoothTargetActions,
+        Kernel::SfTdTarget,
     ];
 }
 
@@ -174,6 +203,18 @@ impl Kernel {
             Kernel::PolicySample => Shader::PolicySample,
             Kernel::PolicyBackward => Shader::PolicyBackward,
             Kernel::ConcatCols | Kernel::SplitCols => Shader::Layout,
+            Kernel::VaeSampleKl
+            | Kernel::VaeSampleKlBackward
+            | Kernel::ClampWithMask
+            | Kernel::TanhSlope
+            | Kernel::TanhSlopeBackward
+            | Kernel::Mul
+            | Kernel::AddMul
+            | Kernel::Scale
+            | Kernel::PenaltyOuter
+            | Kernel::LerpRows
+            | Kernel::SmoothTargetActions
+            | Kernel::SfTdTarget => Shader::Baselines,
         }
     }
 
@@ -202,6 +243,18 @@ impl Kernel {
             Kernel::PolicyBackward => "policy_backward",
             Kernel::ConcatCols => "concat_cols",
             Kernel::SplitCols => "split_cols",
+            Kernel::VaeSampleKl => "vae_sample_kl",
+            Kernel::VaeSampleKlBackward => "vae_sample_kl_backward",
+            Kernel::ClampWithMask => "clamp_with_mask",
+            Kernel::TanhSlope => "tanh_slope",
+            Kernel::TanhSlopeBackward => "tanh_slope_backward",
+            Kernel::Mul => "mul",
+            Kernel::AddMul => "add_mul",
+            Kernel::Scale => "scale",
+            Kernel::PenaltyOuter => "penalty_outer",
+            Kernel::LerpRows => "lerp_rows",
+            Kernel::SmoothTargetActions => "smooth_target_actions",
+            Kernel::SfTdTarget => "sf_td_target",
         }
     }
 }

@@ -7,7 +7,8 @@ use super::{GpuBackend, GpuBuf, GpuIdx, USAGE};
 use crate::engine::checks;
 use crate::engine::error::{check_len, EngineError, Result};
 use crate::engine::shapes::{
-    Act, AdamStep, CrossSpec, GatherDims, LinearDims, PairwiseSpec, ParamAt, PolicyDims, PolicyDraw,
+    Act, AdamStep, CrossSpec, GatherDims, LinearDims, PairwiseSpec, ParamAt, PolicyDims,
+    PolicyDraw, LOG_VAR_CLAMP,
 };
 use crate::engine::Backend;
 
@@ -301,6 +302,46 @@ fn loss_kernel(
         [per_model as u32, models as u32, 1],
     )?;
     reduce(g, models, per_model, &partials, 1.0 / n as f64, out, at)
+}
+
+/// One dispatch of `baselines.wgsl` with `threads` threads: `ins` at the read-only bindings
+/// 1–4 and `outs` at the read-write bindings 5–6, in order; the rest bound to dummies.
+fn baseline(
+    g: &GpuBackend,
+    kernel: Kernel,
+    p: uniforms::Base,
+    ins: &[&wgpu::Buffer],
+    outs: &[&wgpu::Buffer],
+    threads: usize,
+) -> Result<()> {
+    debug_assert!(ins.len() <= 4 && !outs.is_empty() && outs.len() <= 2);
+    let (ro, rw) = g.dummies();
+    let mut bufs = [ro, ro, ro, ro, rw, rw];
+    bufs[..ins.len()].copy_from_slice(ins);
+    bufs[4..4 + outs.len()].copy_from_slice(outs);
+    g.dispatch(kernel, &p, &bufs, g.grid(threads, 256))
+}
+
+/// The uniform of an elementwise pass over `n` elements with scalar `scale`, bound `bound`.
+fn base_n(n: usize, scale: f32, bound: f32) -> Result<uniforms::Base> {
+    Ok(uniforms::Base {
+        n: u(n, "n")?,
+        scale,
+        bound,
+        ..Default::default()
+    })
+}
+
+/// The uniform of a pass over `rows × dim` (`n = rows · dim`).
+fn base_rows(rows: usize, dim: usize, scale: f32, bound: f32) -> Result<uniforms::Base> {
+    Ok(uniforms::Base {
+        n: u(rows * dim, "rows · dim")?,
+        rows: u(rows, "rows")?,
+        dim: u(dim, "dim")?,
+        scale,
+        bound,
+        ..Default::default()
+    })
 }
 
 fn loss_checks(
@@ -1065,6 +1106,289 @@ impl Backend for GpuBackend {
             &p,
             &[&a.buffer, &dout.buffer, ro, &db.buffer],
             grid,
+        )
+    }
+
+    fn vae_sample_kl(
+        &self,
+        rows: usize,
+        dim: usize,
+        mu: &GpuBuf,
+        log_var: &GpuBuf,
+        eps: &GpuBuf,
+        z: &mut GpuBuf,
+        kl: &mut GpuBuf,
+    ) -> Result<()> {
+        checks::rows(
+            "vae_sample_kl",
+            rows,
+            dim,
+            &[
+                ("mu", mu.len, dim),
+                ("log_var", log_var.len, dim),
+                ("eps", eps.len, dim),
+                ("z", z.len, dim),
+                ("kl", kl.len, 1),
+            ],
+        )?;
+        baseline(
+            self,
+            Kernel::VaeSampleKl,
+            base_rows(rows, dim, 0.0, LOG_VAR_CLAMP)?,
+            &[&mu.buffer, &log_var.buffer, &eps.buffer],
+            &[&z.buffer, &kl.buffer],
+            rows,
+        )
+    }
+
+    fn vae_sample_kl_backward(
+        &self,
+        rows: usize,
+        dim: usize,
+        w_kl: f32,
+        mu: &GpuBuf,
+        log_var: &GpuBuf,
+        eps: &GpuBuf,
+        dz: &GpuBuf,
+        dmu: &mut GpuBuf,
+        dlog_var: &mut GpuBuf,
+    ) -> Result<()> {
+        checks::rows(
+            "vae_sample_kl_backward",
+            rows,
+            dim,
+            &[
+                ("mu", mu.len, dim),
+                ("log_var", log_var.len, dim),
+                ("eps", eps.len, dim),
+                ("dz", dz.len, dim),
+                ("dmu", dmu.len, dim),
+                ("dlog_var", dlog_var.len, dim),
+            ],
+        )?;
+        baseline(
+            self,
+            Kernel::VaeSampleKlBackward,
+            base_rows(rows, dim, w_kl, LOG_VAR_CLAMP)?,
+            &[&mu.buffer, &log_var.buffer, &eps.buffer, &dz.buffer],
+            &[&dmu.buffer, &dlog_var.buffer],
+            rows * dim,
+        )
+    }
+
+    fn clamp_with_mask(
+        &self,
+        n: usize,
+        bound: f32,
+        x: &mut GpuBuf,
+        mask: &mut GpuBuf,
+    ) -> Result<()> {
+        checks::same_len("clamp_with_mask", n, &[("x", x.len), ("mask", mask.len)])?;
+        baseline(
+            self,
+            Kernel::ClampWithMask,
+            base_n(n, 0.0, bound)?,
+            &[],
+            &[&x.buffer, &mask.buffer],
+            n,
+        )
+    }
+
+    fn tanh_slope(&self, n: usize, h: &GpuBuf, s: &mut GpuBuf) -> Result<()> {
+        checks::same_len("tanh_slope", n, &[("h", h.len), ("s", s.len)])?;
+        baseline(
+            self,
+            Kernel::TanhSlope,
+            base_n(n, 0.0, 0.0)?,
+            &[&h.buffer],
+            &[&s.buffer],
+            n,
+        )
+    }
+
+    fn tanh_slope_backward(
+        &self,
+        n: usize,
+        h: &GpuBuf,
+        s_bar: &GpuBuf,
+        a_bar: &mut GpuBuf,
+    ) -> Result<()> {
+        checks::same_len(
+            "tanh_slope_backward",
+            n,
+            &[("h", h.len), ("s_bar", s_bar.len), ("a_bar", a_bar.len)],
+        )?;
+        baseline(
+            self,
+            Kernel::TanhSlopeBackward,
+            base_n(n, 0.0, 0.0)?,
+            &[&h.buffer, &s_bar.buffer],
+            &[&a_bar.buffer],
+            n,
+        )
+    }
+
+    fn mul(&self, n: usize, a: &GpuBuf, b: &GpuBuf, out: &mut GpuBuf) -> Result<()> {
+        checks::same_len("mul", n, &[("a", a.len), ("b", b.len), ("out", out.len)])?;
+        baseline(
+            self,
+            Kernel::Mul,
+            base_n(n, 0.0, 0.0)?,
+            &[&a.buffer, &b.buffer],
+            &[&out.buffer],
+            n,
+        )
+    }
+
+    fn add_mul(&self, n: usize, alpha: f32, a: &GpuBuf, b: &GpuBuf, y: &mut GpuBuf) -> Result<()> {
+        checks::same_len("add_mul", n, &[("a", a.len), ("b", b.len), ("y", y.len)])?;
+        baseline(
+            self,
+            Kernel::AddMul,
+            base_n(n, alpha, 0.0)?,
+            &[&a.buffer, &b.buffer],
+            &[&y.buffer],
+            n,
+        )
+    }
+
+    fn scale(&self, n: usize, alpha: f32, x: &mut GpuBuf) -> Result<()> {
+        checks::same_len("scale", n, &[("x", x.len)])?;
+        baseline(
+            self,
+            Kernel::Scale,
+            base_n(n, alpha, 0.0)?,
+            &[],
+            &[&x.buffer],
+            n,
+        )
+    }
+
+    fn penalty_outer(
+        &self,
+        rows: usize,
+        dim: usize,
+        weight: f32,
+        g: &GpuBuf,
+        gbar: &mut GpuBuf,
+        loss: &mut GpuBuf,
+        loss_at: usize,
+    ) -> Result<()> {
+        checks::rows(
+            "penalty_outer",
+            rows,
+            dim,
+            &[("g", g.len, dim), ("gbar", gbar.len, dim)],
+        )?;
+        checks::loss_slot("penalty_outer", loss.len, loss_at)?;
+        // (‖g_i‖ − 1)² per row into the partials, then their mean into the loss slot
+        let partials = self.scratch(0, rows);
+        baseline(
+            self,
+            Kernel::PenaltyOuter,
+            base_rows(rows, dim, weight, 0.0)?,
+            &[&g.buffer],
+            &[&gbar.buffer, &partials],
+            rows,
+        )?;
+        reduce(
+            self,
+            1,
+            rows,
+            &partials,
+            1.0 / rows as f64,
+            &loss.buffer,
+            loss_at,
+        )
+    }
+
+    fn lerp_rows(
+        &self,
+        rows: usize,
+        dim: usize,
+        alpha: &GpuBuf,
+        a: &GpuBuf,
+        b: &GpuBuf,
+        out: &mut GpuBuf,
+    ) -> Result<()> {
+        checks::rows(
+            "lerp_rows",
+            rows,
+            dim,
+            &[
+                ("alpha", alpha.len, 1),
+                ("a", a.len, dim),
+                ("b", b.len, dim),
+                ("out", out.len, dim),
+            ],
+        )?;
+        baseline(
+            self,
+            Kernel::LerpRows,
+            base_rows(rows, dim, 0.0, 0.0)?,
+            &[&alpha.buffer, &a.buffer, &b.buffer],
+            &[&out.buffer],
+            rows * dim,
+        )
+    }
+
+    fn smooth_target_actions(
+        &self,
+        n: usize,
+        sigma: f32,
+        clip: f32,
+        actions: &GpuBuf,
+        noise: &GpuBuf,
+        out: &mut GpuBuf,
+    ) -> Result<()> {
+        checks::same_len(
+            "smooth_target_actions",
+            n,
+            &[
+                ("actions", actions.len),
+                ("noise", noise.len),
+                ("out", out.len),
+            ],
+        )?;
+        baseline(
+            self,
+            Kernel::SmoothTargetActions,
+            base_n(n, sigma, clip)?,
+            &[&actions.buffer, &noise.buffer],
+            &[&out.buffer],
+            n,
+        )
+    }
+
+    fn sf_td_target(
+        &self,
+        rows: usize,
+        dim: usize,
+        phi: &GpuBuf,
+        next1: &GpuBuf,
+        next2: &GpuBuf,
+        discount: &GpuBuf,
+        y: &mut GpuBuf,
+    ) -> Result<()> {
+        checks::rows(
+            "sf_td_target",
+            rows,
+            dim,
+            &[
+                ("phi", phi.len, dim),
+                ("next1", next1.len, dim),
+                ("next2", next2.len, dim),
+                ("discount", discount.len, 1),
+                ("y", y.len, dim),
+            ],
+        )?;
+        baseline(
+            self,
+            Kernel::SfTdTarget,
+            base_rows(rows, dim, 0.0, 0.0)?,
+            &[&phi.buffer, &next1.buffer, &next2.buffer, &discount.buffer],
+            &[&y.buffer],
+            rows * dim,
         )
     }
 }

@@ -132,6 +132,15 @@ uniform! {
     }
 }
 
+uniform! {
+    /// The baselines' elementwise pieces (`baselines.wgsl`): `n` elements or `rows × dim`,
+    /// a scalar (`w_kl`, α, σ or the penalty weight) and a bound (a clamp).
+    Base in Baselines {
+        n: u32, rows: u32, dim: u32, _p0: u32,
+        scale: f32, bound: f32, _p1: f32, _p2: f32,
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -182,6 +191,7 @@ mod tests {
         check::<Policy>();
         check::<PolicyB>();
         check::<Layout>();
+        check::<Base>();
     }
 
     /// Every shader has one uniform struct, and the test above covers each.
@@ -200,6 +210,7 @@ mod tests {
             Policy::SHADER,
             PolicyB::SHADER,
             Layout::SHADER,
+            Base::SHADER,
         ];
         for shader in Shader::ALL {
             assert!(covered.contains(&shader), "{}: no uniform", shader.file());
