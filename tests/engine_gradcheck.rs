@@ -1,6 +1,8 @@
 //! Central finite-difference checks of every backward on the CPU backend: each kernel's
 //! analytic gradient of a scalar objective `L = Σ r·output` (random `r`) against
-//! `(L(x + h) − L(x − h)) / 2h`, with the objective accumulated in f64.
+//! `(L(x + h) − L(x − h)) / 2h`, with the objective accumulated in f64 — the baselines'
+//! pieces (baselines.md §6) included: the VAE sample + KL (with the log-variance clamp's mask),
+//! the tanh slope and the gradient penalty's outer piece.
 
 use contrairl_gpu::engine::nn::{Mlp, MlpSpec};
 use contrairl_gpu::engine::testing::*;
@@ -296,4 +298,124 @@ fn policy_backward_matches_finite_differences() {
     b.policy_backward(d, &head, &a, &e, &ra, &rl, &mut dh)
         .unwrap();
     check("policy dhead", &dh, &f, &head, 1e-3);
+}
+
+/// The reparameterised Gaussian + KL backward against central differences of
+/// `L = Σ r ⊙ z + w Σ_rows kl` in μ and log σ²; beyond the ±10 clamp the objective is flat in
+/// log σ² and the clamp's mask passes no gradient (a separate check: e^10 in the KL would
+/// swamp an f32 difference quotient).
+#[test]
+fn vae_sample_kl_backward_matches_finite_differences() {
+    let b = CpuBackend::new();
+    let (rows, dim) = (5, 3);
+    let n = rows * dim;
+    let mu = uniform(30, n, -1.5, 1.5);
+    let lv = uniform(31, n, -2.0, 2.0);
+    let eps = uniform(32, n, -2.0, 2.0);
+    let r = uniform(33, n, -1.0, 1.0);
+    let w = 0.3f32;
+    let forward = |mu: &[f32], lv: &[f32]| {
+        let (mut z, mut kl) = (vec![0.0; n], vec![0.0; rows]);
+        b.vae_sample_kl(rows, dim, &mu.to_vec(), &lv.to_vec(), &eps, &mut z, &mut kl)
+            .unwrap();
+        (z, kl)
+    };
+    let f = |mu: &[f32], lv: &[f32]| {
+        let (z, kl) = forward(mu, lv);
+        project(&r, &z) + w as f64 * kl.iter().map(|&k| k as f64).sum::<f64>()
+    };
+    let backward = |lv: &[f32]| {
+        let (mut dmu, mut dlv) = (vec![0.0; n], vec![0.0; n]);
+        b.vae_sample_kl_backward(
+            rows,
+            dim,
+            w,
+            &mu,
+            &lv.to_vec(),
+            &eps,
+            &r,
+            &mut dmu,
+            &mut dlv,
+        )
+        .unwrap();
+        (dmu, dlv)
+    };
+    let (dmu, dlv) = backward(&lv);
+    check("vae dmu", &dmu, &|m| f(m, &lv), &mu, 1e-3);
+    check("vae dlog_var", &dlv, &|l| f(&mu, l), &lv, 1e-3);
+    // beyond the clamp, on either side
+    for (at, beyond) in [(1, 11.0), (7, -10.5)] {
+        let mut lv2 = lv.clone();
+        lv2[at] = beyond;
+        let moved = {
+            let mut l = lv2.clone();
+            l[at] += 0.5 * beyond.signum();
+            l
+        };
+        assert_eq!(
+            forward(&mu, &lv2),
+            forward(&mu, &moved),
+            "flat beyond the clamp"
+        );
+        let (dmu2, dlv2) = backward(&lv2);
+        assert_eq!(dlv2[at], 0.0, "no gradient beyond the clamp");
+        assert_eq!(dmu2[at], r[at] + w * mu[at]);
+    }
+}
+
+/// The tanh slope's backward: `ā = −2 h ⊙ s̄ ⊙ (1 − h²)` is d/da of `Σ r ⊙ (1 − tanh(a)²)`,
+/// and `add_mul(−2, h, s̄)` its gradient in h (the form the penalty uses where h has a second
+/// use).
+#[test]
+fn tanh_slope_backward_matches_finite_differences() {
+    let b = CpuBackend::new();
+    let n = 11;
+    let a = uniform(34, n, -2.0, 2.0);
+    let r = uniform(35, n, -1.0, 1.0);
+    let slope = |h: &[f32]| {
+        let mut s = vec![0.0; n];
+        b.tanh_slope(n, &h.to_vec(), &mut s).unwrap();
+        project(&r, &s)
+    };
+    let tanh = |a: &[f32]| a.iter().map(|x| x.tanh()).collect::<Vec<f32>>();
+    let h = tanh(&a);
+    let mut abar = vec![0.0; n];
+    b.tanh_slope_backward(n, &h, &r, &mut abar).unwrap();
+    check("tanh slope da", &abar, &|a| slope(&tanh(a)), &a, 1e-3);
+    let mut hbar = vec![0.0; n];
+    b.add_mul(n, -2.0, &h, &r, &mut hbar).unwrap();
+    check("tanh slope dh", &hbar, &slope, &h, 1e-3);
+}
+
+/// The penalty's outer piece: `ḡ = weight · ∂P/∂g` of `P = mean (‖g_i‖ − 1)²` against central
+/// differences of P, rows with ‖g‖ on both sides of 1; a zero row (not differentiable) gets 0.
+#[test]
+fn penalty_outer_matches_finite_differences() {
+    let b = CpuBackend::new();
+    let (rows, dim) = (6, 3);
+    let mut g = uniform(36, rows * dim, -1.0, 1.0);
+    g[3 * dim..4 * dim].fill(0.0);
+    let p = |g: &[f32]| {
+        let (mut gbar, mut l) = (vec![0.0; g.len()], vec![0.0]);
+        b.penalty_outer(rows, dim, 1.0, &g.to_vec(), &mut gbar, &mut l, 0)
+            .unwrap();
+        l[0] as f64
+    };
+    let weight = 2.0;
+    let (mut gbar, mut l) = (vec![0.0; g.len()], vec![0.0]);
+    b.penalty_outer(rows, dim, weight, &g, &mut gbar, &mut l, 0)
+        .unwrap();
+    let norms: Vec<f32> = g
+        .chunks(dim)
+        .map(|r| r.iter().map(|x| x * x).sum::<f32>().sqrt())
+        .collect();
+    assert!(norms.iter().any(|&n| n > 1.0) && norms.iter().any(|&n| n > 0.0 && n < 1.0));
+    let idx: Vec<usize> = (0..g.len()).filter(|&i| i / dim != 3).collect();
+    let num: Vec<f64> = numeric(&p, &g, &idx, 1e-3)
+        .iter()
+        .map(|d| weight as f64 * d)
+        .collect();
+    let got: Vec<f32> = idx.iter().map(|&i| gbar[i]).collect();
+    assert_close("penalty dg", &got, &num, TOL_FD);
+    assert_eq!(&gbar[3 * dim..4 * dim], [0.0; 3], "a zero row");
 }

@@ -661,6 +661,255 @@ fn shape_mismatch_is_a_clear_error<B: Backend>(b: &B) {
     );
 }
 
+/// `(rows, dim)` of the baselines' row-wise kernels: one row, a prime, one past a workgroup of
+/// 256 threads with a dim that is not a power of two, and past it with dim 1.
+const BASELINE_ROWS: [(usize, usize); 4] = [(1, 1), (37, 3), (257, 17), (300, 1)];
+/// Lengths of the baselines' elementwise kernels (the last one folds the grid).
+const BASELINE_LENS: [usize; 4] = [1, 37, 257, 70_001];
+
+/// The reparameterised Gaussian + KL and its backward, some log σ² beyond the ±10 clamp
+/// (no gradient passes there).
+fn vae_sample_kl_matches_reference<B: Backend>(b: &B) {
+    for (rows, dim) in BASELINE_ROWS {
+        let n = rows * dim;
+        let seed = 200 + n as u64;
+        let mu = uniform(seed, n, -2.0, 2.0);
+        let lv = uniform(seed + 1, n, -12.0, 12.0);
+        let eps = uniform(seed + 2, n, -2.0, 2.0);
+        let dzv = uniform(seed + 3, n, -1.0, 1.0);
+        let w_kl = 0.3;
+        let what = format!("(rows={rows}, dim={dim})");
+        let (z_ref, kl_ref) = ref_vae_sample_kl(dim, &mu, &lv, &eps);
+        let (dmu_ref, dlv_ref) = ref_vae_sample_kl_backward(w_kl, &mu, &lv, &eps, &dzv);
+        let (mub, lvb, eb, dzb) = (
+            b.upload(&mu).unwrap(),
+            b.upload(&lv).unwrap(),
+            b.upload(&eps).unwrap(),
+            b.upload(&dzv).unwrap(),
+        );
+        let (mut z, mut kl) = (b.zeros(n).unwrap(), b.zeros(rows).unwrap());
+        b.vae_sample_kl(rows, dim, &mub, &lvb, &eb, &mut z, &mut kl)
+            .unwrap();
+        assert_close(&format!("z {what}"), &b.read(&z).unwrap(), &z_ref, TOL_ELEM);
+        // a sum of `dim` terms per row
+        assert_close(
+            &format!("kl {what}"),
+            &b.read(&kl).unwrap(),
+            &kl_ref,
+            TOL_REDUCE,
+        );
+        let (mut dmu, mut dlv) = (b.zeros(n).unwrap(), b.zeros(n).unwrap());
+        b.vae_sample_kl_backward(rows, dim, w_kl, &mub, &lvb, &eb, &dzb, &mut dmu, &mut dlv)
+            .unwrap();
+        assert_close(
+            &format!("dmu {what}"),
+            &b.read(&dmu).unwrap(),
+            &dmu_ref,
+            TOL_ELEM,
+        );
+        let dlv = b.read(&dlv).unwrap();
+        assert_close(&format!("dlog_var {what}"), &dlv, &dlv_ref, TOL_ELEM);
+        for (j, &x) in lv.iter().enumerate() {
+            if x.abs() >= 10.0 {
+                assert_eq!(dlv[j], 0.0, "dlog_var {what} at {j}: beyond the clamp");
+            }
+        }
+    }
+    // a wrong length names the buffer
+    let x = b.zeros(6).unwrap();
+    let (mut z, mut kl) = (b.zeros(6).unwrap(), b.zeros(3).unwrap());
+    let err = b
+        .vae_sample_kl(2, 3, &x, &x, &x, &mut z, &mut kl)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("kl") && err.contains('3') && err.contains('2'),
+        "{err}"
+    );
+}
+
+/// The reward clamp with its mask, and the gradient penalty's elementwise pieces.
+fn clamp_and_penalty_pieces_match_reference<B: Backend>(b: &B) {
+    for n in BASELINE_LENS {
+        let seed = 300 + n as u64;
+        let x = uniform(seed, n, -3.0, 3.0);
+        let h = uniform(seed + 1, n, -1.0, 1.0);
+        let r = uniform(seed + 2, n, -2.0, 2.0);
+        let y0 = uniform(seed + 3, n, -1.0, 1.0);
+        let what = format!("(n={n})");
+        let bound = 1.5;
+        let mut xb = b.upload(&x).unwrap();
+        let mut mask = b.upload(&vec![7.0; n]).unwrap();
+        b.clamp_with_mask(n, bound, &mut xb, &mut mask).unwrap();
+        let clamped: Vec<f32> = x.iter().map(|v| v.clamp(-bound, bound)).collect();
+        let inside: Vec<f32> = x
+            .iter()
+            .map(|v| f32::from(u8::from(v.abs() < bound)))
+            .collect();
+        assert_eq!(b.read(&xb).unwrap(), clamped, "clamped {what}");
+        assert_eq!(b.read(&mask).unwrap(), inside, "mask {what}");
+
+        let (hb, rb) = (b.upload(&h).unwrap(), b.upload(&r).unwrap());
+        let mut out = b.zeros(n).unwrap();
+        b.tanh_slope(n, &hb, &mut out).unwrap();
+        let want: Vec<f64> = h.iter().map(|&v| 1.0 - (v as f64).powi(2)).collect();
+        assert_close(
+            &format!("tanh slope {what}"),
+            &b.read(&out).unwrap(),
+            &want,
+            TOL_ELEM,
+        );
+        b.tanh_slope_backward(n, &hb, &rb, &mut out).unwrap();
+        let want: Vec<f64> = h
+            .iter()
+            .zip(&r)
+            .map(|(&v, &s)| -2.0 * v as f64 * s as f64 * (1.0 - (v as f64).powi(2)))
+            .collect();
+        assert_close(
+            &format!("tanh slope backward {what}"),
+            &b.read(&out).unwrap(),
+            &want,
+            TOL_ELEM,
+        );
+        b.mul(n, &hb, &rb, &mut out).unwrap();
+        let prod: Vec<f64> = h
+            .iter()
+            .zip(&r)
+            .map(|(&a, &c)| a as f64 * c as f64)
+            .collect();
+        assert_close(
+            &format!("mul {what}"),
+            &b.read(&out).unwrap(),
+            &prod,
+            TOL_ELEM,
+        );
+        let mut y = b.upload(&y0).unwrap();
+        b.add_mul(n, -2.0, &hb, &rb, &mut y).unwrap();
+        let want: Vec<f64> = y0
+            .iter()
+            .zip(&prod)
+            .map(|(&a, &p)| a as f64 - 2.0 * p)
+            .collect();
+        assert_close(
+            &format!("add_mul {what}"),
+            &b.read(&y).unwrap(),
+            &want,
+            TOL_ELEM,
+        );
+        b.scale(n, 0.25, &mut y).unwrap();
+        let want: Vec<f64> = want.iter().map(|v| 0.25 * v).collect();
+        assert_close(
+            &format!("scale {what}"),
+            &b.read(&y).unwrap(),
+            &want,
+            TOL_ELEM,
+        );
+    }
+}
+
+/// The penalty's outer piece `(‖g_i‖ − 1)²` and its gradient, norms on both sides of 1 and a
+/// zero row (no gradient), the mean written to one slot of a longer loss buffer.
+fn penalty_outer_matches_reference<B: Backend>(b: &B) {
+    for (rows, dim) in BASELINE_ROWS {
+        let n = rows * dim;
+        let mut g = uniform(400 + n as u64, n, -1.2, 1.2);
+        if rows > 1 {
+            g[dim..2 * dim].fill(0.0);
+        }
+        let weight = 2.5;
+        let (p_ref, gbar_ref) = ref_penalty_outer(dim, weight, &g);
+        let gb = b.upload(&g).unwrap();
+        let mut gbar = b.upload(&vec![7.0; n]).unwrap();
+        let mut loss = b.upload(&[9.0, 9.0, 9.0]).unwrap();
+        b.penalty_outer(rows, dim, weight, &gb, &mut gbar, &mut loss, 1)
+            .unwrap();
+        let what = format!("(rows={rows}, dim={dim})");
+        assert_close(
+            &format!("gbar {what}"),
+            &b.read(&gbar).unwrap(),
+            &gbar_ref,
+            TOL_GEMM,
+        );
+        let want = [9.0, p_ref, 9.0];
+        assert_close(
+            &format!("P {what}"),
+            &b.read(&loss).unwrap(),
+            &want,
+            TOL_REDUCE,
+        );
+    }
+}
+
+/// The penalty's interpolates ẑ, TD3's clipped target noise and SFM's twin-mean TD target.
+fn interpolates_noise_and_td_target_match_reference<B: Backend>(b: &B) {
+    for (rows, dim) in BASELINE_ROWS {
+        let n = rows * dim;
+        let seed = 500 + n as u64;
+        let alpha = uniform(seed, rows, 0.0, 1.0);
+        let (a, c) = (
+            uniform(seed + 1, n, -2.0, 2.0),
+            uniform(seed + 2, n, -2.0, 2.0),
+        );
+        let (ab, ub, cb) = (
+            b.upload(&alpha).unwrap(),
+            b.upload(&a).unwrap(),
+            b.upload(&c).unwrap(),
+        );
+        let mut out = b.zeros(n).unwrap();
+        b.lerp_rows(rows, dim, &ab, &ub, &cb, &mut out).unwrap();
+        let want: Vec<f64> = (0..n)
+            .map(|i| {
+                let t = alpha[i / dim] as f64;
+                t * a[i] as f64 + (1.0 - t) * c[i] as f64
+            })
+            .collect();
+        let what = format!("(rows={rows}, dim={dim})");
+        assert_close(
+            &format!("lerp rows {what}"),
+            &b.read(&out).unwrap(),
+            &want,
+            TOL_ELEM,
+        );
+        // every third row terminated: no bootstrap
+        let phi = uniform(seed + 3, n, -1.0, 1.0);
+        let discount: Vec<f32> = (0..rows)
+            .map(|i| if i % 3 == 1 { 0.0 } else { 0.99 })
+            .collect();
+        let (pb, db) = (b.upload(&phi).unwrap(), b.upload(&discount).unwrap());
+        b.sf_td_target(rows, dim, &pb, &ub, &cb, &db, &mut out)
+            .unwrap();
+        let want: Vec<f64> = (0..n)
+            .map(|i| phi[i] as f64 + discount[i / dim] as f64 * 0.5 * (a[i] as f64 + c[i] as f64))
+            .collect();
+        assert_close(
+            &format!("sf td target {what}"),
+            &b.read(&out).unwrap(),
+            &want,
+            TOL_ELEM,
+        );
+    }
+    for n in BASELINE_LENS {
+        let acts = uniform(600 + n as u64, n, -1.0, 1.0);
+        let noise = uniform(601 + n as u64, n, -4.0, 4.0);
+        let (sigma, clip) = (0.2, 0.5);
+        let (ab, nb) = (b.upload(&acts).unwrap(), b.upload(&noise).unwrap());
+        let mut out = b.zeros(n).unwrap();
+        b.smooth_target_actions(n, sigma, clip, &ab, &nb, &mut out)
+            .unwrap();
+        let want: Vec<f64> = acts
+            .iter()
+            .zip(&noise)
+            .map(|(&a, &e)| {
+                let e = (sigma as f64 * e as f64).clamp(-clip as f64, clip as f64);
+                (a as f64 + e).clamp(-1.0, 1.0)
+            })
+            .collect();
+        let got = b.read(&out).unwrap();
+        assert_close(&format!("target noise (n={n})"), &got, &want, TOL_ELEM);
+        assert!(got.iter().all(|a| a.abs() <= 1.0));
+    }
+}
+
 macro_rules! backend_tests {
     ($name:ident, $make:expr) => {
         mod $name {
@@ -687,6 +936,13 @@ macro_rules! backend_tests {
             case!(policy, policy_matches_reference);
             case!(concat_split, concat_and_split_are_inverse);
             case!(shape_errors, shape_mismatch_is_a_clear_error);
+            case!(vae_sample_kl, vae_sample_kl_matches_reference);
+            case!(
+                clamp_and_penalty_pieces,
+                clamp_and_penalty_pieces_match_reference
+            );
+            case!(penalty_outer, penalty_outer_matches_reference);
+            case!(sfm_pieces, interpolates_noise_and_td_target_match_reference);
         }
     };
 }

@@ -293,6 +293,68 @@ pub fn ref_cross(spec: &CrossSpec, ua: &[f32], ub: &[f32]) -> (f64, Vec<f64>, Ve
     (loss / p, da, db)
 }
 
+/// Naive reparameterised Gaussian: `(z (rows, dim), kl (rows,))` with the log-variance
+/// clamped at ±[`LOG_VAR_CLAMP`](super::shapes::LOG_VAR_CLAMP).
+pub fn ref_vae_sample_kl(
+    dim: usize,
+    mu: &[f32],
+    log_var: &[f32],
+    eps: &[f32],
+) -> (Vec<f64>, Vec<f64>) {
+    let c = super::shapes::LOG_VAR_CLAMP as f64;
+    let mut z = vec![0.0; mu.len()];
+    let mut kl = vec![0.0; mu.len() / dim];
+    for j in 0..mu.len() {
+        let (m, lv) = (mu[j] as f64, (log_var[j] as f64).clamp(-c, c));
+        z[j] = m + (0.5 * lv).exp() * eps[j] as f64;
+        kl[j / dim] += 0.5 * (m * m + lv.exp() - lv - 1.0);
+    }
+    (z, kl)
+}
+
+/// Naive backward of [`ref_vae_sample_kl`] for `Σ dz ⊙ z + w_kl Σ kl`: `(dμ, dlog σ²)`.
+pub fn ref_vae_sample_kl_backward(
+    w_kl: f32,
+    mu: &[f32],
+    log_var: &[f32],
+    eps: &[f32],
+    dz: &[f32],
+) -> (Vec<f64>, Vec<f64>) {
+    let (c, w) = (super::shapes::LOG_VAR_CLAMP as f64, w_kl as f64);
+    let dmu = (0..mu.len())
+        .map(|j| dz[j] as f64 + w * mu[j] as f64)
+        .collect();
+    let dlv = (0..mu.len())
+        .map(|j| {
+            let lv = log_var[j] as f64;
+            if lv.abs() < c {
+                dz[j] as f64 * 0.5 * (0.5 * lv).exp() * eps[j] as f64 + w * 0.5 * (lv.exp() - 1.0)
+            } else {
+                0.0
+            }
+        })
+        .collect();
+    (dmu, dlv)
+}
+
+/// Naive WGAN-GP outer piece: `(P = mean_i (‖g_i‖ − 1)², weight · ∂P/∂g)` of `g: (rows, dim)`.
+pub fn ref_penalty_outer(dim: usize, weight: f32, g: &[f32]) -> (f64, Vec<f64>) {
+    let rows = g.len() / dim;
+    let mut p = 0.0;
+    let mut gbar = vec![0.0; g.len()];
+    for (i, row) in g.chunks_exact(dim).enumerate() {
+        let norm = row.iter().map(|&x| (x as f64).powi(2)).sum::<f64>().sqrt();
+        p += (norm - 1.0).powi(2) / rows as f64;
+        if norm > 0.0 {
+            for (k, &x) in row.iter().enumerate() {
+                gbar[i * dim + k] =
+                    weight as f64 * 2.0 * (norm - 1.0) * x as f64 / (norm * rows as f64);
+            }
+        }
+    }
+    (p, gbar)
+}
+
 /// Unit rows of random data `(n, d)`, each row normalised in f64.
 pub fn unit_rows(seed: u64, n: usize, d: usize) -> Vec<f32> {
     let mut z = uniform(seed, n * d, -1.0, 1.0);
