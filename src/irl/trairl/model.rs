@@ -17,7 +17,11 @@
 //! ```
 //!
 //! The penalty's gradient is an exact double backprop through the critic's two tanh layers
-//! (§6.1), composed of the backend's linear kernels and the host pieces of [`super::ops`].
+//! (§6.1), composed of the backend's linear kernels and its elementwise pieces
+//! (`tanh_slope(_backward)`, `mul`, `add_mul`, `penalty_outer`); the VAE's sample and KL,
+//! the penalty's interpolates and the reward clamp are backend kernels too. The host keeps
+//! the f-IRL covariance weights and the reward's global gradient-norm clip
+//! ([`super::ops`]: reductions of a whole batch to a few values), and reads back the losses.
 
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
@@ -147,11 +151,15 @@ fn tanh_mlp(inp: usize, hidden: &[usize], out: usize, models: usize) -> MlpSpec 
 ///
 /// The products `x W` are `linear_backward`'s input gradient, `x Wᵀ` is `linear_forward` on a
 /// copy of the parameters with zero biases, the outer-product sums are `linear_backward`'s
-/// weight gradients (its bias part dropped where the formula has none).
+/// weight gradients (its bias part dropped where the formula has none; `∂w₃` is layer 3's
+/// weight gradient with input `s₂ ⊙ δ̄₂` and `dD = 1`). The elementwise steps are the backend's
+/// `tanh_slope`, `mul`, `tanh_slope_backward` (ā₂), `add_mul` (h̄₁ −= 2 h₁ ⊙ s̄₁) and
+/// `penalty_outer` (P, ḡ); the parts of ∂params are summed on the device, each an `axpy` of
+/// a zeroed buffer holding one layer's gradients, in the order of the formulas above. All of it
+/// stays on the device; only P is read back.
 pub struct GradPenalty<B: Backend> {
     pub n: usize,
     layers: Vec<(LinearDims, ParamAt, Act)>,
-    param_count: usize,
     ones: B::Buf,
     out: B::Buf,
     h1: B::Buf,
@@ -163,14 +171,22 @@ pub struct GradPenalty<B: Backend> {
     g: B::Buf,
     gbar: B::Buf,
     dbar1: B::Buf,
+    s1: B::Buf,
+    sbar1: B::Buf,
     ubar1: B::Buf,
     dbar2: B::Buf,
+    s2: B::Buf,
+    sd2: B::Buf,
+    sbar2: B::Buf,
     abar2: B::Buf,
     hbar1: B::Buf,
     tmp1: B::Buf,
     tmp2: B::Buf,
     nobias: B::Buf,
+    /// Zeros as long as the widest bias (copied over the biases that a formula drops).
+    zero_bias: B::Buf,
     tmp_grads: B::Buf,
+    loss: B::Buf,
     /// λ ∂P/∂params after [`GradPenalty::penalty`] with gradients.
     pub grads: B::Buf,
 }
@@ -187,7 +203,6 @@ impl<B: Backend> GradPenalty<B> {
         Ok(GradPenalty {
             n,
             layers: spec.layers(n),
-            param_count: spec.param_count(),
             ones: b.upload(&vec![1.0; n])?,
             out: z(1)?,
             h1: z(h1)?,
@@ -199,16 +214,34 @@ impl<B: Backend> GradPenalty<B> {
             g: z(l)?,
             gbar: z(l)?,
             dbar1: z(h1)?,
+            s1: z(h1)?,
+            sbar1: z(h1)?,
             ubar1: z(h1)?,
             dbar2: z(h2)?,
+            s2: z(h2)?,
+            sd2: z(h2)?,
+            sbar2: z(h2)?,
             abar2: z(h2)?,
             hbar1: z(h1)?,
             tmp1: z(h1)?,
             tmp2: z(h2)?,
             nobias: b.zeros(spec.param_count())?,
+            zero_bias: b.zeros(h1.max(h2))?,
             tmp_grads: b.zeros(spec.param_count())?,
+            loss: b.zeros(1)?,
             grads: b.zeros(spec.param_count())?,
         })
+    }
+
+    /// `grads += tmp_grads` after a `linear_backward` into the zeroed `tmp_grads` wrote the
+    /// weight (and bias) gradients of layer `(d, at)`; the bias part is dropped unless `bias`.
+    fn accumulate(&mut self, b: &B, d: LinearDims, at: ParamAt, bias: bool) -> anyhow::Result<()> {
+        if !bias {
+            b.copy(&self.zero_bias, 0, &mut self.tmp_grads, at.b, d.b_len())?;
+        }
+        let n = b.len(&self.grads);
+        b.axpy(n, 1.0, &self.tmp_grads, &mut self.grads)?;
+        Ok(())
     }
 
     /// P at the points `z: (n, in)` of the critic `params`; with `weight`, also writes
@@ -223,9 +256,10 @@ impl<B: Backend> GradPenalty<B> {
         let [(d1, at1, _), (d2, at2, _), (d3, at3, _)] =
             [self.layers[0], self.layers[1], self.layers[2]];
         let id = Act::Identity;
+        let (n1, n2) = (d1.y_len(), d2.y_len());
         b.linear_forward(d1, Act::Tanh, z, params, at1, &mut self.h1)?;
         b.linear_forward(d2, Act::Tanh, &self.h1, params, at2, &mut self.h2)?;
-        // g = ∇_z D: the input-gradient pass with dD = 1
+        // g = ∇_z D: the input-gradient pass with dD = 1 (so v₂ = 1 · w₃ on every row)
         b.copy(&self.ones, 0, &mut self.out, 0, self.n)?;
         b.linear_backward(
             d3,
@@ -238,7 +272,7 @@ impl<B: Backend> GradPenalty<B> {
             None,
             Some(&mut self.v2),
         )?;
-        b.copy(&self.v2, 0, &mut self.delta2, 0, d2.y_len())?;
+        b.copy(&self.v2, 0, &mut self.delta2, 0, n2)?;
         b.linear_backward(
             d2,
             Act::Tanh,
@@ -250,7 +284,7 @@ impl<B: Backend> GradPenalty<B> {
             None,
             Some(&mut self.u1),
         )?;
-        b.copy(&self.u1, 0, &mut self.delta1, 0, d1.y_len())?;
+        b.copy(&self.u1, 0, &mut self.delta1, 0, n1)?;
         b.linear_backward(
             d1,
             Act::Tanh,
@@ -262,27 +296,29 @@ impl<B: Backend> GradPenalty<B> {
             None,
             Some(&mut self.g),
         )?;
-        let (p, gbar) = ops::penalty_outer(&b.read(&self.g)?, d1.inp, weight.unwrap_or(1.0));
+        // P = mean (‖g‖ − 1)², ḡ = weight ∂P/∂g
+        b.penalty_outer(
+            self.n,
+            d1.inp,
+            weight.unwrap_or(1.0),
+            &self.g,
+            &mut self.gbar,
+            &mut self.loss,
+            0,
+        )?;
         if weight.is_none() {
-            return Ok(p);
+            return Ok(b.read(&self.loss)?[0]);
         }
-        let mut acc = vec![0.0f32; self.param_count];
-        let add = |acc: &mut [f32], g: &[f32], from: usize, len: usize| {
-            for (a, x) in acc[from..from + len].iter_mut().zip(&g[from..from + len]) {
-                *a += x;
-            }
-        };
-        let mut host_params = b.read(params)?;
-        let w3 = host_params[at3.w..at3.w + d3.w_len()].to_vec();
+        // the parameters with zero biases, for the products x Wᵀ
+        let np = b.len(params);
+        b.copy(params, 0, &mut self.nobias, 0, np)?;
         for (d, at, _) in &self.layers {
-            host_params[at.b..at.b + d.b_len()]
-                .iter_mut()
-                .for_each(|x| *x = 0.0);
+            b.copy(&self.zero_bias, 0, &mut self.nobias, at.b, d.b_len())?;
         }
-        b.write(&mut self.nobias, &host_params)?;
-        b.write(&mut self.gbar, &gbar)?;
+        b.fill_zero(&mut self.grads)?;
         // ∂W₁ += δ₁ᵀ ḡ
-        b.copy(&self.delta1, 0, &mut self.tmp1, 0, d1.y_len())?;
+        b.copy(&self.delta1, 0, &mut self.tmp1, 0, n1)?;
+        b.fill_zero(&mut self.tmp_grads)?;
         b.linear_backward(
             d1,
             id,
@@ -294,15 +330,15 @@ impl<B: Backend> GradPenalty<B> {
             Some(&mut self.tmp_grads),
             None,
         )?;
-        add(&mut acc, &b.read(&self.tmp_grads)?, at1.w, d1.w_len());
+        self.accumulate(b, d1, at1, false)?;
         // δ̄₁ = ḡ W₁ᵀ; ū₁ = s₁ ⊙ δ̄₁; s̄₁ = u₁ ⊙ δ̄₁
         b.linear_forward(d1, id, &self.gbar, &self.nobias, at1, &mut self.dbar1)?;
-        let (h1, dbar1, u1) = (b.read(&self.h1)?, b.read(&self.dbar1)?, b.read(&self.u1)?);
-        let s1 = ops::tanh_slope(&h1);
-        let sbar1 = ops::mul(&u1, &dbar1);
-        b.write(&mut self.ubar1, &ops::mul(&s1, &dbar1))?;
+        b.tanh_slope(n1, &self.h1, &mut self.s1)?;
+        b.mul(n1, &self.u1, &self.dbar1, &mut self.sbar1)?;
+        b.mul(n1, &self.s1, &self.dbar1, &mut self.ubar1)?;
         // ∂W₂ += δ₂ᵀ ū₁
-        b.copy(&self.delta2, 0, &mut self.tmp2, 0, d2.y_len())?;
+        b.copy(&self.delta2, 0, &mut self.tmp2, 0, n2)?;
+        b.fill_zero(&mut self.tmp_grads)?;
         b.linear_backward(
             d2,
             id,
@@ -314,22 +350,30 @@ impl<B: Backend> GradPenalty<B> {
             Some(&mut self.tmp_grads),
             None,
         )?;
-        add(&mut acc, &b.read(&self.tmp_grads)?, at2.w, d2.w_len());
-        // δ̄₂ = ū₁ W₂ᵀ; ∂w₃ = Σ s₂ ⊙ δ̄₂; s̄₂ = w₃ ⊙ δ̄₂; ā₂ = −2 h₂ ⊙ s̄₂ ⊙ s₂
+        self.accumulate(b, d2, at2, false)?;
+        // δ̄₂ = ū₁ W₂ᵀ; ∂w₃ = Σ_rows s₂ ⊙ δ̄₂ (the weight gradient of layer 3 with input s₂ ⊙ δ̄₂
+        // and dD = 1); s̄₂ = w₃ ⊙ δ̄₂; ā₂ = −2 h₂ ⊙ s̄₂ ⊙ s₂
         b.linear_forward(d2, id, &self.ubar1, &self.nobias, at2, &mut self.dbar2)?;
-        let (h2, dbar2) = (b.read(&self.h2)?, b.read(&self.dbar2)?);
-        let width = d2.out;
-        let s2 = ops::tanh_slope(&h2);
-        let sd = ops::mul(&s2, &dbar2);
-        let mut sbar2 = dbar2;
-        for (i, row) in sd.chunks_exact(width).enumerate() {
-            for j in 0..width {
-                acc[at3.w + j] += row[j];
-                sbar2[i * width + j] *= w3[j];
-            }
-        }
-        b.write(&mut self.abar2, &ops::tanh_slope_backward(&h2, &sbar2))?;
+        b.tanh_slope(n2, &self.h2, &mut self.s2)?;
+        b.mul(n2, &self.s2, &self.dbar2, &mut self.sd2)?;
+        b.copy(&self.ones, 0, &mut self.out, 0, self.n)?;
+        b.fill_zero(&mut self.tmp_grads)?;
+        b.linear_backward(
+            d3,
+            id,
+            &self.sd2,
+            params,
+            at3,
+            &self.ones,
+            &mut self.out,
+            Some(&mut self.tmp_grads),
+            None,
+        )?;
+        self.accumulate(b, d3, at3, false)?;
+        b.mul(n2, &self.dbar2, &self.v2, &mut self.sbar2)?;
+        b.tanh_slope_backward(n2, &self.h2, &self.sbar2, &mut self.abar2)?;
         // ∂W₂ += ā₂ᵀ h₁, ∂b₂ = Σ ā₂, h̄₁ = ā₂ W₂
+        b.fill_zero(&mut self.tmp_grads)?;
         b.linear_backward(
             d2,
             id,
@@ -341,15 +385,10 @@ impl<B: Backend> GradPenalty<B> {
             Some(&mut self.tmp_grads),
             Some(&mut self.hbar1),
         )?;
-        let t = b.read(&self.tmp_grads)?;
-        add(&mut acc, &t, at2.w, d2.w_len());
-        add(&mut acc, &t, at2.b, d2.b_len());
+        self.accumulate(b, d2, at2, true)?;
         // h̄₁ −= 2 h₁ ⊙ s̄₁; ā₁ = h̄₁ ⊙ s₁ (the tanh backward); ∂W₁ += ā₁ᵀ z, ∂b₁ = Σ ā₁
-        let mut hbar1 = b.read(&self.hbar1)?;
-        for ((x, &h), &s) in hbar1.iter_mut().zip(&h1).zip(&sbar1) {
-            *x -= 2.0 * h * s;
-        }
-        b.write(&mut self.hbar1, &hbar1)?;
+        b.add_mul(n1, -2.0, &self.h1, &self.sbar1, &mut self.hbar1)?;
+        b.fill_zero(&mut self.tmp_grads)?;
         b.linear_backward(
             d1,
             Act::Tanh,
@@ -361,11 +400,8 @@ impl<B: Backend> GradPenalty<B> {
             Some(&mut self.tmp_grads),
             None,
         )?;
-        let t = b.read(&self.tmp_grads)?;
-        add(&mut acc, &t, at1.w, d1.w_len());
-        add(&mut acc, &t, at1.b, d1.b_len());
-        b.write(&mut self.grads, &acc)?;
-        Ok(p)
+        self.accumulate(b, d1, at1, true)?;
+        Ok(b.read(&self.loss)?[0])
     }
 }
 
@@ -469,7 +505,17 @@ pub struct Nets<B: Backend> {
     mu: B::Buf,
     log_var: B::Buf,
     d_enc: B::Buf,
-    d_mu: B::Buf,
+    /// The expert half `(rM, latent)` of μ and log σ², and the learner half of μ.
+    mu_e: B::Buf,
+    lv_e: B::Buf,
+    mu_l: B::Buf,
+    /// The VAE's ε `(rM, latent)`, the penalty's α `(rM,)` of the batch.
+    eps: B::Buf,
+    alpha: B::Buf,
+    /// KL per expert row `(rM,)`; its gradients into μ and log σ² `(rM, latent)`.
+    kl_rows: B::Buf,
+    dmu_e: B::Buf,
+    dlv_e: B::Buf,
     d_lv: B::Buf,
     d_critic: B::Buf,
     d_critic_in: B::Buf,
@@ -481,6 +527,11 @@ pub struct Nets<B: Backend> {
     mu_infer: B::Buf,
     lv_infer: B::Buf,
     d_infer: B::Buf,
+    /// The reward's clamped output, its mask, the weights `w` and `w ⊙ mask`, `(infer_rows,)`.
+    r_clamped: B::Buf,
+    r_mask: B::Buf,
+    r_weights: B::Buf,
+    d_reward: B::Buf,
     reward_grads: B::Buf,
     hyper_grads: B::Buf,
     trunk_grads: B::Buf,
@@ -561,7 +612,14 @@ impl<B: Backend> Nets<B> {
             mu: z(rows * l)?,
             log_var: z(rows * l)?,
             d_enc: z(rows * 2 * l)?,
-            d_mu: z(rows * l)?,
+            mu_e: z(rm * l)?,
+            lv_e: z(rm * l)?,
+            mu_l: z(rm * l)?,
+            eps: z(rm * l)?,
+            alpha: z(rm)?,
+            kl_rows: z(rm)?,
+            dmu_e: z(rm * l)?,
+            dlv_e: z(rm * l)?,
             d_lv: z(rows * l)?,
             d_critic: z(rows)?,
             d_critic_in: z(rows * l)?,
@@ -573,6 +631,10 @@ impl<B: Backend> Nets<B> {
             mu_infer: z(infer_rows * l)?,
             lv_infer: z(infer_rows * l)?,
             d_infer: z(infer_rows * 2 * l)?,
+            r_clamped: z(infer_rows)?,
+            r_mask: z(infer_rows)?,
+            r_weights: z(infer_rows)?,
+            d_reward: z(infer_rows)?,
             reward_grads: z(b.len(&reward.params))?,
             hyper_grads: z(b.len(&encoder.input.ctx.params))?,
             trunk_grads: z(b.len(&encoder.trunk.params))?,
@@ -658,14 +720,10 @@ impl<B: Backend> Nets<B> {
         b.write(&mut self.d_critic, &dd)?;
         self.critic.backward(b, &self.mu, &self.d_critic, None)?;
         // ẑ = α z̄_E + (1 − α) z̄_L
-        let mu = b.read(&self.mu)?;
-        let mut z_hat = vec![0.0f32; rm * l];
-        for (i, &a) in batch.alpha.iter().enumerate() {
-            for j in 0..l {
-                z_hat[i * l + j] = a * mu[i * l + j] + (1.0 - a) * mu[(rm + i) * l + j];
-            }
-        }
-        b.write(&mut self.z_hat, &z_hat)?;
+        b.copy(&self.mu, 0, &mut self.mu_e, 0, rm * l)?;
+        b.copy(&self.mu, rm * l, &mut self.mu_l, 0, rm * l)?;
+        b.write(&mut self.alpha, &batch.alpha)?;
+        b.lerp_rows(rm, l, &self.alpha, &self.mu_e, &self.mu_l, &mut self.z_hat)?;
         let lam = self.config.lambda_gp;
         let p = self
             .penalty
@@ -719,11 +777,19 @@ impl<B: Backend> Nets<B> {
         let rm = r * m;
         let s = b.upload(&batch.states)?;
         self.encode(b, &s)?;
-        let (mu, lv) = (b.read(&self.mu)?, b.read(&self.log_var)?);
-        // the VAE on the expert half: z̃ = μ + σ ε, Dec_k(z̃), MSE per context, KL
-        let (mu_e, lv_e) = (&mu[..rm * l], &lv[..rm * l]);
-        let (z_tilde, kl_rows) = ops::vae_sample_kl(mu_e, lv_e, &batch.eps, l);
-        b.write(&mut self.z_tilde, &z_tilde)?;
+        // the VAE on the expert half: z̃ = μ + σ ε, Dec_k(z̃), MSE per context, KL per row
+        b.copy(&self.mu, 0, &mut self.mu_e, 0, rm * l)?;
+        b.copy(&self.log_var, 0, &mut self.lv_e, 0, rm * l)?;
+        b.write(&mut self.eps, &batch.eps)?;
+        b.vae_sample_kl(
+            rm,
+            l,
+            &self.mu_e,
+            &self.lv_e,
+            &self.eps,
+            &mut self.z_tilde,
+            &mut self.kl_rows,
+        )?;
         self.decoders.forward(b, &self.z_tilde)?;
         let target = b.upload(&batch.states[..rm * o])?;
         b.mse(
@@ -736,17 +802,24 @@ impl<B: Backend> Nets<B> {
             0,
         )?;
         let recon = b.read(&self.recon_loss)?.iter().sum::<f32>() / m as f32;
+        let kl_rows = b.read(&self.kl_rows)?;
         let kl = kl_rows.iter().map(|&x| x as f64).sum::<f64>() as f32 / rm as f32;
         // d/dDec: λ_VAE/M of each context's mean
-        let mut d_recon = b.read(&self.d_recon)?;
-        let w_recon = c.lambda_vae / m as f32;
-        d_recon.iter_mut().for_each(|x| *x *= w_recon);
-        b.write(&mut self.d_recon, &d_recon)?;
+        b.scale(rm * o, c.lambda_vae / m as f32, &mut self.d_recon)?;
         self.decoders
             .backward(b, &self.z_tilde, &self.d_recon, Some(&mut self.d_z_tilde))?;
         let w_kl = c.lambda_vae * c.lambda_kl / (m * r) as f32;
-        let (dmu_e, dlv_e) =
-            ops::vae_sample_kl_backward(mu_e, lv_e, &batch.eps, &b.read(&self.d_z_tilde)?, w_kl);
+        b.vae_sample_kl_backward(
+            rm,
+            l,
+            w_kl,
+            &self.mu_e,
+            &self.lv_e,
+            &self.eps,
+            &self.d_z_tilde,
+            &mut self.dmu_e,
+            &mut self.dlv_e,
+        )?;
         // the W1 gap through the frozen critic, on every row
         self.critic.forward(b, &self.mu)?;
         let gap = self.gap(&b.read(self.critic.output())?) / m as f32;
@@ -754,15 +827,11 @@ impl<B: Backend> Nets<B> {
         b.write(&mut self.d_critic, &dd)?;
         self.critic
             .backward_input(b, &self.mu, &self.d_critic, &mut self.d_critic_in)?;
-        let mut dmu = b.read(&self.d_critic_in)?;
-        for (x, y) in dmu.iter_mut().zip(&dmu_e) {
-            *x += y;
-        }
-        let mut dlv = dlv_e;
-        dlv.resize(2 * rm * l, 0.0);
-        b.write(&mut self.d_mu, &dmu)?;
-        b.write(&mut self.d_lv, &dlv)?;
-        b.concat_cols(2 * rm, l, l, &self.d_mu, &self.d_lv, &mut self.d_enc)?;
+        // d[μ | log σ²]: the gap's on every row plus the VAE's on the expert rows
+        b.axpy(rm * l, 1.0, &self.dmu_e, &mut self.d_critic_in)?;
+        b.fill_zero(&mut self.d_lv)?;
+        b.copy(&self.dlv_e, 0, &mut self.d_lv, 0, rm * l)?;
+        b.concat_cols(2 * rm, l, l, &self.d_critic_in, &self.d_lv, &mut self.d_enc)?;
         self.encoder
             .backward(b, &self.descriptors, &s, &self.row_contexts, &self.d_enc)?;
         Ok(VaeLosses { recon, kl, gap })
@@ -846,29 +915,48 @@ impl<B: Backend> Nets<B> {
         Ok((xb, ib))
     }
 
-    /// A network `net` of batch `infer_rows` on latents `z: (n, latent)` in passes.
-    fn on_latents(b: &B, net: &mut Mlp<B>, z: &[f32], l: usize) -> anyhow::Result<Vec<f32>> {
+    /// A network `net` of batch `infer_rows` on latents `z: (n, latent)` in passes; with
+    /// `clamp = Some((c, r, mask))`, its output clamped to ±c on the device (in `r`, the
+    /// mask in `mask`, both `(infer_rows,)`) before it is read.
+    fn on_latents(
+        b: &B,
+        net: &mut Mlp<B>,
+        z: &[f32],
+        l: usize,
+        mut clamp: Option<(f32, &mut B::Buf, &mut B::Buf)>,
+    ) -> anyhow::Result<Vec<f32>> {
         let n = net.batch;
         let mut out = Vec::with_capacity(z.len() / l);
         for chunk in z.chunks(n * l) {
             let mut x = chunk.to_vec();
             x.resize(n * l, 0.0);
             net.forward(b, &b.upload(&x)?)?;
-            out.extend_from_slice(&b.read(net.output())?[..chunk.len() / l]);
+            let y = match clamp.as_mut() {
+                None => b.read(net.output())?,
+                Some((c, r, mask)) => {
+                    b.copy(net.output(), 0, r, 0, n)?;
+                    b.clamp_with_mask(n, *c, r, mask)?;
+                    b.read(r)?
+                }
+            };
+            out.extend_from_slice(&y[..chunk.len() / l]);
         }
         Ok(out)
     }
 
     /// D(z) `(n,)` of latents `z: (n, latent)`.
     pub fn critic_of(&mut self, b: &B, z: &[f32]) -> anyhow::Result<Vec<f32>> {
-        Self::on_latents(b, &mut self.critic_infer, z, self.config.latent)
+        Self::on_latents(b, &mut self.critic_infer, z, self.config.latent, None)
     }
 
     /// clamp(r_θ(z), ±clamp) `(n,)` of latents `z: (n, latent)`.
     pub fn reward_of_latents(&mut self, b: &B, z: &[f32]) -> anyhow::Result<Vec<f32>> {
-        let mut r = Self::on_latents(b, &mut self.reward, z, self.config.latent)?;
-        ops::clamp_with_mask(&mut r, self.config.reward_clamp);
-        Ok(r)
+        let clamp = (
+            self.config.reward_clamp,
+            &mut self.r_clamped,
+            &mut self.r_mask,
+        );
+        Self::on_latents(b, &mut self.reward, z, self.config.latent, Some(clamp))
     }
 
     /// The reward SAC sees, clamp(r_θ(μ_ω(s; c))) `(n,)`.
@@ -947,21 +1035,27 @@ impl<B: Backend> Nets<B> {
                 b.write(&mut self.mu_infer, &x)?;
                 None
             };
+            // r = clamp(r_θ(z̄), ±c) with its mask; ∂/∂r_θ = w ⊙ mask (0 on padding rows)
             self.reward.forward(b, &self.mu_infer)?;
-            let mut r = b.read(self.reward.output())?;
-            let mask = ops::clamp_with_mask(&mut r, self.config.reward_clamp);
-            let mut dr = vec![0.0f32; n];
+            b.copy(self.reward.output(), 0, &mut self.r_clamped, 0, n)?;
+            let c = self.config.reward_clamp;
+            b.clamp_with_mask(n, c, &mut self.r_clamped, &mut self.r_mask)?;
+            let r = b.read(&self.r_clamped)?;
             for i in 0..rows {
                 loss += (chunk_w[i] * r[i]) as f64;
-                dr[i] = chunk_w[i] * mask[i];
             }
-            let dr = b.upload(&dr)?;
+            let mut wv = chunk_w.to_vec();
+            wv.resize(n, 0.0);
+            b.write(&mut self.r_weights, &wv)?;
+            b.mul(n, &self.r_weights, &self.r_mask, &mut self.d_reward)?;
             match zin {
-                None => self.reward.backward(b, &self.mu_infer, &dr, None)?,
+                None => self
+                    .reward
+                    .backward(b, &self.mu_infer, &self.d_reward, None)?,
                 Some((xb, ib)) => {
                     let mut dz = b.zeros(n * l)?;
                     self.reward
-                        .backward(b, &self.mu_infer, &dr, Some(&mut dz))?;
+                        .backward(b, &self.mu_infer, &self.d_reward, Some(&mut dz))?;
                     b.fill_zero(&mut self.lv_infer)?;
                     b.concat_cols(n, l, l, &dz, &self.lv_infer, &mut self.d_infer)?;
                     self.encoder_infer
