@@ -92,6 +92,10 @@ pub struct SfLearner<B: Backend> {
     next: B::Buf,
     act: B::Buf,
     x: B::Buf,
+    /// `(M, B, act)`: the target-smoothing draws; `(M, B, d)`: φ(s); `(M · B,)`: γ (1 − term).
+    noise: B::Buf,
+    phi: B::Buf,
+    discount: B::Buf,
     y: B::Buf,
     dpsi: B::Buf,
     dx: B::Buf,
@@ -185,6 +189,9 @@ impl<B: Backend> SfLearner<B> {
             next: b.zeros(rows * o)?,
             act: b.zeros(rows * a)?,
             x: b.zeros(rows * (o + a))?,
+            noise: b.zeros(rows * a)?,
+            phi: b.zeros(rows * d)?,
+            discount: b.zeros(rows)?,
             y: b.zeros(rows * d)?,
             dpsi: b.zeros(rows * d)?,
             dx: b.zeros(rows * (o + a))?,
@@ -220,33 +227,36 @@ impl<B: Backend> SfLearner<B> {
             .collect()
     }
 
-    /// `ψ̄₁(s′, a′)` and `ψ̄₂(s′, a′)` `(M, B, d)` of the target critics at `a′ = π(s′)`,
-    /// smoothed by `noise` when given. Leaves `self.next` = s′.
-    fn target_sf(
-        &mut self,
-        b: &B,
-        batch: &SfBatch,
-        noise: Option<&[f32]>,
-    ) -> anyhow::Result<(Vec<f32>, Vec<f32>)> {
+    /// The target critics at `a′ = π(s′)`, smoothed by `noise` when given: `ψ̄₁(s′, a′)`
+    /// `(M, B, d)` in `psi_target[0]`'s output and, with `noise`, `ψ̄₂(s′, a′)` in
+    /// `psi_target[1]`'s. Leaves `self.next` = s′.
+    fn target_sf(&mut self, b: &B, batch: &SfBatch, noise: Option<&[f32]>) -> anyhow::Result<()> {
         let (rows, o, a) = (self.rows(), self.obs_dim, self.act_dim);
         b.write(&mut self.next, &batch.next_obs)?;
         self.actor.forward(b, &self.next)?;
-        let mut a_next = b.read(self.actor.output())?;
-        if let Some(n) = noise {
-            let c = &self.config;
-            ops::smooth_target_actions(&mut a_next, n, c.target_noise, c.noise_clip);
+        let n = rows * a;
+        match noise {
+            Some(draws) => {
+                let c = &self.config;
+                b.write(&mut self.noise, draws)?;
+                let (sigma, clip) = (c.target_noise, c.noise_clip);
+                b.smooth_target_actions(
+                    n,
+                    sigma,
+                    clip,
+                    self.actor.output(),
+                    &self.noise,
+                    &mut self.act,
+                )?;
+            }
+            None => b.copy(self.actor.output(), 0, &mut self.act, 0, n)?,
         }
-        b.write(&mut self.act, &a_next)?;
         b.concat_cols(rows, o, a, &self.next, &self.act, &mut self.x)?;
         self.psi_target[0].forward(b, &self.x)?;
-        let n1 = b.read(self.psi_target[0].output())?;
-        let n2 = if noise.is_some() {
+        if noise.is_some() {
             self.psi_target[1].forward(b, &self.x)?;
-            b.read(self.psi_target[1].output())?
-        } else {
-            Vec::new()
-        };
-        Ok((n1, n2))
+        }
+        Ok(())
     }
 
     /// L_ψ of each model (both twins) and the gradients of `psi[0]`, `psi[1]`.
@@ -258,16 +268,26 @@ impl<B: Backend> SfLearner<B> {
             self.act_dim,
             self.config.features,
         );
-        let (n1, n2) = self.target_sf(b, batch, Some(&batch.noise))?;
-        let y = ops::sf_td_target(
-            &batch.phi,
-            &n1,
-            &n2,
-            &batch.terminated,
-            self.config.gamma,
+        self.target_sf(b, batch, Some(&batch.noise))?;
+        // y = φ(s) + γ (1 − term) ½ (ψ̄₁ + ψ̄₂)(s′, a′): a termination stops the bootstrap
+        // (baselines.md §1.3), a time-limit truncation does not
+        let gamma = self.config.gamma;
+        let discount: Vec<f32> = batch
+            .terminated
+            .iter()
+            .map(|&t| if t { 0.0 } else { gamma })
+            .collect();
+        b.write(&mut self.phi, &batch.phi)?;
+        b.write(&mut self.discount, &discount)?;
+        b.sf_td_target(
+            rows,
             d,
-        );
-        b.write(&mut self.y, &y)?;
+            &self.phi,
+            self.psi_target[0].output(),
+            self.psi_target[1].output(),
+            &self.discount,
+            &mut self.y,
+        )?;
         b.write(&mut self.obs, &batch.obs)?;
         b.write(&mut self.act, &batch.actions)?;
         b.concat_cols(rows, o, a, &self.obs, &self.act, &mut self.x)?;
@@ -309,7 +329,8 @@ impl<B: Backend> SfLearner<B> {
             self.config.features,
         );
         let gamma = self.config.gamma;
-        let (next1, _) = self.target_sf(b, batch, None)?;
+        self.target_sf(b, batch, None)?;
+        let next1 = b.read(self.psi_target[0].output())?;
         b.write(&mut self.obs, &batch.obs)?;
         self.actor.forward(b, &self.obs)?;
         b.concat_cols(rows, o, a, &self.obs, self.actor.output(), &mut self.x)?;

@@ -1,39 +1,13 @@
-//! SFM's elementwise pieces on the host (baselines.md §4.1, §4.3, §6): TD3's clipped target
-//! noise, the twin-mean vector TD target, the expert successor feature of a (possibly
-//! truncated) demo trajectory, the debiased EMA and the implied reward. Each is a pure function
-//! (the values between backend calls are small: `(M, B, d)` or a few trajectories).
-
-/// TD3's target-policy smoothing, in place: `a′ ← clip(a′ + clip(σ n, −c, c), −1, 1)` with
-/// `n ~ N(0, 1)` given (`noise`, same length as `actions`).
-pub fn smooth_target_actions(actions: &mut [f32], noise: &[f32], sigma: f32, clip: f32) {
-    debug_assert_eq!(actions.len(), noise.len());
-    for (a, &n) in actions.iter_mut().zip(noise) {
-        *a = (*a + (sigma * n).clamp(-clip, clip)).clamp(-1.0, 1.0);
-    }
-}
-
-/// The SF TD target of `rows` transitions with `d` features (`sfm_td3.py` l. 340–380):
-/// `y = φ(s) + γ (1 − term) · ½ (ψ̄₁ + ψ̄₂)(s′, a′)`, the **mean** of the twin targets (a
-/// vector critic), not the min. A termination stops the bootstrap (baselines.md §1.3); a
-/// time-limit truncation does not. `phi, next1, next2: (rows, d)`, `terminated: (rows,)`.
-pub fn sf_td_target(
-    phi: &[f32],
-    next1: &[f32],
-    next2: &[f32],
-    terminated: &[bool],
-    gamma: f32,
-    d: usize,
-) -> Vec<f32> {
-    debug_assert_eq!(phi.len(), terminated.len() * d);
-    let mut y = vec![0.0; phi.len()];
-    for (i, &t) in terminated.iter().enumerate() {
-        let g = if t { 0.0 } else { gamma };
-        for j in i * d..(i + 1) * d {
-            y[j] = phi[j] + g * 0.5 * (next1[j] + next2[j]);
-        }
-    }
-    y
-}
+//! SFM's host-side pieces (baselines.md §4.1, §4.3, §6): the telescoped learner SF, the
+//! expert successor feature of a (possibly truncated) demo trajectory, the debiased EMA, the
+//! actor's upstream gradient, the SF-gap objective and the implied reward. Each is a pure
+//! function. TD3's clipped target noise and the twin-mean vector TD target are elementwise
+//! [`crate::engine::Backend`] kernels (`smooth_target_actions`, `sf_td_target`).
+//!
+//! These stay on the host: the telescoped SF and the expert SF reduce a whole batch or demo
+//! window to one `d`-vector per context, which the host EMA (kept in f64 and checkpointed)
+//! folds in; the upstream gradient and the implied reward are made from that host-side
+//! direction `w = ψ^E − ψ̃^π` `(M, d)`.
 
 /// The learner's start-state SF of one context by telescoping over its replay rows
 /// (`sfm_td3.py` l. 283–330): `ψ̂^π = mean_B[ψ₁(s, π(s)) − γ (1 − term) ψ̄₁(s′, π(s′))] / (1 − γ)`.
@@ -158,26 +132,6 @@ pub fn implied_reward(w: &[f64], phi: &[f32], d: usize) -> Vec<f32> {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn target_noise_is_clipped_then_the_action() {
-        let mut a = vec![0.9, -0.2, 0.0];
-        smooth_target_actions(&mut a, &[3.0, -10.0, 1.0], 0.2, 0.5);
-        assert_eq!(a, vec![1.0, -0.7, 0.2]);
-    }
-
-    #[test]
-    fn td_target_is_the_twin_mean_and_terminations_stop_the_bootstrap() {
-        let y = sf_td_target(
-            &[1.0, 2.0, 1.0, 2.0],
-            &[10.0, 0.0, 10.0, 0.0],
-            &[20.0, 4.0, 20.0, 4.0],
-            &[false, true],
-            0.5,
-            2,
-        );
-        assert_eq!(y, vec![1.0 + 0.5 * 15.0, 2.0 + 0.5 * 2.0, 1.0, 2.0]);
-    }
 
     #[test]
     fn expert_sf_of_a_constant_feature_is_its_discounted_value() {
