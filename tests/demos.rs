@@ -250,3 +250,52 @@ fn outlier_episodes_are_named_and_consistent_ones_are_not() {
     );
     assert!(set(&[5.0]).outliers(OUTLIER_SHARE).is_empty());
 }
+
+#[test]
+fn run_demo_outliers_drop_removes_them_and_refuses_a_target_subset_source() {
+    use contrairl_gpu::envs::Split;
+    use contrairl_gpu::irl::config::DemoOutliers;
+    use contrairl_gpu::irl::expert_data::apply_demo_outliers;
+    let table = ContextTable::builtin(EnvKind::Swimmer).unwrap();
+    let (od, ad) = (EnvKind::Swimmer.obs_dim(), EnvKind::Swimmer.action_dim());
+    let traj = |ret: f64| Trajectory {
+        obs: vec![ret as f32; 2 * od],
+        actions: vec![0.0; ad],
+        rewards: vec![ret],
+    };
+    let set = |split: Split, returns: &[f64]| {
+        let c = table
+            .contexts
+            .iter()
+            .find(|c| c.split == split)
+            .unwrap()
+            .clone();
+        DemoSet {
+            env: EnvKind::Swimmer,
+            context: c,
+            trajectories: returns.iter().map(|&r| traj(r)).collect(),
+        }
+    };
+    let returns = [40.0, 41.0, 2.0, 39.0, 9.0];
+    let mut kept = vec![set(Split::Source, &returns)];
+    apply_demo_outliers(&mut kept, DemoOutliers::Keep, true).unwrap();
+    assert_eq!(kept[0].trajectories.len(), 5, "keep leaves them in");
+    let mut dropped = vec![set(Split::Source, &returns), set(Split::Target, &returns)];
+    apply_demo_outliers(&mut dropped, DemoOutliers::Drop, true).unwrap();
+    for d in &dropped {
+        let left: Vec<f64> = d.trajectories.iter().map(|t| t.ret()).collect();
+        assert_eq!(left, vec![40.0, 41.0, 39.0], "{}", d.context.name);
+    }
+    // a target whose trajectory 0 is the outlier: its subset would change, so it is refused
+    let mut bad = vec![set(Split::Target, &[2.0, 40.0, 41.0, 39.0])];
+    let err = apply_demo_outliers(&mut bad, DemoOutliers::Drop, true)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("trajectory 0") && err.contains("replace the demos"),
+        "{err}"
+    );
+    // with full target demos (the in-distribution control) it is an ordinary trajectory
+    apply_demo_outliers(&mut bad, DemoOutliers::Drop, false).unwrap();
+    assert_eq!(bad[0].trajectories.len(), 3);
+}

@@ -260,8 +260,25 @@ fn corrupt_checkpoints_and_bad_configs_are_clear_errors_and_leave_nothing_behind
         std::fs::write(&state, &damaged).unwrap();
         let (code, err) = finish(resume_cmd(&out));
         assert_eq!(code, 2, "{what}: {err}");
+        // the one error line comes last; before it only the demo-outlier warnings of the
+        // shipped Swimmer demos (swimmer/joint-2/forward) may stand
+        let (error, before) = err
+            .trim_end()
+            .lines()
+            .collect::<Vec<_>>()
+            .split_last()
+            .map(|(e, b)| (e.to_string(), b.to_vec()))
+            .unwrap();
         assert!(
-            err.starts_with("error:") && err.contains("state.safetensors") && err.contains(says),
+            error.starts_with("error:")
+                && error.contains("state.safetensors")
+                && error.contains(says),
+            "{what}: {err}"
+        );
+        assert!(
+            before
+                .iter()
+                .all(|l| l.contains("WARN") && l.contains("from the set's median")),
             "{what}: {err}"
         );
     }

@@ -126,6 +126,20 @@ impl RewardCombination {
     }
 }
 
+/// What `train` and `reward-check` do with a demo episode whose return is more than 25% from
+/// its set's median ([`crate::data::demos::DemoSet::outliers`]; e.g. an expert that flipped over).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum DemoOutliers {
+    /// Use it like any other episode (a warning names it).
+    #[default]
+    Keep,
+    /// Leave it out of the expert pool, the expert return and the probe's expert episodes.
+    /// A target context whose trajectory 0 (the one its subset comes from) is an outlier
+    /// is refused.
+    Drop,
+}
+
 /// How an encoder batch draws its N expert rows (the learner rows are always context
 /// `i mod M` for row `i`).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
@@ -183,6 +197,10 @@ pub struct RunConfig {
     pub all_contexts_full_demos: bool,
     /// Expert trajectories used per source context (all of the demo file when larger).
     pub source_trajectories: usize,
+    /// What becomes of demo episodes whose return is more than 25% from their set's median
+    /// (see [`DemoOutliers`]).
+    #[serde(default)]
+    pub demo_outliers: DemoOutliers,
     /// Factor-label noise, in [0, 1): a fraction p of the expert states' dynamics labels and,
     /// drawn independently, of their goal labels are replaced by another value of the factor
     /// (state level; the context follows the labels; seeded from `seed`; every method reads

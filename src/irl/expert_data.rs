@@ -8,8 +8,10 @@
 use rand::{Rng, SeedableRng};
 use serde::{Deserialize, Serialize};
 
-use crate::data::demos::DemoSet;
+use crate::data::demos::{DemoSet, OUTLIER_SHARE};
 use crate::envs::{ContextTable, Split};
+
+use super::config::DemoOutliers;
 
 pub use crate::envs::phase_of_step;
 
@@ -229,6 +231,53 @@ impl ExpertPool {
             })
             .collect()
     }
+}
+
+/// Applies `run.demo_outliers` to freshly loaded demos: with `Keep` a warning names every
+/// episode whose return is more than [`OUTLIER_SHARE`] from its set's median; with `Drop`
+/// those episodes are removed (and said so). A target context whose trajectory 0 — the one its
+/// fixed subset comes from — is an outlier is refused under `Drop`, since dropping it would
+/// change the protocol's target states; replace that demo file instead.
+pub fn apply_demo_outliers(
+    demos: &mut [DemoSet],
+    policy: DemoOutliers,
+    targets_partial: bool,
+) -> anyhow::Result<()> {
+    for d in demos.iter_mut() {
+        let found = d.outliers(OUTLIER_SHARE);
+        if found.is_empty() {
+            continue;
+        }
+        let list = found
+            .iter()
+            .map(|(e, r, _)| format!("episode {e} (return {r:.1})"))
+            .collect::<Vec<_>>()
+            .join(", ");
+        let median = found[0].2;
+        let share = 100.0 * OUTLIER_SHARE;
+        match policy {
+            DemoOutliers::Keep => tracing::warn!(
+                "{}: {list} more than {share:.0}% from the set's median return {median:.1}; used as expert behaviour (an inconsistent expert misleads the reward: set run.demo_outliers = \"drop\" or replace the demos)",
+                d.context.name
+            ),
+            DemoOutliers::Drop => {
+                anyhow::ensure!(
+                    !(targets_partial
+                        && d.context.split == Split::Target
+                        && found.iter().any(|o| o.0 == 0)),
+                    "{}: trajectory 0, the one the target subset comes from, has return {:.1}, more than {share:.0}% from the set's median {median:.1}; run.demo_outliers = \"drop\" cannot drop it: replace the demos of this context",
+                    d.context.name,
+                    found[0].1
+                );
+                d.drop_outliers(OUTLIER_SHARE);
+                tracing::info!(
+                    "{}: dropped {list}, more than {share:.0}% from the median return {median:.1} (run.demo_outliers = \"drop\")",
+                    d.context.name
+                );
+            }
+        }
+    }
+    Ok(())
 }
 
 #[cfg(test)]

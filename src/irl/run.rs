@@ -29,13 +29,13 @@ use crate::algo::sac::replay::ReplayBuffer;
 use crate::algo::sac::trainer::RewardLog;
 use crate::algo::sac::{GroundTruth, RewardSource, SacPolicy, SacTrainer};
 use crate::data::checkpoint::{Checkpoint, Tensor};
-use crate::data::demos::{demo_path, load_dir, OUTLIER_SHARE};
+use crate::data::demos::{demo_path, load_dir};
 use crate::engine::Backend;
 use crate::envs::{ContextTable, Env, EnvKind};
 
 use super::config::{RewardKind, TrainConfig};
 use super::eval::{evaluate, pearson, ContextEval};
-use super::expert_data::{ExpertPool, StateNorm, TargetStates};
+use super::expert_data::{apply_demo_outliers, ExpertPool, StateNorm, TargetStates};
 use super::method::{
     ensure_method, EpochData, Losses, Method, RewardModel, RewardRows, RewardUse, METHOD_META,
 };
@@ -426,7 +426,7 @@ pub fn resume<B: Backend>(
 impl<'a, B: Backend> State<'a, B> {
     fn new(b: &'a B, dir: &Path, spec: &RunSpec, config: &TrainConfig) -> anyhow::Result<Self> {
         let (kind, table) = context_table(spec)?;
-        let demos = load_dir(&spec.demos, &table).map_err(|e| {
+        let mut demos = load_dir(&spec.demos, &table).map_err(|e| {
             anyhow::anyhow!("{e}\n(the demo directory must hold `<dynamics>/<goal>.npz` for every context of {}; make them with `contrairl-gpu expert --env {}`)", kind.gym_id(), spec.env)
         })?;
         for (d, c) in demos.iter().zip(&table.contexts) {
@@ -438,15 +438,11 @@ impl<'a, B: Backend> State<'a, B> {
                 c.name
             );
         }
-        for d in &demos {
-            for (episode, ret, median) in d.outliers(OUTLIER_SHARE) {
-                tracing::warn!(
-                    "{}: demo episode {episode} has return {ret:.1}, more than {:.0}% from the set's median {median:.1}; its states enter the expert pool as expert behaviour (an inconsistent expert misleads the reward: replace the demos or cap run.source_trajectories)",
-                    d.context.name,
-                    100.0 * OUTLIER_SHARE
-                );
-            }
-        }
+        apply_demo_outliers(
+            &mut demos,
+            config.run.demo_outliers,
+            matches!(TargetStates::of(&config.run), TargetStates::Partial(..)),
+        )?;
         let mut pool = ExpertPool::build(
             &table,
             &demos,
