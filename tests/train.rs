@@ -15,7 +15,7 @@ use contrairl_gpu::engine::testing::software_or_skip;
 use contrairl_gpu::engine::testing::{assert_close32, Tol, TOL_FD};
 use contrairl_gpu::engine::{Backend, CpuBackend};
 use contrairl_gpu::envs::{ContextTable, EnvKind, Split};
-use contrairl_gpu::irl::config::{RewardCombination, TrainConfig};
+use contrairl_gpu::irl::config::{RewardCombination, RewardSimilarity, TrainConfig};
 use contrairl_gpu::irl::contrairl::{epoch_rng, sample_batch, ContraModel, EncoderBatch};
 use contrairl_gpu::irl::expert_data::ExpertPool;
 use contrairl_gpu::irl::method::Method;
@@ -602,12 +602,20 @@ fn reward_combination_joins_the_two_similarities() {
     m.config.encoder.reward_combination = RewardCombination::Weighted;
     m.config.encoder.reward_min_weight = 0.75;
     let weighted = m.reward(&cpu, s, d, g, p).unwrap();
+    m.config.encoder.reward_combination = RewardCombination::Mean;
+    m.config.encoder.reward_similarity = RewardSimilarity::Angle;
+    let angle = m.reward(&cpu, s, d, g, p).unwrap();
     let mut differ = 0;
     for i in 0..n {
         assert_eq!(mean[i], 0.5 * (sd[i] + sg[i]), "Eq. 3 at row {i}");
         assert_eq!(min[i], sd[i].min(sg[i]), "min at row {i}");
         let (lo, hi) = (sd[i].min(sg[i]), sd[i].max(sg[i]));
         assert_eq!(weighted[i], 0.75 * lo + 0.25 * hi, "weighted at row {i}");
+        let a = |c: f32| 1.0 - 2.0 / std::f32::consts::PI * c.clamp(-1.0, 1.0).acos();
+        assert!(
+            (angle[i] - 0.5 * (a(sd[i]) + a(sg[i]))).abs() < 1e-6,
+            "angle at row {i}"
+        );
         differ += usize::from((sd[i] - sg[i]).abs() > 1e-3);
     }
     assert!(

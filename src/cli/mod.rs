@@ -68,7 +68,8 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
     }
 }
 
-/// Logs to stderr through `tracing`; `-v` raises the level, `RUST_LOG` overrides it.
+/// Logs to stderr through `tracing` (colours only on a terminal); `-v` raises the level,
+/// `RUST_LOG` overrides it.
 pub fn init_logging(verbose: u8) {
     let level = match verbose {
         0 => "warn",
@@ -79,6 +80,7 @@ pub fn init_logging(verbose: u8) {
         .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(level));
     let _ = tracing_subscriber::fmt()
         .with_env_filter(filter)
+        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
         .with_writer(std::io::stderr)
         .try_init();
 }

@@ -87,6 +87,36 @@ pub struct EncoderConfig {
     /// by "weighted".
     #[serde(default = "three_quarters")]
     pub reward_min_weight: f32,
+    /// What SAC's reward makes of each space's cosine before the join (see
+    /// [`RewardSimilarity`]); L_L always calibrates the cosine.
+    #[serde(default)]
+    pub reward_similarity: RewardSimilarity,
+}
+
+/// How each space's similarity enters the reward given to SAC.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum RewardSimilarity {
+    /// The cosine of Eq. 6, as in Eq. 3. Flat at its floor: d cos θ / dθ = −sin θ → 0 as
+    /// θ → π, so a learner whose states all sit near the antipode of the centroid gets no
+    /// gradient (README: "the flat floor").
+    #[default]
+    Cosine,
+    /// `1 − 2θ/π` with θ = arccos(cos): the same order and range [−1, 1], linear in the
+    /// angle, so its slope is the same at the floor as at the top. Not in the paper.
+    Angle,
+}
+
+impl RewardSimilarity {
+    /// The reward's value of one cosine similarity.
+    pub fn apply(self, cos: f32) -> f32 {
+        match self {
+            RewardSimilarity::Cosine => cos,
+            RewardSimilarity::Angle => {
+                1.0 - std::f32::consts::FRAC_2_PI * cos.clamp(-1.0, 1.0).acos()
+            }
+        }
+    }
 }
 
 fn three_quarters() -> f32 {

@@ -703,7 +703,8 @@ impl<B: Backend> ContraModel<B> {
     }
 
     /// The reward of Eq. 3, `R = ½ (sim_d + sim_g)` (or the min or weighted join that
-    /// `encoder.reward_combination` names), of normalised `states: (n, obs)` (without
+    /// `encoder.reward_combination` names, of the cosines or their angles as
+    /// `encoder.reward_similarity` says), of normalised `states: (n, obs)` (without
     /// factorisation: the one joint space's similarity).
     pub fn reward(
         &mut self,
@@ -715,19 +716,21 @@ impl<B: Backend> ContraModel<B> {
     ) -> anyhow::Result<Vec<f32>> {
         let (ids_d, ids_g) = self.space_ids(dynamics, goal)?;
         let phase = self.phases(phase);
+        let e = &self.config.encoder;
+        let (join, w, sim) = (
+            e.reward_combination,
+            e.reward_min_weight,
+            e.reward_similarity,
+        );
         let sd = self.dynamics.similarity(b, states, &ids_d, &phase)?;
         if !self.config.encoder.factorized {
-            return Ok(sd);
+            return Ok(sd.into_iter().map(|d| sim.apply(d)).collect());
         }
         let sg = self.goal.similarity(b, states, &ids_g, &phase)?;
-        let (join, w) = (
-            self.config.encoder.reward_combination,
-            self.config.encoder.reward_min_weight,
-        );
         Ok(sd
             .iter()
             .zip(&sg)
-            .map(|(&d, &g)| join.join(d, g, w))
+            .map(|(&d, &g)| join.join(sim.apply(d), sim.apply(g), w))
             .collect())
     }
 }
