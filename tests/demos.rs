@@ -254,8 +254,13 @@ fn outlier_episodes_are_named_and_consistent_ones_are_not() {
 #[test]
 fn run_demo_outliers_drop_removes_them_and_refuses_a_target_subset_source() {
     use contrairl_gpu::envs::Split;
-    use contrairl_gpu::irl::config::DemoOutliers;
+    use contrairl_gpu::irl::config::{DemoOutliers, RunConfig, TrainConfig};
     use contrairl_gpu::irl::expert_data::apply_demo_outliers;
+    let run = |demo_outliers, all_contexts_full_demos| RunConfig {
+        demo_outliers,
+        all_contexts_full_demos,
+        ..TrainConfig::preset("quick").unwrap().run
+    };
     let table = ContextTable::builtin(EnvKind::Swimmer).unwrap();
     let (od, ad) = (EnvKind::Swimmer.obs_dim(), EnvKind::Swimmer.action_dim());
     let traj = |ret: f64| Trajectory {
@@ -278,17 +283,17 @@ fn run_demo_outliers_drop_removes_them_and_refuses_a_target_subset_source() {
     };
     let returns = [40.0, 41.0, 2.0, 39.0, 9.0];
     let mut kept = vec![set(Split::Source, &returns)];
-    apply_demo_outliers(&mut kept, DemoOutliers::Keep, true).unwrap();
+    apply_demo_outliers(&mut kept, &run(DemoOutliers::Keep, false)).unwrap();
     assert_eq!(kept[0].trajectories.len(), 5, "keep leaves them in");
     let mut dropped = vec![set(Split::Source, &returns), set(Split::Target, &returns)];
-    apply_demo_outliers(&mut dropped, DemoOutliers::Drop, true).unwrap();
+    apply_demo_outliers(&mut dropped, &run(DemoOutliers::Drop, false)).unwrap();
     for d in &dropped {
         let left: Vec<f64> = d.trajectories.iter().map(|t| t.ret()).collect();
         assert_eq!(left, vec![40.0, 41.0, 39.0], "{}", d.context.name);
     }
     // a target whose trajectory 0 is the outlier: its subset would change, so it is refused
     let mut bad = vec![set(Split::Target, &[2.0, 40.0, 41.0, 39.0])];
-    let err = apply_demo_outliers(&mut bad, DemoOutliers::Drop, true)
+    let err = apply_demo_outliers(&mut bad, &run(DemoOutliers::Drop, false))
         .unwrap_err()
         .to_string();
     assert!(
@@ -296,6 +301,6 @@ fn run_demo_outliers_drop_removes_them_and_refuses_a_target_subset_source() {
         "{err}"
     );
     // with full target demos (the in-distribution control) it is an ordinary trajectory
-    apply_demo_outliers(&mut bad, DemoOutliers::Drop, false).unwrap();
+    apply_demo_outliers(&mut bad, &run(DemoOutliers::Drop, true)).unwrap();
     assert_eq!(bad[0].trajectories.len(), 3);
 }

@@ -17,7 +17,7 @@ use crate::data::demos::{demo_path, load_dir};
 use crate::engine::CpuBackend;
 use crate::envs::{ContextTable, MAX_EPISODE_STEPS};
 use crate::irl::eval::learned_return;
-use crate::irl::expert_data::{apply_demo_outliers, TargetStates};
+use crate::irl::expert_data::apply_demo_outliers;
 use crate::irl::hindsight;
 use crate::irl::inspect::inspect;
 use crate::irl::latent;
@@ -116,11 +116,7 @@ pub fn run(args: &Args) -> Result<()> {
     let table = reward.table.clone();
     let (_, config) = read_run(&args.run)?;
     let mut demos = load_dir(&reward.spec.demos, &table)?;
-    apply_demo_outliers(
-        &mut demos,
-        config.run.demo_outliers,
-        matches!(TargetStates::of(&config.run), TargetStates::Partial(..)),
-    )?;
+    apply_demo_outliers(&mut demos, &config.run)?;
     let policies = policies(&args.run, &table)?;
     let trajectories = collect(
         &table,

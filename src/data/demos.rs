@@ -100,18 +100,6 @@ impl DemoSet {
             .collect()
     }
 
-    /// Removes the trajectories [`DemoSet::outliers`] names; `(episode, return, median)` of
-    /// each removed one, episodes numbered as in the file.
-    pub fn drop_outliers(&mut self, share: f64) -> Vec<(usize, f64, f64)> {
-        let out = self.outliers(share);
-        let mut episode = 0;
-        self.trajectories.retain(|_| {
-            episode += 1;
-            !out.iter().any(|o| o.0 == episode - 1)
-        });
-        out
-    }
-
     /// Writes the set (atomically: a partial file is renamed into place when complete).
     pub fn save(&self, path: &Path, table: &ContextTable) -> Result<(), DemoError> {
         if let Some(parent) = path.parent() {

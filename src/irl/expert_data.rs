@@ -11,7 +11,7 @@ use serde::{Deserialize, Serialize};
 use crate::data::demos::{DemoSet, OUTLIER_SHARE};
 use crate::envs::{ContextTable, Split};
 
-use super::config::DemoOutliers;
+use super::config::{DemoOutliers, RunConfig};
 
 pub use crate::envs::phase_of_step;
 
@@ -238,11 +238,8 @@ impl ExpertPool {
 /// those episodes are removed (and said so). A target context whose trajectory 0 — the one its
 /// fixed subset comes from — is an outlier is refused under `Drop`, since dropping it would
 /// change the protocol's target states; replace that demo file instead.
-pub fn apply_demo_outliers(
-    demos: &mut [DemoSet],
-    policy: DemoOutliers,
-    targets_partial: bool,
-) -> anyhow::Result<()> {
+pub fn apply_demo_outliers(demos: &mut [DemoSet], run: &RunConfig) -> anyhow::Result<()> {
+    let targets_partial = matches!(TargetStates::of(run), TargetStates::Partial(..));
     for d in demos.iter_mut() {
         let found = d.outliers(OUTLIER_SHARE);
         if found.is_empty() {
@@ -255,7 +252,7 @@ pub fn apply_demo_outliers(
             .join(", ");
         let median = found[0].2;
         let share = 100.0 * OUTLIER_SHARE;
-        match policy {
+        match run.demo_outliers {
             DemoOutliers::Keep => tracing::warn!(
                 "{}: {list} more than {share:.0}% from the set's median return {median:.1}; used as expert behaviour (an inconsistent expert misleads the reward: set run.demo_outliers = \"drop\" or replace the demos)",
                 d.context.name
@@ -269,7 +266,11 @@ pub fn apply_demo_outliers(
                     d.context.name,
                     found[0].1
                 );
-                d.drop_outliers(OUTLIER_SHARE);
+                let mut episode = 0..;
+                d.trajectories.retain(|_| {
+                    let e = episode.next();
+                    !found.iter().any(|o| Some(o.0) == e)
+                });
                 tracing::info!(
                     "{}: dropped {list}, more than {share:.0}% from the median return {median:.1} (run.demo_outliers = \"drop\")",
                     d.context.name

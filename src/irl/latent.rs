@@ -14,7 +14,7 @@ use crate::engine::Backend;
 use crate::envs::{phase_of_step, ContextTable};
 
 use super::expert_data::StateNorm;
-use super::method::{Encodes, RewardModel};
+use super::method::RewardModel;
 use super::probe::{Behaviour, ProbeTrajectory};
 
 /// Neighbours of the k-NN readout.
@@ -48,7 +48,8 @@ impl Label {
         }
     }
 
-    fn of(self, p: &Point) -> usize {
+    /// The label's value at `p`.
+    pub fn of(self, p: &Point) -> usize {
         match self {
             Label::Dynamics => p.dynamics,
             Label::Goal => p.goal,
@@ -61,7 +62,6 @@ impl Label {
 #[derive(Clone, Debug, PartialEq)]
 pub struct SpaceMap {
     pub name: &'static str,
-    pub encodes: Encodes,
     /// `(n, 2)`: the first two principal coordinates of the unit latents.
     pub xy: Vec<[f32; 2]>,
     /// Share of the latents' variance on the two axes.
@@ -262,7 +262,6 @@ pub fn measure<B: Backend>(
         let accuracy = [0, 1, 2].map(|i| vote_accuracy(&near, &labels[i]));
         maps.push(SpaceMap {
             name: s.name,
-            encodes: s.encodes,
             xy,
             explained,
             accuracy,

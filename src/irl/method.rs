@@ -222,22 +222,12 @@ pub enum RewardUse {
     Evaluate,
 }
 
-/// Which factor an abstraction is meant to encode (and its latent map colours by first).
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Encodes {
-    Dynamics,
-    Goal,
-    /// The whole context (ConTraIRL without factorisation).
-    Context,
-}
-
 /// One learned abstraction of a batch of states: `z: (n, latent)`, row `i` the embedding of
 /// state `i` in its own context.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Abstraction {
     /// Its name in tables and plots (`Φ_d`, `Φ_g`, `Φ`).
     pub name: &'static str,
-    pub encodes: Encodes,
     pub latent: usize,
     pub z: Vec<f32>,
 }

@@ -438,11 +438,7 @@ impl<'a, B: Backend> State<'a, B> {
                 c.name
             );
         }
-        apply_demo_outliers(
-            &mut demos,
-            config.run.demo_outliers,
-            matches!(TargetStates::of(&config.run), TargetStates::Partial(..)),
-        )?;
+        apply_demo_outliers(&mut demos, &config.run)?;
         let mut pool = ExpertPool::build(
             &table,
             &demos,

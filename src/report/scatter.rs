@@ -122,23 +122,16 @@ pub fn write_png(path: &Path, title: &str, maps: &LatentMaps) -> anyhow::Result<
             let chance = maps.chance[c];
             match label {
                 Label::Dynamics | Label::Goal => {
-                    let names = if *label == Label::Dynamics {
-                        &maps.dynamics_names
-                    } else {
-                        &maps.goal_names
+                    let names = match label {
+                        Label::Dynamics => &maps.dynamics_names,
+                        _ => &maps.goal_names,
                     };
                     let caption = format!(
                         "{} by {} (k-NN {acc:.2}, chance {chance:.2})",
                         m.name,
                         label.name()
                     );
-                    let paint = |i: usize| {
-                        colour(if *label == Label::Dynamics {
-                            pts[i].dynamics
-                        } else {
-                            pts[i].goal
-                        })
-                    };
+                    let paint = |i: usize| colour(label.of(&pts[i]));
                     draw_panel(&chart, &caption, &m.xy, &paint)?;
                     legend(&key, names)?;
                 }

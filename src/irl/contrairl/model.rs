@@ -28,7 +28,7 @@ use crate::engine::Backend;
 use super::centroids::PhaseCentroids;
 use crate::irl::config::{Sampling, SpaceConfig, TrainConfig};
 use crate::irl::expert_data::ExpertPool;
-use crate::irl::method::{Abstraction, Encodes};
+use crate::irl::method::Abstraction;
 
 /// Losses of one encoder update (means over the batch).
 #[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
@@ -676,30 +676,20 @@ impl<B: Backend> ContraModel<B> {
         goal: &[u32],
     ) -> anyhow::Result<Vec<Abstraction>> {
         let (ids_d, ids_g) = self.space_ids(dynamics, goal)?;
-        let zd = Abstraction {
-            name: if self.config.encoder.factorized {
-                "Φ_d"
-            } else {
-                "Φ"
-            },
-            encodes: if self.config.encoder.factorized {
-                Encodes::Dynamics
-            } else {
-                Encodes::Context
-            },
+        let factorized = self.config.encoder.factorized;
+        let mut spaces = vec![Abstraction {
+            name: if factorized { "Φ_d" } else { "Φ" },
             latent: self.dynamics.config.latent,
             z: self.dynamics.encode(b, states, &ids_d)?,
-        };
-        if !self.config.encoder.factorized {
-            return Ok(vec![zd]);
+        }];
+        if factorized {
+            spaces.push(Abstraction {
+                name: "Φ_g",
+                latent: self.goal.config.latent,
+                z: self.goal.encode(b, states, &ids_g)?,
+            });
         }
-        let zg = Abstraction {
-            name: "Φ_g",
-            encodes: Encodes::Goal,
-            latent: self.goal.config.latent,
-            z: self.goal.encode(b, states, &ids_g)?,
-        };
-        Ok(vec![zd, zg])
+        Ok(spaces)
     }
 
     /// The reward of Eq. 3, `R = ½ (sim_d + sim_g)` (or the min or weighted join that
