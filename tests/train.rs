@@ -605,6 +605,8 @@ fn reward_combination_joins_the_two_similarities() {
     m.config.encoder.reward_combination = RewardCombination::Mean;
     m.config.encoder.reward_similarity = RewardSimilarity::Angle;
     let angle = m.reward(&cpu, s, d, g, p).unwrap();
+    m.config.encoder.reward_similarity = RewardSimilarity::AngleFloor;
+    let angle_floor = m.reward(&cpu, s, d, g, p).unwrap();
     let mut differ = 0;
     for i in 0..n {
         assert_eq!(mean[i], 0.5 * (sd[i] + sg[i]), "Eq. 3 at row {i}");
@@ -615,6 +617,11 @@ fn reward_combination_joins_the_two_similarities() {
         assert!(
             (angle[i] - 0.5 * (a(sd[i]) + a(sg[i]))).abs() < 1e-6,
             "angle at row {i}"
+        );
+        let f = |c: f32| if c >= 0.0 { c } else { c.max(-1.0).asin() };
+        assert!(
+            (angle_floor[i] - 0.5 * (f(sd[i]) + f(sg[i]))).abs() < 1e-6,
+            "angle-floor at row {i}"
         );
         differ += usize::from((sd[i] - sg[i]).abs() > 1e-3);
     }

@@ -105,6 +105,10 @@ pub enum RewardSimilarity {
     /// `1 − 2θ/π` with θ = arccos(cos): the same order and range [−1, 1], linear in the
     /// angle, so its slope is the same at the floor as at the top. Not in the paper.
     Angle,
+    /// The cosine where it is ≥ 0 and `arcsin(cos)` (= π/2 − θ) below: linear in the angle
+    /// only on the lower half, joined with value and slope 1 at θ = π/2, range [−π/2, 1].
+    /// No flat floor, and the cosine's gentle slope near the expert. Not in the paper.
+    AngleFloor,
 }
 
 impl RewardSimilarity {
@@ -115,6 +119,8 @@ impl RewardSimilarity {
             RewardSimilarity::Angle => {
                 1.0 - std::f32::consts::FRAC_2_PI * cos.clamp(-1.0, 1.0).acos()
             }
+            RewardSimilarity::AngleFloor if cos >= 0.0 => cos,
+            RewardSimilarity::AngleFloor => cos.max(-1.0).asin(),
         }
     }
 }
@@ -579,6 +585,35 @@ mod tests {
         assert_eq!(p.policy.hidden, vec![256, 256]);
         assert_eq!(p.policy.batch_size, 1024);
         assert_eq!(p.run.target_fraction, 0.2);
+    }
+
+    #[test]
+    fn reward_similarities_keep_the_order_and_the_floor_of_each_map() {
+        use std::f32::consts::{FRAC_2_PI, FRAC_PI_2, PI};
+        let (cosine, angle, floor) = (
+            RewardSimilarity::Cosine,
+            RewardSimilarity::Angle,
+            RewardSimilarity::AngleFloor,
+        );
+        assert_eq!([angle.apply(1.0), angle.apply(-1.0)], [1.0, -1.0]);
+        assert!(angle.apply(0.0).abs() < 1e-6);
+        assert_eq!([floor.apply(1.0), floor.apply(0.5)], [1.0, 0.5]);
+        assert!((floor.apply(-1.0) + FRAC_PI_2).abs() < 1e-6);
+        // value and slope 1 on both sides of the join at cos = 0
+        let h = 1e-3;
+        let below = (floor.apply(0.0) - floor.apply(-h)) / h;
+        assert!((below - 1.0).abs() < 1e-3, "slope below the join {below}");
+        // per radian of angle near the antipode (θ = π − 0.05): the cosine is flat there, the
+        // angle maps are not (2/π and 1)
+        let gain = |m: RewardSimilarity| (m.apply((PI - 0.05).cos()) - m.apply(-1.0)) / 0.05;
+        assert!(gain(cosine) < 0.03, "{}", gain(cosine));
+        assert!((gain(angle) - FRAC_2_PI).abs() < 1e-2, "{}", gain(angle));
+        assert!((gain(floor) - 1.0).abs() < 1e-2, "{}", gain(floor));
+        for w in [-1.0f32, -0.7, -0.2, 0.0, 0.3, 0.9].windows(2) {
+            for m in [cosine, angle, floor] {
+                assert!(m.apply(w[0]) < m.apply(w[1]), "{m:?} keeps the order");
+            }
+        }
     }
 
     #[test]
