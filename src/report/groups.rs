@@ -7,7 +7,7 @@
 use std::collections::BTreeMap;
 
 use crate::algo::episodes::mean_std;
-use crate::irl::config::{CAirlConfig, TrainConfig, TrairlConfig};
+use crate::irl::config::{CAirlConfig, SfmConfig, TrainConfig, TrairlConfig};
 use crate::irl::method::Method;
 use crate::irl::scores::{split_mean, ContextScore};
 
@@ -55,11 +55,16 @@ pub fn pretty(v: &str) -> String {
     }
 }
 
-/// What identifies a group: the run's spec and config without the seed.
+/// What identifies a group: the run's spec and config without the seed, and without the
+/// `[encoder]` section for the methods that do not read it (the baselines have their own
+/// sections; a C-AIRL run made before the ConTraIRL defaults changed is the same C-AIRL).
 fn identity(r: &RunRecord) -> BTreeMap<String, String> {
     let mut id = flatten(&r.config);
     for k in NOT_GROUPED {
         id.remove(k);
+    }
+    if r.spec.method != Method::Contrairl || r.is_oracle() {
+        id.retain(|k, _| !k.starts_with("encoder."));
     }
     id.insert("method".into(), r.spec.method.key().into());
     id.insert("env".into(), r.spec.env.clone());
@@ -74,8 +79,8 @@ fn identity(r: &RunRecord) -> BTreeMap<String, String> {
     id
 }
 
-/// The preset a run was built from, flattened (with C-AIRL's / TraIRL's defaults when the
-/// run has a `[c_airl]` / `[trairl]` section); empty for an unknown preset name.
+/// The preset a run was built from, flattened (with C-AIRL's / TraIRL's / SFM's defaults when
+/// the run has a `[c_airl]` / `[trairl]` / `[sfm]` section); empty for an unknown preset name.
 fn preset_of(r: &RunRecord) -> BTreeMap<String, String> {
     let Ok(mut p) = TrainConfig::preset(&r.config.run.preset) else {
         return BTreeMap::new();
@@ -85,6 +90,9 @@ fn preset_of(r: &RunRecord) -> BTreeMap<String, String> {
     }
     if r.config.trairl.is_some() {
         p.trairl = Some(TrairlConfig::default());
+    }
+    if r.config.sfm.is_some() {
+        p.sfm = Some(SfmConfig::default());
     }
     flatten(&p)
 }
@@ -153,15 +161,19 @@ pub fn group(runs: &[RunRecord]) -> (Vec<Group>, BTreeMap<String, Vec<String>>) 
             by_id.iter().filter(|(k, _)| k["env"] == env).collect();
         let keys: std::collections::BTreeSet<&String> =
             of_env.iter().flat_map(|(k, _)| k.keys()).collect();
+        // among the groups that have the key: the config's keys are in every run (serde
+        // defaults), the optional sections and the demo digest (older runs lack it) are not
         let varies = |k: &str| {
-            let first = of_env[0].0.get(k);
-            of_env.iter().any(|(id, _)| id.get(k) != first)
+            let mut present = of_env.iter().filter_map(|(id, _)| id.get(k));
+            let first = present.next();
+            present.any(|v| Some(v) != first)
         };
         let preset0 = preset_of(&runs[of_env[0].1[0]]);
         common.insert(
             env.clone(),
             keys.iter()
                 .filter(|k| !varies(k) && !NOT_LABELLED.contains(&k.as_str()))
+                .filter(|k| of_env.iter().all(|(id, _)| id.contains_key(k.as_str())))
                 .filter_map(|k| {
                     let v = &of_env[0].0[*k];
                     (preset0.get(*k) != Some(v) && preset0.contains_key(*k))
@@ -258,7 +270,63 @@ pub fn group_stat(runs: &[RunRecord], g: &Group, split: &str, score: Score) -> O
 
 #[cfg(test)]
 mod tests {
-    use super::pretty;
+    use super::*;
+    use crate::irl::run::RunSpec;
+
+    fn record(
+        method: Method,
+        seed: u64,
+        digest: Option<&str>,
+        edit: fn(&mut TrainConfig),
+    ) -> RunRecord {
+        let mut config = TrainConfig::preset("quick").unwrap();
+        config.run.seed = seed;
+        if method == Method::Sfm {
+            config.sfm = Some(SfmConfig::default());
+        }
+        edit(&mut config);
+        RunRecord {
+            dir: format!("runs/{}-s{seed}", method.key()).into(),
+            name: format!("{}-s{seed}", method.key()),
+            spec: RunSpec {
+                method,
+                env: "halfcheetah".into(),
+                demos: "assets/demos/halfcheetah".into(),
+                contexts: None,
+                oracle_cache: None,
+                demos_sha256: digest.map(str::to_string),
+            },
+            config,
+            rows: vec![],
+            oracle: None,
+            scores: vec![],
+        }
+    }
+
+    /// A baseline's row is not labelled by ConTraIRL's `[encoder]` keys it never reads, nor
+    /// by its own section's defaults, nor by a demo digest that an older run did not record.
+    #[test]
+    fn baselines_are_labelled_only_by_what_they_read() {
+        let old_defaults = |c: &mut TrainConfig| c.encoder.learner_window = 4000;
+        let runs = vec![
+            record(Method::Contrairl, 0, None, |_| {}),
+            record(Method::CAirl, 0, Some("039cf1786d1d8a5d"), old_defaults),
+            record(Method::CAirl, 1, Some("039cf1786d1d8a5d"), |_| {}),
+            record(Method::Sfm, 0, Some("039cf1786d1d8a5d"), |_| {}),
+            record(Method::Contrairl, 1, None, |c| c.encoder.state_noise = 0.0),
+        ];
+        let (groups, _) = group(&runs);
+        let rows: Vec<(String, usize)> = groups.iter().map(|g| (g.title(), g.runs.len())).collect();
+        assert_eq!(
+            rows,
+            [
+                ("ConTraIRL".to_string(), 1),
+                ("ConTraIRL encoder.state_noise=0.0".to_string(), 1),
+                ("C-AIRL".to_string(), 2),
+                ("SFM".to_string(), 1),
+            ]
+        );
+    }
 
     #[test]
     fn labels_show_f32_keys_short_and_leave_the_rest() {
