@@ -84,12 +84,16 @@ pub struct SfLearner<B: Backend> {
     /// SF updates so far (the actor runs every `policy_delay`).
     pub updates: usize,
     rng: ChaCha8Rng,
-    /// The actor and ψ₁ at `eval_rows` rows per model, for acting and the expert bootstrap.
+    /// The actor and ψ₁ at `eval_rows` rows per model, for acting and the expert bootstrap
+    /// (run with `actor`'s and `psi[0]`'s parameters: their own stay zero).
     eval_actor: Mlp<B>,
     eval_psi: Mlp<B>,
     pub eval_rows: usize,
     obs: B::Buf,
     next: B::Buf,
+    /// `(M, B, act)`: π(s′) of the current actor for the batch in `next` (an update's SF and
+    /// actor steps share it: the actor does not change between them).
+    pi_next: B::Buf,
     act: B::Buf,
     x: B::Buf,
     /// `(M, B, act)`: the target-smoothing draws; `(M, B, d)`: φ(s); `(M · B,)`: γ (1 − term).
@@ -187,6 +191,7 @@ impl<B: Backend> SfLearner<B> {
             rng: ChaCha8Rng::seed_from_u64(seeds.first().copied().unwrap_or(0) ^ 0x7D3),
             obs: b.zeros(rows * o)?,
             next: b.zeros(rows * o)?,
+            pi_next: b.zeros(rows * a)?,
             act: b.zeros(rows * a)?,
             x: b.zeros(rows * (o + a))?,
             noise: b.zeros(rows * a)?,
@@ -227,29 +232,29 @@ impl<B: Backend> SfLearner<B> {
             .collect()
     }
 
-    /// The target critics at `a′ = π(s′)`, smoothed by `noise` when given: `ψ̄₁(s′, a′)`
-    /// `(M, B, d)` in `psi_target[0]`'s output and, with `noise`, `ψ̄₂(s′, a′)` in
-    /// `psi_target[1]`'s. Leaves `self.next` = s′.
-    fn target_sf(&mut self, b: &B, batch: &SfBatch, noise: Option<&[f32]>) -> anyhow::Result<()> {
-        let (rows, o, a) = (self.rows(), self.obs_dim, self.act_dim);
+    /// π(s′) `(M, B, act)` of the current actor into `self.pi_next`; leaves `self.next` = s′.
+    fn next_actions(&mut self, b: &B, batch: &SfBatch) -> anyhow::Result<()> {
+        let n = self.rows() * self.act_dim;
         b.write(&mut self.next, &batch.next_obs)?;
         self.actor.forward(b, &self.next)?;
+        b.copy(self.actor.output(), 0, &mut self.pi_next, 0, n)?;
+        Ok(())
+    }
+
+    /// The target critics at `a′ = π(s′)` (from [`Self::next_actions`]), smoothed by `noise`
+    /// when given: `ψ̄₁(s′, a′)` `(M, B, d)` in `psi_target[0]`'s output and, with `noise`,
+    /// `ψ̄₂(s′, a′)` in `psi_target[1]`'s.
+    fn target_sf(&mut self, b: &B, noise: Option<&[f32]>) -> anyhow::Result<()> {
+        let (rows, o, a) = (self.rows(), self.obs_dim, self.act_dim);
         let n = rows * a;
         match noise {
             Some(draws) => {
                 let c = &self.config;
                 b.write(&mut self.noise, draws)?;
                 let (sigma, clip) = (c.target_noise, c.noise_clip);
-                b.smooth_target_actions(
-                    n,
-                    sigma,
-                    clip,
-                    self.actor.output(),
-                    &self.noise,
-                    &mut self.act,
-                )?;
+                b.smooth_target_actions(n, sigma, clip, &self.pi_next, &self.noise, &mut self.act)?;
             }
-            None => b.copy(self.actor.output(), 0, &mut self.act, 0, n)?,
+            None => b.copy(&self.pi_next, 0, &mut self.act, 0, n)?,
         }
         b.concat_cols(rows, o, a, &self.next, &self.act, &mut self.x)?;
         self.psi_target[0].forward(b, &self.x)?;
@@ -268,7 +273,8 @@ impl<B: Backend> SfLearner<B> {
             self.act_dim,
             self.config.features,
         );
-        self.target_sf(b, batch, Some(&batch.noise))?;
+        self.next_actions(b, batch)?;
+        self.target_sf(b, Some(&batch.noise))?;
         // y = φ(s) + γ (1 − term) ½ (ψ̄₁ + ψ̄₂)(s′, a′): a termination stops the bootstrap
         // (baselines.md §1.3), a time-limit truncation does not
         let gamma = self.config.gamma;
@@ -320,6 +326,18 @@ impl<B: Backend> SfLearner<B> {
         batch: &SfBatch,
         direction: &mut Direction<'_>,
     ) -> anyhow::Result<Vec<f64>> {
+        self.next_actions(b, batch)?;
+        self.gap_objective_and_grads(b, batch, direction)
+    }
+
+    /// [`Self::actor_objective_and_grads`] with `self.pi_next` already π(s′) of `batch`
+    /// under the current actor (after [`Self::sf_loss_and_grads`] on it: ψ changed, π did not).
+    fn gap_objective_and_grads(
+        &mut self,
+        b: &B,
+        batch: &SfBatch,
+        direction: &mut Direction<'_>,
+    ) -> anyhow::Result<Vec<f64>> {
         let (m, bs, rows, o, a, d) = (
             self.models,
             self.batch,
@@ -329,7 +347,7 @@ impl<B: Backend> SfLearner<B> {
             self.config.features,
         );
         let gamma = self.config.gamma;
-        self.target_sf(b, batch, None)?;
+        self.target_sf(b, None)?;
         let next1 = b.read(self.psi_target[0].output())?;
         b.write(&mut self.obs, &batch.obs)?;
         self.actor.forward(b, &self.obs)?;
@@ -390,7 +408,8 @@ impl<B: Backend> SfLearner<B> {
                 }
                 (w, expert.to_vec())
             };
-            let obj = self.actor_objective_and_grads(b, batch, &mut dir);
+            // the SF step left π(s′) of this batch in `pi_next`, and the actor is unchanged
+            let obj = self.gap_objective_and_grads(b, batch, &mut dir);
             self.ema = emas;
             stats.actor_objective = Some(obj?);
             let Mlp { params, grads, .. } = &mut self.actor;
@@ -422,12 +441,39 @@ impl<B: Backend> SfLearner<B> {
             .collect()
     }
 
-    fn sync_eval(&mut self, b: &B) -> anyhow::Result<()> {
-        let n = b.len(&self.actor.params);
-        b.copy(&self.actor.params, 0, &mut self.eval_actor.params, 0, n)?;
-        let n = b.len(&self.psi[0].params);
-        b.copy(&self.psi[0].params, 0, &mut self.eval_psi.params, 0, n)?;
+    /// `π_k(s)` of `obs: (M, n, obs)`, n ≤ `eval_rows`, into `eval_actor`'s output
+    /// `(M, eval_rows, act)` (zero-padded rows), with the trained actor's parameters; leaves
+    /// the padded states in `eval_in`.
+    fn eval_actions(&mut self, b: &B, obs: &[f32], n: usize) -> anyhow::Result<()> {
+        let (m, er, o) = (self.models, self.eval_rows, self.obs_dim);
+        anyhow::ensure!(
+            n <= er && obs.len() == m * n * o,
+            "policy_sf: {n} rows of {er}"
+        );
+        let mut x = vec![0.0f32; m * er * o];
+        for k in 0..m {
+            x[k * er * o..(k * er + n) * o].copy_from_slice(&obs[k * n * o..(k + 1) * n * o]);
+        }
+        b.write(&mut self.eval_in, &x)?;
+        self.eval_actor
+            .forward_with(b, &self.actor.params, &self.eval_in)?;
         Ok(())
+    }
+
+    /// The first `n` of every model's `eval_rows` rows of `all: (M, eval_rows, width)`.
+    fn eval_head(&self, all: &[f32], n: usize, width: usize) -> Vec<f32> {
+        let er = self.eval_rows;
+        let mut out = Vec::with_capacity(self.models * n * width);
+        for k in 0..self.models {
+            out.extend_from_slice(&all[k * er * width..(k * er + n) * width]);
+        }
+        out
+    }
+
+    /// Deterministic actions `π_k(s)` `(M, n, act)` of `obs: (M, n, obs)`, n ≤ `eval_rows`.
+    pub fn act(&mut self, b: &B, obs: &[f32], n: usize) -> anyhow::Result<Vec<f32>> {
+        self.eval_actions(b, obs, n)?;
+        Ok(self.eval_head(&b.read(self.eval_actor.output())?, n, self.act_dim))
     }
 
     /// Deterministic actions `π_k(s)` `(M, n, act)` and `ψ₁(s, π(s))` `(M, n, d)` of
@@ -445,17 +491,7 @@ impl<B: Backend> SfLearner<B> {
             self.act_dim,
             self.config.features,
         );
-        anyhow::ensure!(
-            n <= er && obs.len() == m * n * o,
-            "policy_sf: {n} rows of {er}"
-        );
-        self.sync_eval(b)?;
-        let mut x = vec![0.0f32; m * er * o];
-        for k in 0..m {
-            x[k * er * o..(k * er + n) * o].copy_from_slice(&obs[k * n * o..(k + 1) * n * o]);
-        }
-        b.write(&mut self.eval_in, &x)?;
-        self.eval_actor.forward(b, &self.eval_in)?;
+        self.eval_actions(b, obs, n)?;
         b.concat_cols(
             m * er,
             o,
@@ -464,18 +500,13 @@ impl<B: Backend> SfLearner<B> {
             self.eval_actor.output(),
             &mut self.eval_x,
         )?;
-        self.eval_psi.forward(b, &self.eval_x)?;
+        self.eval_psi
+            .forward_with(b, &self.psi[0].params, &self.eval_x)?;
         let (acts, sf) = (
             b.read(self.eval_actor.output())?,
             b.read(self.eval_psi.output())?,
         );
-        let mut out_a = Vec::with_capacity(m * n * a);
-        let mut out_s = Vec::with_capacity(m * n * d);
-        for k in 0..m {
-            out_a.extend_from_slice(&acts[k * er * a..(k * er + n) * a]);
-            out_s.extend_from_slice(&sf[k * er * d..(k * er + n) * d]);
-        }
-        Ok((out_a, out_s))
+        Ok((self.eval_head(&acts, n, a), self.eval_head(&sf, n, d)))
     }
 
     /// Actor `m` as a one-model SAC actor network `(spec, params)`: the same layers with a

@@ -356,7 +356,7 @@ impl<B: Backend> RewardModel<B> for Sfm<B> {
 
 impl<B: Backend> SfAgent<B> for Sfm<B> {
     fn act(&mut self, b: &B, states: &[f32]) -> anyhow::Result<Vec<f32>> {
-        Ok(self.learner.policy_sf(b, states, 1)?.0)
+        self.learner.act(b, states, 1)
     }
 
     fn update(&mut self, b: &B, rows: &RewardRows, actions: &[f32]) -> anyhow::Result<Vec<f32>> {
