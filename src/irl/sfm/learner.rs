@@ -448,7 +448,9 @@ impl<B: Backend> SfLearner<B> {
         let (m, er, o) = (self.models, self.eval_rows, self.obs_dim);
         anyhow::ensure!(
             n <= er && obs.len() == m * n * o,
-            "policy_sf: {n} rows of {er}"
+            "SFM actor: {n} rows per model (at most eval_rows = {er}) need {m}·{n}·{o} \
+             observation floats, got {}",
+            obs.len()
         );
         let mut x = vec![0.0f32; m * er * o];
         for k in 0..m {
