@@ -213,7 +213,8 @@ fn losses_gradients_and_reward_match_between_backends() {
         return;
     };
     let cpu = CpuBackend::new();
-    let config = tiny();
+    let mut config = tiny();
+    config.encoder.joint_weight = 0.5; // the joint space's losses and share of the reward too
     let (table, pool) = pool(&config);
     let batch = batch(&config, &table, &pool);
     let mut mc = model(&cpu, &config, &table);
@@ -241,6 +242,11 @@ fn losses_gradients_and_reward_match_between_backends() {
             &mc.goal.encoder.input.ctx.grads,
             &mg.goal.encoder.input.ctx.grads,
         ),
+        (
+            "joint trunk grads",
+            &mc.joint.as_ref().unwrap().space.encoder.trunk.grads,
+            &mg.joint.as_ref().unwrap().space.encoder.trunk.grads,
+        ),
     ] {
         assert_close32(what, &gpu.read(gg).unwrap(), gc, TOL_GRAD);
     }
@@ -267,12 +273,12 @@ fn losses_gradients_and_reward_match_between_backends() {
     assert_close32("reward", &rg, &rc, TOL_GRAD);
 }
 
-/// Parameters of `space` (0 dynamics, 1 goal), `part` (0 trunk, 1 hypernetwork).
+/// Parameters of `space` (0 dynamics, 1 goal, 2 joint), `part` (0 trunk, 1 hypernetwork).
 fn param(m: &mut ContraModel<CpuBackend>, space: usize, part: usize) -> &mut Vec<f32> {
-    let s = if space == 0 {
-        &mut m.dynamics
-    } else {
-        &mut m.goal
+    let s = match space {
+        0 => &mut m.dynamics,
+        1 => &mut m.goal,
+        _ => &mut m.joint.as_mut().unwrap().space,
     };
     if part == 0 {
         &mut s.encoder.trunk.params
@@ -281,13 +287,15 @@ fn param(m: &mut ContraModel<CpuBackend>, space: usize, part: usize) -> &mut Vec
     }
 }
 
-/// dL_total/dθ against central differences for parameters of both encoders. The margins are
-/// set so every hinge is active (ε = −1), which makes the loss smooth apart from ReLU kinks.
+/// dL_total/dθ against central differences for parameters of all three encoders (the joint
+/// space of `encoder.joint_weight` included). The margins are set so every hinge is active
+/// (ε = −1), which makes the loss smooth apart from ReLU kinks.
 #[test]
 fn objective_gradient_matches_finite_differences() {
     let cpu = CpuBackend::new();
     let mut config = tiny();
     config.encoder.batch = 24;
+    config.encoder.joint_weight = 1.0;
     for s in [&mut config.encoder.dynamics, &mut config.encoder.goal] {
         s.diff_margin = -1.0;
         s.margin_range = [-1.0, -1.0];
@@ -300,10 +308,14 @@ fn objective_gradient_matches_finite_differences() {
     m.loss_and_grads(&cpu, &batch).unwrap();
     let h = 1e-2f32;
     let mut checked = 0;
-    for space in 0..2 {
+    for space in 0..3 {
         for part in 0..2 {
             let grads = {
-                let s = if space == 0 { &m.dynamics } else { &m.goal };
+                let s = match space {
+                    0 => &m.dynamics,
+                    1 => &m.goal,
+                    _ => &m.joint.as_ref().unwrap().space,
+                };
                 if part == 0 {
                     s.encoder.trunk.grads.clone()
                 } else {
@@ -329,7 +341,7 @@ fn objective_gradient_matches_finite_differences() {
             }
         }
     }
-    assert!(checked >= 20, "{checked}");
+    assert!(checked >= 30, "{checked}");
 }
 
 fn tensors_equal(a: &Path, b: &Path) {
@@ -629,5 +641,103 @@ fn reward_combination_joins_the_two_similarities() {
         differ > n / 2,
         "the spaces agree on {} of {n} rows",
         n - differ
+    );
+}
+
+/// The joint space (`encoder.joint_weight`) is the "w/o F" ablation's space trained beside the
+/// factorised two: its losses are that ablation's on the same batch, the factorised losses are
+/// unchanged, and the reward is the ablation's where the context's own demos reach the phase
+/// bin (all of a source, a target's prefix) and Eq. 3 elsewhere, blended by the weight.
+#[test]
+fn joint_space_takes_the_reward_where_the_context_has_demos() {
+    let cpu = CpuBackend::new();
+    let plain = tiny();
+    let (table, pool) = pool(&plain);
+    let mut joint = plain.clone();
+    joint.encoder.joint_weight = 1.0;
+    let mut ablation = plain.clone();
+    ablation.encoder.factorized = false;
+    let batch = batch(&plain, &table, &pool);
+    let mut m0 = model(&cpu, &plain, &table);
+    let mut mj = model(&cpu, &joint, &table);
+    let mut mf = model(&cpu, &ablation, &table);
+    for m in [&mut m0, &mut mj, &mut mf] {
+        m.refresh_centroids(&cpu, &pool).unwrap();
+    }
+    let (l0, lj, lf) = (
+        m0.loss_and_grads(&cpu, &batch).unwrap(),
+        mj.loss_and_grads(&cpu, &batch).unwrap(),
+        mf.loss_and_grads(&cpu, &batch).unwrap(),
+    );
+    assert_eq!(lj.parts()[..6], l0.parts()[..6], "the factorised losses");
+    assert_eq!(
+        l0.parts()[6..],
+        [0.0; 4],
+        "no joint losses without the switch"
+    );
+    assert_eq!(
+        [
+            lj.structure_joint,
+            lj.expert_learner_joint,
+            lj.calib_joint_expert,
+            lj.calib_joint_learner
+        ],
+        [
+            lf.structure_d,
+            lf.expert_learner_d,
+            lf.calib_expert,
+            lf.calib_learner
+        ],
+        "the joint space's losses are the ablation's"
+    );
+    assert!(lj.structure_joint > 0.0);
+    let names: Vec<&str> = mj
+        .abstractions(
+            &cpu,
+            &pool.states[..pool.obs_dim],
+            &pool.dynamics[..1],
+            &pool.goal[..1],
+        )
+        .unwrap()
+        .iter()
+        .map(|a| a.name)
+        .collect();
+    assert_eq!(names, ["Φ_d", "Φ_g", "Φ_dg"]);
+
+    // every context's rows at ψ = 0.1 (all have demos there) and ψ = 0.5 (only the sources)
+    let (mut s, mut d, mut g, mut p, mut target) = (vec![], vec![], vec![], vec![], vec![]);
+    for ctx in &table.contexts {
+        let i = (0..pool.len())
+            .find(|&i| pool.dynamics[i] == ctx.dynamics as u32 && pool.goal[i] == ctx.goal as u32)
+            .unwrap();
+        for psi in [0.1, 0.5] {
+            s.extend_from_slice(&pool.states[i * pool.obs_dim..(i + 1) * pool.obs_dim]);
+            d.push(ctx.dynamics as u32);
+            g.push(ctx.goal as u32);
+            p.push(psi);
+            target.push(ctx.split == Split::Target && psi == 0.5);
+        }
+    }
+    assert!(target.iter().any(|&t| t) && target.iter().any(|&t| !t));
+    let r0 = m0.reward(&cpu, &s, &d, &g, &p).unwrap();
+    let rf = mf.reward(&cpu, &s, &d, &g, &p).unwrap();
+    let rj = mj.reward(&cpu, &s, &d, &g, &p).unwrap();
+    mj.config.encoder.joint_weight = 0.25;
+    let blend = mj.reward(&cpu, &s, &d, &g, &p).unwrap();
+    for i in 0..r0.len() {
+        if target[i] {
+            assert_eq!(rj[i], r0[i], "row {i}: no own demos at the phase, Eq. 3");
+            assert_eq!(blend[i], r0[i], "row {i}");
+        } else {
+            assert_eq!(
+                rj[i], rf[i],
+                "row {i}: own demos at the phase, the joint space"
+            );
+            assert_eq!(blend[i], 0.75 * r0[i] + 0.25 * rf[i], "row {i}");
+        }
+    }
+    assert!(
+        (0..r0.len()).any(|i| !target[i] && (rf[i] - r0[i]).abs() > 1e-3),
+        "the joint and factorised rewards never part: {r0:?} {rf:?}"
     );
 }

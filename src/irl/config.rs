@@ -91,6 +91,16 @@ pub struct EncoderConfig {
     /// [`RewardSimilarity`]); L_L always calibrates the cosine.
     #[serde(default)]
     pub reward_similarity: RewardSimilarity,
+    /// Weight w of a third, joint-context space Φ_dg(s, (d, g)) beside the factorised two
+    /// (0 = none, the paper). Φ_dg is trained as the "w/o factorization" ablation's one space
+    /// (its own L_E and calibration logit sim_dg / τ_d, on the same batches, the dynamics
+    /// encoder's sizes and margins), and SAC's reward becomes
+    /// `R = (1 − w·cov)·R_factorised + w·cov·sim_dg`, where cov = 1 in the phase bins that
+    /// the context's own demos reach (every bin of a source, a target's subset) and 0 elsewhere.
+    /// So a context's reward leans on its own demonstrations where it has them and on the
+    /// factors' transfer where it does not. Not in the paper (README: "The joint space").
+    #[serde(default)]
+    pub joint_weight: f32,
 }
 
 /// How each space's similarity enters the reward given to SAC.
@@ -393,6 +403,18 @@ impl TrainConfig {
             Closed(0.5),
             Closed(1.0),
         )?;
+        in_range(
+            "encoder.joint_weight",
+            e.joint_weight as f64,
+            Closed(0.0),
+            Closed(1.0),
+        )?;
+        anyhow::ensure!(
+            e.joint_weight == 0.0 || e.factorized,
+            "encoder.joint_weight = {} needs encoder.factorized = true (without factorisation \
+             the one space is already the joint one); set one of them back",
+            e.joint_weight
+        );
         for (name, s) in [("dynamics", &e.dynamics), ("goal", &e.goal)] {
             anyhow::ensure!(
                 (1..=crate::engine::shapes::MAX_PAIR_DIM).contains(&s.latent),
@@ -653,6 +675,11 @@ mod tests {
             ("[policy]\ntau = nan\n", "policy.tau"),
             ("[policy]\nou_sigma = -0.1\n", "policy.ou_sigma"),
             ("[run]\ntarget_fraction = nan\n", "run.target_fraction"),
+            ("[encoder]\njoint_weight = 1.5\n", "encoder.joint_weight"),
+            (
+                "[encoder]\njoint_weight = 1.0\nfactorized = false\n",
+                "encoder.factorized",
+            ),
         ] {
             let err = TrainConfig::from_file_over(text, "my.toml", "quick")
                 .unwrap_err()

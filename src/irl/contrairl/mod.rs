@@ -65,21 +65,28 @@ pub fn build<B: Backend>(
     Ok(model)
 }
 
-/// Metric names of [`EncoderLosses`], in the metrics columns' order.
-const LOSS_NAMES: [&str; 6] = [
+/// Metric names of [`EncoderLosses::parts`], in the metrics columns' order: the first six
+/// without the joint space, all ten with it (`encoder.joint_weight > 0`).
+const LOSS_NAMES_JOINT: [&str; 10] = [
     "loss_structure_d",
     "loss_structure_g",
     "loss_expert_learner_d",
     "loss_expert_learner_g",
     "loss_calib_expert",
     "loss_calib_learner",
+    "loss_structure_joint",
+    "loss_expert_learner_joint",
+    "loss_calib_joint_expert",
+    "loss_calib_joint_learner",
 ];
 
-impl From<EncoderLosses> for Losses {
-    fn from(l: EncoderLosses) -> Self {
-        Losses {
-            total: l.total(),
-            parts: LOSS_NAMES.iter().copied().zip(l.parts()).collect(),
+impl<B: Backend> ContraModel<B> {
+    /// The metric names of this model's losses.
+    fn names(&self) -> &'static [&'static str] {
+        if self.joint.is_some() {
+            &LOSS_NAMES_JOINT
+        } else {
+            &LOSS_NAMES_JOINT[..6]
         }
     }
 }
@@ -90,7 +97,7 @@ impl<B: Backend> RewardModel<B> for ContraModel<B> {
     }
 
     fn loss_names(&self) -> &'static [&'static str] {
-        &LOSS_NAMES
+        self.names()
     }
 
     /// Phase 1: K_enc encoder updates on expert and learner states; then phase 2, the
@@ -122,19 +129,17 @@ impl<B: Backend> RewardModel<B> for ContraModel<B> {
             );
             add_state_noise(&mut batch, self.config.encoder.state_noise, &mut rng);
             let l = self.update(b, &batch)?;
-            let w = 1.0 / k as f32;
-            mean.structure_d += w * l.structure_d;
-            mean.structure_g += w * l.structure_g;
-            mean.expert_learner_d += w * l.expert_learner_d;
-            mean.expert_learner_g += w * l.expert_learner_g;
-            mean.calib_expert += w * l.calib_expert;
-            mean.calib_learner += w * l.calib_learner;
+            mean.add_scaled(1.0 / k as f32, &l);
         }
         self.refresh_centroids(b, data.pool)?;
-        Ok(mean.into())
+        Ok(Losses {
+            total: mean.total(),
+            parts: self.names().iter().copied().zip(mean.parts()).collect(),
+        })
     }
 
-    /// R(s′, d, g) of Eq. 3 at the phase of s′ (s and the termination do not enter).
+    /// R(s′, d, g) of Eq. 3 at the phase of s′ (s and the termination do not enter), with the
+    /// joint space's share where `encoder.joint_weight > 0`.
     fn reward(&mut self, b: &B, rows: &RewardRows, _why: RewardUse) -> anyhow::Result<Vec<f32>> {
         ContraModel::reward(
             self,
@@ -146,10 +151,14 @@ impl<B: Backend> RewardModel<B> for ContraModel<B> {
         )
     }
 
-    /// Both encoders, their optimiser moments and the centroid buffers.
+    /// The encoders (two, or three with the joint space), their optimiser moments and the
+    /// centroid buffers.
     fn save(&self, b: &B, ck: &mut Checkpoint) -> anyhow::Result<()> {
         self.dynamics.save(b, ck, "dynamics")?;
         self.goal.save(b, ck, "goal")?;
+        if let Some(j) = &self.joint {
+            j.space.save(b, ck, "joint")?;
+        }
         ck.meta("encoder_updates", self.updates);
         Ok(())
     }
@@ -157,6 +166,9 @@ impl<B: Backend> RewardModel<B> for ContraModel<B> {
     fn load(&mut self, b: &B, ck: &Checkpoint, path: &Path) -> anyhow::Result<()> {
         self.dynamics.load(b, ck, path, "dynamics")?;
         self.goal.load(b, ck, path, "goal")?;
+        if let Some(j) = &mut self.joint {
+            j.space.load(b, ck, path, "joint")?;
+        }
         self.updates = ck.get_meta(path, "encoder_updates")?.parse()?;
         Ok(())
     }

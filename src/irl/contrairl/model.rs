@@ -42,11 +42,18 @@ pub struct EncoderLosses {
     /// `−E[log D(s_E)]` and `−E[log(1 − D(s_L))]`; their sum is −L_L (Eq. 9).
     pub calib_expert: f32,
     pub calib_learner: f32,
+    /// The joint space's four (`encoder.joint_weight > 0`; 0 otherwise): its Eq. 8 and
+    /// expert × learner margins, and its own calibration with `D = σ(sim_dg / τ_d)`.
+    pub structure_joint: f32,
+    pub expert_learner_joint: f32,
+    pub calib_joint_expert: f32,
+    pub calib_joint_learner: f32,
 }
 
 impl EncoderLosses {
-    /// The six parts in metric order (the names are `contrairl::LOSS_NAMES`).
-    pub fn parts(&self) -> [f32; 6] {
+    /// The ten parts in metric order (the names are `contrairl::LOSS_NAMES_JOINT`; the
+    /// first six `contrairl::LOSS_NAMES`).
+    pub fn parts(&self) -> [f32; 10] {
         [
             self.structure_d,
             self.structure_g,
@@ -54,17 +61,35 @@ impl EncoderLosses {
             self.expert_learner_g,
             self.calib_expert,
             self.calib_learner,
+            self.structure_joint,
+            self.expert_learner_joint,
+            self.calib_joint_expert,
+            self.calib_joint_learner,
         ]
     }
 
-    /// L_total = L_E − L_L (Eq. 10).
+    /// L_total = L_E − L_L (Eq. 10), plus the joint space's own where it is trained.
     pub fn total(&self) -> f32 {
-        self.structure_d
-            + self.structure_g
-            + self.expert_learner_d
-            + self.expert_learner_g
-            + self.calib_expert
-            + self.calib_learner
+        self.parts().iter().sum()
+    }
+
+    /// `self + w · other`, part by part (the epoch mean of the updates' losses).
+    pub fn add_scaled(&mut self, w: f32, other: &EncoderLosses) {
+        let fields = [
+            (&mut self.structure_d, other.structure_d),
+            (&mut self.structure_g, other.structure_g),
+            (&mut self.expert_learner_d, other.expert_learner_d),
+            (&mut self.expert_learner_g, other.expert_learner_g),
+            (&mut self.calib_expert, other.calib_expert),
+            (&mut self.calib_learner, other.calib_learner),
+            (&mut self.structure_joint, other.structure_joint),
+            (&mut self.expert_learner_joint, other.expert_learner_joint),
+            (&mut self.calib_joint_expert, other.calib_joint_expert),
+            (&mut self.calib_joint_learner, other.calib_joint_learner),
+        ];
+        for (sum, v) in fields {
+            *sum += w * v;
+        }
     }
 }
 
@@ -450,8 +475,21 @@ pub struct ContraModel<B: Backend> {
     dlogit: B::Buf,
     bce: B::Buf,
     pub updates: usize,
-    /// `(dynamics, goal)` of every context, for the no-factorisation ablation.
+    /// `(dynamics, goal)` of every context, for the joint context id (the no-factorisation
+    /// ablation and the joint space).
     contexts: Vec<(u32, u32)>,
+    /// The joint-context space Φ_dg of `encoder.joint_weight > 0`, with its own calibration.
+    pub joint: Option<JointSpace<B>>,
+}
+
+/// A third space conditioned on the joint context (d, g) beside the factorised two, trained
+/// as the "w/o factorization" ablation's one space and calibrated on its own:
+/// `logit_dg = sim_dg / τ_d`, `D_dg = σ(logit_dg)`, BCE as in Eq. 9.
+pub struct JointSpace<B: Backend> {
+    pub space: Space<B>,
+    logit: B::Buf,
+    dlogit: B::Buf,
+    bce: B::Buf,
 }
 
 impl<B: Backend> ContraModel<B> {
@@ -478,6 +516,26 @@ impl<B: Backend> ContraModel<B> {
         };
         let mut labels = vec![1.0f32; n];
         labels.resize(2 * n, 0.0);
+        let joint = if config.encoder.joint_weight > 0.0 {
+            Some(JointSpace {
+                // the seed of the no-factorisation ablation's space: Φ_dg starts where that
+                // ablation's Φ starts
+                space: Space::new(
+                    b,
+                    &config.encoder.dynamics,
+                    config,
+                    obs_dim,
+                    contexts.len(),
+                    infer_rows,
+                    seed ^ 0xD,
+                )?,
+                logit: b.zeros(2 * n)?,
+                dlogit: b.zeros(2 * n)?,
+                bce: b.zeros(2)?,
+            })
+        } else {
+            None
+        };
         Ok(ContraModel {
             dynamics: Space::new(
                 b,
@@ -504,6 +562,7 @@ impl<B: Backend> ContraModel<B> {
             config: config.clone(),
             updates: 0,
             contexts: contexts.to_vec(),
+            joint,
         })
     }
 
@@ -514,18 +573,10 @@ impl<B: Backend> ContraModel<B> {
         if self.config.encoder.factorized {
             return Ok((dynamics.to_vec(), goal.to_vec()));
         }
-        let joint = dynamics
-            .iter()
-            .zip(goal)
-            .map(|(&d, &g)| {
-                self.contexts
-                    .iter()
-                    .position(|&c| c == (d, g))
-                    .map(|c| c as u32)
-                    .ok_or_else(|| anyhow::anyhow!("no context has dynamics {d} and goal {g}"))
-            })
-            .collect::<anyhow::Result<Vec<u32>>>()?;
-        Ok((joint, vec![0; goal.len()]))
+        Ok((
+            joint_ids(&self.contexts, dynamics, goal)?,
+            vec![0; goal.len()],
+        ))
     }
 
     /// The phases the model sees: as given, or all 0 without temporal alignment
@@ -550,6 +601,9 @@ impl<B: Backend> ContraModel<B> {
         self.dynamics.step(b)?;
         if self.config.encoder.factorized {
             self.goal.step(b)?;
+        }
+        if let Some(j) = &mut self.joint {
+            j.space.step(b)?;
         }
         self.updates += 1;
         Ok(losses)
@@ -622,14 +676,39 @@ impl<B: Backend> ContraModel<B> {
             vec![0.0; 2]
         };
         let (ld, bce) = (b.read(&self.dynamics.loss)?, b.read(&self.bce)?);
-        Ok(EncoderLosses {
+        let mut losses = EncoderLosses {
             structure_d: ld[0],
             expert_learner_d: ld[1],
             structure_g: lg[0],
             expert_learner_g: lg[1],
             calib_expert: bce[0],
             calib_learner: bce[1],
-        })
+            ..EncoderLosses::default()
+        };
+        if let Some(j) = &mut self.joint {
+            let ids = joint_ids(&self.contexts, &batch.dynamics, &batch.goal)?;
+            let mut rows = Vec::with_capacity(2 * n * j.space.config.latent);
+            j.space.centroids.gather_into(&ids, &phase, &mut rows);
+            let c = b.upload(&rows)?;
+            let (g, g_e) = (b.upload_u32(&ids)?, b.upload_u32(&ids[..n])?);
+            j.space
+                .forward_and_margins(b, &cfg, &states, &g, &g_e, &phase_e, &c)?;
+            b.fill_zero(&mut j.logit)?;
+            b.axpy(
+                2 * n,
+                1.0 / j.space.config.bandwidth,
+                &j.space.sim,
+                &mut j.logit,
+            )?;
+            b.bce_logits(2, n, &j.logit, &self.labels, &mut j.dlogit, &mut j.bce, 0)?;
+            j.space.backward(b, &states, &g, &c, &j.dlogit, 1.0)?;
+            let (l, bce) = (b.read(&j.space.loss)?, b.read(&j.bce)?);
+            losses.structure_joint = l[0];
+            losses.expert_learner_joint = l[1];
+            losses.calib_joint_expert = bce[0];
+            losses.calib_joint_learner = bce[1];
+        }
+        Ok(losses)
     }
 
     /// Recomputes both spaces' phase centroids from the expert pool (Algorithm 1, phase 2).
@@ -650,6 +729,19 @@ impl<B: Backend> ContraModel<B> {
             self.dynamics.config.latent,
             delta,
         );
+        if let Some(j) = &mut self.joint {
+            let ids = joint_ids(&self.contexts, &pool.dynamics, &pool.goal)?;
+            let z = j.space.encode(b, &pool.states, &ids)?;
+            j.space.centroids = PhaseCentroids::compute(
+                &z,
+                &ids,
+                &phase,
+                j.space.groups,
+                bins,
+                j.space.config.latent,
+                delta,
+            );
+        }
         if !self.config.encoder.factorized {
             return Ok(());
         }
@@ -689,6 +781,14 @@ impl<B: Backend> ContraModel<B> {
                 z: self.goal.encode(b, states, &ids_g)?,
             });
         }
+        if let Some(j) = &mut self.joint {
+            let ids = joint_ids(&self.contexts, dynamics, goal)?;
+            spaces.push(Abstraction {
+                name: "Φ_dg",
+                latent: j.space.config.latent,
+                z: j.space.encode(b, states, &ids)?,
+            });
+        }
         Ok(spaces)
     }
 
@@ -717,12 +817,47 @@ impl<B: Backend> ContraModel<B> {
             return Ok(sd.into_iter().map(|d| sim.apply(d)).collect());
         }
         let sg = self.goal.similarity(b, states, &ids_g, &phase)?;
-        Ok(sd
+        let factorised = sd
             .iter()
             .zip(&sg)
-            .map(|(&d, &g)| join.join(sim.apply(d), sim.apply(g), w))
+            .map(|(&d, &g)| join.join(sim.apply(d), sim.apply(g), w));
+        let Some(j) = &mut self.joint else {
+            return Ok(factorised.collect());
+        };
+        // R = (1 − w·cov)·R_factorised + w·cov·sim_dg, cov = 1 where the context's own demos
+        // reach the phase bin
+        let weight = self.config.encoder.joint_weight;
+        let ids = joint_ids(&self.contexts, dynamics, goal)?;
+        let sj = j.space.similarity(b, states, &ids, &phase)?;
+        let c = &j.space.centroids;
+        Ok(factorised
+            .zip(&sj)
+            .zip(ids.iter().zip(&phase))
+            .map(|((r, &s), (&id, &psi))| {
+                if c.counts[id as usize * c.bins + c.bin(psi)] > 0 {
+                    (1.0 - weight) * r + weight * sim.apply(s)
+                } else {
+                    r
+                }
+            })
             .collect())
     }
+}
+
+/// The joint context id (the index into `contexts`, the `(d, g)` of every context) of every
+/// `(d, g)` row.
+fn joint_ids(contexts: &[(u32, u32)], dynamics: &[u32], goal: &[u32]) -> anyhow::Result<Vec<u32>> {
+    dynamics
+        .iter()
+        .zip(goal)
+        .map(|(&d, &g)| {
+            contexts
+                .iter()
+                .position(|&c| c == (d, g))
+                .map(|c| c as u32)
+                .ok_or_else(|| anyhow::anyhow!("no context has dynamics {d} and goal {g}"))
+        })
+        .collect()
 }
 
 /// `(context m, rng, obs, phase)`: appends one raw learner state of context m and its phase.
