@@ -16,6 +16,11 @@
 //! `L_total = Σ_s L_E,s − L_L`. The gradients meet in dL/du and flow back through the
 //! normalisation and the encoder; AdamW updates both encoders. Without the bandwidths
 //! (τ = 1) the logit is exactly R of Eq. 3.
+//!
+//! With `encoder.joint_weight > 0` a third space Φ_dg(s, (d, g)) on the joint context is
+//! trained beside them as the "w/o factorization" ablation trains its one space (its own
+//! margins and its own calibration logit `sim_dg / τ_d`), and the reward takes its similarity
+//! in the phase bins the context's own demos reach (see [`ContraModel::reward`]).
 
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -51,8 +56,8 @@ pub struct EncoderLosses {
 }
 
 impl EncoderLosses {
-    /// The ten parts in metric order (the names are `contrairl::LOSS_NAMES_JOINT`; the
-    /// first six `contrairl::LOSS_NAMES`).
+    /// The ten parts in metric order (names in `contrairl::LOSS_NAMES_JOINT`; a model
+    /// without the joint space reports the first six).
     pub fn parts(&self) -> [f32; 10] {
         [
             self.structure_d,
@@ -795,7 +800,9 @@ impl<B: Backend> ContraModel<B> {
     /// The reward of Eq. 3, `R = ½ (sim_d + sim_g)` (or the min or weighted join that
     /// `encoder.reward_combination` names, of the cosines or their angles as
     /// `encoder.reward_similarity` says), of normalised `states: (n, obs)` (without
-    /// factorisation: the one joint space's similarity).
+    /// factorisation: the one joint space's similarity). With the joint space of weight w:
+    /// `(1 − w)·R + w·sim_dg` in the `(context, phase bin)` cells that own expert states
+    /// reached, R elsewhere.
     pub fn reward(
         &mut self,
         b: &B,
