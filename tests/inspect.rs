@@ -112,7 +112,7 @@ fn check_preference_csv(path: &Path) {
     }
 }
 
-/// The latent maps' points: both spaces over the same expert states, every context there,
+/// The latent maps' points: every space over the same expert states, every context there,
 /// finite coordinates and phases in [0, 1].
 fn check_latent_csv(path: &Path) {
     let rows = csv(path);
@@ -129,8 +129,10 @@ fn check_latent_csv(path: &Path) {
         );
     }
     let counts: Vec<usize> = per_space.values().copied().collect();
-    assert_eq!(per_space.len(), 2, "{per_space:?}");
-    assert_eq!(counts[0], counts[1], "{per_space:?}");
+    // the quick preset's three: Φ_d, Φ_g and the joint space's Φ_dg
+    let names: Vec<&str> = per_space.keys().map(|k| k.as_str()).collect();
+    assert_eq!(names, ["Φ_d", "Φ_dg", "Φ_g"], "{per_space:?}");
+    assert!(counts.iter().all(|&c| c == counts[0]), "{per_space:?}");
     assert_eq!(contexts.len(), M, "{contexts:?}");
 }
 
@@ -180,6 +182,7 @@ fn reward_check_writes_the_inspection() {
         "What each abstraction encodes",
         "| Φ_d |",
         "| Φ_g |",
+        "| Φ_dg |",
         "latent.png",
     ] {
         assert!(text.contains(s), "`{s}` missing:\n{text}");

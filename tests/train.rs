@@ -555,6 +555,7 @@ fn bad_demo_dirs_and_runs_are_clear_errors() {
 fn ablations_change_what_the_model_conditions_on() {
     let cpu = CpuBackend::new();
     let mut config = tiny();
+    config.encoder.joint_weight = 0.0; // the paper's ablations have no joint space
     config.encoder.temporal_alignment = false;
     let (table, pool) = pool(&config);
     let mut m = model(&cpu, &config, &table);
@@ -572,6 +573,7 @@ fn ablations_change_what_the_model_conditions_on() {
         .unwrap();
 
     let mut config = tiny();
+    config.encoder.joint_weight = 0.0;
     config.encoder.factorized = false;
     let mut m = model(&cpu, &config, &table);
     assert_eq!(m.dynamics.groups, table.contexts.len());
@@ -593,7 +595,8 @@ fn ablations_change_what_the_model_conditions_on() {
 #[test]
 fn reward_combination_joins_the_two_similarities() {
     let cpu = CpuBackend::new();
-    let config = tiny();
+    let mut config = tiny();
+    config.encoder.joint_weight = 0.0; // Eq. 3's spaces alone
     let (table, pool) = pool(&config);
     let mut m = model(&cpu, &config, &table);
     m.refresh_centroids(&cpu, &pool).unwrap();
@@ -651,12 +654,23 @@ fn reward_combination_joins_the_two_similarities() {
 #[test]
 fn joint_space_takes_the_reward_where_the_context_has_demos() {
     let cpu = CpuBackend::new();
-    let plain = tiny();
+    let mut plain = tiny();
+    plain.encoder.joint_weight = 0.0; // the paper's two spaces (the quick preset has 1.0)
     let (table, pool) = pool(&plain);
     let mut joint = plain.clone();
     joint.encoder.joint_weight = 1.0;
     let mut ablation = plain.clone();
     ablation.encoder.factorized = false;
+    let mut both = joint.clone();
+    both.encoder.factorized = false;
+    let err = ContraModel::new(&cpu, &both, 8, 3, 2, &[(0, 0)], 16, 0)
+        .err()
+        .expect("a joint space without factorisation is refused")
+        .to_string();
+    assert!(
+        err.contains("joint_weight") && err.contains("factorized"),
+        "{err}"
+    );
     let batch = batch(&plain, &table, &pool);
     let mut m0 = model(&cpu, &plain, &table);
     let mut mj = model(&cpu, &joint, &table);

@@ -653,6 +653,32 @@ mod tests {
         assert!(err.contains("target_fraction"), "{err}");
     }
 
+    /// Every shipped experiment file (`experiments/*/*.toml`, the README's commands) is a valid
+    /// config over the quick preset, and those that pin the joint space off say so.
+    #[test]
+    fn every_experiment_file_is_a_valid_config() {
+        let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("experiments");
+        let mut files = 0;
+        for dir in std::fs::read_dir(&root).unwrap() {
+            for f in std::fs::read_dir(dir.unwrap().path()).unwrap() {
+                let path = f.unwrap().path();
+                if path.extension().is_none_or(|e| e != "toml") {
+                    continue;
+                }
+                let text = std::fs::read_to_string(&path).unwrap();
+                let name = path.display().to_string();
+                let c = TrainConfig::from_file_over(&text, &name, "quick")
+                    .unwrap_or_else(|e| panic!("{e}"));
+                assert!(
+                    c.encoder.joint_weight == 0.0 || c.encoder.factorized,
+                    "{name}"
+                );
+                files += 1;
+            }
+        }
+        assert!(files >= 20, "{files} experiment files");
+    }
+
     #[test]
     fn non_finite_and_out_of_range_floats_and_unknown_names_are_refused() {
         for (text, key) in [

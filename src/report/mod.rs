@@ -180,7 +180,9 @@ pub fn write_report(paths: &[PathBuf], out: &Path, include_oracle: bool) -> anyh
     } else {
         md.push_str(&maps);
     }
-    md.push_str("\nLatent maps (2-D embeddings of Φ_d and Φ_g) are not built yet.\n");
+    if !maps.is_empty() {
+        md.push_str("\nEach run's `latent.png` among them holds its latent maps (PCA of every abstraction of the expert states, coloured by factor and phase).\n");
+    }
     put("table.csv", &table::table_csv(&runs, &groups), &mut files)?;
     put("runs.csv", &table::runs_csv(&runs, &groups), &mut files)?;
     put(

@@ -512,6 +512,11 @@ impl<B: Backend> ContraModel<B> {
         seed: u64,
     ) -> anyhow::Result<Self> {
         let n = config.encoder.batch;
+        anyhow::ensure!(
+            config.encoder.joint_weight == 0.0 || config.encoder.factorized,
+            "encoder.joint_weight = {} needs encoder.factorized = true",
+            config.encoder.joint_weight
+        );
         // Without factorisation the one space used (the dynamics encoder's) is conditioned on
         // the joint context.
         let n_dynamics = if config.encoder.factorized {
