@@ -207,7 +207,7 @@ fn report_groups_seeds_and_writes_tables_curves_and_maps() {
         "1 oracle run directories were left out",
         "![swimmer target learning curves](curves_swimmer_target.png)",
         "heatmaps/a-s0/preference.png",
-        "Latent maps",
+        "holds its latent maps",
     ] {
         assert!(md.contains(s), "`{s}` missing:\n{md}");
     }
