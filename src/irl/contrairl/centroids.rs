@@ -81,6 +81,11 @@ impl PhaseCentroids {
         &self.data[cell * self.dim..(cell + 1) * self.dim]
     }
 
+    /// Expert states averaged into `z̄_g(ψ)` (0: no expert state of `group` near ψ).
+    pub fn count(&self, group: u32, psi: f32) -> u32 {
+        self.counts[group as usize * self.bins + self.bin(psi)]
+    }
+
     /// Appends `z̄_{g_i}(ψ_i)` of every sample to `out`, `(n, dim)`.
     pub fn gather_into(&self, groups: &[u32], phases: &[f32], out: &mut Vec<f32>) {
         for (&g, &p) in groups.iter().zip(phases) {

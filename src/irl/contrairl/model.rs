@@ -361,6 +361,22 @@ impl<B: Backend> Space<B> {
         Ok(out)
     }
 
+    /// The phase centroids (Eq. 4–5) of expert `states` with factor ids `groups` at `phases`,
+    /// on the grid and tolerance the centroids were made with.
+    fn refresh_centroids(
+        &mut self,
+        b: &B,
+        states: &[f32],
+        groups: &[u32],
+        phases: &[f32],
+    ) -> anyhow::Result<()> {
+        let z = self.encode(b, states, groups)?;
+        let c = &self.centroids;
+        self.centroids =
+            PhaseCentroids::compute(&z, groups, phases, self.groups, c.bins, c.dim, c.delta);
+        Ok(())
+    }
+
     /// `sim(Φ(s, c), z̄_c(ψ))` of every row (one term of Eq. 3).
     pub fn similarity(
         &mut self,
@@ -723,48 +739,18 @@ impl<B: Backend> ContraModel<B> {
 
     /// Recomputes both spaces' phase centroids from the expert pool (Algorithm 1, phase 2).
     pub fn refresh_centroids(&mut self, b: &B, pool: &ExpertPool) -> anyhow::Result<()> {
-        let (bins, delta) = (
-            self.config.encoder.phase_bins,
-            self.config.encoder.phase_tolerance,
-        );
         let (ids_d, ids_g) = self.space_ids(&pool.dynamics, &pool.goal)?;
         let phase = self.phases(&pool.phase);
-        let zd = self.dynamics.encode(b, &pool.states, &ids_d)?;
-        self.dynamics.centroids = PhaseCentroids::compute(
-            &zd,
-            &ids_d,
-            &phase,
-            self.dynamics.groups,
-            bins,
-            self.dynamics.config.latent,
-            delta,
-        );
+        self.dynamics
+            .refresh_centroids(b, &pool.states, &ids_d, &phase)?;
         if let Some(j) = &mut self.joint {
             let ids = joint_ids(&self.contexts, &pool.dynamics, &pool.goal)?;
-            let z = j.space.encode(b, &pool.states, &ids)?;
-            j.space.centroids = PhaseCentroids::compute(
-                &z,
-                &ids,
-                &phase,
-                j.space.groups,
-                bins,
-                j.space.config.latent,
-                delta,
-            );
+            j.space.refresh_centroids(b, &pool.states, &ids, &phase)?;
         }
-        if !self.config.encoder.factorized {
-            return Ok(());
+        if self.config.encoder.factorized {
+            self.goal
+                .refresh_centroids(b, &pool.states, &ids_g, &phase)?;
         }
-        let zg = self.goal.encode(b, &pool.states, &ids_g)?;
-        self.goal.centroids = PhaseCentroids::compute(
-            &zg,
-            &ids_g,
-            &phase,
-            self.goal.groups,
-            bins,
-            self.goal.config.latent,
-            delta,
-        );
         Ok(())
     }
 
@@ -846,7 +832,7 @@ impl<B: Backend> ContraModel<B> {
             .zip(&sj)
             .zip(ids.iter().zip(&phase))
             .map(|((r, &s), (&id, &psi))| {
-                if c.counts[id as usize * c.bins + c.bin(psi)] > 0 {
+                if c.count(id, psi) > 0 {
                     (1.0 - weight) * r + weight * sim.apply(s)
                 } else {
                     r
