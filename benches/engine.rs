@@ -1,13 +1,15 @@
 //! Criterion benches of the CPU backend's hot kernels at the paper's sizes: the pairwise margin
-//! loss (N = 4800, d = 4 and 2, with its normalisation), the dynamics encoder at 4800, and
+//! loss (N = 4800, d = 4 and 2, with its normalisation), the expert × learner cross margin at the
+//! quick preset's 1024 × 1024 (vectorised kernel beside the scalar loop it replaced), the
+//! dynamics encoder at 4800, and
 //! SAC-sized MLPs (in → 256 → 256 → out, batch 1024) for M = 1 and 12. The `bench` subcommand
 //! times the same cases on every backend side by side.
 
 use criterion::{criterion_group, criterion_main, Criterion};
 
 use contrairl_gpu::engine::nn::{Encoder, EncoderSpec, Mlp, MlpSpec};
-use contrairl_gpu::engine::testing::{ints, uniform, unit_rows};
-use contrairl_gpu::engine::{Act, Backend, CpuBackend, PairwiseSpec};
+use contrairl_gpu::engine::testing::{ints, scalar_cross, uniform, unit_rows};
+use contrairl_gpu::engine::{Act, Backend, CpuBackend, CrossSpec, PairwiseSpec};
 
 fn pairwise(c: &mut Criterion) {
     let b = CpuBackend::new();
@@ -33,6 +35,33 @@ fn pairwise(c: &mut Criterion) {
                     .unwrap();
             })
         });
+    }
+}
+
+/// The expert–learner margin term of L_E (one space, one encoder update of the quick preset):
+/// the backend's kernel and the scalar loop on the same unit vectors, side by side.
+fn cross(c: &mut Criterion) {
+    let b = CpuBackend::new();
+    let n = 1024;
+    for d in [4usize, 2] {
+        let spec = CrossSpec {
+            na: n,
+            nb: n,
+            dim: d,
+            margin: std::env::var("CROSS_MARGIN").map_or(0.5, |m| m.parse().unwrap()),
+        };
+        let (ua, ub) = (unit_rows(5, n, d), unit_rows(6, n, d));
+        let (mut da, mut db, mut loss) = (vec![0.0; n * d], vec![0.0; n * d], vec![0.0; 1]);
+        c.bench_function(&format!("cross margin 1024x1024 d={d}"), |bench| {
+            bench.iter(|| {
+                b.cross_margin(&spec, &ua, &ub, &mut da, &mut db, &mut loss, 0)
+                    .unwrap()
+            })
+        });
+        c.bench_function(
+            &format!("cross margin 1024x1024 d={d} scalar loop"),
+            |bench| bench.iter(|| scalar_cross(&spec, &ua, &ub)),
+        );
     }
 }
 
@@ -88,6 +117,6 @@ fn mlp(c: &mut Criterion) {
 criterion_group! {
     name = benches;
     config = Criterion::default().sample_size(20);
-    targets = pairwise, encoder, mlp
+    targets = pairwise, cross, encoder, mlp
 }
 criterion_main!(benches);

@@ -293,6 +293,39 @@ pub fn ref_cross(spec: &CrossSpec, ua: &[f32], ub: &[f32]) -> (f64, Vec<f64>, Ve
     (loss / p, da, db)
 }
 
+/// The CPU backend's cross form as it was written before it was vectorised (session 10): one
+/// row at a time, every pair's similarity summed over `k` in order, the pairs above the margin
+/// added to f64 sums in index order. The vectorised kernel must return the same bits.
+pub fn scalar_cross(spec: &CrossSpec, ua: &[f32], ub: &[f32]) -> (f32, Vec<f32>, Vec<f32>) {
+    let d = spec.dim;
+    let inv_p = 1.0 / spec.pairs() as f64;
+    let side = |rows: &[f32], others: &[f32]| -> (f64, Vec<f32>) {
+        let mut out = vec![0.0f32; rows.len()];
+        let mut total = 0.0f64;
+        for (o, r) in out.chunks_exact_mut(d).zip(rows.chunks_exact(d)) {
+            let mut loss = 0.0f64;
+            let mut acc = [0.0f64; 8];
+            for other in others.chunks_exact(d) {
+                let sim: f32 = r.iter().zip(other).map(|(a, b)| a * b).sum();
+                if sim > spec.margin {
+                    loss += (sim - spec.margin) as f64;
+                    for k in 0..d {
+                        acc[k] += other[k] as f64;
+                    }
+                }
+            }
+            for k in 0..d {
+                o[k] = (acc[k] * inv_p) as f32;
+            }
+            total += loss;
+        }
+        (total, out)
+    };
+    let (loss, da) = side(ua, ub);
+    let (_, db) = side(ub, ua);
+    ((loss * inv_p) as f32, da, db)
+}
+
 /// Naive reparameterised Gaussian: `(z (rows, dim), kl (rows,))` with the log-variance
 /// clamped at ±[`LOG_VAR_CLAMP`](super::shapes::LOG_VAR_CLAMP).
 pub fn ref_vae_sample_kl(

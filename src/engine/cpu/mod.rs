@@ -2,6 +2,7 @@
 //! Buffers are plain `Vec`s; work runs on rayon's global pool.
 
 mod baselines;
+mod cross;
 mod elementwise;
 mod gather;
 mod linear;
@@ -339,7 +340,7 @@ impl Backend for CpuBackend {
     ) -> Result<()> {
         checks::cross(spec, ua.len(), ub.len(), dua.len(), dub.len())?;
         checks::loss_slot("cross_margin", loss.len(), loss_at)?;
-        loss[loss_at] = pairwise::cross(spec, ua, ub, dua, dub);
+        loss[loss_at] = cross::cross(spec, ua, ub, dua, dub);
         Ok(())
     }
 

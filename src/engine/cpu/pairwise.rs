@@ -6,11 +6,9 @@
 //! `j > i` once, accumulates `dL/du_i` in registers and scatters `dL/du_j` into a per-thread
 //! accumulator per fixed chunk of rows, summed in chunk order at the end (see [`super::reduce`]).
 
-use rayon::prelude::*;
-
 use super::reduce;
 
-use crate::engine::shapes::{CrossSpec, PairwiseSpec};
+use crate::engine::shapes::PairwiseSpec;
 
 /// Per-thread accumulator: gradient columns `(d, N)` and the loss sum.
 struct Acc {
@@ -36,7 +34,7 @@ pub fn pairwise(
 }
 
 /// `(N, d)` row-major → `D >= d` columns of length N (columns `d..D` zero).
-fn to_columns<const D: usize>(u: &[f32], n: usize, d: usize) -> Vec<f32> {
+pub(super) fn to_columns<const D: usize>(u: &[f32], n: usize, d: usize) -> Vec<f32> {
     let mut cols = vec![0.0f32; D * n];
     for (i, row) in u.chunks_exact(d).enumerate() {
         for (k, &v) in row.iter().enumerate() {
@@ -96,14 +94,14 @@ fn pairwise_d<const D: usize>(
 
 /// The widest vector instruction set of this CPU that the row kernel is compiled for.
 #[derive(Clone, Copy, PartialEq, Eq)]
-enum Simd {
+pub(super) enum Simd {
     Avx512,
     Avx2,
     Baseline,
 }
 
 impl Simd {
-    fn detect() -> Simd {
+    pub(super) fn detect() -> Simd {
         #[cfg(target_arch = "x86_64")]
         {
             if std::arch::is_x86_feature_detected!("avx512f") {
@@ -282,38 +280,4 @@ fn block<const D: usize, const L: usize>(
         }
     }
     loss
-}
-
-/// Cross form: mean over `na·nb` negative pairs of `max(0, u_a·u_b − margin)`; writes
-/// `dua: (na, d)`, `dub: (nb, d)`. Two passes (rows of A, then rows of B), no scatter.
-pub fn cross(spec: &CrossSpec, ua: &[f32], ub: &[f32], dua: &mut [f32], dub: &mut [f32]) -> f32 {
-    let d = spec.dim;
-    let inv_p = 1.0 / spec.pairs() as f64;
-    let side = |rows: &[f32], others: &[f32], out: &mut [f32]| -> f64 {
-        let per_row = out
-            .par_chunks_mut(d)
-            .zip(rows.par_chunks(d))
-            .map(|(o, r)| {
-                let mut loss = 0.0f64;
-                let mut acc = [0.0f64; 8];
-                for other in others.chunks_exact(d) {
-                    let sim: f32 = r.iter().zip(other).map(|(a, b)| a * b).sum();
-                    if sim > spec.margin {
-                        loss += (sim - spec.margin) as f64;
-                        for k in 0..d {
-                            acc[k] += other[k] as f64;
-                        }
-                    }
-                }
-                for k in 0..d {
-                    o[k] = (acc[k] * inv_p) as f32;
-                }
-                loss
-            })
-            .collect::<Vec<f64>>();
-        reduce::sum_in_order(&per_row)
-    };
-    let loss = side(ua, ub, dua);
-    side(ub, ua, dub);
-    (loss * inv_p) as f32
 }
