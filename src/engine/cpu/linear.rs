@@ -35,9 +35,7 @@ pub fn forward(d: LinearDims, act: Act, x: &[f32], params: &[f32], at: ParamAt, 
             .zip(xm.chunks(rows_per_block * ni))
         {
             let rows = yb.len() / no;
-            for row in yb.chunks_exact_mut(no) {
-                row.copy_from_slice(bm);
-            }
+            fill_rows(yb, bm);
             if no <= SKINNY_OUT {
                 skinny_forward(xb, wm, yb, ni, no);
             } else {
@@ -60,6 +58,22 @@ pub fn forward(d: LinearDims, act: Act, x: &[f32], params: &[f32], at: ParamAt, 
         y.par_chunks_mut(nb * no)
             .enumerate()
             .for_each(|(m, ym)| one(m, ym));
+    }
+}
+
+/// Every row of `y: (rows, no)` set to `row: (no,)`, in a few long copies: the first row, then
+/// the filled part doubled (a copy per row costs a call each, and rows here are 8–256 floats).
+pub(super) fn fill_rows(y: &mut [f32], row: &[f32]) {
+    let no = row.len();
+    if y.is_empty() {
+        return;
+    }
+    y[..no].copy_from_slice(row);
+    let mut filled = no;
+    while filled < y.len() {
+        let n = filled.min(y.len() - filled);
+        y.copy_within(..n, filled);
+        filled += n;
     }
 }
 
@@ -212,6 +226,22 @@ pub fn backward(
             dx.par_chunks_mut(nb * ni)
                 .enumerate()
                 .for_each(|(m, dxm)| one(m, dxm));
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::fill_rows;
+
+    /// Every row equals the bias row, for row counts that are and are not powers of two.
+    #[test]
+    fn fill_rows_sets_every_row() {
+        for rows in [1usize, 2, 3, 7, 128, 129] {
+            let row = [1.5f32, -2.0, 0.25];
+            let mut y = vec![9.0f32; rows * row.len()];
+            fill_rows(&mut y, &row);
+            assert!(y.chunks_exact(3).all(|r| r == row), "{rows} rows");
         }
     }
 }
