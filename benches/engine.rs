@@ -39,7 +39,8 @@ fn pairwise(c: &mut Criterion) {
 }
 
 /// The expert–learner margin term of L_E (one space, one encoder update of the quick preset):
-/// the backend's kernel and the scalar loop on the same unit vectors, side by side.
+/// the backend's kernel and the scalar loop on the same unit vectors, side by side. The margin
+/// is 0.5 (the paper's) unless `CROSS_MARGIN` says otherwise (2.0: no pair above it; −2.0: all).
 fn cross(c: &mut Criterion) {
     let b = CpuBackend::new();
     let n = 1024;
@@ -48,7 +49,9 @@ fn cross(c: &mut Criterion) {
             na: n,
             nb: n,
             dim: d,
-            margin: std::env::var("CROSS_MARGIN").map_or(0.5, |m| m.parse().unwrap()),
+            margin: std::env::var("CROSS_MARGIN").map_or(0.5, |m| {
+                m.parse().expect("CROSS_MARGIN must be a number, e.g. 0.5")
+            }),
         };
         let (ua, ub) = (unit_rows(5, n, d), unit_rows(6, n, d));
         let (mut da, mut db, mut loss) = (vec![0.0; n * d], vec![0.0; n * d], vec![0.0; 1]);

@@ -63,7 +63,7 @@ pub fn forward(d: LinearDims, act: Act, x: &[f32], params: &[f32], at: ParamAt, 
 
 /// Every row of `y: (rows, no)` set to `row: (no,)`, in a few long copies: the first row, then
 /// the filled part doubled (a copy per row costs a call each, and rows here are 8–256 floats).
-pub(super) fn fill_rows(y: &mut [f32], row: &[f32]) {
+fn fill_rows(y: &mut [f32], row: &[f32]) {
     let no = row.len();
     if y.is_empty() {
         return;
