@@ -9,3 +9,4 @@ pub mod envs;
 pub mod irl;
 pub mod mujoco;
 pub mod report;
+pub mod sweep;

@@ -9,6 +9,7 @@ mod expert;
 mod report;
 mod reward_check;
 mod rollout;
+mod sweep;
 mod train;
 
 use clap::{Parser, Subcommand};
@@ -38,6 +39,9 @@ pub enum Command {
     /// Train a reward-learning method (ConTraIRL, Algorithm 1, or `--method c-airl|trairl|sfm`) on every
     /// context of an env; resumable run directory.
     Train(train::Args),
+    /// A grid of runs (methods, envs, seeds, any config key), one run directory each, run here
+    /// or as a Slurm array; finished runs skipped, interrupted ones resumed.
+    Sweep(sweep::Args),
     /// Probe and inspect the learned reward of a run: expert, random and learner states per
     /// context, reward by phase and across contexts (CSV, markdown, PNG in RUN/inspect).
     RewardCheck(reward_check::Args),
@@ -60,6 +64,11 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         Command::CheckEnv(a) => check_env::run(&a),
         Command::Expert(a) => expert::run(&a).map(|_| ExitCode::SUCCESS),
         Command::Train(a) => train::run(&a).map(|_| ExitCode::SUCCESS),
+        Command::Sweep(a) => Ok(if sweep::run(&a)? {
+            ExitCode::SUCCESS
+        } else {
+            ExitCode::FAILURE
+        }),
         Command::RewardCheck(a) => reward_check::run(&a).map(|_| ExitCode::SUCCESS),
         Command::Report(a) => report::run(&a).map(|_| ExitCode::SUCCESS),
         Command::Eval(a) => eval::run(&a).map(|_| ExitCode::SUCCESS),

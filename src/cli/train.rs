@@ -170,19 +170,7 @@ fn new_job(args: &Args, hardware_gpu: bool) -> Result<Job> {
         config.run.threads = t;
     }
     let method = args.method.unwrap_or_default();
-    // the run's config.toml records every value of the method's section it trains with
-    match method {
-        Method::CAirl => {
-            config.c_airl.get_or_insert_with(Default::default);
-        }
-        Method::Trairl => {
-            config.trairl.get_or_insert_with(Default::default);
-        }
-        Method::Sfm => {
-            config.sfm.get_or_insert_with(Default::default);
-        }
-        Method::Contrairl => {}
-    }
+    config.add_method_section(method);
     config.validate()?;
     let env_name = kind.to_string();
     let spec = RunSpec {

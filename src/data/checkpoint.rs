@@ -243,6 +243,45 @@ impl Checkpoint {
         Ok(ck)
     }
 
+    /// The metadata of a checkpoint file read from its header alone (the first 8 bytes give
+    /// the header's length, the header is JSON): cheap on a file of any size, and not
+    /// verified — for status views, never for resuming.
+    pub fn read_metadata(path: &Path) -> Result<BTreeMap<String, String>, CheckpointError> {
+        use std::io::Read;
+        let p = path.display().to_string();
+        let io = |err| CheckpointError::Io {
+            path: p.clone(),
+            err,
+        };
+        let format = |message: String| CheckpointError::Format {
+            path: p.clone(),
+            message,
+        };
+        let mut f = std::fs::File::open(path).map_err(io)?;
+        let mut len = [0u8; 8];
+        f.read_exact(&mut len).map_err(io)?;
+        let len = u64::from_le_bytes(len);
+        let file_len = f.metadata().map_err(io)?.len();
+        if len > file_len.saturating_sub(8) {
+            return Err(format(format!(
+                "header length {len} exceeds the file ({file_len} bytes)"
+            )));
+        }
+        let mut header = vec![0u8; len as usize];
+        f.read_exact(&mut header).map_err(io)?;
+        let json: serde_json::Value =
+            serde_json::from_slice(&header).map_err(|e| format(format!("header: {e}")))?;
+        let mut out = BTreeMap::new();
+        if let Some(m) = json.get("__metadata__").and_then(|m| m.as_object()) {
+            for (k, v) in m {
+                if let Some(v) = v.as_str() {
+                    out.insert(k.clone(), v.to_string());
+                }
+            }
+        }
+        Ok(out)
+    }
+
     pub fn load(path: &Path) -> Result<Self, CheckpointError> {
         let p = path.display().to_string();
         let bytes = std::fs::read(path).map_err(|err| CheckpointError::Io {
@@ -380,6 +419,24 @@ mod tests {
 
     /// The same checkpoint gives the same bytes (metadata in a fixed order) and loads back
     /// verified; a flipped data byte and a truncation are errors naming the file.
+    #[test]
+    fn the_header_alone_gives_the_metadata() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("ck.safetensors");
+        let mut ck = sample();
+        ck.meta("epoch", 7);
+        ck.save(&path).unwrap();
+        let meta = Checkpoint::read_metadata(&path).unwrap();
+        assert_eq!(meta.get("epoch").map(String::as_str), Some("7"));
+        assert_eq!(
+            meta.get("epoch"),
+            Checkpoint::load(&path).unwrap().metadata.get("epoch")
+        );
+        std::fs::write(&path, [255u8; 16]).unwrap();
+        let err = Checkpoint::read_metadata(&path).unwrap_err().to_string();
+        assert!(err.contains("header length"), "{err}");
+    }
+
     #[test]
     fn saves_are_byte_identical_and_damage_is_detected() {
         let dir = tempfile::tempdir().unwrap();

@@ -354,6 +354,24 @@ impl TrainConfig {
         Ok(c)
     }
 
+    /// Adds `method`'s section with its defaults where the config has none, so that the
+    /// run's config.toml records every value of the section the method trains with.
+    pub fn add_method_section(&mut self, method: super::method::Method) {
+        use super::method::Method;
+        match method {
+            Method::CAirl => {
+                self.c_airl.get_or_insert_with(Default::default);
+            }
+            Method::Trairl => {
+                self.trairl.get_or_insert_with(Default::default);
+            }
+            Method::Sfm => {
+                self.sfm.get_or_insert_with(Default::default);
+            }
+            Method::Contrairl => {}
+        }
+    }
+
     /// Checks every value before anything is written: integers a typo could break, and every
     /// float finite and in its range; each message names the key.
     pub fn validate(&self) -> anyhow::Result<()> {

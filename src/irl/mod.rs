@@ -16,7 +16,7 @@
 //! - [`inspect`]: what the learned reward rewards: by phase, and across contexts.
 //! - [`latent`]: latent maps of the abstractions (PCA) and what factor each space carries.
 //! - [`metrics`], [`summary`]: the per-epoch rows (losses by name) and the run's markdown.
-//! - [`run`]: the epoch loop, run directory, checkpoints and resume.
+//! - [`run`]: the epoch loop, run directory, checkpoints and resume; [`run_lock`]: one writer per run.
 
 pub mod c_airl;
 pub mod config;
@@ -32,6 +32,7 @@ pub mod metrics;
 pub mod probe;
 pub mod reward;
 pub mod run;
+pub mod run_lock;
 pub mod scores;
 pub mod sfm;
 pub mod slope;

@@ -7,6 +7,7 @@
 //! <run>/run.toml           method, env, demo directory and its digest, contexts file
 //! <run>/metrics.jsonl|csv  one row per (epoch, context)
 //! <run>/summary.md         target-context table of the last epoch (paper Table 1 style)
+//! <run>/lock               held by the process writing the run ([`super::run_lock`])
 //! <run>/checkpoints/state.safetensors   everything needed to resume (after each epoch)
 //! <run>/checkpoints/reward.safetensors  the method's reward model, state normaliser
 //! <run>/checkpoints/policies/<dynamics>/<goal>.policy.safetensors   (loadable by `eval`)
@@ -42,6 +43,7 @@ use super::method::{
 use super::metrics::{read_rows, write_all, write_atomic, MetricsRow};
 use super::probe::{markdown as probe_markdown, probe};
 use super::reward::LearnedReward;
+use super::run_lock::{RunLock, LOCK_FILE};
 use super::scores::{
     find_oracle, last_epochs_mean, load_oracle, normalize, oracle_dir, oracle_key, random_returns,
     Oracle,
@@ -270,6 +272,15 @@ pub fn train_new<B: Backend>(
     let created = !dir.exists();
     std::fs::create_dir_all(dir.join("checkpoints/policies"))
         .map_err(|e| anyhow::anyhow!("cannot create the run directory {}: {e}", dir.display()))?;
+    // held to the end; refused before anything is written or cleaned up
+    let _lock = RunLock::acquire(dir)?;
+    if dir.join("run.toml").exists() {
+        anyhow::bail!(
+            "{} already holds a run (another process started it just now); continue it with `--resume {}`",
+            dir.display(),
+            dir.display()
+        );
+    }
     let result = State::new(b, dir, spec, config).and_then(|mut st| {
         let spec = RunSpec {
             demos_sha256: Some(checked_demos_digest(spec, &st.table)?),
@@ -327,6 +338,7 @@ fn remove_unfinished(dir: &Path, created: bool) -> std::io::Result<()> {
         "metrics.csv",
         "summary.md",
         "probe.jsonl",
+        LOCK_FILE,
     ] {
         match std::fs::remove_file(dir.join(f)) {
             Err(e) if e.kind() != std::io::ErrorKind::NotFound => return Err(e),
@@ -394,6 +406,7 @@ pub fn resume<B: Backend>(
     progress: &mut dyn Progress,
 ) -> anyhow::Result<String> {
     let (spec, mut config) = read_run(dir)?;
+    let _lock = RunLock::acquire(dir)?;
     if let Some(e) = epochs {
         config.run.epochs = e;
         write_atomic(&dir.join("config.toml"), config.to_toml().as_bytes())?;

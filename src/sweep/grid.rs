@@ -1,0 +1,456 @@
+//! A sweep's grid file and its expansion: what every run shares (`[base]`, `[set]`), the
+//! axes whose combinations are the runs (`[axes]`), and one [`PlannedRun`] per combination,
+//! named from its coordinates and resolved to the config its `train` will run with.
+//!
+//! ```toml
+//! [base]                       # train's flags, shared by every run (all optional)
+//! env = "halfcheetah"          # default swimmer
+//! method = "contrairl"         # default contrairl
+//! preset = "quick"             # default quick
+//! demos = "assets/demos/halfcheetah"   # default assets/demos/<env>
+//! config = "experiments/joint/strided.toml"   # a config file under [set] and the axes
+//! device = "cpu"               # default auto
+//!
+//! [set]                        # config keys every run sets
+//! run.epochs = 20
+//!
+//! [axes]                       # one run per combination; every axis is in every run's name
+//! method = ["contrairl", "c-airl", "trairl", "sfm"]
+//! seed = [0, 1, 2]             # short for run.seed (also epochs, target_fraction, label_noise)
+//! "encoder.joint_weight" = [0.0, 1.0]
+//! ```
+
+use std::path::{Path, PathBuf};
+
+use serde::Deserialize;
+
+use crate::envs::EnvKind;
+use crate::irl::config::TrainConfig;
+use crate::irl::method::Method;
+
+/// Axis names that stand for a `run.*` key.
+const RUN_ALIASES: [&str; 4] = ["seed", "epochs", "target_fraction", "label_noise"];
+
+#[derive(Deserialize, Debug, Default)]
+#[serde(deny_unknown_fields)]
+struct GridFile {
+    #[serde(default)]
+    base: Base,
+    #[serde(default)]
+    set: toml::Table,
+    #[serde(default)]
+    axes: toml::Table,
+}
+
+/// `[base]`: the `train` flags every run shares.
+#[derive(Deserialize, Debug, Default, Clone)]
+#[serde(deny_unknown_fields)]
+pub struct Base {
+    pub env: Option<String>,
+    pub method: Option<Method>,
+    pub preset: Option<String>,
+    pub demos: Option<PathBuf>,
+    pub contexts: Option<PathBuf>,
+    pub config: Option<PathBuf>,
+    pub device: Option<String>,
+}
+
+/// What an axis varies.
+#[derive(Clone, Debug, PartialEq)]
+pub enum AxisKey {
+    Method,
+    Env,
+    /// A dotted config key, e.g. `run.seed`.
+    Config(String),
+}
+
+/// One axis: a key and the values it takes, in the file's order.
+#[derive(Clone, Debug)]
+pub struct Axis {
+    pub key: AxisKey,
+    /// The name the run names use (`method`, `env`, or the config key's last part, the
+    /// whole key where two axes share a last part).
+    pub label: String,
+    pub values: Vec<toml::Value>,
+}
+
+/// A parsed grid file.
+#[derive(Clone, Debug)]
+pub struct Grid {
+    /// The file it was read from (in messages).
+    pub source: String,
+    pub base: Base,
+    /// `[set]`, flattened to dotted keys.
+    pub set: Vec<(String, toml::Value)>,
+    /// `method` first, then `env`, then the config keys in sorted order.
+    pub axes: Vec<Axis>,
+}
+
+/// One run of the grid.
+#[derive(Clone, Debug)]
+pub struct PlannedRun {
+    /// Directory name under the sweep's output, from the coordinates (e.g. `c-airl_seed-1`).
+    pub name: String,
+    /// `(axis label, value)` of each axis.
+    pub coords: Vec<(String, String)>,
+    pub method: Method,
+    pub env: String,
+    pub demos: PathBuf,
+    pub contexts: Option<PathBuf>,
+    pub preset: String,
+    pub device: String,
+    /// The config file its `train` reads (`[base] config` under `[set]` under the axes).
+    pub overrides: toml::Table,
+    /// The config it resolves to (validated; the method's section added as `train` does).
+    pub config: TrainConfig,
+}
+
+impl Grid {
+    pub fn read(path: &Path) -> anyhow::Result<Self> {
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| anyhow::anyhow!("cannot read the grid {}: {e}", path.display()))?;
+        Self::parse(&text, &path.display().to_string())
+    }
+
+    pub fn parse(text: &str, source: &str) -> anyhow::Result<Self> {
+        let file: GridFile = toml::from_str(text)
+            .map_err(|e| anyhow::anyhow!("{source}: {}", e.message().trim()))?;
+        let mut set = Vec::new();
+        flatten(&file.set, "", &mut set);
+        let mut raw = Vec::new();
+        flatten(&file.axes, "", &mut raw);
+        let mut axes = Vec::new();
+        for (key, value) in raw {
+            let key = match key.as_str() {
+                "method" => AxisKey::Method,
+                "env" => AxisKey::Env,
+                k if RUN_ALIASES.contains(&k) => AxisKey::Config(format!("run.{k}")),
+                k if k.contains('.') => AxisKey::Config(k.to_string()),
+                k => anyhow::bail!(
+                    "{source}: unknown axis `{k}`: an axis is `method`, `env`, one of {} (for run.*), or a dotted config key such as `encoder.joint_weight`",
+                    RUN_ALIASES.join(", ")
+                ),
+            };
+            let values = match value {
+                toml::Value::Array(v) if !v.is_empty() => v,
+                toml::Value::Array(_) => {
+                    anyhow::bail!("{source}: axis `{}` has no values", key_text(&key))
+                }
+                other => anyhow::bail!(
+                    "{source}: axis `{}` must be a list of values (e.g. [0, 1, 2]), not {other}; a value every run shares goes under [set]",
+                    key_text(&key)
+                ),
+            };
+            anyhow::ensure!(
+                !axes.iter().any(|a: &Axis| a.key == key),
+                "{source}: axis `{}` is given twice",
+                key_text(&key)
+            );
+            axes.push(Axis {
+                label: String::new(),
+                key,
+                values,
+            });
+        }
+        axes.sort_by_key(|a| match &a.key {
+            AxisKey::Method => (0, String::new()),
+            AxisKey::Env => (1, String::new()),
+            AxisKey::Config(k) => (2, k.clone()),
+        });
+        label_axes(&mut axes);
+        for (key, _) in &set {
+            if axes.iter().any(|a| a.key == AxisKey::Config(key.clone())) {
+                anyhow::bail!("{source}: `{key}` is both under [set] and an axis; keep one");
+            }
+        }
+        Ok(Self {
+            source: source.to_string(),
+            base: file.base,
+            set,
+            axes,
+        })
+    }
+
+    /// Every combination of the axes (the first axis varies slowest), resolved and
+    /// validated; an error names the run and the key at fault before anything runs.
+    pub fn expand(&self) -> anyhow::Result<Vec<PlannedRun>> {
+        let base_overrides = match &self.base.config {
+            Some(p) => {
+                let text = std::fs::read_to_string(p).map_err(|e| {
+                    anyhow::anyhow!(
+                        "{}: cannot read [base] config {}: {e}",
+                        self.source,
+                        p.display()
+                    )
+                })?;
+                toml::from_str::<toml::Table>(&text)
+                    .map_err(|e| anyhow::anyhow!("{}: {}", p.display(), e.message().trim()))?
+            }
+            None => toml::Table::new(),
+        };
+        let total: usize = self.axes.iter().map(|a| a.values.len()).product();
+        let mut runs = Vec::with_capacity(total);
+        for i in 0..total {
+            // mixed-radix digits of i, the last axis fastest
+            let mut rem = i;
+            let mut pick = vec![0; self.axes.len()];
+            for (a, axis) in self.axes.iter().enumerate().rev() {
+                pick[a] = rem % axis.values.len();
+                rem /= axis.values.len();
+            }
+            runs.push(self.plan(&base_overrides, &pick)?);
+        }
+        let mut names: Vec<&str> = runs.iter().map(|r| r.name.as_str()).collect();
+        names.sort_unstable();
+        if let Some(w) = names.windows(2).find(|w| w[0] == w[1]) {
+            anyhow::bail!(
+                "{}: two runs are both named `{}` (an axis repeats a value, or two values differ only in characters a directory name cannot hold); make the values distinct",
+                self.source,
+                w[0]
+            );
+        }
+        Ok(runs)
+    }
+
+    fn plan(&self, base_overrides: &toml::Table, pick: &[usize]) -> anyhow::Result<PlannedRun> {
+        let mut method = self.base.method.unwrap_or_default();
+        let mut env = self.base.env.clone().unwrap_or_else(|| "swimmer".into());
+        let mut overrides = base_overrides.clone();
+        for (k, v) in &self.set {
+            set_dotted(&mut overrides, k, v.clone());
+        }
+        let mut coords = Vec::new();
+        let mut name_parts = Vec::new();
+        for (axis, &j) in self.axes.iter().zip(pick) {
+            let value = &axis.values[j];
+            let text = value_text(value);
+            match &axis.key {
+                AxisKey::Method => {
+                    let s = value.as_str().ok_or_else(|| {
+                        anyhow::anyhow!("{}: method values are strings, not {value}", self.source)
+                    })?;
+                    method = s
+                        .parse()
+                        .map_err(|e| anyhow::anyhow!("{}: {e}", self.source))?;
+                    name_parts.push(sanitize(&text));
+                }
+                AxisKey::Env => {
+                    env = value
+                        .as_str()
+                        .ok_or_else(|| {
+                            anyhow::anyhow!("{}: env values are strings, not {value}", self.source)
+                        })?
+                        .to_string();
+                    name_parts.push(sanitize(&text));
+                }
+                AxisKey::Config(k) => {
+                    set_dotted(&mut overrides, k, value.clone());
+                    name_parts.push(format!("{}-{}", sanitize(&axis.label), sanitize(&text)));
+                }
+            }
+            coords.push((axis.label.clone(), text));
+        }
+        let name = if name_parts.is_empty() {
+            "run".to_string()
+        } else {
+            name_parts.join("_")
+        };
+        let kind: EnvKind = env
+            .parse()
+            .map_err(|e| anyhow::anyhow!("{}: run {name}: {e}", self.source))?;
+        let preset = self.base.preset.clone().unwrap_or_else(|| "quick".into());
+        let text = toml::to_string(&overrides)?;
+        let mut config =
+            TrainConfig::from_file_over(&text, &format!("{}: run {name}", self.source), &preset)?;
+        config.add_method_section(method);
+        config
+            .validate()
+            .map_err(|e| anyhow::anyhow!("{}: run {name}: {e}", self.source))?;
+        let env = kind.to_string();
+        Ok(PlannedRun {
+            demos: self
+                .base
+                .demos
+                .clone()
+                .unwrap_or_else(|| PathBuf::from(format!("assets/demos/{env}"))),
+            contexts: self.base.contexts.clone(),
+            device: self.base.device.clone().unwrap_or_else(|| "auto".into()),
+            name,
+            coords,
+            method,
+            env,
+            preset,
+            overrides,
+            config,
+        })
+    }
+}
+
+fn key_text(k: &AxisKey) -> String {
+    match k {
+        AxisKey::Method => "method".into(),
+        AxisKey::Env => "env".into(),
+        AxisKey::Config(k) => k.clone(),
+    }
+}
+
+/// Labels: the config key's last part, or the whole key where two axes share a last part.
+fn label_axes(axes: &mut [Axis]) {
+    let last = |k: &AxisKey| key_text(k).rsplit('.').next().unwrap_or("").to_string();
+    let lasts: Vec<String> = axes.iter().map(|a| last(&a.key)).collect();
+    for (i, a) in axes.iter_mut().enumerate() {
+        let shared = lasts.iter().filter(|l| **l == lasts[i]).count() > 1;
+        a.label = if shared {
+            key_text(&a.key)
+        } else {
+            lasts[i].clone()
+        };
+    }
+}
+
+/// Tables walked down to their leaves, as dotted keys (`[set] run.epochs = 20` and
+/// `[set] "run.epochs" = 20` are the same key).
+pub(super) fn flatten(t: &toml::Table, prefix: &str, out: &mut Vec<(String, toml::Value)>) {
+    for (k, v) in t {
+        let key = if prefix.is_empty() {
+            k.clone()
+        } else {
+            format!("{prefix}.{k}")
+        };
+        match v {
+            toml::Value::Table(sub) => flatten(sub, &key, out),
+            v => out.push((key, v.clone())),
+        }
+    }
+}
+
+/// Sets `a.b.c = v` in nested tables, creating them.
+fn set_dotted(t: &mut toml::Table, key: &str, v: toml::Value) {
+    let mut parts: Vec<&str> = key.split('.').collect();
+    let leaf = parts.pop().expect("a key has a part");
+    let mut cur = t;
+    for p in parts {
+        let entry = cur
+            .entry(p.to_string())
+            .or_insert_with(|| toml::Value::Table(toml::Table::new()));
+        if !entry.is_table() {
+            *entry = toml::Value::Table(toml::Table::new());
+        }
+        cur = entry.as_table_mut().expect("made a table");
+    }
+    cur.insert(leaf.to_string(), v);
+}
+
+/// A value as it appears in a run's name and coordinates: strings bare, numbers as TOML
+/// writes them, arrays joined by `x` (`[64, 64]` → `64x64`).
+fn value_text(v: &toml::Value) -> String {
+    match v {
+        toml::Value::String(s) => s.clone(),
+        toml::Value::Array(a) => a.iter().map(value_text).collect::<Vec<_>>().join("x"),
+        other => other.to_string(),
+    }
+}
+
+/// Characters a directory name keeps: letters, digits, `.`, `-`, `+`; anything else `_`.
+fn sanitize(s: &str) -> String {
+    s.chars()
+        .map(|c| {
+            if c.is_ascii_alphanumeric() || matches!(c, '.' | '-' | '+') {
+                c
+            } else {
+                '_'
+            }
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const GRID: &str = r#"
+[base]
+env = "swimmer"
+[set]
+run.epochs = 3
+[axes]
+seed = [0, 1]
+method = ["contrairl", "c-airl"]
+"run.target_fraction" = [0.2, 0.05]
+"#;
+
+    #[test]
+    fn axes_expand_to_named_resolved_runs() {
+        let g = Grid::parse(GRID, "grid.toml").unwrap();
+        let runs = g.expand().unwrap();
+        let names: Vec<&str> = runs.iter().map(|r| r.name.as_str()).collect();
+        assert_eq!(
+            names,
+            [
+                "contrairl_seed-0_target_fraction-0.2",
+                "contrairl_seed-0_target_fraction-0.05",
+                "contrairl_seed-1_target_fraction-0.2",
+                "contrairl_seed-1_target_fraction-0.05",
+                "c-airl_seed-0_target_fraction-0.2",
+                "c-airl_seed-0_target_fraction-0.05",
+                "c-airl_seed-1_target_fraction-0.2",
+                "c-airl_seed-1_target_fraction-0.05",
+            ]
+        );
+        let r = &runs[6];
+        assert_eq!(r.method, Method::CAirl);
+        assert_eq!(r.config.run.seed, 1);
+        assert_eq!(r.config.run.epochs, 3);
+        assert_eq!(r.config.run.target_fraction, 0.2);
+        assert!(
+            r.config.c_airl.is_some(),
+            "the method's section is recorded"
+        );
+        assert_eq!(r.demos, PathBuf::from("assets/demos/swimmer"));
+        assert_eq!(r.coords[0], ("method".to_string(), "c-airl".to_string()));
+    }
+
+    #[test]
+    fn shared_last_parts_name_the_whole_key() {
+        let g = Grid::parse(
+            "[axes]\n\"encoder.dynamics.bandwidth\" = [1.0]\n\"encoder.goal.bandwidth\" = [0.5]\n",
+            "g",
+        )
+        .unwrap();
+        let runs = g.expand().unwrap();
+        assert_eq!(
+            runs[0].name,
+            "encoder.dynamics.bandwidth-1.0_encoder.goal.bandwidth-0.5"
+        );
+    }
+
+    #[test]
+    fn bad_grids_say_what_is_wrong() {
+        let err = |text: &str| match Grid::parse(text, "g.toml").and_then(|g| g.expand()) {
+            Ok(_) => panic!("accepted:\n{text}"),
+            Err(e) => format!("{e:#}"),
+        };
+        let e = err("[axes]\nsed = [0]\n");
+        assert!(e.contains("unknown axis `sed`"), "{e}");
+        let e = err("[axes]\nseed = 3\n");
+        assert!(e.contains("must be a list"), "{e}");
+        let e = err("[axes]\nseed = []\n");
+        assert!(e.contains("no values"), "{e}");
+        let e = err("[set]\nrun.seed = 1\n[axes]\nseed = [0]\n");
+        assert!(e.contains("both under [set] and an axis"), "{e}");
+        let e = err("[axes]\nmethod = [\"airl\"]\n");
+        assert!(e.contains("airl"), "{e}");
+        let e = err("[axes]\n\"run.target_fraction\" = [1.5]\n");
+        assert!(e.contains("target_fraction"), "{e}");
+        let e = err("[axes]\n\"encoder.no_such_key\" = [1]\n");
+        assert!(e.contains("no_such_key"), "{e}");
+        let e = err("[base]\nenvv = \"ant\"\n");
+        assert!(e.contains("envv"), "{e}");
+        let e = err("[base]\nenv = \"hopper\"\n");
+        assert!(e.contains("hopper"), "{e}");
+        let e = err("[axes]\nlabel_noise = [\"0.1\"]\n");
+        assert!(e.contains("label_noise"), "{e}");
+        let e = err("[axes]\nseed = [0, 0]\n");
+        assert!(e.contains("both named `seed-0`"), "{e}");
+    }
+}
