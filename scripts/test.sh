@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # The whole test suite, as CI runs it: installs what is missing (scripts/setup.sh), then
-# formatting, lints, the tests and the docs. Run from anywhere; exits non-zero on any failure.
+# formatting, lints, the tests, a Slurm sweep (scripts/slurm-test.sh) and the docs. Run from anywhere; exits non-zero on any failure.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 scripts/setup.sh
@@ -13,6 +13,8 @@ echo "== cargo clippy --all-targets -- -D warnings"
 cargo clippy --all-targets --quiet -- -D warnings
 echo "== cargo test"
 cargo test --quiet
+echo "== sweep --slurm on a real single-node Slurm (scripts/slurm-test.sh)"
+scripts/slurm-test.sh target/debug/contrairl-gpu
 echo "== cargo doc"
 RUSTDOCFLAGS="-D warnings" cargo doc --no-deps --quiet
 echo "== all checks passed"
