@@ -225,6 +225,36 @@ fn report_groups_seeds_and_writes_tables_curves_and_maps() {
         assert!(ink > 0.03, "{png}: {:.1}% non-white, blank?", 100.0 * ink);
     }
 
+    // the label-noise curve: one series (ConTraIRL) through p = 0 (G1) and p = 0.1 (G2),
+    // the same numbers as the groups' rows of table.csv
+    let sens = csv(&out_dir.join("sensitivity.csv"));
+    assert_eq!(sens.len(), 3, "{sens:?}");
+    for (row, group, x) in [(&sens[1], "G1", 0.0), (&sens[2], "G2", 0.1)] {
+        assert_eq!(col(&sens, row, "key"), "run.label_noise");
+        assert_eq!(col(&sens, row, "series"), "ConTraIRL");
+        assert_eq!(col(&sens, row, "group"), group);
+        assert!(close(col(&sens, row, "value").parse().unwrap(), x));
+        let trow = table[1..].iter().find(|t| t[0] == group).unwrap();
+        for score in [
+            "target_expert_mean",
+            "target_expert_std",
+            "target_oracle_mean",
+        ] {
+            assert_eq!(
+                col(&sens, row, score),
+                col(&table, trow, score),
+                "{group} {score}"
+            );
+        }
+    }
+    assert!(
+        md.contains("![swimmer against run.label_noise](sensitivity_label_noise_swimmer.png)"),
+        "{md}"
+    );
+    let (w, h, colours, ink) = decode_png(&out_dir.join("sensitivity_label_noise_swimmer.png"));
+    assert!(w >= 600 && h >= 380, "{w}×{h}");
+    assert!(colours > 20 && ink > 0.02, "{colours} colours, {ink} ink");
+
     // with --include-oracle the oracle run is a group of its own
     let with = tmp.path().join("with-oracle");
     let out = report(&[

@@ -110,6 +110,8 @@ pub struct Group {
     pub label: String,
     /// Indices of its runs, by seed.
     pub runs: Vec<usize>,
+    /// What makes it a group: `key → value` of its runs' spec and config, seed aside.
+    pub identity: BTreeMap<String, String>,
 }
 
 impl Group {
@@ -204,6 +206,7 @@ pub fn group(runs: &[RunRecord]) -> (Vec<Group>, BTreeMap<String, Vec<String>>) 
                         diff.join(", ")
                     },
                     runs: members,
+                    identity: (*id).clone(),
                 }
             })
             .collect();

@@ -5,6 +5,7 @@
 //! - [`scatter`]: latent maps (`reward-check`'s `latent.png`): 2-D maps coloured by factor and phase.
 //! - [`runs`], [`groups`], [`table`], [`curves`]: `contrairl-gpu report` — run directories
 //!   read, grouped over seeds, tabulated (markdown, CSV) and drawn as learning curves;
+//!   [`sensitivity`]: the score against label noise and target fraction;
 //!   [`write_report`] puts them together.
 
 pub mod curves;
@@ -13,6 +14,7 @@ pub mod groups;
 pub mod heatmap;
 pub mod runs;
 pub mod scatter;
+pub mod sensitivity;
 pub mod table;
 
 use std::fmt::Write;
@@ -84,7 +86,8 @@ fn copy_heatmaps(run: &RunRecord, out: &Path) -> anyhow::Result<Vec<PathBuf>> {
 const READING: &str = "Scores per run are means over its last `run.score_epochs` evaluated epochs (`irl::scores`): oracle-normalised (R − R_random) / (R_oracle − R_random), expert-normalised R / R_expert, each averaged over the split's contexts; a row is the mean ± std (population) of those run means over its seeds (one seed: the value alone). r = Pearson r of learned vs ground-truth return across a run's epochs, per context, averaged the same way. Runs that differ only in `run.seed` (and `run.threads`) form one group; a variant is labelled by the keys in which it differs from its preset among those that vary between the env's groups. Unfinished runs (fewer epochs than configured) are scored on the epochs they have, listed in the last column.";
 
 /// Reads the runs of `paths` and writes the report into `out`: `report.md`, `table.csv`,
-/// `runs.csv`, `contexts.csv`, `curves.csv`, `curves_<env>_<split>.png`, and the
+/// `runs.csv`, `contexts.csv`, `curves.csv`, `curves_<env>_<split>.png`, `sensitivity.csv`
+/// and `sensitivity_<key>_<env>.png` (where a key was swept), and the
 /// `reward-check` heat maps of the runs that have them under `heatmaps/`.
 pub fn write_report(paths: &[PathBuf], out: &Path, include_oracle: bool) -> anyhow::Result<Report> {
     let (runs, skipped_oracles) = read_runs(paths, include_oracle)?;
@@ -136,6 +139,20 @@ pub fn write_report(paths: &[PathBuf], out: &Path, include_oracle: bool) -> anyh
             files.push(PathBuf::from(&name));
             let _ = writeln!(md, "\n![{env} {split} learning curves]({name})");
         }
+    }
+    let mut sens_csv = String::from(sensitivity::CSV_HEADER);
+    let sens = sensitivity::sensitivities(&runs, &groups);
+    if !sens.is_empty() {
+        md.push_str("\n## Sensitivity: label noise and target fraction\n");
+    }
+    for s in &sens {
+        sensitivity::csv_lines(s, &groups, &mut sens_csv);
+        let name = s.file_name();
+        sensitivity::write_png(&out.join(&name), s)?;
+        files.push(PathBuf::from(&name));
+        let _ = writeln!(md, "\n### {}, `{}`\n", s.env, s.key);
+        md.push_str(&sensitivity::markdown(s, &groups));
+        let _ = writeln!(md, "\n![{} against {}]({name})", s.env, s.key);
     }
     md.push_str("\n## Runs\n\n| run | group | seed | epochs | scored epochs | targets, oracle-norm. | sources, oracle-norm. | directory |\n|---|---|---:|---|---|---:|---:|---|\n");
     let f = |x: Option<f64>| x.map(|v| format!("{v:.3}")).unwrap_or_else(|| "n/a".into());
@@ -191,6 +208,7 @@ pub fn write_report(paths: &[PathBuf], out: &Path, include_oracle: bool) -> anyh
         &mut files,
     )?;
     put("curves.csv", &curves_csv, &mut files)?;
+    put("sensitivity.csv", &sens_csv, &mut files)?;
     put("report.md", &md, &mut files)?;
     Ok(Report {
         runs,
