@@ -178,6 +178,19 @@ fn generate_bindings(install: &MujocoInstall, out_dir: &Path) {
         .clang_arg(format!("-I{}", install.include_dir.display()))
         .allowlist_function("mj_.*")
         .allowlist_function("mju_.*")
+        // the renderer (`mujoco::render`): scene, camera, options, GL context, read-back
+        .allowlist_function(
+            "mjv_(defaultScene|makeScene|freeScene|updateScene|defaultCamera|defaultOption)",
+        )
+        .allowlist_function(
+            "mjr_(defaultContext|makeContext|freeContext|setBuffer|render|readPixels)",
+        )
+        .allowlist_type("mjvScene")
+        .allowlist_type("mjvCamera")
+        .allowlist_type("mjvOption")
+        .allowlist_type("mjvPerturb")
+        .allowlist_type("mjrContext")
+        .allowlist_type("mjrRect")
         .allowlist_var("mju_user_.*")
         .allowlist_var("mjVERSION_HEADER")
         .allowlist_type("mjModel")

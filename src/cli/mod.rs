@@ -6,6 +6,7 @@ mod devices;
 mod envs;
 mod eval;
 mod expert;
+mod render;
 mod report;
 mod reward_check;
 mod rollout;
@@ -48,6 +49,9 @@ pub enum Command {
     /// Tables (markdown, CSV), learning curves and heat maps from run directories, runs
     /// grouped over seeds.
     Report(report::Args),
+    /// Render an episode of a policy checkpoint headless (MuJoCo on EGL/Mesa) to a GIF or MP4,
+    /// with a run's learned reward as a strip under the frames.
+    Render(render::Args),
     /// Ground-truth return of a policy checkpoint in a context.
     Eval(eval::Args),
     /// List GPU adapters (hardware and software) and what `--device auto` would choose.
@@ -71,6 +75,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         }),
         Command::RewardCheck(a) => reward_check::run(&a).map(|_| ExitCode::SUCCESS),
         Command::Report(a) => report::run(&a).map(|_| ExitCode::SUCCESS),
+        Command::Render(a) => render::run(&a).map(|_| ExitCode::SUCCESS),
         Command::Eval(a) => eval::run(&a).map(|_| ExitCode::SUCCESS),
         Command::Devices(a) => devices::run(&a).map(|_| ExitCode::SUCCESS),
         Command::Bench(a) => bench::run(&a).map(|_| ExitCode::SUCCESS),

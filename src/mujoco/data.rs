@@ -53,6 +53,11 @@ impl Data {
         &self.model
     }
 
+    /// For MuJoCo calls that only read the data but take a mutable pointer (the renderer).
+    pub(super) fn as_ptr(&self) -> *mut sys::mjData {
+        self.ptr.as_ptr()
+    }
+
     fn raw(&self) -> &sys::mjData {
         // SAFETY: ptr is live and owned by self.
         unsafe { self.ptr.as_ref() }

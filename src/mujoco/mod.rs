@@ -1,9 +1,12 @@
-//! Safe layer over the MuJoCo C library: model and data with `Drop`, stepping, state access.
+//! Safe layer over the MuJoCo C library: model and data with `Drop`, stepping, state access,
+//! and the offscreen renderer (`render`, on a headless EGL context: `egl`).
 //!
 //! Every raw call lives in this module; callers never see a pointer.
 
 mod data;
+pub mod egl;
 mod model;
+pub mod render;
 pub mod sys;
 
 pub use data::{Data, SimulationError};

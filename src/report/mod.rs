@@ -7,6 +7,7 @@
 //!   read, grouped over seeds, tabulated (markdown, CSV) and drawn as learning curves;
 //!   [`sensitivity`]: the score against label noise and target fraction;
 //!   [`write_report`] puts them together.
+//! - [`video`]: policy videos (GIF, MP4) with a reward strip under the frames (`render`).
 
 pub mod curves;
 pub mod font;
@@ -16,6 +17,7 @@ pub mod runs;
 pub mod scatter;
 pub mod sensitivity;
 pub mod table;
+pub mod video;
 
 use std::fmt::Write;
 use std::path::{Path, PathBuf};
