@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Installs what contrairl-gpu needs on Debian 12, idempotently: libclang (bindgen), Mesa's
-# software Vulkan driver (lavapipe, for running the WGSL kernels without a GPU) and the
+# software Vulkan driver (lavapipe, for running the WGSL kernels without a GPU), Mesa's EGL and
+# OpenGL driver (for `render`) and the
 # MuJoCo 3.17.0 library + headers from the official PyPI wheel. Safe to run again.
 set -euo pipefail
 
@@ -8,6 +9,10 @@ need_apt=()
 dpkg -s libclang-dev >/dev/null 2>&1 || need_apt+=(libclang-dev)
 dpkg -s mesa-vulkan-drivers >/dev/null 2>&1 || need_apt+=(mesa-vulkan-drivers)
 dpkg -s libvulkan1 >/dev/null 2>&1 || need_apt+=(libvulkan1)
+# `render`: MuJoCo's renderer on a headless EGL context (Mesa's llvmpipe where no GPU)
+for p in libegl1 libegl-mesa0 libgl1-mesa-dri; do
+  dpkg -s "$p" >/dev/null 2>&1 || need_apt+=("$p")
+done
 if [ ${#need_apt[@]} -gt 0 ]; then
   echo "setup: installing ${need_apt[*]}"
   SUDO=""

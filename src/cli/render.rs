@@ -64,6 +64,7 @@ pub fn run(a: &Args) -> Result<()> {
     if a.steps == 0 || a.every == 0 {
         bail!("--steps and --every must be at least 1");
     }
+    VideoWriter::check_format(&a.out)?;
     let (kind, policy, _) = crate::algo::expert::load_policy(&a.policy)?;
     let b = CpuBackend::new();
     let mut reward = match &a.run {
@@ -89,6 +90,7 @@ pub fn run(a: &Args) -> Result<()> {
     let mut env = Env::for_context(&table, &c, model, a.seed)?;
     env.reset()?;
     let model = env.data().model().clone();
+    let mut renderer = Renderer::new(model.clone(), a.width, a.height, camera(kind))?;
     // the episode first (states, rewards), then the frames: the strip's scale needs it all
     let (mut qpos, mut qvel, mut obs) = (Vec::new(), Vec::new(), Vec::new());
     let mut true_reward = Vec::new();
@@ -117,7 +119,6 @@ pub fn run(a: &Args) -> Result<()> {
         ),
         None => None,
     };
-    let mut renderer = Renderer::new(model.clone(), a.width, a.height, camera(kind))?;
     let (w, h) = renderer.size();
     let strip = learned.as_ref().map(|v| Strip {
         label: format!(
@@ -133,7 +134,7 @@ pub fn run(a: &Args) -> Result<()> {
     let mut data = Data::new(model);
     let mut rgb = vec![0u8; w * h * 3];
     let mut frames = 0;
-    for k in (0..steps).filter(|k| (k + 1) % a.every == 0 || *k + 1 == steps) {
+    for k in (0..steps).filter(|k| (k + 1).is_multiple_of(a.every) || *k + 1 == steps) {
         data.set_state(&qpos[k], &qvel[k])?;
         data.forward();
         renderer.render(&data, &mut rgb);
@@ -154,7 +155,7 @@ pub fn run(a: &Args) -> Result<()> {
     let mut csv = String::from("step,phase,ground_truth_reward,learned_reward,frame\n");
     let mut frame = 0;
     for k in 0..steps {
-        let shown = (k + 1) % a.every == 0 || k + 1 == steps;
+        let shown = (k + 1).is_multiple_of(a.every) || k + 1 == steps;
         let _ = writeln!(
             csv,
             "{},{},{},{},{}",

@@ -126,6 +126,17 @@ pub enum VideoWriter {
 }
 
 impl VideoWriter {
+    /// Refuses a file name that is neither `.gif` nor `.mp4` (before any work is done).
+    pub fn check_format(path: &Path) -> anyhow::Result<()> {
+        match path.extension().and_then(|e| e.to_str()).unwrap_or("") {
+            "gif" | "mp4" => Ok(()),
+            other => anyhow::bail!(
+                "{}: unknown video format `{other}`; write a .gif or an .mp4",
+                path.display()
+            ),
+        }
+    }
+
     /// A writer of `(h, w, 3)` frames at `fps` to `path` (`.gif` or `.mp4`).
     pub fn create(path: &Path, w: usize, h: usize, fps: f64) -> anyhow::Result<Self> {
         let ext = path.extension().and_then(|e| e.to_str()).unwrap_or("");
@@ -142,7 +153,7 @@ impl VideoWriter {
             }
             "mp4" => {
                 anyhow::ensure!(
-                    w % 2 == 0 && h % 2 == 0,
+                    w.is_multiple_of(2) && h.is_multiple_of(2),
                     "an MP4 (H.264, yuv420p) needs an even width and height, not {w}×{h}"
                 );
                 let child = Command::new("ffmpeg")
