@@ -672,13 +672,18 @@ mod tests {
     }
 
     /// Every shipped experiment file (`experiments/*/*.toml`, the README's commands) is a valid
-    /// config over the quick preset, and those that pin the joint space off say so.
+    /// config over the quick preset, and those that pin the joint space off say so (the
+    /// sweep grids of `experiments/sweeps/` are checked by `sweep::grid`'s tests).
     #[test]
     fn every_experiment_file_is_a_valid_config() {
         let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("experiments");
         let mut files = 0;
         for dir in std::fs::read_dir(&root).unwrap() {
-            for f in std::fs::read_dir(dir.unwrap().path()).unwrap() {
+            let dir = dir.unwrap().path();
+            if dir.ends_with("sweeps") {
+                continue;
+            }
+            for f in std::fs::read_dir(&dir).unwrap() {
                 let path = f.unwrap().path();
                 if path.extension().is_none_or(|e| e != "toml") {
                     continue;

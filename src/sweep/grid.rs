@@ -410,6 +410,24 @@ method = ["contrairl", "c-airl"]
         assert_eq!(r.coords[0], ("method".to_string(), "c-airl".to_string()));
     }
 
+    /// Every shipped grid (`experiments/sweeps/*.toml`, the README's commands) expands.
+    #[test]
+    fn every_shipped_grid_expands() {
+        let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("experiments/sweeps");
+        let mut grids = 0;
+        for f in std::fs::read_dir(&root).unwrap() {
+            let path = f.unwrap().path();
+            if path.extension().is_some_and(|e| e == "toml") {
+                let runs = Grid::read(&path)
+                    .and_then(|g| g.expand())
+                    .unwrap_or_else(|e| panic!("{e:#}"));
+                assert!(!runs.is_empty(), "{}", path.display());
+                grids += 1;
+            }
+        }
+        assert!(grids >= 2, "{grids} grids");
+    }
+
     #[test]
     fn shared_last_parts_name_the_whole_key() {
         let g = Grid::parse(
