@@ -15,27 +15,13 @@ use contrairl_gpu::irl::metrics::read_rows;
 use contrairl_gpu::irl::run::{train_new, Quiet};
 
 mod common;
-use common::{config, png_pixels, spec, BIN};
-
-const TINY: &str = r#"
-[run]
-epochs = 3
-eval_episodes = 1
-[encoder]
-batch = 96
-updates_per_epoch = 4
-[policy]
-updates_per_epoch = 20
-learning_starts = 40
-batch_size = 32
-hidden = [16, 16]
-"#;
+use common::{config, png_pixels, spec, tiny, BIN};
 
 /// Contexts of the built-in Swimmer table.
 const M: usize = 6;
 
-fn tiny() -> TrainConfig {
-    config(TINY)
+fn tiny_config() -> TrainConfig {
+    config(&tiny("epochs = 3\n"))
 }
 
 /// `reward-check ARGS` plus `--flag PATH` pairs.
@@ -144,7 +130,7 @@ fn reward_check_writes_the_inspection() {
         &CpuBackend::new(),
         &run,
         &spec(Method::Contrairl),
-        &tiny(),
+        &tiny_config(),
         &mut Quiet,
     )
     .unwrap();
@@ -281,7 +267,7 @@ fn a_run_without_checkpoints_is_one_error_line() {
         toml::to_string(&spec(Method::Contrairl)).unwrap(),
     )
     .unwrap();
-    std::fs::write(bare.join("config.toml"), tiny().to_toml()).unwrap();
+    std::fs::write(bare.join("config.toml"), tiny_config().to_toml()).unwrap();
     let out = reward_check(&[], &[("--run", &bare)]);
     let err = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(2), "{err}");

@@ -12,22 +12,7 @@ use contrairl_gpu::irl::method::Method;
 use contrairl_gpu::irl::run::{train_new, Quiet};
 
 mod common;
-use common::{config, spec, BIN};
-
-const TINY: &str = r#"
-[run]
-epochs = 1
-eval_episodes = 1
-score_epochs = 1
-[encoder]
-batch = 96
-updates_per_epoch = 4
-[policy]
-updates_per_epoch = 20
-learning_starts = 40
-batch_size = 32
-hidden = [16, 16]
-"#;
+use common::{config, spec, tiny, BIN};
 
 fn render(args: &[&str]) -> Output {
     Command::new(BIN).arg("render").args(args).output().unwrap()
@@ -64,7 +49,7 @@ fn a_policy_renders_to_frames_with_its_reward_strip() {
         &CpuBackend::new(),
         &run,
         &spec(Method::Contrairl),
-        &config(TINY),
+        &config(&tiny("epochs = 1\nscore_epochs = 1\n")),
         &mut Quiet,
     )
     .unwrap();

@@ -13,25 +13,11 @@ use contrairl_gpu::irl::metrics::read_rows;
 use contrairl_gpu::irl::run::{train_new, Quiet};
 
 mod common;
-use common::{config, png_pixels, spec, BIN};
-
-const TINY: &str = r#"
-[run]
-epochs = 2
-eval_episodes = 1
-score_epochs = 2
-[encoder]
-batch = 96
-updates_per_epoch = 4
-[policy]
-updates_per_epoch = 20
-learning_starts = 40
-batch_size = 32
-hidden = [16, 16]
-"#;
+use common::{config, png_pixels, spec, tiny, BIN};
 
 fn train(dir: &Path, seed: u64, extra: &str) {
-    let text = TINY.replace("[encoder]", &format!("seed = {seed}\n{extra}[encoder]"));
+    let text = tiny("epochs = 2\nscore_epochs = 2\n")
+        .replace("[encoder]", &format!("seed = {seed}\n{extra}[encoder]"));
     let config = config(&text);
     train_new(
         &CpuBackend::new(),

@@ -38,6 +38,14 @@ pub fn spec(method: Method) -> RunSpec {
     }
 }
 
+/// A tiny run's config text (seconds on the CPU): `run_keys` (e.g. `"epochs = 2\n"`) in its
+/// `[run]` table, one evaluation episode, 4 encoder updates, 20 SAC updates of a [16, 16] SAC.
+pub fn tiny(run_keys: &str) -> String {
+    format!(
+        "[run]\n{run_keys}eval_episodes = 1\n[encoder]\nbatch = 96\nupdates_per_epoch = 4\n[policy]\nupdates_per_epoch = 20\nlearning_starts = 40\nbatch_size = 32\nhidden = [16, 16]\n"
+    )
+}
+
 /// A config file's `text` over the `quick` preset.
 pub fn config(text: &str) -> TrainConfig {
     TrainConfig::from_file_over(text, "tiny", "quick").unwrap()
