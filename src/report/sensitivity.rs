@@ -263,7 +263,8 @@ pub fn write_png(path: &Path, s: &Sensitivity) -> anyhow::Result<()> {
         .axis_desc_style(font(12.0))
         .x_labels(8)
         .y_labels(8)
-        .y_label_formatter(&|y| format!("{y:.1}"))
+        // no "-0.0" tick
+        .y_label_formatter(&|y| format!("{:.1}", if y.abs() < 0.05 { 0.0 } else { *y }))
         .light_line_style(RGBColor(246, 246, 246))
         .draw()
         .map_err(draw_err)?;
