@@ -186,6 +186,20 @@ pub enum DemoOutliers {
     Drop,
 }
 
+/// Where `run.label_noise` may move a state (`irl::label_noise`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum LabelNoiseInto {
+    /// Any other value of the factor that forms a context of the table (the reading of
+    /// session 8): a 201-state target receives ≈ 10k·p states of the sources (HalfCheetah).
+    #[default]
+    Any,
+    /// Only values whose new context is a source context: no state is relabelled into a
+    /// target (a target's own states may still be relabelled away); states with no such
+    /// value keep their labels, and the round(p·S) relabelled are drawn among the others.
+    Sources,
+}
+
 /// How an encoder batch draws its N expert rows (the learner rows are always context
 /// `i mod M` for row `i`).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
@@ -253,6 +267,9 @@ pub struct RunConfig {
     /// the same noisy pool). 0 = clean labels, no RNG draws (`irl::label_noise`).
     #[serde(default)]
     pub label_noise: f64,
+    /// Which contexts a corrupted label may move a state into (see [`LabelNoiseInto`]).
+    #[serde(default)]
+    pub label_noise_into: LabelNoiseInto,
     pub seed: u64,
     /// What SAC optimises (see [`RewardKind`]).
     #[serde(default)]

@@ -9,6 +9,8 @@
 //!   context_i ← the table's context (d_i, g_i)      (a state in D ∩ G has both labels wrong)
 //! d′ (g′) uniform over the other values that form a context of the table with the state's
 //! other label; ChaCha8 seeded from the run seed (its own stream); p = 0 draws nothing.
+//! `run.label_noise_into = "sources"`: d′ (g′) only where the new context is a source
+//! context, D (G) drawn among the states that have such a value.
 //! ```
 //!
 //! State level rather than trajectory level: a target context holds one partial trajectory,
@@ -21,8 +23,9 @@ use rand::seq::index::sample;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
+use super::config::LabelNoiseInto;
 use super::expert_data::ExpertPool;
-use crate::envs::ContextTable;
+use crate::envs::{ContextTable, Split};
 
 /// How many labels were corrupted.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -48,8 +51,22 @@ fn corrupt_factor(
     rng: &mut ChaCha8Rng,
     candidates: impl Fn(usize, u32) -> Vec<u32>,
     factor: &str,
-) -> anyhow::Result<()> {
-    for i in sample(rng, labels.len(), k).into_vec() {
+    only_eligible: bool,
+) -> anyhow::Result<usize> {
+    // `Sources`: drawn among the states that have a candidate (`Any`: among all, as before)
+    let chosen: Vec<usize> = if only_eligible {
+        let eligible: Vec<usize> = (0..labels.len())
+            .filter(|&i| !candidates(i, labels[i]).is_empty())
+            .collect();
+        sample(rng, eligible.len(), k.min(eligible.len()))
+            .into_iter()
+            .map(|j| eligible[j])
+            .collect()
+    } else {
+        sample(rng, labels.len(), k).into_vec()
+    };
+    let changed = chosen.len();
+    for i in chosen {
         let other = candidates(i, labels[i]);
         anyhow::ensure!(
             !other.is_empty(),
@@ -58,7 +75,7 @@ fn corrupt_factor(
         );
         labels[i] = other[rng.gen_range(0..other.len())];
     }
-    Ok(())
+    Ok(changed)
 }
 
 /// Corrupts a fraction `p` of the dynamics and of the goal labels of `pool` (see the module
@@ -68,6 +85,7 @@ pub fn corrupt(
     pool: &mut ExpertPool,
     table: &ContextTable,
     p: f64,
+    into: LabelNoiseInto,
     seed: u64,
 ) -> anyhow::Result<Corrupted> {
     let states = pool.len();
@@ -84,34 +102,43 @@ pub fn corrupt(
     // (d, g) → context id, for pairs in the table
     let (nd, ng) = (table.dynamics.len(), table.goals.len());
     let mut id = vec![None; nd * ng];
+    // the pairs a corrupted label may land on
+    let mut allowed = vec![false; nd * ng];
     for c in &table.contexts {
         id[c.dynamics * ng + c.goal] = Some(c.id as u32);
+        allowed[c.dynamics * ng + c.goal] = match into {
+            LabelNoiseInto::Any => true,
+            LabelNoiseInto::Sources => c.split == Split::Source,
+        };
     }
+    let only_eligible = into == LabelNoiseInto::Sources;
     let k = (p * states as f64).round() as usize;
     let mut rng = noise_rng(seed);
     let goal = pool.goal.clone();
-    corrupt_factor(
+    let dynamics_changed = corrupt_factor(
         &mut pool.dynamics,
         k,
         &mut rng,
         |i, d| {
             (0..nd as u32)
-                .filter(|&v| v != d && id[v as usize * ng + goal[i] as usize].is_some())
+                .filter(|&v| v != d && allowed[v as usize * ng + goal[i] as usize])
                 .collect()
         },
         "dynamics",
+        only_eligible,
     )?;
     let dynamics = pool.dynamics.clone();
-    corrupt_factor(
+    let goal_changed = corrupt_factor(
         &mut pool.goal,
         k,
         &mut rng,
         |i, g| {
             (0..ng as u32)
-                .filter(|&v| v != g && id[dynamics[i] as usize * ng + v as usize].is_some())
+                .filter(|&v| v != g && allowed[dynamics[i] as usize * ng + v as usize])
                 .collect()
         },
         "goal",
+        only_eligible,
     )?;
     for i in 0..states {
         pool.context[i] = id[pool.dynamics[i] as usize * ng + pool.goal[i] as usize]
@@ -135,8 +162,8 @@ pub fn corrupt(
     }
     Ok(Corrupted {
         states,
-        dynamics: k,
-        goal: k,
+        dynamics: dynamics_changed,
+        goal: goal_changed,
     })
 }
 
@@ -186,7 +213,7 @@ mod tests {
         let table = ContextTable::builtin(EnvKind::HalfCheetah).unwrap();
         let clean = pool(&table, 100); // 12 contexts: 1200 states
         let mut noisy = clean.clone();
-        let n = corrupt(&mut noisy, &table, 0.15, 7).unwrap();
+        let n = corrupt(&mut noisy, &table, 0.15, LabelNoiseInto::Any, 7).unwrap();
         assert_eq!((n.states, n.dynamics, n.goal), (1200, 180, 180));
         let wrong = |a: &[u32], b: &[u32]| a.iter().zip(b).filter(|(x, y)| x != y).count();
         assert_eq!(wrong(&clean.dynamics, &noisy.dynamics), 180);
@@ -207,7 +234,49 @@ mod tests {
         assert_eq!(noisy.next, clean.next);
         // a small fraction rounds to the nearest state count
         let mut few = clean.clone();
-        assert_eq!(corrupt(&mut few, &table, 0.001, 7).unwrap().dynamics, 1);
+        assert_eq!(
+            corrupt(&mut few, &table, 0.001, LabelNoiseInto::Any, 7)
+                .unwrap()
+                .dynamics,
+            1
+        );
+    }
+
+    #[test]
+    fn into_sources_moves_no_state_into_a_target() {
+        let table = ContextTable::builtin(EnvKind::HalfCheetah).unwrap();
+        let clean = pool(&table, 100);
+        let mut noisy = clean.clone();
+        let n = corrupt(&mut noisy, &table, 0.15, LabelNoiseInto::Sources, 7).unwrap();
+        // every HalfCheetah state has a source context one factor away
+        assert_eq!((n.dynamics, n.goal), (180, 180));
+        let wrong = |a: &[u32], b: &[u32]| a.iter().zip(b).filter(|(x, y)| x != y).count();
+        assert_eq!(wrong(&clean.dynamics, &noisy.dynamics), 180);
+        assert_eq!(wrong(&clean.goal, &noisy.goal), 180);
+        for c in table.contexts.iter().filter(|c| c.split == Split::Target) {
+            let had = &clean.rows_of_context[c.id];
+            assert!(
+                noisy.rows_of_context[c.id].iter().all(|i| had.contains(i)),
+                "{}: received states",
+                c.name
+            );
+        }
+        // the default still moves states into targets
+        let mut any = clean.clone();
+        corrupt(&mut any, &table, 0.15, LabelNoiseInto::Any, 7).unwrap();
+        let gained: usize = table
+            .contexts
+            .iter()
+            .filter(|c| c.split == Split::Target)
+            .map(|c| {
+                let had = &clean.rows_of_context[c.id];
+                any.rows_of_context[c.id]
+                    .iter()
+                    .filter(|i| !had.contains(i))
+                    .count()
+            })
+            .sum();
+        assert!(gained > 0);
     }
 
     #[test]
@@ -216,7 +285,7 @@ mod tests {
         let clean = pool(&table, 50);
         let run = |seed| {
             let mut p = clean.clone();
-            corrupt(&mut p, &table, 0.1, seed).unwrap();
+            corrupt(&mut p, &table, 0.1, LabelNoiseInto::Any, seed).unwrap();
             labels(&p)
         };
         assert_eq!(run(3), run(3));
@@ -228,7 +297,7 @@ mod tests {
         let table = ContextTable::builtin(EnvKind::Swimmer).unwrap();
         let clean = pool(&table, 20);
         let mut p = clean.clone();
-        let n = corrupt(&mut p, &table, 0.0, 1).unwrap();
+        let n = corrupt(&mut p, &table, 0.0, LabelNoiseInto::Any, 1).unwrap();
         assert_eq!((n.dynamics, n.goal), (0, 0));
         assert_eq!(labels(&p), labels(&clean));
         assert_eq!(p.rows_of_context, clean.rows_of_context);

@@ -459,7 +459,13 @@ impl<'a, B: Backend> State<'a, B> {
             config.run.source_trajectories,
         )?;
         let seed = config.run.seed;
-        let noisy = super::label_noise::corrupt(&mut pool, &table, config.run.label_noise, seed)?;
+        let noisy = super::label_noise::corrupt(
+            &mut pool,
+            &table,
+            config.run.label_noise,
+            config.run.label_noise_into,
+            seed,
+        )?;
         if noisy.dynamics + noisy.goal > 0 {
             tracing::info!(
                 "label noise {}: {} dynamics and {} goal labels of {} expert states corrupted",
