@@ -13,7 +13,7 @@ use std::time::{Duration, Instant};
 use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
 
 use super::grid::PlannedRun;
-use super::plan::{RunState, Sweep};
+use super::plan::{run_state, RunState, Sweep};
 
 /// How many runs at a time, and threads per run.
 #[derive(Clone, Copy, Debug)]
@@ -53,7 +53,7 @@ pub fn run_local(
     let mut out = Outcome::default();
     let mut queue = VecDeque::new();
     for r in runs {
-        match super::plan::run_state(&sweep.run_dir(&r.name), r.config.run.epochs)? {
+        match run_state(&sweep.run_dir(&r.name), r.config.run.epochs)? {
             RunState::Done { .. } => out.already_done.push(r.name.clone()),
             RunState::Running { .. } => out.busy.push(r.name.clone()),
             _ => queue.push_back(r.clone()),
@@ -93,7 +93,7 @@ pub fn run_local(
         while i < active.len() {
             let a = &mut active[i];
             let epochs = a.run.config.run.epochs;
-            if let Ok(s) = super::plan::run_state(&sweep.run_dir(&a.run.name), epochs) {
+            if let Ok(s) = run_state(&sweep.run_dir(&a.run.name), epochs) {
                 a.bar.set_position(s.epochs_done() as u64);
             }
             match a.child.try_wait()? {
@@ -102,11 +102,7 @@ pub fn run_local(
                     let a = active.swap_remove(i);
                     a.bar.finish_and_clear();
                     let name = a.run.name.clone();
-                    let state = sweep.state(&super::plan::PlanEntry {
-                        name: name.clone(),
-                        coords: a.run.coords.clone(),
-                        epochs,
-                    })?;
+                    let state = run_state(&sweep.run_dir(&name), epochs)?;
                     let secs = a.started.elapsed().as_secs_f64();
                     if status.success() && state.is_done() {
                         ui.total.inc(1);
