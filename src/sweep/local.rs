@@ -78,6 +78,24 @@ pub fn run_local(
     while !queue.is_empty() || !active.is_empty() {
         while active.len() < opts.jobs {
             let Some(run) = queue.pop_front() else { break };
+            // another process may have taken or finished it since the sweep began
+            match run_state(&sweep.run_dir(&run.name), run.config.run.epochs)? {
+                RunState::Done { .. } => {
+                    ui.total.inc(1);
+                    ui.say(&format!("  {}: done by another process", run.name));
+                    out.already_done.push(run.name.clone());
+                    continue;
+                }
+                RunState::Running { .. } => {
+                    ui.say(&format!(
+                        "  {}: in use by another process, left alone",
+                        run.name
+                    ));
+                    out.busy.push(run.name.clone());
+                    continue;
+                }
+                _ => {}
+            }
             match start(sweep, &exe, &run, opts.threads, &ui) {
                 Ok(a) => active.push(a),
                 Err(e) => {
