@@ -175,6 +175,44 @@ fn a_killed_sweep_is_finished_by_the_same_command_with_no_run_lost_or_repeated()
 }
 
 #[test]
+fn a_run_another_process_takes_while_the_sweep_runs_is_left_alone() {
+    let tmp = tempfile::tempdir().unwrap();
+    let g = grid(tmp.path(), 2, "0, 1", "");
+    let out = tmp.path().join("out");
+    let mut child = Command::new(BIN)
+        .args(["sweep", "--grid", s(&g), "--out", s(&out), "--jobs", "1"])
+        .args(["--threads", "1"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    // once seed-0 is under way, this process takes seed-1's lock, as another sweep would
+    let t0 = Instant::now();
+    while run_state(&out.join("seed-0"), 2).unwrap() == RunState::NotStarted {
+        assert!(
+            t0.elapsed() < Duration::from_secs(300),
+            "seed-0 never started"
+        );
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    std::fs::create_dir_all(out.join("seed-1")).unwrap();
+    let lock = contrairl_gpu::irl::run_lock::RunLock::acquire(&out.join("seed-1")).unwrap();
+    let o = child.wait_with_output().unwrap();
+    drop(lock);
+    let t = String::from_utf8_lossy(&o.stdout).to_string();
+    assert!(o.status.success(), "{t}");
+    assert!(
+        t.contains("seed-1: in use by another process, left alone"),
+        "{t}"
+    );
+    assert!(
+        t.contains("1 finished now, 0 done before, 1 busy elsewhere, 0 failed"),
+        "{t}"
+    );
+    assert!(!out.join("sweep/failed/seed-1").exists());
+}
+
+#[test]
 fn a_failing_run_is_reported_recorded_and_retried() {
     let tmp = tempfile::tempdir().unwrap();
     let g = grid(tmp.path(), 1, "0", "");
