@@ -179,7 +179,7 @@ fn a_run_another_process_takes_while_the_sweep_runs_is_left_alone() {
     let tmp = tempfile::tempdir().unwrap();
     let g = grid(tmp.path(), 2, "0, 1", "");
     let out = tmp.path().join("out");
-    let mut child = Command::new(BIN)
+    let child = Command::new(BIN)
         .args(["sweep", "--grid", s(&g), "--out", s(&out), "--jobs", "1"])
         .args(["--threads", "1"])
         .stdout(Stdio::piped())
