@@ -77,12 +77,12 @@ pub fn run(a: &Args) -> Result<()> {
                 r.spec.env,
                 a.policy.display()
             );
-            Some(r)
+            Some((r, dir))
         }
         None => None,
     };
     let table = match &reward {
-        Some(r) => r.table.clone(),
+        Some((r, _)) => r.table.clone(),
         None => ContextTable::builtin(kind)?,
     };
     let c = table.find(&a.context)?.clone();
@@ -110,31 +110,32 @@ pub fn run(a: &Args) -> Result<()> {
     }
     let steps = true_reward.len();
     let phase: Vec<f32> = (1..=steps).map(phase_of_step).collect();
-    let learned: Option<Vec<f64>> = match reward.as_mut() {
-        Some(r) => Some(
+    // with --run: the learned reward of every step, and the strip's label
+    let learned: Option<(Vec<f64>, String)> = match reward.as_mut() {
+        Some((r, dir)) => Some((
             r.reward(&b, &c.name, &obs, &phase)?
                 .into_iter()
                 .map(f64::from)
                 .collect(),
-        ),
+            format!("learned reward ({}, epoch {})", dir.display(), r.epoch),
+        )),
         None => None,
     };
     let (w, h) = renderer.size();
-    let strip = learned.as_ref().map(|v| Strip {
-        label: format!(
-            "learned reward ({}, epoch {})",
-            a.run.as_ref().expect("with --run").display(),
-            reward.as_ref().expect("with --run").epoch
-        ),
-        values: v,
+    let strip = learned.as_ref().map(|(values, label)| Strip {
+        label: label.clone(),
+        values,
     });
+    let learned = learned.as_ref().map(|(values, _)| values);
+    // the steps that get a frame: every `every`-th, and the last
+    let shown = |k: usize| (k + 1).is_multiple_of(a.every) || k + 1 == steps;
     let out_h = h + if strip.is_some() { STRIP_H } else { 0 };
     let fps = 1.0 / (env.dt() * a.every as f64);
     let mut video = VideoWriter::create(&a.out, w, out_h, fps)?;
     let mut data = Data::new(model);
     let mut rgb = vec![0u8; w * h * 3];
     let mut frames = 0;
-    for k in (0..steps).filter(|k| (k + 1).is_multiple_of(a.every) || *k + 1 == steps) {
+    for k in (0..steps).filter(|&k| shown(k)) {
         data.set_state(&qpos[k], &qvel[k])?;
         data.forward();
         renderer.render(&data, &mut rgb);
@@ -155,24 +156,20 @@ pub fn run(a: &Args) -> Result<()> {
     let mut csv = String::from("step,phase,ground_truth_reward,learned_reward,frame\n");
     let mut frame = 0;
     for k in 0..steps {
-        let shown = (k + 1).is_multiple_of(a.every) || k + 1 == steps;
         let _ = writeln!(
             csv,
             "{},{},{},{},{}",
             k + 1,
             phase[k],
             true_reward[k],
-            learned
-                .as_ref()
-                .map(|l| l[k].to_string())
-                .unwrap_or_default(),
-            if shown {
+            learned.map(|l| l[k].to_string()).unwrap_or_default(),
+            if shown(k) {
                 frame.to_string()
             } else {
                 String::new()
             }
         );
-        frame += shown as usize;
+        frame += shown(k) as usize;
     }
     crate::irl::metrics::write_atomic(&csv_path, csv.as_bytes())?;
     let ret: f64 = true_reward.iter().sum();
@@ -181,7 +178,6 @@ pub fn run(a: &Args) -> Result<()> {
         a.policy.display(),
         c.name,
         learned
-            .as_ref()
             .map(|l| format!(", learned return {:.2}", l.iter().sum::<f64>()))
             .unwrap_or_default(),
         a.out.display(),

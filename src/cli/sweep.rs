@@ -7,7 +7,7 @@ use anyhow::Result;
 
 use crate::sweep::grid::Grid;
 use crate::sweep::local::{run_local, LocalOptions};
-use crate::sweep::plan::Sweep;
+use crate::sweep::plan::{RunState, Sweep};
 use crate::sweep::slurm::{submit, write_script, SlurmOptions};
 use crate::sweep::status_table;
 
@@ -62,10 +62,6 @@ pub fn run(a: &Args) -> Result<bool> {
         return Ok(true);
     }
     if a.slurm {
-        anyhow::ensure!(
-            a.jobs.is_none(),
-            "--jobs is for the local executor; Slurm runs every task it can place"
-        );
         let opts = SlurmOptions {
             threads: local.threads,
             sbatch_args: a
@@ -78,8 +74,10 @@ pub fn run(a: &Args) -> Result<bool> {
         };
         let mut pending = Vec::new();
         for (r, e) in runs.iter().zip(&sweep.entries) {
-            let s = sweep.state(e)?;
-            if !s.is_done() && !matches!(s, crate::sweep::plan::RunState::Running { .. }) {
+            if matches!(
+                sweep.state(e)?,
+                RunState::NotStarted | RunState::Partial { .. }
+            ) {
                 pending.push(r);
             }
         }

@@ -1,6 +1,7 @@
-//! A headless OpenGL context for MuJoCo's renderer: EGL on Mesa's surfaceless platform (no
-//! display, no window; llvmpipe renders on the CPU where there is no GPU), as
-//! `MUJOCO_GL=egl` does in MuJoCo's Python bindings. `libEGL.so.1` is opened at run time
+//! A headless OpenGL context for MuJoCo's renderer: EGL on a device display (Mesa's software
+//! device, or a GPU driver's), else Mesa's surfaceless platform — no display, no window;
+//! llvmpipe renders on the CPU where there is no GPU — as `MUJOCO_GL=egl` does in MuJoCo's
+//! Python bindings. `libEGL.so.1` is opened at run time
 //! (global symbols, so MuJoCo's GL loader finds `eglGetProcAddress`): only `render` needs it,
 //! and without it `render` fails saying which packages to install.
 
@@ -84,7 +85,8 @@ fn sym<T: Copy>(lib: &Library, name: &[u8]) -> Result<T, EglError> {
 }
 
 impl GlContext {
-    /// Opens EGL, makes a surfaceless display and an OpenGL context, and makes it current.
+    /// Opens EGL, picks the first device (else surfaceless) display with an OpenGL config,
+    /// makes a context on it and makes it current.
     pub fn new() -> Result<Self, EglError> {
         // SAFETY: loading libEGL runs its initialisers, which have no preconditions.
         let lib = unsafe { Library::open(Some("libEGL.so.1"), RTLD_NOW | RTLD_GLOBAL) }

@@ -310,7 +310,7 @@ fn label_axes(axes: &mut [Axis]) {
 
 /// Tables walked down to their leaves, as dotted keys (`[set] run.epochs = 20` and
 /// `[set] "run.epochs" = 20` are the same key).
-pub(super) fn flatten(t: &toml::Table, prefix: &str, out: &mut Vec<(String, toml::Value)>) {
+fn flatten(t: &toml::Table, prefix: &str, out: &mut Vec<(String, toml::Value)>) {
     for (k, v) in t {
         let key = if prefix.is_empty() {
             k.clone()

@@ -17,54 +17,35 @@ use plan::{RunState, Sweep};
 /// `sweep --status`: one line per planned run (its state, epochs, and why it failed when
 /// its last attempt did), counts first.
 pub fn status_table(sweep: &Sweep) -> anyhow::Result<String> {
-    let mut rows = Vec::new();
-    let (mut done, mut running, mut partial, mut fresh, mut failed) = (0, 0, 0, 0, 0);
+    let mut words = Vec::new();
+    let mut rows = String::new();
     for e in &sweep.entries {
         let state = sweep.state(e)?;
-        let failure = sweep.failure(&e.name);
-        let word = match (&state, &failure) {
-            (RunState::Done { .. }, _) => {
-                done += 1;
-                "done"
-            }
-            (RunState::Running { .. }, _) => {
-                running += 1;
-                "running"
-            }
-            (_, Some(_)) => {
-                failed += 1;
-                "failed"
-            }
-            (RunState::Partial { .. }, None) => {
-                partial += 1;
-                "stopped"
-            }
-            (RunState::NotStarted, None) => {
-                fresh += 1;
-                "not started"
-            }
+        let (word, note) = match (&state, sweep.failure(&e.name)) {
+            (RunState::Done { .. }, _) => ("done", String::new()),
+            (RunState::Running { .. }, _) => ("running", String::new()),
+            (_, Some(why)) => ("failed", why),
+            (RunState::Partial { .. }, None) => ("stopped", String::new()),
+            (RunState::NotStarted, None) => ("not started", String::new()),
         };
-        let note = match (&state, failure) {
-            (RunState::Done { .. } | RunState::Running { .. }, _) => String::new(),
-            (_, Some(why)) => why,
-            _ => String::new(),
-        };
-        rows.push(format!(
-            "| {} | {word} | {}/{} | {} |",
+        words.push(word);
+        rows.push_str(&format!(
+            "| {} | {word} | {}/{} | {} |\n",
             e.name,
             state.epochs_done(),
             e.epochs,
             note.replace('|', "\\|")
         ));
     }
-    let mut s = format!(
-        "sweep {}: {} runs — {done} done, {running} running, {partial} stopped (resumable), {fresh} not started, {failed} failed\n\n| run | state | epochs | note |\n|---|---|---|---|\n",
+    let n = |w: &str| words.iter().filter(|x| **x == w).count();
+    Ok(format!(
+        "sweep {}: {} runs — {} done, {} running, {} stopped (resumable), {} not started, {} failed\n\n| run | state | epochs | note |\n|---|---|---|---|\n{rows}",
         sweep.dir.display(),
-        sweep.entries.len()
-    );
-    for r in rows {
-        s.push_str(&r);
-        s.push('\n');
-    }
-    Ok(s)
+        sweep.entries.len(),
+        n("done"),
+        n("running"),
+        n("stopped"),
+        n("not started"),
+        n("failed")
+    ))
 }

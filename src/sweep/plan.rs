@@ -16,12 +16,13 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
-use super::grid::{flatten, Grid, PlannedRun};
+use super::grid::{Grid, PlannedRun};
 use crate::data::checkpoint::Checkpoint;
 use crate::irl::config::TrainConfig;
 use crate::irl::metrics::write_atomic;
 use crate::irl::run::read_run;
 use crate::irl::run_lock::is_locked;
+use crate::report::groups::flatten;
 
 /// What a run directory holds now.
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -262,21 +263,17 @@ fn check_existing(r: &PlannedRun, dir: &Path) -> anyhow::Result<()> {
 /// The dotted keys in which two configs differ, `run.threads` and `run.epochs` aside.
 fn config_diffs(had: &TrainConfig, want: &TrainConfig) -> Vec<String> {
     let flat = |c: &TrainConfig| {
-        let t: toml::Table = toml::from_str(&c.to_toml()).expect("to_toml parses");
-        let mut out = Vec::new();
-        flatten(&t, "", &mut out);
-        out.into_iter()
-            .filter(|(k, _)| k != "run.threads" && k != "run.epochs")
-            .collect::<std::collections::BTreeMap<_, _>>()
+        let mut f = flatten(c);
+        f.remove("run.threads");
+        f.remove("run.epochs");
+        f
     };
     let (a, b) = (flat(had), flat(want));
-    let mut keys: Vec<&String> = a.keys().chain(b.keys()).collect();
-    keys.sort();
-    keys.dedup();
+    let keys: std::collections::BTreeSet<&String> = a.keys().chain(b.keys()).collect();
     keys.into_iter()
         .filter(|k| a.get(*k) != b.get(*k))
         .map(|k| {
-            let show = |v: Option<&toml::Value>| v.map_or("absent".to_string(), |v| v.to_string());
+            let show = |v: Option<&String>| v.map_or("absent", String::as_str).to_string();
             format!("{k} = {} (the grid: {})", show(a.get(k)), show(b.get(k)))
         })
         .collect()

@@ -27,16 +27,10 @@ pub fn write_script(
     opts: &SlurmOptions,
 ) -> anyhow::Result<PathBuf> {
     let cwd = std::env::current_dir()?;
-    let abs = |p: &Path| {
-        if p.is_absolute() {
-            p.to_path_buf()
-        } else {
-            cwd.join(p)
-        }
-    };
     let exe = std::env::current_exe()
         .map_err(|e| anyhow::anyhow!("cannot find this program's own path: {e}"))?;
-    let dir = abs(&sweep.dir);
+    // (an absolute sweep directory stays as it is)
+    let dir = cwd.join(&sweep.dir);
     let abs_sweep = Sweep {
         dir: dir.clone(),
         entries: sweep.entries.clone(),
