@@ -3,10 +3,18 @@
 //! (even `kill -9` or a power cut) never corrupts the previous checkpoint. Every file carries
 //! a CRC-32 of its tensor bytes (metadata `crc32`), checked on load: a truncated or altered
 //! file is an error naming it, never a silently wrong resume.
+//!
+//! Saving streams: the header is written by hand (sorted keys, so the same checkpoint gives
+//! the same bytes) and every tensor's bytes go straight from its owner's memory to the file
+//! through a small buffer, in the tensor's own precision. Large arrays (replay buffers) are
+//! passed borrowed ([`Borrowed`], [`Checkpoint::save_with`]), so a save needs no copy of
+//! them: its transient memory is the write buffer (tested: `tests/checkpoint_memory.rs`).
+//! Loading maps the file and validates it with `safetensors`.
 
-use safetensors::tensor::{Dtype, SafeTensors, TensorView};
+use safetensors::tensor::{Dtype, SafeTensors};
 use std::borrow::Cow;
-use std::collections::{BTreeMap, HashMap};
+use std::collections::BTreeMap;
+use std::io::Write;
 use std::path::Path;
 
 /// The values of a stored tensor, in the precision they are stored in (a replay buffer
@@ -15,6 +23,85 @@ use std::path::Path;
 pub enum Values {
     F64(Vec<f64>),
     F32(Vec<f32>),
+    /// One byte per value (the replay's termination flags); stored as safetensors `BOOL`.
+    Bool(Vec<bool>),
+}
+
+/// A tensor's values borrowed from their owner for one save.
+#[derive(Clone, Copy, Debug)]
+pub enum View<'a> {
+    F64(&'a [f64]),
+    F32(&'a [f32]),
+    Bool(&'a [bool]),
+}
+
+/// A tensor written by [`Checkpoint::save_with`] straight from its owner's memory.
+#[derive(Clone, Debug)]
+pub struct Borrowed<'a> {
+    pub name: String,
+    pub shape: Vec<usize>,
+    pub view: View<'a>,
+}
+
+impl<'a> Borrowed<'a> {
+    pub fn new(name: String, shape: &[usize], view: View<'a>) -> Self {
+        check_len(shape, view.len());
+        Borrowed {
+            name,
+            shape: shape.to_vec(),
+            view,
+        }
+    }
+}
+
+/// Bytes per chunk when a tensor is converted on its way to the file or the checksum.
+const CHUNK: usize = 1 << 16;
+
+impl View<'_> {
+    pub fn len(&self) -> usize {
+        match self {
+            View::F64(v) => v.len(),
+            View::F32(v) => v.len(),
+            View::Bool(v) => v.len(),
+        }
+    }
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+    fn dtype(&self) -> Dtype {
+        match self {
+            View::F64(_) => Dtype::F64,
+            View::F32(_) => Dtype::F32,
+            View::Bool(_) => Dtype::BOOL,
+        }
+    }
+    fn byte_len(&self) -> usize {
+        self.len() * self.dtype().size()
+    }
+    /// Calls `f` on the stored little-endian bytes in order: the values' own memory on a
+    /// little-endian machine, else (and for flags) converted [`CHUNK`] bytes at a time.
+    fn for_each_le_chunk<E>(&self, mut f: impl FnMut(&[u8]) -> Result<(), E>) -> Result<(), E> {
+        fn converted<T: Copy, E, const N: usize>(
+            v: &[T],
+            le: impl Fn(T) -> [u8; N],
+            f: &mut impl FnMut(&[u8]) -> Result<(), E>,
+        ) -> Result<(), E> {
+            let mut buf = Vec::with_capacity(CHUNK);
+            for part in v.chunks(CHUNK / N) {
+                buf.clear();
+                buf.extend(part.iter().flat_map(|&x| le(x)));
+                f(&buf)?;
+            }
+            Ok(())
+        }
+        match *self {
+            View::F64(v) if cfg!(target_endian = "little") => f(bytemuck::cast_slice(v)),
+            View::F32(v) if cfg!(target_endian = "little") => f(bytemuck::cast_slice(v)),
+            View::F64(v) => converted(v, f64::to_le_bytes, &mut f),
+            View::F32(v) => converted(v, f32::to_le_bytes, &mut f),
+            View::Bool(v) => converted(v, |b| [b as u8], &mut f),
+        }
+    }
 }
 
 /// One stored tensor: shape and values (float64 or float32).
@@ -54,38 +141,47 @@ impl Tensor {
     pub fn is_f32(&self) -> bool {
         matches!(self.values, Values::F32(_))
     }
-    /// The values as float64 (borrowed when stored as float64).
+    /// The values borrowed, in their stored precision.
+    pub fn view(&self) -> View<'_> {
+        match &self.values {
+            Values::F64(v) => View::F64(v),
+            Values::F32(v) => View::F32(v),
+            Values::Bool(v) => View::Bool(v),
+        }
+    }
+    /// The values as float64 (borrowed when stored as float64; flags as 0 / 1).
     pub fn to_f64(&self) -> Cow<'_, [f64]> {
         match &self.values {
             Values::F64(v) => Cow::Borrowed(v),
             Values::F32(v) => Cow::Owned(v.iter().map(|&x| f64::from(x)).collect()),
+            Values::Bool(v) => Cow::Owned(v.iter().map(|&x| f64::from(u8::from(x))).collect()),
         }
     }
-    /// The values as float32 (borrowed when stored as float32; float64 rounded).
+    /// The values as float32 (borrowed when stored as float32; float64 rounded; flags 0 / 1).
     pub fn to_f32(&self) -> Cow<'_, [f32]> {
         match &self.values {
             Values::F32(v) => Cow::Borrowed(v),
             Values::F64(v) => Cow::Owned(v.iter().map(|&x| x as f32).collect()),
+            Values::Bool(v) => Cow::Owned(v.iter().map(|&x| f32::from(u8::from(x))).collect()),
         }
     }
-    /// The stored bytes, little-endian (borrowed on a little-endian machine): what the file
-    /// holds and what its checksum covers; two tensors are bit-identical when these are equal.
-    pub fn le_bytes(&self) -> Cow<'_, [u8]> {
-        if cfg!(target_endian = "little") {
-            return Cow::Borrowed(match &self.values {
-                Values::F64(v) => bytemuck::cast_slice(v),
-                Values::F32(v) => bytemuck::cast_slice(v),
-            });
-        }
-        Cow::Owned(match &self.values {
-            Values::F64(v) => v.iter().flat_map(|x| x.to_le_bytes()).collect(),
-            Values::F32(v) => v.iter().flat_map(|x| x.to_le_bytes()).collect(),
-        })
+    /// The stored bytes, little-endian: what the file holds and what its checksum covers;
+    /// two tensors are bit-identical when these are equal.
+    pub fn le_bytes(&self) -> Vec<u8> {
+        let mut out = Vec::with_capacity(self.view().byte_len());
+        self.view()
+            .for_each_le_chunk(|b| {
+                out.extend_from_slice(b);
+                Ok::<(), ()>(())
+            })
+            .expect("infallible");
+        out
     }
     fn all_finite(&self) -> bool {
         match &self.values {
             Values::F64(v) => v.iter().all(|x| x.is_finite()),
             Values::F32(v) => v.iter().all(|x| x.is_finite()),
+            Values::Bool(_) => true,
         }
     }
 }
@@ -102,46 +198,24 @@ pub struct Checkpoint {
 /// Metadata key of the CRC-32 (hex) over every tensor's bytes, in name order.
 const CRC_KEY: &str = "crc32";
 
-/// The same file with its JSON header re-serialised with sorted keys: `safetensors` writes
-/// the metadata map in hash order, which changes from process to process, and the same
-/// checkpoint must give the same bytes. Tensor offsets are relative to the data section, so
-/// only the header (padded with spaces to 8 bytes, as the format does) and its length change.
-fn canonical_header(file: Vec<u8>) -> Vec<u8> {
-    let n = u64::from_le_bytes(file[..8].try_into().expect("8-byte length")) as usize;
-    let mut header: BTreeMap<String, serde_json::Value> =
-        serde_json::from_slice(&file[8..8 + n]).expect("safetensors wrote a JSON header");
-    if let Some(meta) = header.get_mut("__metadata__") {
-        let sorted: BTreeMap<String, String> =
-            serde_json::from_value(meta.take()).expect("string metadata");
-        *meta = serde_json::to_value(sorted).expect("a map serialises");
-    }
-    let mut json = serde_json::to_vec(&header).expect("a JSON header serialises");
-    json.resize(json.len().div_ceil(8) * 8, b' ');
-    let mut out = Vec::with_capacity(8 + json.len() + file.len() - 8 - n);
-    out.extend_from_slice(&(json.len() as u64).to_le_bytes());
-    out.extend_from_slice(&json);
-    out.extend_from_slice(&file[8 + n..]);
-    out
-}
-
-/// Writes `bytes` to `<path>.partial`, flushes it to disk, renames it over `path` and flushes
-/// the directory entry: after a crash `path` holds either the old or the new contents, whole.
-/// `CONTRAIRL_TEST_SLOW_WRITE_MS` (tests only) sleeps between the write and the rename, so a
-/// test can kill the process in the middle of a checkpoint.
-pub fn write_durably(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
-    use std::io::Write;
+/// Writes `<path>.partial` with `write` (through a buffer), flushes it to disk, renames it
+/// over `path` and flushes the directory entry: after a crash `path` holds either the old or
+/// the new contents, whole. `CONTRAIRL_TEST_SLOW_WRITE_MS` (tests only) sleeps between the
+/// write and the rename, so a test can kill the process in the middle of a checkpoint.
+pub fn write_durably_with(
+    path: &Path,
+    write: impl FnOnce(&mut dyn Write) -> std::io::Result<()>,
+) -> std::io::Result<()> {
     let mut partial = path.as_os_str().to_owned();
     partial.push(".partial");
     let partial = std::path::PathBuf::from(partial);
-    let mut f = std::fs::File::create(&partial)?;
-    let half = bytes.len() / 2;
-    f.write_all(&bytes[..half])?;
+    let mut f = std::io::BufWriter::with_capacity(CHUNK, std::fs::File::create(&partial)?);
+    write(&mut f)?;
+    let f = f.into_inner().map_err(|e| e.into_error())?;
     if let Some(ms) = std::env::var_os("CONTRAIRL_TEST_SLOW_WRITE_MS") {
         let ms: u64 = ms.to_str().and_then(|s| s.parse().ok()).unwrap_or(0);
-        f.flush()?;
         std::thread::sleep(std::time::Duration::from_millis(ms));
     }
-    f.write_all(&bytes[half..])?;
     f.sync_all()?;
     drop(f);
     std::fs::rename(&partial, path)?;
@@ -152,6 +226,34 @@ pub fn write_durably(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
         }
     }
     Ok(())
+}
+
+/// [`write_durably_with`] for bytes already in memory.
+pub fn write_durably(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
+    write_durably_with(path, |w| w.write_all(bytes))
+}
+
+/// The safetensors header of `tensors` (name, dtype, shape, byte length) laid out in the
+/// order given, with `metadata`: JSON with sorted keys, padded with spaces to 8 bytes as the
+/// format does.
+fn header_json(
+    tensors: &[(&str, Dtype, &[usize], usize)],
+    metadata: &BTreeMap<String, String>,
+) -> Vec<u8> {
+    use serde_json::{json, Value};
+    let mut header: BTreeMap<&str, Value> = BTreeMap::new();
+    header.insert("__metadata__", json!(metadata));
+    let mut offset = 0;
+    for &(name, dtype, shape, bytes) in tensors {
+        header.insert(
+            name,
+            json!({ "dtype": dtype, "shape": shape, "data_offsets": [offset, offset + bytes] }),
+        );
+        offset += bytes;
+    }
+    let mut json = serde_json::to_vec(&header).expect("a JSON header serialises");
+    json.resize(json.len().div_ceil(8) * 8, b' ');
+    json
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -192,6 +294,15 @@ impl Checkpoint {
     }
 
     pub fn save(&self, path: &Path) -> Result<(), CheckpointError> {
+        self.save_with(path, &[])
+    }
+
+    /// Saves this checkpoint's tensors together with `borrowed` ones, each written straight
+    /// from its owner's memory in its own precision: the file is the same as if they had
+    /// been inserted. Tensors are laid out widest dtype first, then by name (the layout of
+    /// `safetensors::serialize`, so every value is aligned to its size); the checksum covers
+    /// them in name order. A name given twice is a bug and panics.
+    pub fn save_with(&self, path: &Path, borrowed: &[Borrowed<'_>]) -> Result<(), CheckpointError> {
         let io = |err| CheckpointError::Io {
             path: path.display().to_string(),
             err,
@@ -199,36 +310,44 @@ impl Checkpoint {
         if let Some(parent) = path.parent() {
             std::fs::create_dir_all(parent).map_err(io)?;
         }
-        // borrowed views of the tensors' own bytes: no copy before serialisation
-        let bytes: Vec<(&String, Dtype, &Tensor, Cow<'_, [u8]>)> = self
+        let mut all: BTreeMap<&str, (&[usize], View<'_>)> = self
             .tensors
             .iter()
-            .map(|(n, t)| {
-                let dtype = if t.is_f32() { Dtype::F32 } else { Dtype::F64 };
-                (n, dtype, t, t.le_bytes())
-            })
+            .map(|(n, t)| (n.as_str(), (t.shape.as_slice(), t.view())))
             .collect();
-        let views: Vec<(String, TensorView)> = bytes
-            .iter()
-            .map(|(n, d, t, b)| {
-                (
-                    (*n).clone(),
-                    TensorView::new(*d, t.shape.clone(), b).expect("consistent tensor view"),
-                )
-            })
-            .collect();
-        let mut crc = crc32fast::Hasher::new();
-        for (_, _, _, b) in &bytes {
-            crc.update(b);
+        for b in borrowed {
+            let clash = all.insert(&b.name, (&b.shape, b.view));
+            assert!(clash.is_none(), "tensor `{}` saved twice", b.name);
         }
-        let mut meta: HashMap<String, String> = self.metadata.clone().into_iter().collect();
+        let mut crc = crc32fast::Hasher::new();
+        for (_, view) in all.values() {
+            view.for_each_le_chunk(|b| {
+                crc.update(b);
+                Ok::<(), ()>(())
+            })
+            .expect("infallible");
+        }
+        let mut layout: Vec<(&str, Dtype, &[usize], View<'_>)> = all
+            .iter()
+            .map(|(&n, &(shape, view))| (n, view.dtype(), shape, view))
+            .collect();
+        layout.sort_by(|a, b| b.1.size().cmp(&a.1.size()).then(a.0.cmp(b.0)));
+        let mut meta = self.metadata.clone();
         meta.insert(CRC_KEY.into(), format!("{:08x}", crc.finalize()));
-        let data =
-            safetensors::serialize(views, &Some(meta)).map_err(|e| CheckpointError::Format {
-                path: path.display().to_string(),
-                message: e.to_string(),
-            })?;
-        write_durably(path, &canonical_header(data)).map_err(io)
+        let entries: Vec<(&str, Dtype, &[usize], usize)> = layout
+            .iter()
+            .map(|&(n, d, shape, view)| (n, d, shape, view.byte_len()))
+            .collect();
+        let header = header_json(&entries, &meta);
+        write_durably_with(path, |w| {
+            w.write_all(&(header.len() as u64).to_le_bytes())?;
+            w.write_all(&header)?;
+            for (_, _, _, view) in &layout {
+                view.for_each_le_chunk(|b| w.write_all(b))?;
+            }
+            Ok(())
+        })
+        .map_err(io)
     }
 
     /// [`Checkpoint::load`], refusing a file without a checksum (for resuming a run, where a
@@ -284,10 +403,14 @@ impl Checkpoint {
 
     pub fn load(path: &Path) -> Result<Self, CheckpointError> {
         let p = path.display().to_string();
-        let bytes = std::fs::read(path).map_err(|err| CheckpointError::Io {
+        let io = |err| CheckpointError::Io {
             path: p.clone(),
             err,
-        })?;
+        };
+        let file = std::fs::File::open(path).map_err(io)?;
+        // SAFETY: checkpoints are replaced by rename, never rewritten in place, so the mapped
+        // file does not change while it is read.
+        let bytes = unsafe { memmap2::Mmap::map(&file) }.map_err(io)?;
         let format = |message: String| CheckpointError::Format {
             path: p.clone(),
             message,
@@ -331,9 +454,10 @@ impl Checkpoint {
                         .map(|c| f32::from_le_bytes(c.try_into().unwrap()))
                         .collect(),
                 ),
+                Dtype::BOOL => Values::Bool(v.data().iter().map(|&b| b != 0).collect()),
                 other => {
                     return Err(format(format!(
-                        "tensor `{name}` has dtype {other:?}; only F32/F64 are used here"
+                        "tensor `{name}` has dtype {other:?}; only F32/F64/BOOL are used here"
                     )))
                 }
             };
@@ -467,5 +591,41 @@ mod tests {
             err.contains("b.safetensors") && err.contains("not a valid"),
             "{err}"
         );
+    }
+
+    /// Borrowed tensors (one of them flags) give the same file as the same tensors inserted,
+    /// and load back in their own precision; `safetensors` itself reads the layout.
+    #[test]
+    fn borrowed_tensors_stream_into_the_same_file() {
+        let dir = tempfile::tempdir().unwrap();
+        let (a, b) = (dir.path().join("a.st"), dir.path().join("b.st"));
+        let obs: Vec<f32> = (0..7001).map(|i| i as f32 * 0.5 - 3.0).collect();
+        let flags: Vec<bool> = (0..70001).map(|i| i % 3 == 0).collect();
+        let borrowed = [
+            Borrowed::new("r.obs".into(), &[7001], View::F32(&obs)),
+            Borrowed::new("r.done".into(), &[70001], View::Bool(&flags)),
+        ];
+        sample().save_with(&a, &borrowed).unwrap();
+        let mut whole = sample();
+        whole.insert("r.obs", Tensor::f32(&[7001], &obs));
+        whole.insert(
+            "r.done",
+            Tensor {
+                shape: vec![70001],
+                values: Values::Bool(flags.clone()),
+            },
+        );
+        whole.save(&b).unwrap();
+        let bytes = std::fs::read(&a).unwrap();
+        assert_eq!(bytes, std::fs::read(&b).unwrap());
+        let back = Checkpoint::load_verified(&a).unwrap();
+        assert_eq!(back.tensors, whole.tensors);
+        assert_eq!(back.tensors["r.done"].to_f32()[..3], [1.0, 0.0, 0.0]);
+        let st = SafeTensors::deserialize(&bytes).unwrap();
+        assert_eq!(st.tensor("r.done").unwrap().dtype(), Dtype::BOOL);
+        // widest first: the float64 tensor starts the data section, aligned
+        let n = u64::from_le_bytes(bytes[..8].try_into().unwrap()) as usize;
+        assert_eq!(n % 8, 0);
+        assert_eq!(&bytes[8 + n..8 + n + 8], &0.5f64.to_le_bytes());
     }
 }

@@ -29,7 +29,7 @@ use serde::{Deserialize, Serialize};
 use crate::algo::sac::replay::ReplayBuffer;
 use crate::algo::sac::trainer::RewardLog;
 use crate::algo::sac::{GroundTruth, RewardSource, SacPolicy, SacTrainer};
-use crate::data::checkpoint::{Checkpoint, Tensor};
+use crate::data::checkpoint::{Borrowed, Checkpoint, Tensor};
 use crate::data::demos::{demo_path, load_dir};
 use crate::engine::Backend;
 use crate::envs::{ContextTable, Env, EnvKind};
@@ -213,14 +213,11 @@ impl<B: Backend> Learner<B> {
     }
 
     /// SAC's state under `sac.`, the TD3 learner's replay under `td3.` (its networks are in
-    /// the model's part of the checkpoint).
-    fn save_state(&self, b: &B, ck: &mut Checkpoint) -> anyhow::Result<()> {
+    /// the model's part of the checkpoint); the replay buffers come back borrowed.
+    fn save_state<'a>(&'a self, b: &B, ck: &mut Checkpoint) -> anyhow::Result<Vec<Borrowed<'a>>> {
         match self {
             Learner::Sac(t) => t.save_state(b, ck, "sac."),
-            Learner::Td3(t) => {
-                t.save_state(ck, "td3.");
-                Ok(())
-            }
+            Learner::Td3(t) => Ok(t.save_state(ck, "td3.")),
         }
     }
 
@@ -803,9 +800,9 @@ impl<'a, B: Backend> State<'a, B> {
             }
         }
         let mut state = reward;
-        self.trainer.save_state(b, &mut state)?;
+        let replay = self.trainer.save_state(b, &mut state)?;
         state.meta("wall_s", wall);
-        state.save(&self.dir.join(STATE))?;
+        state.save_with(&self.dir.join(STATE), &replay)?;
         Ok(())
     }
 }

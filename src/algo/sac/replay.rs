@@ -7,6 +7,8 @@
 
 use rand::Rng;
 
+use crate::data::checkpoint::{Borrowed, Checkpoint, Tensor, View};
+
 /// One transition of one agent.
 #[derive(Clone, Debug)]
 pub struct Transition<'a> {
@@ -66,6 +68,17 @@ impl ReplayBuffer {
     }
     pub fn is_empty(&self) -> bool {
         self.len == 0
+    }
+
+    /// Bytes one transition takes in memory and in a checkpoint: two observations, the
+    /// action, reward and next phase as f32, the two flags as one byte each.
+    pub fn bytes_per_row(obs_dim: usize, act_dim: usize) -> usize {
+        (2 * obs_dim + act_dim + 2) * 4 + 2
+    }
+
+    /// Bytes the stored transitions take ([`ReplayBuffer::bytes_per_row`] × len).
+    pub fn stored_bytes(&self) -> usize {
+        self.len * Self::bytes_per_row(self.obs_dim, self.act_dim)
     }
 
     pub fn push(&mut self, t: &Transition) {
@@ -194,23 +207,31 @@ impl ReplayBuffer {
         segments.split_off(skip)
     }
 
-    /// The whole buffer as named arrays (for checkpoints): `(name, shape, data)`; flags as 0/1.
-    pub fn to_arrays(&self) -> Vec<(&'static str, Vec<usize>, Vec<f32>)> {
+    /// The whole buffer for a checkpoint, under `<prefix><name>`: its position as a small
+    /// tensor in `ck`, the arrays borrowed in their own precision (flags as `BOOL`), so the
+    /// save copies none of them ([`Checkpoint::save_with`]).
+    pub fn save_into<'a>(&'a self, ck: &mut Checkpoint, prefix: &str) -> Vec<Borrowed<'a>> {
         let (n, o, a) = (self.len, self.obs_dim, self.act_dim);
-        let flag = |v: &[bool]| v.iter().map(|&x| x as u8 as f32).collect::<Vec<_>>();
+        ck.insert(
+            &format!("{prefix}pos"),
+            Tensor::f32(&[1], &[self.pos as f32]),
+        );
+        let b = |name: &str, shape: &[usize], view| {
+            Borrowed::new(format!("{prefix}{name}"), shape, view)
+        };
         vec![
-            ("obs", vec![n, o], self.obs.clone()),
-            ("next_obs", vec![n, o], self.next_obs.clone()),
-            ("actions", vec![n, a], self.actions.clone()),
-            ("rewards", vec![n], self.rewards.clone()),
-            ("terminated", vec![n], flag(&self.terminated)),
-            ("truncated", vec![n], flag(&self.truncated)),
-            ("next_phase", vec![n], self.next_phase.clone()),
-            ("pos", vec![1], vec![self.pos as f32]),
+            b("obs", &[n, o], View::F32(&self.obs)),
+            b("next_obs", &[n, o], View::F32(&self.next_obs)),
+            b("actions", &[n, a], View::F32(&self.actions)),
+            b("rewards", &[n], View::F32(&self.rewards)),
+            b("terminated", &[n], View::Bool(&self.terminated)),
+            b("truncated", &[n], View::Bool(&self.truncated)),
+            b("next_phase", &[n], View::F32(&self.next_phase)),
         ]
     }
 
-    /// Restores a buffer written by [`ReplayBuffer::to_arrays`]; `get(name)` returns the
+    /// Restores a buffer written by [`ReplayBuffer::save_into`] (flags stored as `BOOL`, or
+    /// as 0/1 floats by earlier versions); `get(name)` returns the
     /// array or an error naming what is missing or malformed.
     pub fn from_arrays(
         obs_dim: usize,

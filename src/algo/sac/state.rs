@@ -4,7 +4,7 @@
 
 use std::path::Path;
 
-use crate::data::checkpoint::{Checkpoint, Tensor};
+use crate::data::checkpoint::{Borrowed, Checkpoint, Tensor};
 use crate::engine::nn::Adam;
 use crate::engine::Backend;
 
@@ -183,16 +183,18 @@ impl<B: Backend> Sac<B> {
 }
 
 impl<B: Backend> SacTrainer<B> {
-    /// Writes the agents, their replay buffers and observation statistics under `prefix`.
-    pub fn save_state(&self, b: &B, ck: &mut Checkpoint, prefix: &str) -> anyhow::Result<()> {
+    /// Writes the agents and observation statistics under `prefix` into `ck`, and returns
+    /// the replay buffers borrowed, for [`Checkpoint::save_with`] to write without a copy.
+    pub fn save_state<'a>(
+        &'a self,
+        b: &B,
+        ck: &mut Checkpoint,
+        prefix: &str,
+    ) -> anyhow::Result<Vec<Borrowed<'a>>> {
         self.sac.save_state(b, ck, prefix)?;
+        let mut replay = Vec::new();
         for (k, rb) in self.buffers.iter().enumerate() {
-            for (name, shape, data) in rb.to_arrays() {
-                ck.insert(
-                    &format!("{prefix}replay.{k}.{name}"),
-                    Tensor::f32_owned(&shape, data),
-                );
-            }
+            replay.extend(rb.save_into(ck, &format!("{prefix}replay.{k}.")));
         }
         for (k, n) in self.obs_norm.iter().enumerate() {
             let mut v = n.mean.clone();
@@ -201,7 +203,7 @@ impl<B: Backend> SacTrainer<B> {
             ck.insert(&format!("{prefix}obs_norm.{k}"), Tensor::f64(&[v.len()], v));
         }
         ck.meta(&format!("{prefix}timesteps"), self.timesteps);
-        Ok(())
+        Ok(replay)
     }
 
     /// Restores what [`SacTrainer::save_state`] wrote. The envs are not part of the state:

@@ -15,7 +15,7 @@ use crate::algo::sac::replay::{ReplayBuffer, SampledBatch, Transition};
 use crate::algo::sac::state::take;
 use crate::algo::sac::trainer::{EpisodeLog, RewardLog};
 use crate::algo::sac::{SacConfig, SacPolicy};
-use crate::data::checkpoint::{Checkpoint, Tensor};
+use crate::data::checkpoint::{Borrowed, Checkpoint};
 use crate::engine::Backend;
 use crate::envs::{Env, VecEnv};
 use crate::irl::expert_data::StateNorm;
@@ -234,17 +234,15 @@ impl Td3Trainer {
         })
     }
 
-    /// The replay buffers and the step count under `prefix` (the networks are the model's).
-    pub fn save_state(&self, ck: &mut Checkpoint, prefix: &str) {
+    /// The step count under `prefix` into `ck`, and the replay buffers borrowed, for
+    /// [`Checkpoint::save_with`] (the networks are the model's).
+    pub fn save_state<'a>(&'a self, ck: &mut Checkpoint, prefix: &str) -> Vec<Borrowed<'a>> {
+        let mut replay = Vec::new();
         for (k, rb) in self.buffers.iter().enumerate() {
-            for (name, shape, data) in rb.to_arrays() {
-                ck.insert(
-                    &format!("{prefix}replay.{k}.{name}"),
-                    Tensor::f32(&shape, &data),
-                );
-            }
+            replay.extend(rb.save_into(ck, &format!("{prefix}replay.{k}.")));
         }
         ck.meta(&format!("{prefix}timesteps"), self.timesteps);
+        replay
     }
 
     pub fn load_state(&mut self, ck: &Checkpoint, path: &Path, prefix: &str) -> anyhow::Result<()> {
