@@ -7,6 +7,10 @@
 //! 3. a system install (`/usr/local`, `/usr`).
 //!
 //! A candidate whose header is not version 3.17.x is skipped with a note.
+//!
+//! With `--features mkl` it also links Intel MKL's single dynamic library `libmkl_rt` from
+//! `MKL_DIR` or the PyPI wheel `mkl` of that Python (`scripts/setup.sh --mkl` installs it),
+//! with an rpath, the way MuJoCo comes from its wheel.
 
 use std::env;
 use std::fs;
@@ -42,6 +46,9 @@ fn main() {
 
     let out_dir = PathBuf::from(env::var("OUT_DIR").unwrap());
     link_mujoco(&install, &out_dir);
+    if env::var_os("CARGO_FEATURE_MKL").is_some() {
+        link_mkl(&out_dir);
+    }
     generate_bindings(&install, &out_dir);
     println!(
         "cargo:rustc-env=CONTRAIRL_MUJOCO_ORIGIN={} ({})",
@@ -168,6 +175,62 @@ fn link_mujoco(install: &MujocoInstall, out_dir: &Path) {
         .to_path_buf();
     // rpath so the binary, tests and benches run without LD_LIBRARY_PATH.
     println!("cargo:rustc-link-arg=-Wl,-rpath,{}", real_dir.display());
+}
+
+/// Links `libmkl_rt` (MKL_DIR, else the `mkl` wheel of `$PYTHON`), or stops the build
+/// saying how to install it.
+fn link_mkl(out_dir: &Path) {
+    println!("cargo:rerun-if-env-changed=MKL_DIR");
+    let from_dir = env::var("MKL_DIR").ok().and_then(|d| {
+        let mut libs: Vec<PathBuf> = fs::read_dir(d)
+            .ok()?
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .filter(|p| {
+                p.file_name()
+                    .and_then(|n| n.to_str())
+                    .is_some_and(|n| n.starts_with("libmkl_rt.so"))
+            })
+            .collect();
+        libs.sort();
+        libs.pop()
+    });
+    let lib = from_dir.or_else(python_mkl_rt).unwrap_or_else(|| {
+        panic!(
+            "\n\n--features mkl: libmkl_rt was not found (MKL_DIR unset or without it, no `mkl` \
+             wheel for {}).\nTo fix: `scripts/setup.sh --mkl` (pip installs the `mkl` wheel), or \
+             point MKL_DIR at a folder holding libmkl_rt.so*, or build without `--features mkl`.\n",
+            env::var("PYTHON").unwrap_or_else(|_| "python3".into())
+        )
+    });
+    let link_dir = out_dir.join("mkl-link");
+    fs::create_dir_all(&link_dir).unwrap();
+    let link = link_dir.join("libmkl_rt.so");
+    let _ = fs::remove_file(&link);
+    std::os::unix::fs::symlink(&lib, &link).expect("symlink libmkl_rt.so");
+    println!("cargo:rustc-link-search=native={}", link_dir.display());
+    println!("cargo:rustc-link-lib=dylib=mkl_rt");
+    let real = lib.canonicalize().unwrap_or(lib.clone());
+    println!(
+        "cargo:rustc-link-arg=-Wl,-rpath,{}",
+        real.parent().unwrap().display()
+    );
+    println!("cargo:rustc-env=CONTRAIRL_MKL_LIB={}", real.display());
+}
+
+/// The `libmkl_rt.so*` file the `mkl` wheel installed for `$PYTHON`.
+fn python_mkl_rt() -> Option<PathBuf> {
+    let python = env::var("PYTHON").unwrap_or_else(|_| "python3".into());
+    let out = Command::new(python)
+        .args([
+            "-c",
+            "import importlib.metadata as m\n\
+             fs = [f for f in (m.files('mkl') or []) if f.name.startswith('libmkl_rt.so')]\n\
+             print(sorted(str(f.locate()) for f in fs)[-1] if fs else '')",
+        ])
+        .output()
+        .ok()?;
+    let path = String::from_utf8(out.stdout).ok()?.trim().to_string();
+    (!path.is_empty()).then(|| PathBuf::from(path))
 }
 
 fn generate_bindings(install: &MujocoInstall, out_dir: &Path) {

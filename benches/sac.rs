@@ -1,22 +1,26 @@
 //! Criterion bench of one batched SAC update on the CPU backend at the paper's sizes:
 //! batch 1024, [256, 256], HalfCheetah (obs 17, act 6), for M = 1 and M = 12 agents.
 //! Updates per second per context = M / (time per batched update). Issue target: ≥ 61
-//! updates/s per context (2× SB3's 30.5 on this machine).
+//! updates/s per context (2× SB3's 30.5 on this machine). Runs once per GEMM library the
+//! build links (`--features openblas` adds OpenBLAS beside faer), side by side.
 
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
 
 use contrairl_gpu::algo::sac::{Sac, SacConfig};
 use contrairl_gpu::engine::testing::uniform;
-use contrairl_gpu::engine::CpuBackend;
+use contrairl_gpu::engine::{CpuBackend, GemmLib};
 
 fn update(c: &mut Criterion) {
-    let b = CpuBackend::new();
     let (o, a) = (17, 6);
     let config = SacConfig::default();
     let bs = config.batch_size;
     let mut group = c.benchmark_group("sac update");
     group.sample_size(10);
-    for m in [1usize, 12] {
+    for (&lib, m) in GemmLib::available()
+        .iter()
+        .flat_map(|l| [(l, 1usize), (l, 12)])
+    {
+        let b = CpuBackend::with_gemm(lib);
         let seeds: Vec<u64> = (0..m as u64).collect();
         let mut sac = Sac::new(&b, config.clone(), o, a, &seeds).unwrap();
         let obs = uniform(1, m * bs * o, -2.0, 2.0);
@@ -26,7 +30,8 @@ fn update(c: &mut Criterion) {
         let done = vec![false; m * bs];
         // throughput in elements = agent updates (criterion reports elements/s)
         group.throughput(Throughput::Elements(m as u64));
-        group.bench_function(format!("B=1024 [256,256] obs=17 act=6 M={m}"), |bench| {
+        let name = format!("{} B=1024 [256,256] obs=17 act=6 M={m}", lib.name());
+        group.bench_function(name, |bench| {
             bench.iter(|| sac.update(&b, &obs, &act, &next, &r, &done).unwrap())
         });
     }

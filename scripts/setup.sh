@@ -1,8 +1,10 @@
 #!/usr/bin/env bash
 # Installs what contrairl-gpu needs on Debian 12, idempotently: libclang (bindgen), Mesa's
 # software Vulkan driver (lavapipe, for running the WGSL kernels without a GPU), Mesa's EGL and
-# OpenGL driver (for `render`) and the
-# MuJoCo 3.17.0 library + headers from the official PyPI wheel. Safe to run again.
+# OpenGL driver (for `render`), OpenBLAS (`--features openblas`), the
+# MuJoCo 3.17.0 library + headers from the official PyPI wheel and Intel MKL from its PyPI
+# wheel (`--features mkl`; its service libraries only, no OpenMP: it runs sequential). Safe to
+# run again.
 set -euo pipefail
 
 need_apt=()
@@ -13,6 +15,8 @@ dpkg -s libvulkan1 >/dev/null 2>&1 || need_apt+=(libvulkan1)
 for p in libegl1 libegl-mesa0 libgl1-mesa-dri; do
   dpkg -s "$p" >/dev/null 2>&1 || need_apt+=("$p")
 done
+# `--features openblas`: the CPU backend's GEMM from OpenBLAS
+dpkg -s libopenblas-dev >/dev/null 2>&1 || need_apt+=(libopenblas-dev)
 if [ ${#need_apt[@]} -gt 0 ]; then
   echo "setup: installing ${need_apt[*]}"
   SUDO=""
@@ -26,4 +30,10 @@ have_mj=$("$PY" -c "import importlib.metadata as m; print(m.version('mujoco'))" 
 if [ "$have_mj" != "3.17.0" ]; then
   echo "setup: installing mujoco==3.17.0 (PyPI wheel: library + headers)"
   "$PY" -m pip install -q --disable-pip-version-check "mujoco==3.17.0"
+fi
+
+have_mkl=$("$PY" -c "import importlib.metadata as m; print(m.version('mkl'))" 2>/dev/null || true)
+if [ "$have_mkl" != "2026.2.2" ]; then
+  echo "setup: installing mkl==2026.2.2 (PyPI wheel, for --features mkl)"
+  "$PY" -m pip install -q --disable-pip-version-check --no-deps "mkl==2026.2.2"
 fi

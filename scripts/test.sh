@@ -11,8 +11,17 @@ echo "== cargo fmt --check"
 cargo fmt --all --check
 echo "== cargo clippy --all-targets -- -D warnings"
 cargo clippy --all-targets --quiet -- -D warnings
+cargo clippy --all-targets --quiet --features mkl -- -D warnings
 echo "== cargo test"
 cargo test --quiet
+# the CPU backend on each BLAS GEMM path: its GEMM unit tests, the CPU-vs-GPU kernel and
+# gradient tests, and (MKL, the fastest here) bit-reproducibility across threads and load
+echo "== cargo test --features openblas (GEMM, engine)"
+cargo test --quiet --features openblas --lib engine::cpu
+cargo test --quiet --features openblas --test engine_kernels --test engine_gradcheck --test engine_nn
+echo "== cargo test --features mkl (GEMM, engine, reproducibility)"
+cargo test --quiet --features mkl --lib engine::cpu
+cargo test --quiet --features mkl --test engine_kernels --test engine_gradcheck --test engine_nn --test reproducibility
 echo "== sweep --slurm on a real single-node Slurm (scripts/slurm-test.sh)"
 scripts/slurm-test.sh target/debug/contrairl-gpu
 echo "== cargo doc"

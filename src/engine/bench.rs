@@ -4,9 +4,7 @@
 
 use std::time::{Duration, Instant};
 
-use faer::linalg::matmul::matmul;
-use faer::{Accum, Mat, Par};
-
+use super::cpu::gemm::{gemm, GemmLib};
 use super::devices::{select, DeviceRequest, SelectedBackend};
 use super::error::Result;
 use super::nn::{Encoder, EncoderSpec, Mlp, MlpSpec};
@@ -263,57 +261,35 @@ fn mlp_case<B: Backend>(
     })
 }
 
-/// `(x, W, y, dW, dx)` of one layer for the faer reference.
-type LayerMats = (Mat<f32>, Mat<f32>, Mat<f32>, Mat<f32>, Mat<f32>);
+/// `(x, W, y, dW, dx)` of one layer, row-major, for the GEMM reference.
+type LayerMats = (Vec<f32>, Vec<f32>, Vec<f32>, Vec<f32>, Vec<f32>);
 
-/// faer alone on the GEMMs of the same MLP fwd+bwd (the target's reference figure).
-fn faer_reference(spec: &MlpSpec, batch: usize, min_time: Duration) -> Result<Timed> {
-    let par = if spec.models == 1 {
-        Par::rayon(0)
-    } else {
-        Par::Seq
-    };
+/// One GEMM library alone on the GEMMs of the same MLP fwd+bwd (`y = x Wᵀ`, `dW = yᵀ x`,
+/// `dx = y W` per layer, the first layer without `dx`): the figure the MLP is held to.
+fn gemm_reference(lib: GemmLib, spec: &MlpSpec, batch: usize, min_time: Duration) -> Result<Timed> {
+    let parallel = spec.models == 1;
     let layers = spec.layers(batch);
-    let mats: Vec<_> = layers
+    let mats: Vec<LayerMats> = layers
         .iter()
         .map(|(d, _, _)| {
+            let (i, o) = (d.inp, d.out);
             (
-                Mat::<f32>::from_fn(batch, d.inp, |i, j| ((i + j) % 7) as f32 * 0.1), // x
-                Mat::<f32>::from_fn(d.out, d.inp, |i, j| ((i * j) % 5) as f32 * 0.1), // W
-                Mat::<f32>::zeros(batch, d.out),
-                Mat::<f32>::zeros(d.out, d.inp),
-                Mat::<f32>::zeros(batch, d.inp),
+                (0..batch * i).map(|v| (v % 7) as f32 * 0.1).collect(), // x (B, in)
+                (0..o * i).map(|v| (v % 5) as f32 * 0.1).collect(),     // W (out, in)
+                vec![0.0; batch * o],                                   // y (B, out)
+                vec![0.0; o * i],                                       // dW (out, in)
+                vec![0.0; batch * i],                                   // dx (B, in)
             )
         })
         .collect();
+    let dims: Vec<(usize, usize)> = layers.iter().map(|(d, _, _)| (d.inp, d.out)).collect();
     let mut per_model: Vec<_> = (0..spec.models).map(|_| mats.clone()).collect();
     let one = |ms: &mut Vec<LayerMats>| {
-        for (l, (x, w, y, dw, dx)) in ms.iter_mut().enumerate() {
-            matmul(
-                y.as_mut(),
-                Accum::Replace,
-                x.as_ref(),
-                w.transpose(),
-                1.0,
-                par,
-            );
-            matmul(
-                dw.as_mut(),
-                Accum::Replace,
-                y.transpose(),
-                x.as_ref(),
-                1.0,
-                par,
-            );
+        for (l, ((x, w, y, dw, dx), &(i, o))) in ms.iter_mut().zip(&dims).enumerate() {
+            gemm(lib, y, (batch, o, i), false, x, false, w, true, parallel);
+            gemm(lib, dw, (o, i, batch), false, y, true, x, false, parallel);
             if l > 0 {
-                matmul(
-                    dx.as_mut(),
-                    Accum::Replace,
-                    y.as_ref(),
-                    w.as_ref(),
-                    1.0,
-                    par,
-                );
+                gemm(lib, dx, (batch, i, o), false, y, false, w, false, parallel);
             }
         }
     };
@@ -327,7 +303,7 @@ fn faer_reference(spec: &MlpSpec, batch: usize, min_time: Duration) -> Result<Ti
         Ok(())
     })?;
     Ok(Timed {
-        case: "faer GEMMs alone (same shapes)".into(),
+        case: format!("{} GEMMs alone (same shapes)", lib.name()),
         size: format!("M={}, B={batch}, {:?}", spec.models, spec.sizes),
         calls,
         secs,
@@ -353,7 +329,13 @@ fn sac_specs() -> Vec<(&'static str, MlpSpec)> {
     ]
 }
 
-fn all_cases<B: Backend>(b: &B, cfg: &BenchConfig, with_faer: bool) -> Result<Vec<Timed>> {
+/// The cases of `cfg` on `b`; `with_gemm_reference` adds, after each MLP, every linked GEMM
+/// library alone on its shapes.
+fn all_cases<B: Backend>(
+    b: &B,
+    cfg: &BenchConfig,
+    with_gemm_reference: bool,
+) -> Result<Vec<Timed>> {
     let n = if cfg.quick { 1000 } else { 4800 };
     let batch = if cfg.quick { 256 } else { 1024 };
     let t = cfg.min_time;
@@ -383,8 +365,10 @@ fn all_cases<B: Backend>(b: &B, cfg: &BenchConfig, with_faer: bool) -> Result<Ve
     if wants("mlp") {
         for (name, spec) in sac_specs() {
             out.push(mlp_case(b, name, spec.clone(), batch, t)?);
-            if with_faer {
-                out.push(faer_reference(&spec, batch, t)?);
+            if with_gemm_reference {
+                for &lib in GemmLib::available() {
+                    out.push(gemm_reference(lib, &spec, batch, t)?);
+                }
             }
         }
     }
@@ -423,6 +407,25 @@ pub fn run_bench(cfg: &BenchConfig) -> Result<BenchReport> {
     let cpu = CpuBackend::new();
     let mut backends = vec![cpu.name()];
     let mut cases = rows(all_cases(&cpu, cfg, true)?, &cpu.name(), None);
+    // the MLPs again on the CPU backend with each other GEMM library this build links
+    let wants_mlp = cfg.only.is_empty() || cfg.only.iter().any(|o| o == "mlp");
+    for &lib in GemmLib::available().iter().filter(|&&l| l != cpu.gemm()) {
+        if !wants_mlp {
+            break;
+        }
+        let alt = CpuBackend::with_gemm(lib);
+        let only_mlp = BenchConfig {
+            only: vec!["mlp".into()],
+            ..cfg.clone()
+        };
+        backends.push(alt.name());
+        let cpu_rows = cases.clone();
+        cases.extend(rows(
+            all_cases(&alt, &only_mlp, false)?,
+            &alt.name(),
+            Some(&cpu_rows),
+        ));
+    }
     if cfg.device != DeviceRequest::Cpu {
         if let SelectedBackend::Gpu(g) = select(cfg.device)? {
             backends.push(g.name());

@@ -45,7 +45,7 @@ pub mod shapes;
 pub mod testing;
 
 pub use backend::Backend;
-pub use cpu::CpuBackend;
+pub use cpu::{CpuBackend, GemmLib};
 pub use devices::{select, DeviceRequest, SelectedBackend};
 pub use error::{EngineError, Result};
 pub use gpu::{GpuBackend, GpuBuf, GpuIdx};

@@ -1,28 +1,34 @@
-//! CPU linear layer batched over models: faer GEMM for wide layers, a hand loop for skinny heads.
+//! CPU linear layer batched over models: the backend's GEMM ([`super::gemm`]) for wide
+//! layers, a hand loop for skinny heads.
 
-use faer::linalg::matmul::matmul;
-use faer::{Accum, MatMut, MatRef, Par};
 use rayon::prelude::*;
 
+use super::gemm::{gemm, GemmLib};
 use crate::engine::shapes::{Act, LinearDims, ParamAt};
 
 /// Outputs this narrow or narrower use the hand-written loop (GEMM libraries are slow there).
 const SKINNY_OUT: usize = 4;
 
-fn par_for(models: usize) -> Par {
-    if models == 1 {
-        Par::rayon(0)
-    } else {
-        Par::Seq
-    }
+/// One model: its GEMMs use the whole pool. Several: one model per thread, each GEMM on it.
+fn parallel_gemm(models: usize) -> bool {
+    models == 1
 }
 
 /// `y = act(x W^T + b)`. `x: (M, B, in)`, `w: (M, out, in)`, `b: (M, out)`, `y: (M, B, out)`.
-pub fn forward(d: LinearDims, act: Act, x: &[f32], params: &[f32], at: ParamAt, y: &mut [f32]) {
+#[allow(clippy::too_many_arguments)]
+pub fn forward(
+    lib: GemmLib,
+    d: LinearDims,
+    act: Act,
+    x: &[f32],
+    params: &[f32],
+    at: ParamAt,
+    y: &mut [f32],
+) {
     let (nb, ni, no) = (d.batch, d.inp, d.out);
     let w_all = &params[at.w..at.w + d.w_len()];
     let b_all = &params[at.b..at.b + d.b_len()];
-    let par = par_for(d.models);
+    let par = parallel_gemm(d.models);
     // With several models each runs single-threaded: work in row blocks so the bias, the GEMM
     // and the activation of a block happen while it is in cache.
     let rows_per_block = if d.models == 1 { nb } else { 128 };
@@ -39,15 +45,8 @@ pub fn forward(d: LinearDims, act: Act, x: &[f32], params: &[f32], at: ParamAt, 
             if no <= SKINNY_OUT {
                 skinny_forward(xb, wm, yb, ni, no);
             } else {
-                matmul(
-                    MatMut::from_row_major_slice_mut(yb, rows, no),
-                    Accum::Add,
-                    MatRef::from_row_major_slice(xb, rows, ni),
-                    MatRef::from_row_major_slice(wm, no, ni).transpose(),
-                    1.0f32,
-                    par,
-                );
-                super::simd_state::after_gemm(par);
+                // y (rows, out) += x (rows, in) · W^T
+                gemm(lib, yb, (rows, no, ni), true, xb, false, wm, true, par);
             }
             act.apply_in_place(yb);
         }
@@ -113,6 +112,7 @@ pub fn dot(a: &[f32], b: &[f32]) -> f32 {
 /// `db: (M, out)` and, if given, `dx: (M, B, in)`.
 #[allow(clippy::too_many_arguments)]
 pub fn backward(
+    lib: GemmLib,
     d: LinearDims,
     act: Act,
     x: &[f32],
@@ -132,7 +132,7 @@ pub fn backward(
             .for_each(|(g, yv)| act.scale_by_grad(g, yv));
     }
     let w_all = &params[at.w..at.w + d.w_len()];
-    let par = par_for(d.models);
+    let par = parallel_gemm(d.models);
     let grads = |m: usize, dzm: &mut [f32], dwm: &mut [f32], dbm: &mut [f32]| {
         let xm = &x[m * nb * ni..(m + 1) * nb * ni]; // (B, in)
         let ym = &y[m * nb * no..(m + 1) * nb * no]; // (B, out)
@@ -163,15 +163,7 @@ pub fn backward(
             }
         } else {
             // dW (out, in) = dz^T (out, B) · x (B, in)
-            matmul(
-                MatMut::from_row_major_slice_mut(dwm, no, ni),
-                Accum::Replace,
-                MatRef::from_row_major_slice(dzm, nb, no).transpose(),
-                MatRef::from_row_major_slice(xm, nb, ni),
-                1.0f32,
-                par,
-            );
-            super::simd_state::after_gemm(par);
+            gemm(lib, dwm, (no, ni, nb), false, dzm, true, xm, false, par);
         }
     };
     match weights {
@@ -209,15 +201,7 @@ pub fn backward(
                     });
             } else {
                 // dx (B, in) = dz (B, out) · W (out, in)
-                matmul(
-                    MatMut::from_row_major_slice_mut(dxm, nb, ni),
-                    Accum::Replace,
-                    MatRef::from_row_major_slice(dzm, nb, no),
-                    MatRef::from_row_major_slice(wm, no, ni),
-                    1.0f32,
-                    par,
-                );
-                super::simd_state::after_gemm(par);
+                gemm(lib, dxm, (nb, ni, no), false, dzm, false, wm, false, par);
             }
         };
         if d.models == 1 {

@@ -5,6 +5,7 @@ mod baselines;
 mod cross;
 mod elementwise;
 mod gather;
+pub mod gemm;
 mod linear;
 mod pairwise;
 mod policy;
@@ -12,6 +13,7 @@ mod reduce;
 mod simd_state;
 
 pub use elementwise::{sigmoid, softplus, NORM_EPS};
+pub use gemm::GemmLib;
 pub use linear::dot;
 
 use super::backend::Backend;
@@ -22,12 +24,32 @@ use super::shapes::{
 };
 
 /// The native multi-threaded backend.
-#[derive(Clone, Debug, Default)]
-pub struct CpuBackend;
+#[derive(Clone, Debug)]
+pub struct CpuBackend {
+    gemm: GemmLib,
+}
+
+impl Default for CpuBackend {
+    fn default() -> Self {
+        Self::new()
+    }
+}
 
 impl CpuBackend {
+    /// The backend with the build's GEMM ([`GemmLib::BUILD`]).
     pub fn new() -> Self {
-        CpuBackend
+        Self::with_gemm(GemmLib::BUILD)
+    }
+    /// The backend with a given GEMM library (one of [`GemmLib::available`]).
+    pub fn with_gemm(gemm: GemmLib) -> Self {
+        assert!(
+            GemmLib::available().contains(&gemm),
+            "{gemm:?} GEMM is not linked in this build"
+        );
+        CpuBackend { gemm }
+    }
+    pub fn gemm(&self) -> GemmLib {
+        self.gemm
     }
 }
 
@@ -54,7 +76,11 @@ impl Backend for CpuBackend {
     type Idx = Vec<u32>;
 
     fn name(&self) -> String {
-        format!("cpu ({} threads)", rayon::current_num_threads())
+        format!(
+            "cpu ({} threads, {} GEMM)",
+            rayon::current_num_threads(),
+            self.gemm.name()
+        )
     }
     fn upload(&self, data: &[f32]) -> Result<Vec<f32>> {
         Ok(data.to_vec())
@@ -116,7 +142,7 @@ impl Backend for CpuBackend {
         y: &mut Vec<f32>,
     ) -> Result<()> {
         checks::linear_forward(&d, x.len(), params.len(), at, y.len())?;
-        linear::forward(d, act, x, params, at, y);
+        linear::forward(self.gemm, d, act, x, params, at, y);
         Ok(())
     }
 
@@ -144,6 +170,7 @@ impl Backend for CpuBackend {
         )?;
         let weights = grads.map(|g| two_regions(g, at.w, d.w_len(), at.b, d.b_len()));
         linear::backward(
+            self.gemm,
             d,
             act,
             x,
