@@ -194,10 +194,27 @@ fn report_groups_seeds_and_writes_tables_curves_and_maps() {
         "![swimmer target learning curves](curves_swimmer_target.png)",
         "heatmaps/a-s0/preference.png",
         "holds its latent maps",
+        "## Where the time goes",
+        "mean of 2 epochs after the first",
+        "| sac update | ",
     ] {
         assert!(md.contains(s), "`{s}` missing:\n{md}");
     }
     assert!(out_dir.join("heatmaps/a-s0/preference.png").is_file());
+    // time by phase per group: G1's phases add up to its epoch
+    let times = csv(&out_dir.join("timings.csv"));
+    let g1: Vec<&Vec<String>> = times.iter().skip(1).filter(|r| r[0] == "G1").collect();
+    let secs = |r: &Vec<String>| r[4].parse::<f64>().unwrap();
+    let epoch = g1
+        .iter()
+        .find(|r| r[3] == "epoch")
+        .map(|r| secs(r))
+        .unwrap();
+    let parts: f64 = g1.iter().filter(|r| r[3] != "epoch").map(|r| secs(r)).sum();
+    assert!(
+        (parts - epoch).abs() < 1e-3 * epoch.max(1.0),
+        "{parts} vs {epoch}"
+    );
     for (png, panels) in [
         ("curves_swimmer_target.png", 3),
         ("curves_swimmer_source.png", 3),

@@ -131,6 +131,43 @@ fn tiny_run_on_cpu_writes_the_run_directory() {
     assert_eq!(rows.last().unwrap().env_steps, 100 + 2 * 150);
     let csv = std::fs::read_to_string(run.join("metrics.csv")).unwrap();
     assert_eq!(csv.lines().count(), 1 + 12);
+    // the profile: every epoch's phases, and they add up to the epoch's wall time
+    let timings = std::fs::read_to_string(run.join("timings.csv")).unwrap();
+    assert_eq!(timings.lines().next(), Some("epoch,phase,seconds"));
+    for epoch in ["1", "2"] {
+        let phases: Vec<(&str, f64)> = timings
+            .lines()
+            .skip(1)
+            .map(|l| l.split(',').collect::<Vec<_>>())
+            .filter(|f| f[0] == epoch)
+            .map(|f| (f[1], f[2].parse::<f64>().unwrap()))
+            .collect();
+        let names: Vec<&str> = phases.iter().map(|p| p.0).collect();
+        for want in [
+            "act",
+            "env step",
+            "sac update",
+            "relabel",
+            "reward learning",
+            "evaluate",
+            "checkpoint",
+            "other",
+            "epoch",
+        ] {
+            assert!(
+                names.contains(&want),
+                "epoch {epoch}: no `{want}` in {names:?}"
+            );
+        }
+        let (parts, total): (f64, f64) = (
+            phases.iter().filter(|p| p.0 != "epoch").map(|p| p.1).sum(),
+            phases.iter().find(|p| p.0 == "epoch").unwrap().1,
+        );
+        assert!(
+            (parts - total).abs() < 1e-3 * total.max(1.0),
+            "{parts} vs {total}"
+        );
+    }
     // the written config reloads to the same config
     let back = TrainConfig::parse(
         &std::fs::read_to_string(run.join("config.toml")).unwrap(),

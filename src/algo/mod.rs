@@ -5,4 +5,5 @@ pub mod ars;
 pub mod episodes;
 pub mod expert;
 pub mod normalizer;
+pub mod phase_times;
 pub mod sac;

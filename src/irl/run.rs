@@ -24,8 +24,11 @@
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
+use anyhow::Context as _;
+
 use serde::{Deserialize, Serialize};
 
+use crate::algo::phase_times::PhaseTimes;
 use crate::algo::sac::replay::ReplayBuffer;
 use crate::algo::sac::trainer::RewardLog;
 use crate::algo::sac::{GroundTruth, RewardSource, SacPolicy, SacTrainer};
@@ -324,6 +327,8 @@ fn checked_demos_digest(spec: &RunSpec, table: &ContextTable) -> anyhow::Result<
 /// `checkpoints/state.safetensors`: written last in every epoch, so it is the commit point of
 /// the epoch — a run directory holds a finished epoch exactly when its state file says so.
 const STATE: &str = "checkpoints/state.safetensors";
+/// Wall time by phase per epoch (`State::write_timings`).
+pub const TIMINGS: &str = "timings.csv";
 
 /// The files `train_new` writes, removed after a failure before the first checkpoint; the
 /// directory itself too when `train_new` created it and nothing else is in it.
@@ -541,11 +546,13 @@ impl<'a, B: Backend> State<'a, B> {
                 0
             };
             progress.epoch_start(epoch, epochs, warmup + k_policy);
+            let epoch_start = Instant::now();
+            let mut times = PhaseTimes::default();
             self.trainer
                 .restart_episodes(self.model.as_mut(), mix(seed, 1_000_000 + epoch as u64))?;
             let b = self.b;
             // fills the learner buffer with random-action states (SAC's learning_starts)
-            self.policy_steps(warmup, false, progress)?;
+            self.timed_policy_steps(warmup, false, progress, &mut times)?;
             // the oracle (ground-truth reward) does not need the reward model trained
             let losses = if self.config.run.reward == RewardKind::GroundTruth {
                 Losses::zero(self.model.loss_names())
@@ -557,17 +564,71 @@ impl<'a, B: Backend> State<'a, B> {
                     buffers: self.trainer.buffers(),
                     contexts: &self.ctx_ids,
                 };
-                self.model.learn(b, &data)?
+                times.time("reward learning", || self.model.learn(b, &data))?
             };
             let truth = self.config.run.reward == RewardKind::GroundTruth;
-            self.policy_steps(k_policy, truth, progress)?;
-            let evals = self.evaluate()?;
+            self.timed_policy_steps(k_policy, truth, progress, &mut times)?;
+            let evals = times.time("evaluate", || self.evaluate())?;
             let wall = self.wall_before + start.elapsed().as_secs_f64();
-            let line = self.record(epoch, &evals, &losses, wall)?;
-            self.checkpoint(epoch, wall)?;
+            let line = times.time("record", || self.record(epoch, &evals, &losses, wall))?;
+            times.time("checkpoint", || self.checkpoint(epoch, wall))?;
+            self.write_timings(epoch, times, epoch_start)?;
             progress.epoch_end(&line);
         }
         self.final_summary()
+    }
+
+    /// [`Self::policy_steps`] with its time by phase added to `times`: SAC's own phases
+    /// (acting, env step, replay, relabel, update), or one `policy steps` phase for TD3.
+    fn timed_policy_steps(
+        &mut self,
+        n: usize,
+        ground_truth: bool,
+        progress: &mut dyn Progress,
+        times: &mut PhaseTimes,
+    ) -> anyhow::Result<()> {
+        let start = Instant::now();
+        self.policy_steps(n, ground_truth, progress)?;
+        match &mut self.trainer {
+            Learner::Sac(t) => times.merge(std::mem::take(&mut t.times)),
+            Learner::Td3(_) => times.add("policy steps", start),
+        }
+        Ok(())
+    }
+
+    /// Appends the epoch's time by phase to `timings.csv` (`epoch,phase,seconds`; `other`
+    /// is the epoch's wall time outside the named phases). Written after the checkpoint, so
+    /// only committed epochs have rows; not part of the run's results (wall times differ from
+    /// run to run).
+    fn write_timings(
+        &self,
+        epoch: usize,
+        mut times: PhaseTimes,
+        epoch_start: Instant,
+    ) -> anyhow::Result<()> {
+        use std::io::Write;
+        let path = self.dir.join(TIMINGS);
+        let new = !path.exists();
+        let mut f = std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(&path)
+            .with_context(|| format!("writing {}", path.display()))?;
+        let total = epoch_start.elapsed().as_secs_f64();
+        let other = (total - times.total()).max(0.0);
+        let mut text = String::new();
+        if new {
+            text.push_str("epoch,phase,seconds\n");
+        }
+        for (phase, secs) in times.take() {
+            text.push_str(&format!("{epoch},{phase},{secs:.6}\n"));
+        }
+        text.push_str(&format!(
+            "{epoch},other,{other:.6}\n{epoch},epoch,{total:.6}\n"
+        ));
+        f.write_all(text.as_bytes())
+            .with_context(|| format!("writing {}", path.display()))?;
+        Ok(())
     }
 
     /// `n` env steps of every agent, SAC on the learned reward (the env's with

@@ -17,6 +17,7 @@ pub mod runs;
 pub mod scatter;
 pub mod sensitivity;
 pub mod table;
+pub mod timings;
 pub mod video;
 
 use std::fmt::Write;
@@ -89,7 +90,8 @@ const READING: &str = "Scores per run are means over its last `run.score_epochs`
 
 /// Reads the runs of `paths` and writes the report into `out`: `report.md`, `table.csv`,
 /// `runs.csv`, `contexts.csv`, `curves.csv`, `curves_<env>_<split>.png`, `sensitivity.csv`
-/// and `sensitivity_<key>_<env>.png` (where a key was swept), and the
+/// and `sensitivity_<key>_<env>.png` (where a key was swept), `timings.csv` (time by phase
+/// per group, from the runs' own `timings.csv`), and the
 /// `reward-check` heat maps of the runs that have them under `heatmaps/`.
 pub fn write_report(paths: &[PathBuf], out: &Path, include_oracle: bool) -> anyhow::Result<Report> {
     let (runs, skipped_oracles) = read_runs(paths, include_oracle)?;
@@ -156,6 +158,13 @@ pub fn write_report(paths: &[PathBuf], out: &Path, include_oracle: bool) -> anyh
         md.push_str(&sensitivity::markdown(s, &groups));
         let _ = writeln!(md, "\n![{} against {}]({name})", s.env, s.key);
     }
+    let times = timings::group_times(&runs, &groups)?;
+    let mut times_csv = String::from(timings::CSV_HEADER);
+    timings::csv_lines(&times, &groups, &mut times_csv);
+    if !times.is_empty() {
+        md.push_str("\n## Where the time goes (`timings.csv`)\n");
+        md.push_str(&timings::markdown(&times, &groups));
+    }
     md.push_str("\n## Runs\n\n| run | group | seed | epochs | scored epochs | targets, oracle-norm. | sources, oracle-norm. | directory |\n|---|---|---:|---|---|---:|---:|---|\n");
     let f = |x: Option<f64>| x.map(|v| format!("{v:.3}")).unwrap_or_else(|| "n/a".into());
     for g in &groups {
@@ -211,6 +220,7 @@ pub fn write_report(paths: &[PathBuf], out: &Path, include_oracle: bool) -> anyh
     )?;
     put("curves.csv", &curves_csv, &mut files)?;
     put("sensitivity.csv", &sens_csv, &mut files)?;
+    put("timings.csv", &times_csv, &mut files)?;
     put("report.md", &md, &mut files)?;
     Ok(Report {
         runs,

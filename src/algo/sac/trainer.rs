@@ -3,10 +3,13 @@
 //! stochastic policy; OU action noise; replay; `gradient_steps` batched updates every
 //! `train_freq` env steps; the ground-truth return logged beside the training reward.
 
+use std::time::Instant;
+
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
 
+use crate::algo::phase_times::PhaseTimes;
 use crate::engine::nn::Mlp;
 use crate::engine::Backend;
 use crate::envs::{Env, VecEnv};
@@ -82,6 +85,8 @@ pub struct SacTrainer<B: Backend> {
     pub last_update: Option<UpdateStats>,
     pub last_rewards: RewardLog,
     batch: SampledBatch,
+    /// Wall time of `step` by phase since the caller last took it (`timings.csv`).
+    pub times: PhaseTimes,
 }
 
 impl<B: Backend> SacTrainer<B> {
@@ -152,6 +157,7 @@ impl<B: Backend> SacTrainer<B> {
             last_update: None,
             last_rewards: RewardLog::default(),
             batch: SampledBatch::default(),
+            times: PhaseTimes::default(),
             sac,
             envs,
         })
@@ -208,6 +214,7 @@ impl<B: Backend> SacTrainer<B> {
     /// `gradient_steps` updates on batches labelled by `reward`.
     pub fn step(&mut self, b: &B, reward: &mut dyn RewardSource) -> anyhow::Result<()> {
         let (m, a) = (self.models(), self.sac.act_dim);
+        let start = Instant::now();
         let mut obs = Vec::new();
         self.envs.observations(&mut obs);
         let actions = self.actions(b)?;
@@ -215,7 +222,11 @@ impl<B: Backend> SacTrainer<B> {
         for row in env_actions.chunks_exact_mut(a) {
             unscale(&self.ctrl_range, row);
         }
+        self.times.add("act", start);
+        let start = Instant::now();
         let out = self.envs.step(&env_actions)?;
+        self.times.add("env step", start);
+        let start = Instant::now();
         let o = self.sac.obs_dim;
         for k in 0..m {
             let res = &out.outcomes[k];
@@ -249,6 +260,7 @@ impl<B: Backend> SacTrainer<B> {
             }
         }
         self.timesteps += 1;
+        self.times.add("replay push", start);
         let c = &self.sac.config;
         let (starts, freq, grad_steps) = (c.learning_starts, c.train_freq, c.gradient_steps);
         if self.timesteps > starts && self.timesteps.is_multiple_of(freq) {
@@ -267,12 +279,17 @@ impl<B: Backend> SacTrainer<B> {
             self.sac.act_dim,
             self.sac.config.batch_size,
         );
+        let start = Instant::now();
         self.batch.clear(m, bs, o, a);
         for k in 0..m {
             self.buffers[k].sample_into(&mut self.rngs[k], bs, &mut self.batch);
         }
+        self.times.add("replay sample", start);
+        let start = Instant::now();
         let mut r = vec![0.0f32; m * bs];
         reward.relabel(&self.batch, &mut r)?;
+        self.times.add("relabel", start);
+        let start = Instant::now();
         let mut obs = vec![0.0f32; m * bs * o];
         let mut next = vec![0.0f32; m * bs * o];
         for i in 0..m * bs {
@@ -287,6 +304,8 @@ impl<B: Backend> SacTrainer<B> {
                 &mut next[rows],
             );
         }
+        self.times.add("replay sample", start);
+        let start = Instant::now();
         let stats = self.sac.update(
             b,
             &obs,
@@ -295,6 +314,7 @@ impl<B: Backend> SacTrainer<B> {
             &r,
             &self.batch.terminated,
         )?;
+        self.times.add("sac update", start);
         let mean = |v: &[f32], k: usize| v[k * bs..(k + 1) * bs].iter().sum::<f32>() / bs as f32;
         self.last_rewards = RewardLog {
             train_reward: (0..m).map(|k| mean(&r, k)).collect(),
