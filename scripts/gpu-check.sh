@@ -3,7 +3,8 @@
 # (no GPU was available when this was written, so none of its figures exist yet):
 #   1. the kernel and training tests on the hardware adapter's backend code paths (the
 #      software-adapter tests run the same WGSL; here they stay on for comparison),
-#   2. `bench` CPU vs GPU side by side (JSON into $OUT or ./gpu-check/),
+#   2. `bench` CPU vs GPU side by side (JSON into $OUT or ./gpu-check/), with the GPU
+#      backend's submits, readbacks and bytes per SAC update,
 #   3. a 1-epoch ConTraIRL run on Swimmer with the paper preset on the GPU, and the same
 #      run on the CPU backend, timing both.
 set -euo pipefail
@@ -16,6 +17,8 @@ bin=target/release/contrairl-gpu
 "$bin" devices | tee "$out/devices.txt"
 "$bin" bench --device gpu --json > "$out/bench-gpu.json"
 "$bin" bench --device cpu --json > "$out/bench-cpu.json"
+# the host round trips of one SAC update on the GPU (target: 1 submit, 0 readbacks)
+python3 -c "import json,sys; print('transfers per SAC update:', json.load(open(sys.argv[1])).get('transfers_per_sac_update'))" "$out/bench-gpu.json" | tee "$out/transfers.txt"
 for dev in gpu cpu; do
   rm -rf "$out/train-$dev"
   start=$SECONDS
@@ -24,3 +27,5 @@ for dev in gpu cpu; do
   echo "$dev: $((SECONDS - start)) s for 1 paper-preset epoch" | tee -a "$out/times.txt"
 done
 grep -h "epoch 1/1" "$out"/train-*.log
+# where each epoch's time went, by phase (train's timings.csv)
+for dev in gpu cpu; do echo "== $dev"; cat "$out/train-$dev/timings.csv"; done

@@ -5,7 +5,7 @@
 use contrairl_gpu::algo::episodes::{mean_std, record};
 use contrairl_gpu::algo::sac::{GroundTruth, Sac, SacConfig, SacTrainer};
 use contrairl_gpu::engine::testing::*;
-use contrairl_gpu::engine::{Backend, CpuBackend};
+use contrairl_gpu::engine::{Backend, CpuBackend, Transfers};
 use contrairl_gpu::envs::{Env, EnvKind};
 
 /// CI-sized SAC: the paper's settings except smaller networks and batch.
@@ -295,4 +295,48 @@ fn sac_replay_keeps_truncation_apart_from_termination() {
     );
     assert_eq!(t.episodes[0].len(), 1);
     assert!(t.episodes[0][0].truncated && t.episodes[0][0].length == 1000);
+}
+
+/// The GPU backend's transfer counters count what happens (an upload, a write, a readback
+/// with the submit before it), the CPU backend reports none, and one SAC update stays within
+/// today's host round trips: the bound catches a new sync; the target (one submit,
+/// no readback per update) is not met yet and the numbers are printed.
+#[test]
+fn transfers_are_counted_and_a_sac_update_adds_no_new_round_trips() {
+    let cpu = CpuBackend::new();
+    assert_eq!(cpu.transfers(), Transfers::default());
+    let Some(gpu) = software_or_skip() else {
+        return;
+    };
+    let t0 = gpu.transfers();
+    let mut buf = gpu.upload(&[1.0; 10]).unwrap();
+    gpu.write(&mut buf, &[2.0; 10]).unwrap();
+    assert_eq!(gpu.read(&buf).unwrap(), vec![2.0; 10]);
+    let d = gpu.transfers() - t0;
+    assert_eq!(
+        (d.writes, d.readbacks, d.bytes_read, d.submits),
+        (2, 1, 40, 1),
+        "{d}"
+    );
+    assert!(d.bytes_written >= 80, "{d}");
+
+    let (m, o, a) = (3, 17, 6);
+    let config = SacConfig {
+        hidden: vec![64, 64],
+        batch_size: 64,
+        ..SacConfig::default()
+    };
+    let bs = config.batch_size;
+    let mut sac = Sac::new(&gpu, config, o, a, &[1, 2, 3]).unwrap();
+    let obs = uniform(1, m * bs * o, -2.0, 2.0);
+    let act = uniform(2, m * bs * a, -1.0, 1.0);
+    let next = uniform(3, m * bs * o, -2.0, 2.0);
+    let r = uniform(4, m * bs, -1.0, 1.0);
+    let done = vec![false; m * bs];
+    sac.update(&gpu, &obs, &act, &next, &r, &done).unwrap();
+    let t1 = gpu.transfers();
+    sac.update(&gpu, &obs, &act, &next, &r, &done).unwrap();
+    let d = gpu.transfers() - t1;
+    eprintln!("one SAC update, M = {m}, [64, 64], batch {bs}, on the software adapter: {d}");
+    assert!(d.readbacks <= 6 && d.submits <= 7 && d.writes <= 7, "{d}");
 }

@@ -4,8 +4,10 @@ use std::time::Duration;
 
 use anyhow::Context;
 
+use crate::algo::sac::{Sac, SacConfig};
 use crate::engine::bench::{run_bench, BenchConfig};
-use crate::engine::DeviceRequest;
+use crate::engine::testing::uniform;
+use crate::engine::{select, Backend, DeviceRequest, SelectedBackend, Transfers};
 
 /// Benchmark the compute engine: pairwise loss (N = 4800, d = 4 and 2), encoders, SAC-sized MLPs.
 #[derive(Debug, clap::Args)]
@@ -35,10 +37,54 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         only: args.only.clone(),
     };
     let report = run_bench(&cfg).context("running the engine benchmark")?;
+    // host↔device round trips of one SAC update on the device (none on the CPU)
+    let transfers = match cfg.device {
+        DeviceRequest::Cpu => None,
+        d => match select(d)? {
+            SelectedBackend::Gpu(g) => {
+                Some((g.name(), sac_update_transfers(g.as_ref(), args.quick)?))
+            }
+            SelectedBackend::Cpu(_) => None,
+        },
+    };
     if args.json {
-        println!("{}", serde_json::to_string_pretty(&report)?);
+        let mut value = serde_json::to_value(&report)?;
+        if let Some((backend, (what, t))) = &transfers {
+            value["transfers_per_sac_update"] =
+                serde_json::json!({ "backend": backend, "case": what, "counts": t });
+        }
+        println!("{}", serde_json::to_string_pretty(&value)?);
     } else {
         print!("{}", report.to_table());
+        if let Some((backend, (what, t))) = &transfers {
+            println!("\nhost round trips of one SAC update ({what}) on {backend}: {t}");
+        }
     }
     Ok(())
+}
+
+/// The transfer counters of one SAC update of 12 agents (HalfCheetah sizes; the paper's
+/// [256, 256] and batch 1024, or [64, 64] and 256 with `quick`), after a first update.
+fn sac_update_transfers<B: Backend>(b: &B, quick: bool) -> anyhow::Result<(String, Transfers)> {
+    let (m, o, a) = (12, 17, 6);
+    let (hidden, bs) = if quick { (64, 256) } else { (256, 1024) };
+    let config = SacConfig {
+        hidden: vec![hidden, hidden],
+        batch_size: bs,
+        ..SacConfig::default()
+    };
+    let seeds: Vec<u64> = (0..m as u64).collect();
+    let mut sac = Sac::new(b, config, o, a, &seeds)?;
+    let obs = uniform(1, m * bs * o, -2.0, 2.0);
+    let act = uniform(2, m * bs * a, -1.0, 1.0);
+    let next = uniform(3, m * bs * o, -2.0, 2.0);
+    let r = uniform(4, m * bs, -1.0, 1.0);
+    let done = vec![false; m * bs];
+    sac.update(b, &obs, &act, &next, &r, &done)?;
+    let before = b.transfers();
+    sac.update(b, &obs, &act, &next, &r, &done)?;
+    Ok((
+        format!("M = {m}, [{hidden}, {hidden}], batch {bs}"),
+        b.transfers() - before,
+    ))
 }

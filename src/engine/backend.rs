@@ -31,6 +31,10 @@ pub trait Backend {
     fn idx_len(&self, idx: &Self::Idx) -> usize;
     /// Submits recorded work and waits for it (with a timeout). No-op on the CPU.
     fn sync(&self) -> Result<()>;
+    /// Host↔device traffic so far (zeros on the CPU, which moves nothing).
+    fn transfers(&self) -> super::Transfers {
+        super::Transfers::default()
+    }
     /// `dst[dst_at..dst_at+len] = src[src_at..src_at+len]`.
     fn copy(
         &self,

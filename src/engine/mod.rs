@@ -43,6 +43,7 @@ pub mod nn;
 pub mod rng;
 pub mod shapes;
 pub mod testing;
+pub mod transfers;
 
 pub use backend::Backend;
 pub use cpu::{CpuBackend, GemmLib};
@@ -52,3 +53,4 @@ pub use gpu::{GpuBackend, GpuBuf, GpuIdx};
 pub use shapes::{
     Act, AdamStep, CrossSpec, GatherDims, LinearDims, PairwiseSpec, ParamAt, PolicyDims, PolicyDraw,
 };
+pub use transfers::Transfers;

@@ -55,6 +55,8 @@ pub struct GpuBackend {
     staging: RefCell<Option<(wgpu::Buffer, u64)>>,
     dummy_ro: wgpu::Buffer,
     dummy_rw: wgpu::Buffer,
+    /// Submits, readbacks and writes so far ([`crate::engine::Backend::transfers`]).
+    pub(crate) transfers: std::cell::Cell<crate::engine::Transfers>,
 }
 
 const USAGE: wgpu::BufferUsages = wgpu::BufferUsages::STORAGE
@@ -89,6 +91,7 @@ impl GpuBackend {
             staging: RefCell::new(None),
             dummy_ro,
             dummy_rw,
+            transfers: Default::default(),
         })
     }
 
@@ -121,6 +124,10 @@ impl GpuBackend {
     }
 
     fn buffer(&self, bytes: &[u8]) -> wgpu::Buffer {
+        self.count(|t| {
+            t.writes += 1;
+            t.bytes_written += bytes.len() as u64;
+        });
         if bytes.is_empty() {
             return self.device.create_buffer(&wgpu::BufferDescriptor {
                 label: None,
@@ -201,10 +208,21 @@ impl GpuBackend {
         f(rec.encoder(&self.device));
     }
 
+    /// Updates the transfer counters.
+    pub(crate) fn count(&self, f: impl FnOnce(&mut crate::engine::Transfers)) {
+        let mut t = self.transfers.get();
+        f(&mut t);
+        self.transfers.set(t);
+    }
+
     /// Submits the recorded work without waiting; returns its index.
     fn submit(&self) -> Result<Option<wgpu::SubmissionIndex>> {
         let taken = self.rec.borrow_mut().take();
         let index = taken.map(|(cmd, uniforms)| {
+            self.count(|t| {
+                t.submits += 1;
+                t.bytes_written += uniforms.len() as u64;
+            });
             if !uniforms.is_empty() {
                 let arena = self.rec.borrow().arena.clone();
                 self.queue.write_buffer(&arena, 0, &uniforms);
@@ -250,6 +268,10 @@ impl GpuBackend {
             s.as_ref().expect("just set").0.clone()
         };
         self.with_encoder(|enc| enc.copy_buffer_to_buffer(buffer, 0, &staging, 0, bytes));
+        self.count(|t| {
+            t.readbacks += 1;
+            t.bytes_read += bytes;
+        });
         let index = self.submit()?;
         let (tx, rx) = mpsc::channel();
         staging.map_async(wgpu::MapMode::Read, 0..bytes, move |r| {

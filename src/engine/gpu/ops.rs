@@ -392,6 +392,10 @@ impl Backend for GpuBackend {
         })?;
         // Work recorded so far must see the old contents: submit it before the write.
         self.submit()?;
+        self.count(|t| {
+            t.writes += 1;
+            t.bytes_written += 4 * data.len() as u64;
+        });
         self.queue
             .write_buffer(&buf.buffer, 0, bytemuck::cast_slice(data));
         Ok(())
@@ -412,6 +416,9 @@ impl Backend for GpuBackend {
     fn sync(&self) -> Result<()> {
         let index = self.submit()?;
         self.wait(index)
+    }
+    fn transfers(&self) -> crate::engine::Transfers {
+        self.transfers.get()
     }
     fn copy(
         &self,
