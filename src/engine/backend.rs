@@ -2,8 +2,9 @@
 //!
 //! Buffers live on the backend (`Buf` for f32, `Idx` for u32). Inputs are taken by `&`,
 //! outputs by `&mut`, so Rust's borrow rules guarantee that a kernel never reads and writes the
-//! same buffer. On the GPU backend a call records a dispatch; nothing runs until `read` or
-//! `sync`, so a whole update is one command buffer submitted once.
+//! same buffer. On the GPU backend a call records a dispatch; recorded work is submitted by
+//! `read` (which then waits), `write` (so earlier work sees the old contents) and `sync`;
+//! [`Backend::transfers`] counts those round trips.
 
 use super::error::Result;
 use super::shapes::{

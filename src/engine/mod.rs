@@ -6,8 +6,10 @@
 //! kernel, e.g. `x: (M, B, in)`. Parameters of one network live in one flat buffer (so one
 //! Adam dispatch updates them all); a layer finds its weights and bias by [`ParamAt`].
 //!
-//! Code written against `B: Backend` runs unchanged on both backends. On the GPU nothing runs
-//! until a `read` or `sync`: a whole update is recorded into one command buffer.
+//! Code written against `B: Backend` runs unchanged on both backends. On the GPU kernels are
+//! recorded and run when a `read`, a `write` or `sync` submits them; every such host round
+//! trip is counted ([`Backend::transfers`]) — a SAC update does 7 submits and 6 readbacks
+//! today, where the aim is one submit and none.
 //!
 //! ```
 //! use contrairl_gpu::engine::nn::{Adam, AdamConfig, Mlp, MlpSpec};
