@@ -36,16 +36,19 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         min_time: Duration::from_millis(args.min_time_ms),
         only: args.only.clone(),
     };
-    let report = run_bench(&cfg).context("running the engine benchmark")?;
-    // host↔device round trips of one SAC update on the device (none on the CPU)
-    let transfers = match cfg.device {
+    // the device is opened once, for the cases and for the round trips of a SAC update
+    let gpu = match cfg.device {
         DeviceRequest::Cpu => None,
         d => match select(d)? {
-            SelectedBackend::Gpu(g) => {
-                Some((g.name(), sac_update_transfers(g.as_ref(), args.quick)?))
-            }
+            SelectedBackend::Gpu(g) => Some(g),
             SelectedBackend::Cpu(_) => None,
         },
+    };
+    let report = run_bench(&cfg, gpu.as_deref()).context("running the engine benchmark")?;
+    // host↔device round trips of one SAC update on the device (none on the CPU)
+    let transfers = match &gpu {
+        Some(g) => Some((g.name(), sac_update_transfers(g.as_ref(), args.quick)?)),
+        None => None,
     };
     if args.json {
         let mut value = serde_json::to_value(&report)?;

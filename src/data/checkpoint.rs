@@ -138,9 +138,6 @@ impl Tensor {
             values: Values::F32(data),
         }
     }
-    pub fn is_f32(&self) -> bool {
-        matches!(self.values, Values::F32(_))
-    }
     /// The values borrowed, in their stored precision.
     pub fn view(&self) -> View<'_> {
         match &self.values {
@@ -233,23 +230,23 @@ pub fn write_durably(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
     write_durably_with(path, |w| w.write_all(bytes))
 }
 
-/// The safetensors header of `tensors` (name, dtype, shape, byte length) laid out in the
-/// order given, with `metadata`: JSON with sorted keys, padded with spaces to 8 bytes as the
-/// format does.
+/// The safetensors header of `tensors` (name, shape, values) laid out in the order given,
+/// with `metadata`: JSON with sorted keys, padded with spaces to 8 bytes as the format does.
 fn header_json(
-    tensors: &[(&str, Dtype, &[usize], usize)],
+    tensors: &[(&str, &[usize], View<'_>)],
     metadata: &BTreeMap<String, String>,
 ) -> Vec<u8> {
     use serde_json::{json, Value};
     let mut header: BTreeMap<&str, Value> = BTreeMap::new();
     header.insert("__metadata__", json!(metadata));
     let mut offset = 0;
-    for &(name, dtype, shape, bytes) in tensors {
+    for &(name, shape, view) in tensors {
+        let end = offset + view.byte_len();
         header.insert(
             name,
-            json!({ "dtype": dtype, "shape": shape, "data_offsets": [offset, offset + bytes] }),
+            json!({ "dtype": view.dtype(), "shape": shape, "data_offsets": [offset, end] }),
         );
-        offset += bytes;
+        offset = end;
     }
     let mut json = serde_json::to_vec(&header).expect("a JSON header serialises");
     json.resize(json.len().div_ceil(8) * 8, b' ');
@@ -327,22 +324,19 @@ impl Checkpoint {
             })
             .expect("infallible");
         }
-        let mut layout: Vec<(&str, Dtype, &[usize], View<'_>)> = all
+        let mut layout: Vec<(&str, &[usize], View<'_>)> = all
             .iter()
-            .map(|(&n, &(shape, view))| (n, view.dtype(), shape, view))
+            .map(|(&n, &(shape, view))| (n, shape, view))
             .collect();
-        layout.sort_by(|a, b| b.1.size().cmp(&a.1.size()).then(a.0.cmp(b.0)));
+        // widest dtype first (stable: by name within a dtype, `all` is sorted)
+        layout.sort_by_key(|&(_, _, view)| std::cmp::Reverse(view.dtype().size()));
         let mut meta = self.metadata.clone();
         meta.insert(CRC_KEY.into(), format!("{:08x}", crc.finalize()));
-        let entries: Vec<(&str, Dtype, &[usize], usize)> = layout
-            .iter()
-            .map(|&(n, d, shape, view)| (n, d, shape, view.byte_len()))
-            .collect();
-        let header = header_json(&entries, &meta);
+        let header = header_json(&layout, &meta);
         write_durably_with(path, |w| {
             w.write_all(&(header.len() as u64).to_le_bytes())?;
             w.write_all(&header)?;
-            for (_, _, _, view) in &layout {
+            for (_, _, view) in &layout {
                 view.for_each_le_chunk(|b| w.write_all(b))?;
             }
             Ok(())

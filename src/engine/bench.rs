@@ -5,12 +5,12 @@
 use std::time::{Duration, Instant};
 
 use super::cpu::gemm::{gemm, GemmLib};
-use super::devices::{select, DeviceRequest, SelectedBackend};
+use super::devices::DeviceRequest;
 use super::error::Result;
 use super::nn::{Encoder, EncoderSpec, Mlp, MlpSpec};
 use super::shapes::{Act, PairwiseSpec};
 use super::testing::{ints, uniform, unit_rows};
-use super::{Backend, CpuBackend};
+use super::{Backend, CpuBackend, GpuBackend};
 
 /// What to run.
 #[derive(Clone, Debug, serde::Serialize)]
@@ -25,6 +25,13 @@ pub struct BenchConfig {
     pub min_time: Duration,
     /// Run only the cases of these groups (`pairwise`, `encoder`, `mlp`); empty = all.
     pub only: Vec<String>,
+}
+
+impl BenchConfig {
+    /// Whether the cases of `group` run (`only` empty: all).
+    fn wants(&self, group: &str) -> bool {
+        self.only.is_empty() || self.only.iter().any(|o| o == group)
+    }
 }
 
 impl Default for BenchConfig {
@@ -339,14 +346,13 @@ fn all_cases<B: Backend>(
     let n = if cfg.quick { 1000 } else { 4800 };
     let batch = if cfg.quick { 256 } else { 1024 };
     let t = cfg.min_time;
-    let wants = |group: &str| cfg.only.is_empty() || cfg.only.iter().any(|o| o == group);
     let mut out = Vec::new();
-    if wants("pairwise") {
+    if cfg.wants("pairwise") {
         out.push(pairwise_case(b, n, &[4], t)?);
         out.push(pairwise_case(b, n, &[2], t)?);
         out.push(pairwise_case(b, n, &[4, 2], t)?);
     }
-    if wants("encoder") {
+    if cfg.wants("encoder") {
         out.push(encoder_case(
             b,
             EncoderSpec::paper_dynamics(17, 4),
@@ -362,7 +368,7 @@ fn all_cases<B: Backend>(
             t,
         )?);
     }
-    if wants("mlp") {
+    if cfg.wants("mlp") {
         for (name, spec) in sac_specs() {
             out.push(mlp_case(b, name, spec.clone(), batch, t)?);
             if with_gemm_reference {
@@ -402,17 +408,15 @@ fn rows(timed: Vec<Timed>, backend: &str, cpu: Option<&[BenchCase]>) -> Vec<Benc
         .collect()
 }
 
-/// Runs every case on the CPU backend and, unless `cpu` was asked for, on the selected device.
-pub fn run_bench(cfg: &BenchConfig) -> Result<BenchReport> {
+/// Runs every case on the CPU backend (each linked GEMM library for the MLPs) and, when
+/// given, on `gpu` (the device `cfg.device` selected; the caller opens it once).
+pub fn run_bench(cfg: &BenchConfig, gpu: Option<&GpuBackend>) -> Result<BenchReport> {
     let cpu = CpuBackend::new();
     let mut backends = vec![cpu.name()];
     let mut cases = rows(all_cases(&cpu, cfg, true)?, &cpu.name(), None);
     // the MLPs again on the CPU backend with each other GEMM library this build links
-    let wants_mlp = cfg.only.is_empty() || cfg.only.iter().any(|o| o == "mlp");
-    for &lib in GemmLib::available().iter().filter(|&&l| l != cpu.gemm()) {
-        if !wants_mlp {
-            break;
-        }
+    let others = GemmLib::available().iter().filter(|&&l| l != cpu.gemm());
+    for &lib in others.filter(|_| cfg.wants("mlp")) {
         let alt = CpuBackend::with_gemm(lib);
         let only_mlp = BenchConfig {
             only: vec!["mlp".into()],
@@ -426,16 +430,10 @@ pub fn run_bench(cfg: &BenchConfig) -> Result<BenchReport> {
             Some(&cpu_rows),
         ));
     }
-    if cfg.device != DeviceRequest::Cpu {
-        if let SelectedBackend::Gpu(g) = select(cfg.device)? {
-            backends.push(g.name());
-            let cpu_rows = cases.clone();
-            cases.extend(rows(
-                all_cases(g.as_ref(), cfg, false)?,
-                &g.name(),
-                Some(&cpu_rows),
-            ));
-        }
+    if let Some(g) = gpu {
+        backends.push(g.name());
+        let cpu_rows = cases.clone();
+        cases.extend(rows(all_cases(g, cfg, false)?, &g.name(), Some(&cpu_rows)));
     }
     Ok(BenchReport {
         config: cfg.clone(),

@@ -230,6 +230,20 @@ impl ReplayBuffer {
         ]
     }
 
+    /// [`ReplayBuffer::save_into`] of every buffer of `buffers`, buffer `k` under
+    /// `<prefix>replay.<k>.` (the layout SAC's and SFM's trainers share).
+    pub fn save_all<'a>(
+        buffers: &'a [ReplayBuffer],
+        ck: &mut Checkpoint,
+        prefix: &str,
+    ) -> Vec<Borrowed<'a>> {
+        let mut views = Vec::new();
+        for (k, rb) in buffers.iter().enumerate() {
+            views.extend(rb.save_into(ck, &format!("{prefix}replay.{k}.")));
+        }
+        views
+    }
+
     /// Restores a buffer written by [`ReplayBuffer::save_into`] (flags stored as `BOOL`, or
     /// as 0/1 floats by earlier versions); `get(name)` returns the
     /// array or an error naming what is missing or malformed.

@@ -192,10 +192,7 @@ impl<B: Backend> SacTrainer<B> {
         prefix: &str,
     ) -> anyhow::Result<Vec<Borrowed<'a>>> {
         self.sac.save_state(b, ck, prefix)?;
-        let mut replay = Vec::new();
-        for (k, rb) in self.buffers.iter().enumerate() {
-            replay.extend(rb.save_into(ck, &format!("{prefix}replay.{k}.")));
-        }
+        let replay = ReplayBuffer::save_all(&self.buffers, ck, prefix);
         for (k, n) in self.obs_norm.iter().enumerate() {
             let mut v = n.mean.clone();
             v.extend(&n.var);

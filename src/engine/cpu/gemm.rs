@@ -98,8 +98,14 @@ pub fn gemm(
     );
     match lib {
         GemmLib::Faer => faer_gemm(c, (m, n, k), accumulate, a, ta, b, tb, parallel),
+        #[cfg(any(feature = "openblas", feature = "mkl"))]
         GemmLib::OpenBlas | GemmLib::Mkl => {
             cblas::gemm(c, (m, n, k), accumulate, a, ta, b, tb, parallel)
+        }
+        // `GemmLib::available` lists no CBLAS library in this build
+        #[cfg(not(any(feature = "openblas", feature = "mkl")))]
+        GemmLib::OpenBlas | GemmLib::Mkl => {
+            unreachable!("{lib:?} GEMM requested in a build without `--features openblas|mkl`")
         }
     }
 }
@@ -282,24 +288,6 @@ mod cblas {
             })
             .collect();
         tiles.into_par_iter().for_each(tile);
-    }
-}
-
-#[cfg(not(any(feature = "openblas", feature = "mkl")))]
-mod cblas {
-    /// Never called: [`super::GemmLib::available`] lists no CBLAS library in this build.
-    #[allow(clippy::too_many_arguments)]
-    pub(super) fn gemm(
-        _: &mut [f32],
-        _: (usize, usize, usize),
-        _: bool,
-        _: &[f32],
-        _: bool,
-        _: &[f32],
-        _: bool,
-        _: bool,
-    ) {
-        unreachable!("a CBLAS GEMM requested in a build without `--features openblas|mkl`")
     }
 }
 

@@ -237,10 +237,7 @@ impl Td3Trainer {
     /// The step count under `prefix` into `ck`, and the replay buffers borrowed, for
     /// [`Checkpoint::save_with`] (the networks are the model's).
     pub fn save_state<'a>(&'a self, ck: &mut Checkpoint, prefix: &str) -> Vec<Borrowed<'a>> {
-        let mut replay = Vec::new();
-        for (k, rb) in self.buffers.iter().enumerate() {
-            replay.extend(rb.save_into(ck, &format!("{prefix}replay.{k}.")));
-        }
+        let replay = ReplayBuffer::save_all(&self.buffers, ck, prefix);
         ck.meta(&format!("{prefix}timesteps"), self.timesteps);
         replay
     }
