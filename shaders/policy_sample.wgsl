@@ -5,7 +5,7 @@
 // 1 - a^2 = sech^2(u) = 4t/(1+t)^2, t = exp(-2|u|) (well conditioned as a -> +-1).
 
 struct Policy {
-    rows: u32, act_dim: u32, seed: u32, counter: u32,
+    rows: u32, act_dim: u32, batch: u32, counter: u32,
     deterministic: u32, _p0: u32, _p1: u32, _p2: u32,
 }
 
@@ -14,6 +14,8 @@ struct Policy {
 @group(0) @binding(2) var<storage, read_write> actions: array<f32>;
 @group(0) @binding(3) var<storage, read_write> noise: array<f32>;
 @group(0) @binding(4) var<storage, read_write> log_prob: array<f32>;
+// (M,): model m = row / batch draws normal(seeds[m], counter, (row mod batch) A + k)
+@group(0) @binding(5) var<storage, read> seeds: array<u32>;
 
 // 0 past |u| = 20 (SECH2_ZERO_BEYOND in src/engine/cpu/policy.rs): below f32 resolution
 // next to the 1e-6 of log(1 - a^2 + 1e-6).
@@ -42,7 +44,7 @@ fn policy_sample(
         let ls = clamp(head[r * 2u * a + a + k], -20.0, 2.0);
         var eps = 0.0;
         if (P.deterministic == 0u) {
-            eps = normal(P.seed, P.counter, idx);
+            eps = normal(seeds[r / P.batch], P.counter, idx % (P.batch * a));
         }
         let u = head[r * 2u * a + k] + exp(ls) * eps;
         actions[idx] = tanh(clamp(u, -15.0, 15.0));

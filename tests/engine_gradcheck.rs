@@ -265,10 +265,10 @@ fn policy_backward_matches_finite_differences() {
         act_dim: 2,
     };
     let draw = PolicyDraw {
-        seed: 3,
         counter: 1,
         deterministic: false,
     };
+    let seeds = vec![3u32, 4];
     let mut head = uniform(17, d.rows() * 4, -1.0, 1.0);
     for r in 0..d.rows() {
         for k in 0..2 {
@@ -283,7 +283,7 @@ fn policy_backward_matches_finite_differences() {
             vec![0.0; d.rows() * 2],
             vec![0.0; d.rows()],
         );
-        b.policy_sample(d, draw, &h.to_vec(), &mut a, &mut e, &mut lp)
+        b.policy_sample(d, draw, &seeds, &h.to_vec(), &mut a, &mut e, &mut lp)
             .unwrap();
         project(&ra, &a) + project(&rl, &lp)
     };
@@ -292,7 +292,7 @@ fn policy_backward_matches_finite_differences() {
         vec![0.0; d.rows() * 2],
         vec![0.0; d.rows()],
     );
-    b.policy_sample(d, draw, &head, &mut a, &mut e, &mut lp)
+    b.policy_sample(d, draw, &seeds, &head, &mut a, &mut e, &mut lp)
         .unwrap();
     let mut dh = vec![0.0; head.len()];
     b.policy_backward(d, &head, &a, &e, &ra, &rl, &mut dh)
@@ -418,4 +418,63 @@ fn penalty_outer_matches_finite_differences() {
     let got: Vec<f32> = idx.iter().map(|&i| gbar[i]).collect();
     assert_close("penalty dg", &got, &num, TOL_FD);
     assert_eq!(&gbar[3 * dim..4 * dim], [0.0; 3], "a zero row");
+}
+
+/// SAC's loss pieces: `dq` of the critics' loss and `dq`, `dlogp` of the actor loss, against
+/// finite differences of the per-agent losses they report (summed over agents). The twin
+/// critics differ by ≥ 0.5 per row, so the minimum's kink is never within a step.
+#[test]
+fn sac_loss_gradients_match_finite_differences() {
+    let b = CpuBackend::new();
+    let d = PolicyDims {
+        models: 2,
+        batch: 5,
+        act_dim: 1,
+    };
+    let n = d.models * d.batch;
+    let q0 = uniform(31, n, -2.0, 2.0);
+    let gap = uniform(32, n, 0.5, 1.0);
+    let mut q = q0.clone();
+    q.extend(q0.iter().zip(&gap).enumerate().map(
+        |(i, (&x, &g))| {
+            if i % 2 == 0 {
+                x + g
+            } else {
+                x - g
+            }
+        },
+    ));
+    let y = uniform(33, n, -2.0, 2.0);
+    let logp = uniform(34, n, -3.0, 1.0);
+    let alpha = vec![0.2f32, 0.05];
+    let critic = |q: &[f32]| {
+        let (mut dq, mut l, mut qm) = (vec![0.0; 2 * n], vec![0.0; 2], vec![0.0; 2]);
+        b.sac_critic_grad(d, &q.to_vec(), &y, &mut dq, &mut l, &mut qm)
+            .unwrap();
+        (dq, l.iter().map(|&x| x as f64).sum::<f64>())
+    };
+    check("sac critic dq", &critic(&q).0, &|qv| critic(qv).1, &q, 1e-2);
+    let actor = |q: &[f32], logp: &[f32]| {
+        let (mut dq, mut dl, mut l) = (vec![0.0; 2 * n], vec![0.0; n], vec![0.0; 2]);
+        b.sac_actor_grad(
+            d,
+            &q.to_vec(),
+            &logp.to_vec(),
+            &alpha,
+            &mut dq,
+            &mut dl,
+            &mut l,
+        )
+        .unwrap();
+        (dq, dl, l.iter().map(|&x| x as f64).sum::<f64>())
+    };
+    let (dq, dlogp, _) = actor(&q, &logp);
+    check("sac actor dq", &dq, &|qv| actor(qv, &logp).2, &q, 1e-2);
+    check(
+        "sac actor dlogp",
+        &dlogp,
+        &|lv| actor(&q, lv).2,
+        &logp,
+        1e-2,
+    );
 }

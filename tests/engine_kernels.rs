@@ -479,16 +479,19 @@ fn policy_matches_reference<B: Backend>(b: &B) {
     head[d.act_dim] = -25.0; // log_std below the clamp
     head[d.act_dim + 1] = 4.0; // above
     let draw = PolicyDraw {
-        seed: 42,
         counter: 7,
         deterministic: false,
     };
+    // one seed per model: model m's row b draws normal(seeds[m], counter, b·A + k)
+    let seeds = [42u32, 7, 0xDEAD_BEEF];
+    let seeds_b = b.upload_u32(&seeds).unwrap();
     let a = d.act_dim;
     let (mut act_ref, mut noise_ref, mut lp_ref) = (vec![], vec![], vec![]);
     for r in 0..d.rows() {
         let mut lp = 0.0f64;
+        let (m, row) = (r / d.batch, r % d.batch);
         for k in 0..a {
-            let eps = rng::normal(draw.seed, draw.counter, (r * a + k) as u32) as f64;
+            let eps = rng::normal(seeds[m], draw.counter, (row * a + k) as u32) as f64;
             let ls = (head[r * 2 * a + a + k] as f64).clamp(-20.0, 2.0);
             let u = head[r * 2 * a + k] as f64 + ls.exp() * eps;
             act_ref.push(u.tanh());
@@ -505,7 +508,7 @@ fn policy_matches_reference<B: Backend>(b: &B) {
     let mut acts = b.zeros(d.rows() * a).unwrap();
     let mut noise = b.zeros(d.rows() * a).unwrap();
     let mut lp = b.zeros(d.rows()).unwrap();
-    b.policy_sample(d, draw, &hb, &mut acts, &mut noise, &mut lp)
+    b.policy_sample(d, draw, &seeds_b, &hb, &mut acts, &mut noise, &mut lp)
         .unwrap();
     assert_close(
         "policy noise",
@@ -571,7 +574,7 @@ fn policy_matches_reference<B: Backend>(b: &B) {
         deterministic: true,
         ..draw
     };
-    b.policy_sample(d, det, &hb, &mut acts, &mut noise, &mut lp)
+    b.policy_sample(d, det, &seeds_b, &hb, &mut acts, &mut noise, &mut lp)
         .unwrap();
     let means: Vec<f64> = (0..d.rows() * a)
         .map(|i| (head[(i / a) * 2 * a + i % a] as f64).tanh())
@@ -910,6 +913,210 @@ fn interpolates_noise_and_td_target_match_reference<B: Backend>(b: &B) {
     }
 }
 
+/// SAC's per-update pieces (`Backend::sac_*`, `exp`, `entropy_coef_step`, `add_halves`)
+/// against f64 loops, at B = 1, a prime and past one workgroup (the per-agent kernels' stride).
+fn sac_pieces_match_reference<B: Backend>(b: &B) {
+    for (models, batch) in [(1, 1), (3, 37), (2, 300)] {
+        let d = PolicyDims {
+            models,
+            batch,
+            act_dim: 1,
+        };
+        let (n, seed) = (models * batch, 700 + (models * batch) as u64);
+        let what = format!("(M={models}, B={batch})");
+        let up = |v: &[f32]| b.upload(v).unwrap();
+        let f64s = |v: &[f32]| v.iter().map(|&x| x as f64).collect::<Vec<_>>();
+        let q = uniform(seed, 2 * n, -3.0, 3.0);
+        let logp = uniform(seed + 1, n, -4.0, 2.0);
+        let log_alpha = uniform(seed + 2, models, -2.0, 0.5);
+        let rewards = uniform(seed + 3, n, -1.0, 1.0);
+        let not_done: Vec<f32> = (0..n).map(|i| if i % 5 == 2 { 0.0 } else { 1.0 }).collect();
+        let (qb, lpb, lab, rb, ndb) = (
+            up(&q),
+            up(&logp),
+            up(&log_alpha),
+            up(&rewards),
+            up(&not_done),
+        );
+        let mut alpha_b = b.zeros(models).unwrap();
+        b.exp(models, &lab, &mut alpha_b).unwrap();
+        let alpha: Vec<f64> = log_alpha.iter().map(|&l| (l as f64).exp()).collect();
+        assert_close(
+            &format!("exp {what}"),
+            &b.read(&alpha_b).unwrap(),
+            &alpha,
+            TOL_ELEM,
+        );
+        let alpha32 = b.read(&alpha_b).unwrap();
+
+        let mut y = b.zeros(n).unwrap();
+        b.sac_td_target(d, 0.99, &qb, &lpb, &alpha_b, &rb, &ndb, &mut y)
+            .unwrap();
+        let want: Vec<f64> = (0..n)
+            .map(|i| {
+                let soft =
+                    (q[i] as f64).min(q[n + i] as f64) - alpha32[i / batch] as f64 * logp[i] as f64;
+                rewards[i] as f64 + not_done[i] as f64 * 0.99 * soft
+            })
+            .collect();
+        assert_close(
+            &format!("td target {what}"),
+            &b.read(&y).unwrap(),
+            &want,
+            TOL_ELEM,
+        );
+
+        let yv = uniform(seed + 4, n, -3.0, 3.0);
+        let yb = up(&yv);
+        let (mut dq, mut closs, mut qmean) = (
+            b.zeros(2 * n).unwrap(),
+            b.zeros(models).unwrap(),
+            b.zeros(models).unwrap(),
+        );
+        b.sac_critic_grad(d, &qb, &yb, &mut dq, &mut closs, &mut qmean)
+            .unwrap();
+        let bs = batch as f64;
+        let dq_want: Vec<f64> = (0..2 * n)
+            .map(|i| (q[i] as f64 - yv[i % n] as f64) / bs)
+            .collect();
+        let mut cl_want = vec![0.0f64; models];
+        let mut qm_want = vec![0.0f64; models];
+        for i in 0..2 * n {
+            let e = q[i] as f64 - yv[i % n] as f64;
+            cl_want[(i % n) / batch] += 0.5 * e * e / bs;
+            if i < n {
+                qm_want[i / batch] += q[i] as f64 / bs;
+            }
+        }
+        assert_close(
+            &format!("critic dq {what}"),
+            &b.read(&dq).unwrap(),
+            &dq_want,
+            TOL_ELEM,
+        );
+        assert_close(
+            &format!("critic loss {what}"),
+            &b.read(&closs).unwrap(),
+            &cl_want,
+            TOL_REDUCE,
+        );
+        assert_close(
+            &format!("q mean {what}"),
+            &b.read(&qmean).unwrap(),
+            &qm_want,
+            TOL_REDUCE,
+        );
+
+        let (mut dlogp, mut aloss) = (b.zeros(n).unwrap(), b.zeros(models).unwrap());
+        b.sac_actor_grad(d, &qb, &lpb, &alpha_b, &mut dq, &mut dlogp, &mut aloss)
+            .unwrap();
+        let mut dq_want = vec![0.0f64; 2 * n];
+        let mut al_want = vec![0.0f64; models];
+        for i in 0..n {
+            let first = q[i] <= q[n + i];
+            dq_want[if first { i } else { n + i }] = -1.0 / bs;
+            let a = alpha32[i / batch] as f64;
+            al_want[i / batch] += (a * logp[i] as f64 - (q[i] as f64).min(q[n + i] as f64)) / bs;
+        }
+        let dl_want: Vec<f64> = (0..n).map(|i| alpha32[i / batch] as f64 / bs).collect();
+        assert_close(
+            &format!("actor dq {what}"),
+            &b.read(&dq).unwrap(),
+            &dq_want,
+            TOL_ELEM,
+        );
+        assert_close(
+            &format!("actor dlogp {what}"),
+            &b.read(&dlogp).unwrap(),
+            &dl_want,
+            TOL_ELEM,
+        );
+        assert_close(
+            &format!("actor loss {what}"),
+            &b.read(&aloss).unwrap(),
+            &al_want,
+            TOL_REDUCE,
+        );
+
+        // two Adam steps of log α from nonzero moments
+        let m0 = uniform(seed + 5, models, -0.5, 0.5);
+        let v0: Vec<f32> = uniform(seed + 6, models, 0.01, 0.5);
+        let mut adam0 = m0.clone();
+        adam0.extend(&v0);
+        let (mut la, mut adam, mut loss) = (up(&log_alpha), up(&adam0), b.zeros(models).unwrap());
+        let h = -6.0f64;
+        let (mut la_w, mut m_w, mut v_w, mut loss_w) =
+            (f64s(&log_alpha), f64s(&m0), f64s(&v0), vec![0.0; models]);
+        for step in [3u32, 4] {
+            b.entropy_coef_step(d, step, 3e-4, h as f32, &lpb, &mut la, &mut adam, &mut loss)
+                .unwrap();
+            for k in 0..models {
+                let mean: f64 = logp[k * batch..(k + 1) * batch]
+                    .iter()
+                    .map(|&x| x as f64)
+                    .sum::<f64>()
+                    / bs;
+                let g = -(mean + h);
+                loss_w[k] = -la_w[k] * (mean + h);
+                m_w[k] = 0.9 * m_w[k] + 0.1 * g;
+                v_w[k] = 0.999 * v_w[k] + 0.001 * g * g;
+                let (c1, c2) = (
+                    1.0 - 0.9f64.powi(step as i32),
+                    1.0 - 0.999f64.powi(step as i32),
+                );
+                la_w[k] -= 3e-4 * (m_w[k] / c1) / ((v_w[k] / c2).sqrt() + 1e-8);
+            }
+        }
+        let mut mv_w = m_w.clone();
+        mv_w.extend(&v_w);
+        assert_close(
+            &format!("entropy log alpha {what}"),
+            &b.read(&la).unwrap(),
+            &la_w,
+            TOL_ELEM,
+        );
+        assert_close(
+            &format!("entropy adam {what}"),
+            &b.read(&adam).unwrap(),
+            &mv_w,
+            TOL_REDUCE,
+        );
+        assert_close(
+            &format!("entropy loss {what}"),
+            &b.read(&loss).unwrap(),
+            &loss_w,
+            TOL_REDUCE,
+        );
+
+        let mut halves = b.zeros(n).unwrap();
+        b.add_halves(n, &qb, &mut halves).unwrap();
+        let want: Vec<f64> = (0..n).map(|i| q[i] as f64 + q[n + i] as f64).collect();
+        assert_close(
+            &format!("add halves {what}"),
+            &b.read(&halves).unwrap(),
+            &want,
+            TOL_ELEM,
+        );
+    }
+    // shapes are checked: a (M, B) buffer where (2M, B) is due
+    let d = PolicyDims {
+        models: 2,
+        batch: 3,
+        act_dim: 1,
+    };
+    let small = b.zeros(6).unwrap();
+    let mut out = b.zeros(12).unwrap();
+    let (mut l1, mut l2) = (b.zeros(2).unwrap(), b.zeros(2).unwrap());
+    let err = b
+        .sac_critic_grad(d, &small, &small, &mut out, &mut l1, &mut l2)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("sac_critic_grad") && err.contains("q (2M, B)"),
+        "{err}"
+    );
+}
+
 macro_rules! backend_tests {
     ($name:ident, $make:expr) => {
         mod $name {
@@ -943,6 +1150,7 @@ macro_rules! backend_tests {
             );
             case!(penalty_outer, penalty_outer_matches_reference);
             case!(sfm_pieces, interpolates_noise_and_td_target_match_reference);
+            case!(sac_pieces, sac_pieces_match_reference);
         }
     };
 }

@@ -74,7 +74,12 @@ fn fingerprint<B: Backend>(b: &B, t: &SacTrainer<B>, m: usize) -> Fingerprint {
         .iter()
         .map(|e| (e.length, e.ground_truth_return.to_bits()))
         .collect();
-    (bits(actor), bits(critic), s.log_alpha[m].to_bits(), eps)
+    (
+        bits(actor),
+        bits(critic),
+        s.log_alpha(b).unwrap()[m].to_bits(),
+        eps,
+    )
 }
 
 fn short_config() -> SacConfig {
@@ -139,11 +144,12 @@ fn few_updates<B: Backend>(b: &B) -> Vec<(String, Vec<f32>)> {
         let next = uniform(30 + step, m * bs * o, -2.0, 2.0);
         let r = uniform(40 + step, m * bs, -1.0, 1.0);
         let done: Vec<bool> = (0..m * bs).map(|i| i % 7 == 0).collect();
-        let s = sac.update(b, &obs, &act, &next, &r, &done).unwrap();
+        sac.update(b, &obs, &act, &next, &r, &done).unwrap();
+        let s = sac.stats(b).unwrap();
         out.push((format!("critic loss {step}"), s.critic_loss));
         out.push((format!("actor loss {step}"), s.actor_loss));
         out.push((format!("alpha loss {step}"), s.alpha_loss));
-        out.push((format!("log alpha {step}"), sac.log_alpha.clone()));
+        out.push((format!("log alpha {step}"), sac.log_alpha(b).unwrap()));
         out.push((format!("actor {step}"), b.read(&sac.actor.params).unwrap()));
         out.push((
             format!("critic {step}"),
@@ -298,11 +304,11 @@ fn sac_replay_keeps_truncation_apart_from_termination() {
 }
 
 /// The GPU backend's transfer counters count what happens (an upload, a write, a readback
-/// with the submit before it), the CPU backend reports none, and one SAC update stays within
-/// today's host round trips: the bound catches a new sync; the issue's target (one submit,
-/// no readback per update) is not met yet and the numbers are printed.
+/// with the submit before it), the CPU backend reports none, one SAC update on the device is
+/// its batch's five writes and one submit, with no readback (issue 13, item 1), and a training
+/// step of the trainer reads back only its actions.
 #[test]
-fn transfers_are_counted_and_a_sac_update_adds_no_new_round_trips() {
+fn transfers_are_counted_and_a_sac_update_is_one_submit_without_readback() {
     let cpu = CpuBackend::new();
     assert_eq!(cpu.transfers(), Transfers::default());
     let Some(gpu) = software_or_skip() else {
@@ -338,5 +344,27 @@ fn transfers_are_counted_and_a_sac_update_adds_no_new_round_trips() {
     sac.update(&gpu, &obs, &act, &next, &r, &done).unwrap();
     let d = gpu.transfers() - t1;
     eprintln!("one SAC update, M = {m}, [64, 64], batch {bs}, on the software adapter: {d}");
-    assert!(d.readbacks <= 6 && d.submits <= 7 && d.writes <= 7, "{d}");
+    assert_eq!((d.submits, d.readbacks, d.writes), (1, 0, 5), "{d}");
+    // the losses stay on the device until asked for
+    let stats = sac.stats(&gpu).unwrap();
+    assert!(stats.critic_loss.iter().all(|l| l.is_finite()));
+
+    // a training step of the trainer: the actions are drawn on the device and are the one
+    // readback, (M, A) floats; the update adds its five writes and no readback
+    let envs = (0..2)
+        .map(|s| Env::gymnasium(EnvKind::InvertedPendulum, s).unwrap())
+        .collect();
+    let config = SacConfig {
+        learning_starts: 40,
+        ..short_config()
+    };
+    let mut t = SacTrainer::new(&gpu, config, envs, &[4, 5], 1).unwrap();
+    for _ in 0..45 {
+        t.step(&gpu, &mut GroundTruth).unwrap();
+    }
+    let t2 = gpu.transfers();
+    t.step(&gpu, &mut GroundTruth).unwrap();
+    let d = gpu.transfers() - t2;
+    eprintln!("one training step of the trainer, M = 2, on the software adapter: {d}");
+    assert_eq!((d.readbacks, d.bytes_read), (1, 2 * 4), "{d}");
 }

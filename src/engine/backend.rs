@@ -32,6 +32,17 @@ pub trait Backend {
     fn idx_len(&self, idx: &Self::Idx) -> usize;
     /// Submits recorded work and waits for it (with a timeout). No-op on the CPU.
     fn sync(&self) -> Result<()>;
+    /// Submits recorded work without waiting for it (the host goes on preparing the next
+    /// step while the device runs this one). No-op on the CPU.
+    fn flush(&self) -> Result<()> {
+        self.sync()
+    }
+    /// Whether buffers live in host memory, so that a `read` is a copy rather than a device
+    /// round trip (the CPU backend). Code with a host form that must stay bit for bit what
+    /// it was (SAC's f64 entropy-coefficient step) takes it here.
+    fn host_resident(&self) -> bool {
+        false
+    }
     /// Host↔device traffic so far (zeros on the CPU, which moves nothing).
     fn transfers(&self) -> super::Transfers {
         super::Transfers::default()
@@ -275,11 +286,14 @@ pub trait Backend {
     /// `log_std = clamp(head_std, −20, 2)`, `u = mean + exp(log_std) ε`, `a = tanh(u)`,
     /// `log π = Σ_k [−ε_k²/2 − log_std_k − ln(2π)/2 − ln(1 − a_k² + 1e−6)]`.
     /// `head: (M, B, 2A)`, writes `actions, noise: (M, B, A)` and `log_prob: (M, B)`.
+    /// Model m draws `ε[m, b, k] = normal(seeds[m], counter, b·A + k)` (`seeds: (M,)`), so
+    /// an agent's draws do not depend on M or on its position.
     #[allow(clippy::too_many_arguments)]
     fn policy_sample(
         &self,
         d: PolicyDims,
         draw: PolicyDraw,
+        seeds: &Self::Idx,
         head: &Self::Buf,
         actions: &mut Self::Buf,
         noise: &mut Self::Buf,
@@ -433,4 +447,74 @@ pub trait Backend {
         discount: &Self::Buf,
         y: &mut Self::Buf,
     ) -> Result<()>;
+
+    // ---- SAC's per-update pieces (`algo::sac::update`), so that an update stays on the
+    // device. `d.models` = M agents, `d.batch` = B; twin critics `(2M, B)`. ----
+
+    /// `out = exp(x)`, `(n,)` (α from log α).
+    fn exp(&self, n: usize, x: &Self::Buf, out: &mut Self::Buf) -> Result<()>;
+
+    /// Soft TD target `y = r + γ (1 − d) (min_j Q'_j(s', a') − α log π(a'|s'))`, `(M, B)`,
+    /// from `q_next (2M, B)`, `logp_next (M, B)`, `alpha (M,)`, `rewards (M, B)` and
+    /// `not_done = 1 − terminated (M, B)`.
+    #[allow(clippy::too_many_arguments)]
+    fn sac_td_target(
+        &self,
+        d: PolicyDims,
+        gamma: f32,
+        q_next: &Self::Buf,
+        logp_next: &Self::Buf,
+        alpha: &Self::Buf,
+        rewards: &Self::Buf,
+        not_done: &Self::Buf,
+        y: &mut Self::Buf,
+    ) -> Result<()>;
+
+    /// Gradient of the critics' loss `½ Σ_j mean_b (Q_j − y)²`: `dq = (Q_j − y)/B (2M, B)`;
+    /// per agent the loss `critic_loss (M,)` and `q_mean = mean_b Q_0 (M,)`.
+    #[allow(clippy::too_many_arguments)]
+    fn sac_critic_grad(
+        &self,
+        d: PolicyDims,
+        q: &Self::Buf,
+        y: &Self::Buf,
+        dq: &mut Self::Buf,
+        critic_loss: &mut Self::Buf,
+        q_mean: &mut Self::Buf,
+    ) -> Result<()>;
+
+    /// The actor loss `mean_b (α log π − min_j Q_j)`'s gradient into the critics' outputs,
+    /// `dq (2M, B)` (−1/B on the smaller critic, ties: Q_0), and into log π, `dlogp = α/B
+    /// (M, B)`; per agent the loss `actor_loss (M,)`. `q_pi (2M, B)`, `logp_pi (M, B)`,
+    /// `alpha (M,)`.
+    #[allow(clippy::too_many_arguments)]
+    fn sac_actor_grad(
+        &self,
+        d: PolicyDims,
+        q_pi: &Self::Buf,
+        logp_pi: &Self::Buf,
+        alpha: &Self::Buf,
+        dq: &mut Self::Buf,
+        dlogp: &mut Self::Buf,
+        actor_loss: &mut Self::Buf,
+    ) -> Result<()>;
+
+    /// One f32 Adam step (`step` 1-based) of every agent's log α on `J(α) = −log α
+    /// (mean_b log π + H̄)`: `logp_pi (M, B)`, `log_alpha (M,)`, moments `adam (2M,)` = m | v,
+    /// the loss (before the step) into `alpha_loss (M,)`.
+    #[allow(clippy::too_many_arguments)]
+    fn entropy_coef_step(
+        &self,
+        d: PolicyDims,
+        step: u32,
+        lr: f32,
+        target_entropy: f32,
+        logp_pi: &Self::Buf,
+        log_alpha: &mut Self::Buf,
+        adam: &mut Self::Buf,
+        alpha_loss: &mut Self::Buf,
+    ) -> Result<()>;
+
+    /// `out[i] = x[i] + x[n + i]`: `x (2n,)`, `out (n,)` (the twin critics' dJ/da summed).
+    fn add_halves(&self, n: usize, x: &Self::Buf, out: &mut Self::Buf) -> Result<()>;
 }

@@ -187,6 +187,22 @@ pub fn policy(
     Ok(())
 }
 
+/// SAC's per-update buffers: each holds `M · per_agent` elements (`per_agent` = 2B for the
+/// twin critics' `(2M, B)`, B for `(M, B)`, 1 for `(M,)`).
+pub fn agents(
+    kernel: &'static str,
+    d: &PolicyDims,
+    bufs: &[(&'static str, usize, usize)],
+) -> Result<()> {
+    nonzero(kernel, "(M, B)", &[d.models, d.batch])?;
+    for &(what, len, per_agent) in bufs {
+        check_len(kernel, what, len, d.models * per_agent, || {
+            format!("(M={}, B={})", d.models, d.batch)
+        })?;
+    }
+    Ok(())
+}
+
 pub fn concat(
     kernel: &'static str,
     rows: usize,

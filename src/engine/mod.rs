@@ -8,8 +8,7 @@
 //!
 //! Code written against `B: Backend` runs unchanged on both backends. On the GPU kernels are
 //! recorded and run when a `read`, a `write` or `sync` submits them; every such host round
-//! trip is counted ([`Backend::transfers`]) — a SAC update does 7 submits and 6 readbacks
-//! today, where the aim is one submit and none.
+//! trip is counted ([`Backend::transfers`]) — a SAC update is one submit and no readback.
 //!
 //! ```
 //! use contrairl_gpu::engine::nn::{Adam, AdamConfig, Mlp, MlpSpec};

@@ -326,11 +326,11 @@ impl PolicyDims {
     }
 }
 
-/// Which noise the policy head draws: element `k` of the `(M, B, A)` noise tensor is
-/// `normal(seed, counter, k)` (see [`crate::engine::rng`]); `deterministic` uses zero noise.
+/// Which noise the policy head draws: element `(m, b, k)` of the `(M, B, A)` noise tensor is
+/// `normal(seeds[m], counter, b·A + k)` (see [`crate::engine::rng`]; the per-model seeds are
+/// a buffer of the call); `deterministic` uses zero noise.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct PolicyDraw {
-    pub seed: u32,
     pub counter: u32,
     pub deterministic: bool,
 }

@@ -19,6 +19,22 @@
 //! seed = [0, 1, 2]             # short for run.seed (also epochs, target_fraction, label_noise)
 //! "encoder.joint_weight" = [0.0, 1.0]
 //! ```
+//!
+//! A `variant` axis names bundles of a method and config keys defined under `[variants]`
+//! (an ablation is a variant of `contrairl`), so one grid can hold a whole methods table:
+//!
+//! ```toml
+//! [axes]
+//! variant = ["contrairl", "wo-f", "sfm"]
+//! seed = [0, 1, 2]
+//! [variants.contrairl]
+//! method = "contrairl"
+//! [variants.wo-f]              # run names: wo-f_seed-0, …
+//! method = "contrairl"
+//! encoder.factorized = false
+//! [variants.sfm]
+//! method = "sfm"
+//! ```
 
 use std::path::{Path, PathBuf};
 
@@ -40,6 +56,8 @@ struct GridFile {
     set: toml::Table,
     #[serde(default)]
     axes: toml::Table,
+    #[serde(default)]
+    variants: toml::Table,
 }
 
 /// `[base]`: the `train` flags every run shares.
@@ -58,6 +76,8 @@ pub struct Base {
 /// What an axis varies.
 #[derive(Clone, Debug, PartialEq)]
 pub enum AxisKey {
+    /// Names of `[variants]` entries.
+    Variant,
     Method,
     Env,
     /// A dotted config key, e.g. `run.seed`.
@@ -74,6 +94,15 @@ pub struct Axis {
     pub values: Vec<toml::Value>,
 }
 
+/// One `[variants.<name>]` entry: a method (optional) and config keys, set together.
+#[derive(Clone, Debug)]
+pub struct Variant {
+    pub name: String,
+    pub method: Option<Method>,
+    /// Its config keys, flattened to dotted keys.
+    pub set: Vec<(String, toml::Value)>,
+}
+
 /// A parsed grid file.
 #[derive(Clone, Debug)]
 pub struct Grid {
@@ -82,8 +111,9 @@ pub struct Grid {
     pub base: Base,
     /// `[set]`, flattened to dotted keys.
     pub set: Vec<(String, toml::Value)>,
-    /// `method` first, then `env`, then the config keys in sorted order.
+    /// `variant` first, then `method`, then `env`, then the config keys in sorted order.
     pub axes: Vec<Axis>,
+    pub variants: Vec<Variant>,
 }
 
 /// One run of the grid.
@@ -122,12 +152,13 @@ impl Grid {
         let mut axes = Vec::new();
         for (key, value) in raw {
             let key = match key.as_str() {
+                "variant" => AxisKey::Variant,
                 "method" => AxisKey::Method,
                 "env" => AxisKey::Env,
                 k if RUN_ALIASES.contains(&k) => AxisKey::Config(format!("run.{k}")),
                 k if k.contains('.') => AxisKey::Config(k.to_string()),
                 k => anyhow::bail!(
-                    "{source}: unknown axis `{k}`: an axis is `method`, `env`, one of {} (for run.*), or a dotted config key such as `encoder.joint_weight`",
+                    "{source}: unknown axis `{k}`: an axis is `variant`, `method`, `env`, one of {} (for run.*), or a dotted config key such as `encoder.joint_weight`",
                     RUN_ALIASES.join(", ")
                 ),
             };
@@ -153,9 +184,10 @@ impl Grid {
             });
         }
         axes.sort_by_key(|a| match &a.key {
-            AxisKey::Method => (0, String::new()),
-            AxisKey::Env => (1, String::new()),
-            AxisKey::Config(k) => (2, k.clone()),
+            AxisKey::Variant => (0, String::new()),
+            AxisKey::Method => (1, String::new()),
+            AxisKey::Env => (2, String::new()),
+            AxisKey::Config(k) => (3, k.clone()),
         });
         label_axes(&mut axes);
         for (key, _) in &set {
@@ -163,11 +195,14 @@ impl Grid {
                 anyhow::bail!("{source}: `{key}` is both under [set] and an axis; keep one");
             }
         }
+        let variants = parse_variants(&file.variants, source)?;
+        check_variants(&variants, &axes, &set, source)?;
         Ok(Self {
             source: source.to_string(),
             base: file.base,
             set,
             axes,
+            variants,
         })
     }
 
@@ -225,6 +260,20 @@ impl Grid {
             let value = &axis.values[j];
             let text = value_text(value);
             match &axis.key {
+                AxisKey::Variant => {
+                    let v = self
+                        .variants
+                        .iter()
+                        .find(|v| value.as_str() == Some(v.name.as_str()))
+                        .expect("variant axis values checked at parse");
+                    if let Some(m) = v.method {
+                        method = m;
+                    }
+                    for (k, val) in &v.set {
+                        set_dotted(&mut overrides, k, val.clone());
+                    }
+                    name_parts.push(sanitize(&text));
+                }
                 AxisKey::Method => {
                     let s = value.as_str().ok_or_else(|| {
                         anyhow::anyhow!("{}: method values are strings, not {value}", self.source)
@@ -286,8 +335,97 @@ impl Grid {
     }
 }
 
+/// `[variants.<name>]` tables: `method` (a method's name) and config keys.
+fn parse_variants(t: &toml::Table, source: &str) -> anyhow::Result<Vec<Variant>> {
+    let mut out = Vec::new();
+    for (name, body) in t {
+        let toml::Value::Table(body) = body else {
+            anyhow::bail!(
+                "{source}: variant `{name}` must be a table ([variants.{name}] with `method` and config keys), not {body}"
+            );
+        };
+        let mut set = Vec::new();
+        let mut method = None;
+        for (k, v) in body {
+            if k == "method" {
+                let s = v.as_str().ok_or_else(|| {
+                    anyhow::anyhow!("{source}: variant `{name}`: method is a string, not {v}")
+                })?;
+                method = Some(
+                    s.parse()
+                        .map_err(|e| anyhow::anyhow!("{source}: variant `{name}`: {e}"))?,
+                );
+            } else {
+                let mut one = toml::Table::new();
+                one.insert(k.clone(), v.clone());
+                flatten(&one, "", &mut set);
+            }
+        }
+        out.push(Variant {
+            name: name.clone(),
+            method,
+            set,
+        });
+    }
+    Ok(out)
+}
+
+/// Variants and axes agree: every `variant` value is defined, every definition is used, and
+/// no key is set both by a variant and by `[set]`, an axis, or a method axis.
+fn check_variants(
+    variants: &[Variant],
+    axes: &[Axis],
+    set: &[(String, toml::Value)],
+    source: &str,
+) -> anyhow::Result<()> {
+    let Some(axis) = axes.iter().find(|a| a.key == AxisKey::Variant) else {
+        anyhow::ensure!(
+            variants.is_empty(),
+            "{source}: [variants] are defined but no `variant` axis uses them; add `variant = [...]` under [axes]"
+        );
+        return Ok(());
+    };
+    let known: Vec<&str> = variants.iter().map(|v| v.name.as_str()).collect();
+    for value in &axis.values {
+        let name = value.as_str().ok_or_else(|| {
+            anyhow::anyhow!("{source}: variant values are names of [variants] tables, not {value}")
+        })?;
+        anyhow::ensure!(
+            known.contains(&name),
+            "{source}: variant `{name}` is not defined; defined under [variants]: {}",
+            if known.is_empty() {
+                "none".to_string()
+            } else {
+                known.join(", ")
+            }
+        );
+    }
+    let method_axis = axes.iter().any(|a| a.key == AxisKey::Method);
+    for v in variants {
+        anyhow::ensure!(
+            !(method_axis && v.method.is_some()),
+            "{source}: variant `{}` sets the method and there is a `method` axis; keep one",
+            v.name
+        );
+        for (k, _) in &v.set {
+            anyhow::ensure!(
+                !set.iter().any(|(s, _)| s == k),
+                "{source}: `{k}` is set both by variant `{}` and under [set]; keep one",
+                v.name
+            );
+            anyhow::ensure!(
+                !axes.iter().any(|a| a.key == AxisKey::Config(k.clone())),
+                "{source}: `{k}` is set both by variant `{}` and by an axis; keep one",
+                v.name
+            );
+        }
+    }
+    Ok(())
+}
+
 fn key_text(k: &AxisKey) -> String {
     match k {
+        AxisKey::Variant => "variant".into(),
         AxisKey::Method => "method".into(),
         AxisKey::Env => "env".into(),
         AxisKey::Config(k) => k.clone(),
@@ -470,5 +608,63 @@ method = ["contrairl", "c-airl"]
         assert!(e.contains("label_noise"), "{e}");
         let e = err("[axes]\nseed = [0, 0]\n");
         assert!(e.contains("both named `seed-0`"), "{e}");
+        let e = err("[axes]\nvariant = [\"wo-f\"]\n[variants.wo-g]\nmethod = \"contrairl\"\n");
+        assert!(
+            e.contains("variant `wo-f` is not defined") && e.contains("wo-g"),
+            "{e}"
+        );
+        let e = err("[variants.a]\nmethod = \"sfm\"\n");
+        assert!(e.contains("no `variant` axis"), "{e}");
+        let e =
+            err("[axes]\nvariant = [\"a\"]\nmethod = [\"sfm\"]\n[variants.a]\nmethod = \"sfm\"\n");
+        assert!(
+            e.contains("sets the method and there is a `method` axis"),
+            "{e}"
+        );
+        let e =
+            err("[set]\nrun.epochs = 2\n[axes]\nvariant = [\"a\"]\n[variants.a]\nrun.epochs = 3\n");
+        assert!(e.contains("both by variant `a` and under [set]"), "{e}");
+        let e = err("[axes]\nvariant = [\"a\"]\n[variants.a]\nmethod = \"airl\"\n");
+        assert!(e.contains("variant `a`") && e.contains("airl"), "{e}");
+        let e = err("[axes]\nvariant = [\"a\"]\n[variants.a]\n\"encoder.no_such_key\" = 1\n");
+        assert!(e.contains("no_such_key"), "{e}");
+    }
+
+    #[test]
+    fn variants_bundle_a_method_and_config_keys() {
+        let g = Grid::parse(
+            r#"
+[axes]
+variant = ["wo-f", "sfm"]
+seed = [0, 1]
+[variants.wo-f]
+method = "contrairl"
+encoder.factorized = false
+"encoder.joint_weight" = 0.0
+[variants.sfm]
+method = "sfm"
+"#,
+            "g",
+        )
+        .unwrap();
+        let runs = g.expand().unwrap();
+        let names: Vec<&str> = runs.iter().map(|r| r.name.as_str()).collect();
+        assert_eq!(
+            names,
+            ["wo-f_seed-0", "wo-f_seed-1", "sfm_seed-0", "sfm_seed-1"]
+        );
+        assert_eq!(runs[1].method, Method::Contrairl);
+        assert!(!runs[1].config.encoder.factorized);
+        assert_eq!(runs[1].config.encoder.joint_weight, 0.0);
+        assert_eq!(runs[1].config.run.seed, 1);
+        assert_eq!(runs[2].method, Method::Sfm);
+        assert!(
+            runs[2].config.encoder.factorized,
+            "a variant's keys stay its own"
+        );
+        assert_eq!(
+            runs[0].coords[0],
+            ("variant".to_string(), "wo-f".to_string())
+        );
     }
 }

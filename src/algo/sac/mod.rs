@@ -4,13 +4,14 @@
 //!
 //! - [`config`]: hyperparameters (the paper's table, SB3 defaults elsewhere).
 //! - [`replay`]: per-agent replay buffers, termination stored apart from truncation.
-//! - [`update`]: the update itself, top to bottom in [`Sac::update`].
+//! - [`update`]: the update itself, top to bottom in [`Sac::update`]; `entropy`: its α.
 //! - [`reward`]: where the training reward comes from (ground truth or a learned model).
 //! - [`trainer`]: the env loop (random warm-up, OU noise, train frequency, logging).
 //! - [`state`]: checkpoints of the whole training state (resume).
 //! - [`policy`], [`obs_norm`]: the deterministic host policy and SB3 `VecNormalize` statistics.
 
 pub mod config;
+mod entropy;
 pub mod obs_norm;
 pub mod policy;
 pub mod replay;

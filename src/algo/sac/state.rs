@@ -117,15 +117,10 @@ impl<B: Backend> Sac<B> {
         );
         save_adam(b, ck, &format!("{prefix}actor_opt"), &self.actor_opt)?;
         save_adam(b, ck, &format!("{prefix}critic_opt"), &self.critic_opt)?;
-        put(ck, format!("{prefix}log_alpha"), &self.log_alpha);
-        let alpha: Vec<f64> = self
-            .alpha_opt
-            .iter()
-            .flat_map(|a| [a.m, a.v, a.t as f64])
-            .collect();
+        put(ck, format!("{prefix}log_alpha"), &self.log_alpha(b)?);
         ck.insert(
             &format!("{prefix}alpha_opt"),
-            Tensor::f64(&[self.models, 3], alpha),
+            Tensor::f64(&[self.models, 3], self.entropy.adam_rows(b)?),
         );
         ck.meta(&format!("{prefix}updates"), self.updates);
         Ok(())
@@ -170,13 +165,9 @@ impl<B: Backend> Sac<B> {
             critic.len(),
             &mut self.critic_opt,
         )?;
-        self.log_alpha = take(ck, path, &format!("{prefix}log_alpha"), self.models)?;
+        let log_alpha = take(ck, path, &format!("{prefix}log_alpha"), self.models)?;
         let alpha = ck.tensor(path, &format!("{prefix}alpha_opt"), &[self.models, 3])?;
-        for (a, row) in self.alpha_opt.iter_mut().zip(alpha.chunks_exact(3)) {
-            a.m = row[0];
-            a.v = row[1];
-            a.t = row[2] as i32;
-        }
+        self.entropy.restore(b, &log_alpha, &alpha)?;
         self.updates = meta_u32(format!("{prefix}updates"))?;
         Ok(())
     }

@@ -11,15 +11,15 @@ use rand_distr::StandardNormal;
 
 use crate::algo::phase_times::PhaseTimes;
 use crate::engine::nn::Mlp;
-use crate::engine::Backend;
+use crate::engine::{Backend, PolicyDims, PolicyDraw};
 use crate::envs::{Env, VecEnv};
 
 use super::config::SacConfig;
 use super::obs_norm::ObsNorm;
-use super::policy::{squash_sample, unscale, SacPolicy};
+use super::policy::{unscale, SacPolicy};
 use super::replay::{ReplayBuffer, SampledBatch, Transition};
 use super::reward::RewardSource;
-use super::update::{agent_seeds, unstack_params, Sac, UpdateStats};
+use super::update::{agent_seeds, unstack_params, Sac};
 
 /// One finished episode of one agent.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -71,10 +71,16 @@ pub struct SacTrainer<B: Backend> {
     pub obs_norm: Vec<ObsNorm>,
     rngs: Vec<ChaCha8Rng>,
     noise: Vec<OuNoise>,
-    act_seeds: Vec<u32>,
+    /// Noise seed of each agent's acting draws, `(M,)`.
+    act_seeds: B::Idx,
     /// The actor at batch 1 for acting (parameters copied from `sac.actor` each step).
     acting: Mlp<B>,
     act_in: B::Buf,
+    /// The draw of each agent's action `(M, A)`, its noise `(M, A)` and log π `(M,)`: only
+    /// the actions are read back.
+    act_out: B::Buf,
+    act_noise: B::Buf,
+    act_logp: B::Buf,
     ctrl_range: Vec<(f64, f64)>,
     /// Env steps taken by each agent.
     pub timesteps: usize,
@@ -82,7 +88,6 @@ pub struct SacTrainer<B: Backend> {
     ep_len: Vec<usize>,
     /// Finished episodes per agent.
     pub episodes: Vec<Vec<EpisodeLog>>,
-    pub last_update: Option<UpdateStats>,
     pub last_rewards: RewardLog,
     batch: SampledBatch,
     /// Wall time of `step` by phase since the caller last took it (`timings.csv`).
@@ -143,18 +148,22 @@ impl<B: Backend> SacTrainer<B> {
                 .map(|&s| ChaCha8Rng::seed_from_u64(agent_seeds(s).0 ^ 0x5AC))
                 .collect(),
             noise: vec![noise; m],
-            act_seeds: seeds
-                .iter()
-                .map(|&s| agent_seeds(s).2 ^ 0xA5A5_A5A5)
-                .collect(),
+            act_seeds: b.upload_u32(
+                &seeds
+                    .iter()
+                    .map(|&s| agent_seeds(s).2 ^ 0xA5A5_A5A5)
+                    .collect::<Vec<_>>(),
+            )?,
             act_in: b.zeros(m * o)?,
+            act_out: b.zeros(m * a)?,
+            act_noise: b.zeros(m * a)?,
+            act_logp: b.zeros(m)?,
             acting,
             ctrl_range,
             timesteps: 0,
             ep_return: vec![0.0; m],
             ep_len: vec![0; m],
             episodes: vec![Vec::new(); m],
-            last_update: None,
             last_rewards: RewardLog::default(),
             batch: SampledBatch::default(),
             times: PhaseTimes::default(),
@@ -187,17 +196,25 @@ impl<B: Backend> SacTrainer<B> {
             let n = b.len(&self.sac.actor.params);
             b.copy(&self.sac.actor.params, 0, &mut self.acting.params, 0, n)?;
             self.acting.forward(b, &self.act_in)?;
-            let head = b.read(self.acting.output())?; // (M, 1, 2A)
-            for k in 0..m {
-                let counter = self.timesteps as u32;
-                squash_sample(
-                    &head[k * 2 * a..(k + 1) * 2 * a],
-                    self.act_seeds[k],
-                    counter,
-                    false,
-                    &mut out[k * a..(k + 1) * a],
-                );
-            }
+            let d = PolicyDims {
+                models: m,
+                batch: 1,
+                act_dim: a,
+            };
+            let draw = PolicyDraw {
+                counter: self.timesteps as u32,
+                deterministic: false,
+            };
+            b.policy_sample(
+                d,
+                draw,
+                &self.act_seeds,
+                self.acting.output(),
+                &mut self.act_out,
+                &mut self.act_noise,
+                &mut self.act_logp,
+            )?;
+            out = b.read(&self.act_out)?; // (M, A): the only readback of a step
         }
         if self.sac.config.ou_sigma > 0.0 {
             for k in 0..m {
@@ -306,7 +323,7 @@ impl<B: Backend> SacTrainer<B> {
         }
         self.times.add("replay sample", start);
         let start = Instant::now();
-        let stats = self.sac.update(
+        self.sac.update(
             b,
             &obs,
             &self.batch.actions,
@@ -320,7 +337,6 @@ impl<B: Backend> SacTrainer<B> {
             train_reward: (0..m).map(|k| mean(&r, k)).collect(),
             ground_truth_reward: (0..m).map(|k| mean(&self.batch.env_reward, k)).collect(),
         };
-        self.last_update = Some(stats);
         Ok(())
     }
 

@@ -3,14 +3,16 @@
 //! Soft Actor-Critic: Haarnoja et al., "Soft Actor-Critic Algorithms and Applications"
 //! (arXiv:1812.05905), as implemented by Stable-Baselines3 `SAC.train` (v2): entropy
 //! coefficient step, then critics, then actor, then the Polyak update of the target critics.
-//! The networks run batched over M on the engine (`(M, B, ·)` tensors); the few `(M, B)`
-//! vectors in between (twin minimum, TD target, the α loss) are read back and computed on the
-//! host, which is exact on both backends.
+//! The networks run batched over M on the engine (`(M, B, ·)` tensors), and so do the pieces
+//! between them (twin minimum, TD target, the losses' gradients, the α step: `Backend::sac_*`),
+//! so on the GPU an update is the batch's five writes and one submit, with no readback; the
+//! per-agent losses stay on the device until [`Sac::stats`] reads them.
 
 use crate::engine::nn::{Adam, AdamConfig, Mlp, MlpSpec};
 use crate::engine::{Act, Backend, PolicyDims, PolicyDraw};
 
 use super::config::SacConfig;
+use super::entropy::EntropyCoef;
 
 /// What one update measured, per agent `(M,)`.
 #[derive(Clone, Debug, Default, PartialEq)]
@@ -25,27 +27,6 @@ pub struct UpdateStats {
     pub alpha: Vec<f32>,
     /// `mean_b Q_0(s, a)` on the replayed actions.
     pub q_mean: Vec<f32>,
-}
-
-/// Plain Adam on one scalar (PyTorch `torch.optim.Adam`), for log α.
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
-pub(super) struct ScalarAdam {
-    pub(super) m: f64,
-    pub(super) v: f64,
-    pub(super) t: i32,
-}
-
-impl ScalarAdam {
-    fn step(&mut self, p: &mut f32, g: f32, lr: f32) {
-        let (b1, b2, eps) = (0.9f64, 0.999f64, 1e-8f64);
-        let g = g as f64;
-        self.t += 1;
-        self.m = b1 * self.m + (1.0 - b1) * g;
-        self.v = b2 * self.v + (1.0 - b2) * g * g;
-        let c1 = 1.0 - b1.powi(self.t);
-        let c2 = 1.0 - b2.powi(self.t);
-        *p -= (lr as f64 * (self.m / c1) / ((self.v / c2).sqrt() + eps)) as f32;
-    }
 }
 
 /// Lays out per-model parameter vectors (each of `single`'s layout, one model) as one flat
@@ -78,32 +59,6 @@ pub fn unstack_params(single: &MlpSpec, models: usize, stacked: &[f32], m: usize
     out
 }
 
-/// The soft TD target of every transition, `(M, B)`:
-/// `y = r + γ (1 − d) (min(Q'_0, Q'_1)(s', a') − α log π(a'|s'))`, with `q_next: (2M, B)`
-/// (critic 0 of every agent, then critic 1), `logp_next: (M, B)`, `alpha: (M,)`.
-///
-/// `d` is `terminated` only. A transition cut by the time limit is *not* done: it
-/// bootstraps from its real last observation `s'` (the replay stores `final_obs` there).
-pub fn td_target(
-    batch: usize,
-    gamma: f32,
-    alpha: &[f32],
-    rewards: &[f32],
-    terminated: &[bool],
-    q_next: &[f32],
-    logp_next: &[f32],
-) -> Vec<f32> {
-    let n = rewards.len();
-    (0..n)
-        .map(|i| {
-            let min_q = q_next[i].min(q_next[n + i]);
-            let soft = min_q - alpha[i / batch] * logp_next[i];
-            let not_done = if terminated[i] { 0.0 } else { 1.0 };
-            rewards[i] + not_done * gamma * soft
-        })
-        .collect()
-}
-
 /// Seeds of one agent: network inits, the policy noise of its updates, its host RNG.
 pub fn agent_seeds(seed: u64) -> (u64, [u64; 2], u32) {
     let mix = |k: u64| seed.wrapping_mul(0x9E37_79B9_7F4A_7C15).wrapping_add(k);
@@ -115,6 +70,8 @@ struct Bufs<B: Backend> {
     obs: B::Buf,      // (M, B, o), normalised
     actions: B::Buf,  // (M, B, A)
     next_obs: B::Buf, // (M, B, o), normalised
+    rewards: B::Buf,  // (M, B)
+    not_done: B::Buf, // (M, B): 1 − terminated
     cin_half: B::Buf, // (M, B, o+A)
     cin: B::Buf,      // (2M, B, o+A): the same rows for both critics
     // policy samples (M, B, A) / (M, B)
@@ -124,11 +81,8 @@ struct Bufs<B: Backend> {
     a_pi: B::Buf,
     eps_pi: B::Buf,
     logp_pi: B::Buf,
-    // one agent's slice for its own policy draw
-    head_1: B::Buf,
-    a_1: B::Buf,
-    eps_1: B::Buf,
-    logp_1: B::Buf,
+    alpha: B::Buf, // (M,): α of this update, before its own step
+    y: B::Buf,     // (M, B): the TD target
     // gradients
     dq: B::Buf,          // (2M, B)
     dcin: B::Buf,        // (2M, B, o+A)
@@ -137,6 +91,11 @@ struct Bufs<B: Backend> {
     dact: B::Buf,        // (M, B, A)
     dlogp: B::Buf,       // (M, B)
     dhead: B::Buf,       // (M, B, 2A)
+    // per-agent losses of the last update (M,)
+    critic_loss: B::Buf,
+    actor_loss: B::Buf,
+    alpha_loss: B::Buf,
+    q_mean: B::Buf,
 }
 
 /// M SAC agents: their actors, twin critics, target critics, optimisers and entropy
@@ -154,12 +113,11 @@ pub struct Sac<B: Backend> {
     pub critic_target: Mlp<B>,
     pub(super) actor_opt: Adam<B>,
     pub(super) critic_opt: Adam<B>,
-    /// `log α` per agent.
-    pub log_alpha: Vec<f32>,
-    pub(super) alpha_opt: Vec<ScalarAdam>,
+    /// `log α` per agent and its optimiser.
+    pub(super) entropy: EntropyCoef<B>,
     pub target_entropy: f32,
-    /// Noise seed of each agent's policy draws.
-    draw_seeds: Vec<u32>,
+    /// Noise seed of each agent's policy draws, `(M,)`.
+    draw_seeds: B::Idx,
     /// Updates done so far (the noise counter).
     pub updates: u32,
     bufs: Bufs<B>,
@@ -244,6 +202,8 @@ impl<B: Backend> Sac<B> {
             obs: b.zeros(m * bs * o)?,
             actions: b.zeros(m * bs * a)?,
             next_obs: b.zeros(m * bs * o)?,
+            rewards: b.zeros(m * bs)?,
+            not_done: b.zeros(m * bs)?,
             cin_half: b.zeros(m * bs * (o + a))?,
             cin: b.zeros(2 * m * bs * (o + a))?,
             a_next: b.zeros(m * bs * a)?,
@@ -252,10 +212,8 @@ impl<B: Backend> Sac<B> {
             a_pi: b.zeros(m * bs * a)?,
             eps_pi: b.zeros(m * bs * a)?,
             logp_pi: b.zeros(m * bs)?,
-            head_1: b.zeros(bs * 2 * a)?,
-            a_1: b.zeros(bs * a)?,
-            eps_1: b.zeros(bs * a)?,
-            logp_1: b.zeros(bs)?,
+            alpha: b.zeros(m)?,
+            y: b.zeros(m * bs)?,
             dq: b.zeros(2 * m * bs)?,
             dcin: b.zeros(2 * m * bs * (o + a))?,
             dobs_unused: b.zeros(2 * m * bs * o)?,
@@ -263,14 +221,18 @@ impl<B: Backend> Sac<B> {
             dact: b.zeros(m * bs * a)?,
             dlogp: b.zeros(m * bs)?,
             dhead: b.zeros(m * bs * 2 * a)?,
+            critic_loss: b.zeros(m)?,
+            actor_loss: b.zeros(m)?,
+            alpha_loss: b.zeros(m)?,
+            q_mean: b.zeros(m)?,
         };
+        let draw_seeds: Vec<u32> = ids.iter().map(|(_, _, d)| *d).collect();
         Ok(Sac {
             actor_opt: Adam::new(b, adam, actor_spec.param_count())?,
             critic_opt: Adam::new(b, adam, critic_spec.param_count())?,
-            log_alpha: vec![config.init_alpha.ln(); m],
-            alpha_opt: vec![ScalarAdam::default(); m],
+            entropy: EntropyCoef::new(b, m, config.init_alpha)?,
             target_entropy: config.target_entropy.unwrap_or(-(act_dim as f32)),
-            draw_seeds: ids.iter().map(|(_, _, d)| *d).collect(),
+            draw_seeds: b.upload_u32(&draw_seeds)?,
             updates: 0,
             config,
             models: m,
@@ -283,40 +245,55 @@ impl<B: Backend> Sac<B> {
         })
     }
 
+    /// The shape of the policy head's draws and of the per-agent pieces: `(M, B, A)`.
+    fn dims(&self) -> PolicyDims {
+        PolicyDims {
+            models: self.models,
+            batch: self.config.batch_size,
+            act_dim: self.act_dim,
+        }
+    }
+
+    /// `log α` of every agent `(M,)` (a read of the device's values).
+    pub fn log_alpha(&self, b: &B) -> crate::engine::Result<Vec<f32>> {
+        b.read(&self.entropy.log_alpha)
+    }
+
+    /// The losses of the last update (a read of the device's values).
+    pub fn stats(&self, b: &B) -> crate::engine::Result<UpdateStats> {
+        let x = &self.bufs;
+        Ok(UpdateStats {
+            critic_loss: b.read(&x.critic_loss)?,
+            actor_loss: b.read(&x.actor_loss)?,
+            alpha_loss: b.read(&x.alpha_loss)?,
+            alpha: b.read(&x.alpha)?,
+            q_mean: b.read(&x.q_mean)?,
+        })
+    }
+
     /// Samples `a ~ π(·|s)` for the actor's last forward, each agent with its own noise
     /// stream `(seed_m, counter)`, so agent m's draws do not depend on M.
     fn sample_policy(&mut self, b: &B, counter: u32, next: bool) -> crate::engine::Result<()> {
-        let (bs, a) = (self.config.batch_size, self.act_dim);
+        let d = self.dims();
         let x = &mut self.bufs;
         let (acts, eps, logp) = if next {
             (&mut x.a_next, &mut x.eps_next, &mut x.logp_next)
         } else {
             (&mut x.a_pi, &mut x.eps_pi, &mut x.logp_pi)
         };
-        for m in 0..self.models {
-            b.copy(
-                self.actor.output(),
-                m * bs * 2 * a,
-                &mut x.head_1,
-                0,
-                bs * 2 * a,
-            )?;
-            let d = PolicyDims {
-                models: 1,
-                batch: bs,
-                act_dim: a,
-            };
-            let draw = PolicyDraw {
-                seed: self.draw_seeds[m],
-                counter,
-                deterministic: false,
-            };
-            b.policy_sample(d, draw, &x.head_1, &mut x.a_1, &mut x.eps_1, &mut x.logp_1)?;
-            b.copy(&x.a_1, 0, acts, m * bs * a, bs * a)?;
-            b.copy(&x.eps_1, 0, eps, m * bs * a, bs * a)?;
-            b.copy(&x.logp_1, 0, logp, m * bs, bs)?;
-        }
-        Ok(())
+        let draw = PolicyDraw {
+            counter,
+            deterministic: false,
+        };
+        b.policy_sample(
+            d,
+            draw,
+            &self.draw_seeds,
+            self.actor.output(),
+            acts,
+            eps,
+            logp,
+        )
     }
 
     /// `cin = [s | a]` twice (once per critic) from `(M, B, o)` and `(M, B, A)`.
@@ -342,6 +319,7 @@ impl<B: Backend> Sac<B> {
 
     /// One gradient step of every agent on `(M, B)` transitions: `obs`, `next_obs` normalised
     /// `(M, B, o)`, `actions (M, B, A)`, training `rewards (M, B)` and `terminated (M, B)`.
+    /// On the GPU the work is submitted, not waited for; [`Sac::stats`] reads its losses.
     pub fn update(
         &mut self,
         b: &B,
@@ -350,15 +328,23 @@ impl<B: Backend> Sac<B> {
         next_obs: &[f32],
         rewards: &[f32],
         terminated: &[bool],
-    ) -> crate::engine::Result<UpdateStats> {
+    ) -> crate::engine::Result<()> {
         let (m, bs, a) = (self.models, self.config.batch_size, self.act_dim);
-        let gamma = self.config.gamma;
+        let d = self.dims();
+        let not_done: Vec<f32> = terminated
+            .iter()
+            .map(|&t| if t { 0.0 } else { 1.0 })
+            .collect();
+        // Every host→device write first: on the GPU a write lands before the work recorded
+        // after it, so the update below is one command buffer.
         b.write(&mut self.bufs.obs, obs)?;
         b.write(&mut self.bufs.actions, actions)?;
         b.write(&mut self.bufs.next_obs, next_obs)?;
+        b.write(&mut self.bufs.rewards, rewards)?;
+        b.write(&mut self.bufs.not_done, &not_done)?;
         let counter = 2 * self.updates;
         self.updates += 1;
-        let alpha: Vec<f32> = self.log_alpha.iter().map(|l| l.exp()).collect();
+        b.exp(m, &self.entropy.log_alpha, &mut self.bufs.alpha)?;
 
         // --- TD target (no gradient): y = r + γ (1 − d) (min_j Q'_j(s', a') − α log π(a'|s')),
         // a' ~ π(·|s'). `d` is the *termination* flag only: a transition cut by the time limit
@@ -367,47 +353,39 @@ impl<B: Backend> Sac<B> {
         self.sample_policy(b, counter + 1, true)?;
         self.critic_input(b, true, Which::Next)?;
         self.critic_target.forward(b, &self.bufs.cin)?;
-        let q_next = b.read(self.critic_target.output())?; // (2M, B)
-        let logp_next = b.read(&self.bufs.logp_next)?; // (M, B)
-        let y = td_target(bs, gamma, &alpha, rewards, terminated, &q_next, &logp_next);
+        let x = &mut self.bufs;
+        b.sac_td_target(
+            d,
+            self.config.gamma,
+            self.critic_target.output(),
+            &x.logp_next,
+            &x.alpha,
+            &x.rewards,
+            &x.not_done,
+            &mut x.y,
+        )?;
 
         // --- Entropy coefficient (SB3 order: first): J(α) = −log α (log π(ã|s) + H̄), ã ~ π(·|s).
         self.actor.forward(b, &self.bufs.obs)?;
         self.sample_policy(b, counter, false)?;
-        let logp_pi = b.read(&self.bufs.logp_pi)?;
-        let mut stats = UpdateStats {
-            alpha: alpha.clone(),
-            ..UpdateStats::default()
-        };
-        for agent in 0..m {
-            let mean_lp = logp_pi[agent * bs..(agent + 1) * bs].iter().sum::<f32>() / bs as f32;
-            let g = -(mean_lp + self.target_entropy); // dJ/dlog α
-            stats
-                .alpha_loss
-                .push(-self.log_alpha[agent] * (mean_lp + self.target_entropy));
-            self.alpha_opt[agent].step(&mut self.log_alpha[agent], g, self.config.lr);
-        }
+        let x = &mut self.bufs;
+        let (lr, h) = (self.config.lr, self.target_entropy);
+        self.entropy
+            .step(b, d, lr, h, &x.logp_pi, &mut x.alpha_loss)?;
 
         // --- Critics: J(Q) = ½ Σ_j mean_b (Q_j(s, a) − y)²  ⇒  dJ/dQ_j = (Q_j − y) / B.
         self.critic_input(b, false, Which::Replayed)?;
         self.critic.forward(b, &self.bufs.cin)?;
-        let q = b.read(self.critic.output())?;
-        let mut dq = vec![0.0f32; 2 * m * bs];
-        let mut closs = vec![0.0f32; m];
-        let mut qmean = vec![0.0f32; m];
-        for j in 0..2 {
-            for i in 0..m * bs {
-                let e = q[j * m * bs + i] - y[i];
-                dq[j * m * bs + i] = e / bs as f32;
-                closs[i / bs] += 0.5 * e * e / bs as f32;
-                if j == 0 {
-                    qmean[i / bs] += q[i] / bs as f32;
-                }
-            }
-        }
-        b.write(&mut self.bufs.dq, &dq)?;
-        self.critic
-            .backward(b, &self.bufs.cin, &self.bufs.dq, None)?;
+        let x = &mut self.bufs;
+        b.sac_critic_grad(
+            d,
+            self.critic.output(),
+            &x.y,
+            &mut x.dq,
+            &mut x.critic_loss,
+            &mut x.q_mean,
+        )?;
+        self.critic.backward(b, &x.cin, &x.dq, None)?;
         self.critic_opt
             .step(b, &mut self.critic.params, &self.critic.grads)?;
 
@@ -415,32 +393,21 @@ impl<B: Backend> Sac<B> {
         // critics (as SB3); the gradient reaches ã only through the smaller critic (ties: Q_0).
         self.critic_input(b, false, Which::Pi)?;
         self.critic.forward(b, &self.bufs.cin)?;
-        let q_pi = b.read(self.critic.output())?;
-        let mut aloss = vec![0.0f32; m];
-        for i in 0..m * bs {
-            let (q0, q1) = (q_pi[i], q_pi[m * bs + i]);
-            let first = q0 <= q1;
-            dq[i] = if first { -1.0 / bs as f32 } else { 0.0 };
-            dq[m * bs + i] = if first { 0.0 } else { -1.0 / bs as f32 };
-            aloss[i / bs] += (alpha[i / bs] * logp_pi[i] - q0.min(q1)) / bs as f32;
-        }
-        b.write(&mut self.bufs.dq, &dq)?;
         let x = &mut self.bufs;
+        b.sac_actor_grad(
+            d,
+            self.critic.output(),
+            &x.logp_pi,
+            &x.alpha,
+            &mut x.dq,
+            &mut x.dlogp,
+            &mut x.actor_loss,
+        )?;
         // only dJ/da flows on: the critics' weight gradients are not needed here
         self.critic.backward_input(b, &x.cin, &x.dq, &mut x.dcin)?;
         let (o, cols) = (self.obs_dim, 2 * m * bs);
         b.split_cols(cols, o, a, &x.dcin, &mut x.dobs_unused, &mut x.dact_twin)?;
-        let dtwin = b.read(&x.dact_twin)?;
-        let n = m * bs * a;
-        let dact: Vec<f32> = (0..n).map(|i| dtwin[i] + dtwin[n + i]).collect();
-        b.write(&mut x.dact, &dact)?;
-        let dlogp: Vec<f32> = (0..m * bs).map(|i| alpha[i / bs] / bs as f32).collect();
-        b.write(&mut x.dlogp, &dlogp)?;
-        let d = PolicyDims {
-            models: m,
-            batch: bs,
-            act_dim: a,
-        };
+        b.add_halves(m * bs * a, &x.dact_twin, &mut x.dact)?;
         b.policy_backward(
             d,
             self.actor.output(),
@@ -460,12 +427,7 @@ impl<B: Backend> Sac<B> {
             &self.critic.params,
             &mut self.critic_target.params,
         )?;
-        b.sync()?;
-
-        stats.critic_loss = closs;
-        stats.actor_loss = aloss;
-        stats.q_mean = qmean;
-        Ok(stats)
+        b.flush()
     }
 }
 
@@ -493,33 +455,5 @@ mod tests {
         for (m, p) in ps.iter().enumerate() {
             assert_eq!(&unstack_params(&spec, 3, &st, m), p);
         }
-    }
-
-    #[test]
-    fn td_target_bootstraps_unless_terminated() {
-        // M = 2 agents, B = 2: q_next (2M, B) = critic 0 rows then critic 1 rows
-        let q_next = [1.0, 5.0, 2.0, 2.0, 3.0, 4.0, 1.0, 9.0];
-        let logp = [0.5, 0.5, -1.0, 0.0];
-        let alpha = [0.1, 2.0];
-        let y = td_target(
-            2,
-            0.9,
-            &alpha,
-            &[1.0; 4],
-            &[false, true, false, false],
-            &q_next,
-            &logp,
-        );
-        assert!((y[0] - (1.0 + 0.9 * (1.0 - 0.05))).abs() < 1e-6); // min picks critic 0
-        assert_eq!(y[1], 1.0); // terminated: reward only
-        assert!((y[2] - (1.0 + 0.9 * (1.0 + 2.0))).abs() < 1e-6); // min picks critic 1
-        assert!((y[3] - (1.0 + 0.9 * 2.0)).abs() < 1e-6);
-    }
-
-    #[test]
-    fn scalar_adam_first_step_is_lr_sign() {
-        let mut p = 0.0f32;
-        ScalarAdam::default().step(&mut p, 3.0, 1e-3);
-        assert!((p + 1e-3).abs() < 1e-7, "{p}");
     }
 }

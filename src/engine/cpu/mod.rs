@@ -10,6 +10,7 @@ mod linear;
 mod pairwise;
 mod policy;
 mod reduce;
+mod sac;
 mod simd_state;
 
 pub use elementwise::{sigmoid, softplus, NORM_EPS};
@@ -109,6 +110,9 @@ impl Backend for CpuBackend {
     }
     fn sync(&self) -> Result<()> {
         Ok(())
+    }
+    fn host_resident(&self) -> bool {
+        true
     }
     fn copy(
         &self,
@@ -518,11 +522,13 @@ impl Backend for CpuBackend {
         &self,
         d: PolicyDims,
         draw: PolicyDraw,
+        seeds: &Vec<u32>,
         head: &Vec<f32>,
         actions: &mut Vec<f32>,
         noise: &mut Vec<f32>,
         log_prob: &mut Vec<f32>,
     ) -> Result<()> {
+        checks::same_len("policy_sample", d.models, &[("seeds (M,)", seeds.len())])?;
         checks::policy(
             "policy_sample",
             &d,
@@ -533,7 +539,7 @@ impl Backend for CpuBackend {
             ],
             &[("log_prob (M, B)", log_prob.len())],
         )?;
-        policy::sample(d, draw, head, actions, noise, log_prob);
+        policy::sample(d, draw, seeds, head, actions, noise, log_prob);
         Ok(())
     }
 
@@ -789,6 +795,135 @@ impl Backend for CpuBackend {
             ],
         )?;
         baselines::sf_td_target(dim, phi, next1, next2, discount, y);
+        Ok(())
+    }
+
+    fn exp(&self, n: usize, x: &Vec<f32>, out: &mut Vec<f32>) -> Result<()> {
+        checks::same_len("exp", n, &[("x", x.len()), ("out", out.len())])?;
+        for (o, &v) in out.iter_mut().zip(x) {
+            *o = v.exp();
+        }
+        Ok(())
+    }
+
+    fn sac_td_target(
+        &self,
+        d: PolicyDims,
+        gamma: f32,
+        q_next: &Vec<f32>,
+        logp_next: &Vec<f32>,
+        alpha: &Vec<f32>,
+        rewards: &Vec<f32>,
+        not_done: &Vec<f32>,
+        y: &mut Vec<f32>,
+    ) -> Result<()> {
+        let bs = d.batch;
+        checks::agents(
+            "sac_td_target",
+            &d,
+            &[
+                ("q_next (2M, B)", q_next.len(), 2 * bs),
+                ("logp_next (M, B)", logp_next.len(), bs),
+                ("alpha (M,)", alpha.len(), 1),
+                ("rewards (M, B)", rewards.len(), bs),
+                ("not_done (M, B)", not_done.len(), bs),
+                ("y (M, B)", y.len(), bs),
+            ],
+        )?;
+        sac::td_target(bs, gamma, q_next, logp_next, alpha, rewards, not_done, y);
+        Ok(())
+    }
+
+    fn sac_critic_grad(
+        &self,
+        d: PolicyDims,
+        q: &Vec<f32>,
+        y: &Vec<f32>,
+        dq: &mut Vec<f32>,
+        critic_loss: &mut Vec<f32>,
+        q_mean: &mut Vec<f32>,
+    ) -> Result<()> {
+        let bs = d.batch;
+        checks::agents(
+            "sac_critic_grad",
+            &d,
+            &[
+                ("q (2M, B)", q.len(), 2 * bs),
+                ("y (M, B)", y.len(), bs),
+                ("dq (2M, B)", dq.len(), 2 * bs),
+                ("critic_loss (M,)", critic_loss.len(), 1),
+                ("q_mean (M,)", q_mean.len(), 1),
+            ],
+        )?;
+        sac::critic_grad(bs, q, y, dq, critic_loss, q_mean);
+        Ok(())
+    }
+
+    fn sac_actor_grad(
+        &self,
+        d: PolicyDims,
+        q_pi: &Vec<f32>,
+        logp_pi: &Vec<f32>,
+        alpha: &Vec<f32>,
+        dq: &mut Vec<f32>,
+        dlogp: &mut Vec<f32>,
+        actor_loss: &mut Vec<f32>,
+    ) -> Result<()> {
+        let bs = d.batch;
+        checks::agents(
+            "sac_actor_grad",
+            &d,
+            &[
+                ("q_pi (2M, B)", q_pi.len(), 2 * bs),
+                ("logp_pi (M, B)", logp_pi.len(), bs),
+                ("alpha (M,)", alpha.len(), 1),
+                ("dq (2M, B)", dq.len(), 2 * bs),
+                ("dlogp (M, B)", dlogp.len(), bs),
+                ("actor_loss (M,)", actor_loss.len(), 1),
+            ],
+        )?;
+        sac::actor_grad(bs, q_pi, logp_pi, alpha, dq, dlogp, actor_loss);
+        Ok(())
+    }
+
+    fn entropy_coef_step(
+        &self,
+        d: PolicyDims,
+        step: u32,
+        lr: f32,
+        target_entropy: f32,
+        logp_pi: &Vec<f32>,
+        log_alpha: &mut Vec<f32>,
+        adam: &mut Vec<f32>,
+        alpha_loss: &mut Vec<f32>,
+    ) -> Result<()> {
+        checks::agents(
+            "entropy_coef_step",
+            &d,
+            &[
+                ("logp_pi (M, B)", logp_pi.len(), d.batch),
+                ("log_alpha (M,)", log_alpha.len(), 1),
+                ("adam (2M,)", adam.len(), 2),
+                ("alpha_loss (M,)", alpha_loss.len(), 1),
+            ],
+        )?;
+        sac::entropy_coef_step(
+            d.batch,
+            step,
+            lr,
+            target_entropy,
+            logp_pi,
+            log_alpha,
+            adam,
+            alpha_loss,
+        );
+        Ok(())
+    }
+
+    fn add_halves(&self, n: usize, x: &Vec<f32>, out: &mut Vec<f32>) -> Result<()> {
+        checks::same_len("add_halves", n, &[("out (n,)", out.len())])?;
+        checks::same_len("add_halves", 2 * n, &[("x (2n,)", x.len())])?;
+        sac::add_halves(x, out);
         Ok(())
     }
 }

@@ -28,6 +28,7 @@ pub fn sech2(u: f32) -> f32 {
 pub fn sample(
     d: PolicyDims,
     draw: PolicyDraw,
+    seeds: &[u32],
     head: &[f32],
     actions: &mut [f32],
     noise: &mut [f32],
@@ -43,7 +44,11 @@ pub fn sample(
             let eps = if draw.deterministic {
                 0.0
             } else {
-                normal(draw.seed, draw.counter, idx as u32)
+                normal(
+                    seeds[r / d.batch],
+                    draw.counter,
+                    (idx % (d.batch * a)) as u32,
+                )
             };
             let u = h[k] + ls.exp() * eps;
             actions[idx] = u.tanh();

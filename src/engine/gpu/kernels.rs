@@ -18,10 +18,11 @@ pub enum Shader {
     PolicyBackward,
     Layout,
     Baselines,
+    Sac,
 }
 
 impl Shader {
-    pub const ALL: [Shader; 13] = [
+    pub const ALL: [Shader; 14] = [
         Shader::Linear,
         Shader::Elementwise,
         Shader::Optim,
@@ -35,6 +36,7 @@ impl Shader {
         Shader::PolicyBackward,
         Shader::Layout,
         Shader::Baselines,
+        Shader::Sac,
     ];
 
     pub fn file(self) -> &'static str {
@@ -52,6 +54,7 @@ impl Shader {
             Shader::PolicyBackward => "policy_backward.wgsl",
             Shader::Layout => "layout.wgsl",
             Shader::Baselines => "baselines.wgsl",
+            Shader::Sac => "sac.wgsl",
         }
     }
 
@@ -78,6 +81,7 @@ impl Shader {
             Shader::PolicyBackward => wgsl!("policy_backward.wgsl").into(),
             Shader::Layout => wgsl!("layout.wgsl").into(),
             Shader::Baselines => wgsl!("baselines.wgsl").into(),
+            Shader::Sac => wgsl!("sac.wgsl").into(),
         }
     }
 
@@ -93,10 +97,11 @@ impl Shader {
             Shader::NormBackward => &[true, true, true, false],
             Shader::Pairwise => &[true, true, true, true, true, true, false, false],
             Shader::Gather => &[true, true, true, false],
-            Shader::PolicySample => &[true, false, false, false],
+            Shader::PolicySample => &[true, false, false, false, true],
             Shader::PolicyBackward => &[true, true, true, true, true, false],
             Shader::Layout => &[true, true, false, false],
             Shader::Baselines => &[true, true, true, true, false, false],
+            Shader::Sac => &[true, true, true, true, true, false, false, false],
         }
     }
 }
@@ -139,11 +144,17 @@ pub enum Kernel {
     LerpRows,
     SmoothTargetActions,
     SfTdTarget,
+    ExpElems,
+    SacTdTarget,
+    SacCriticGrad,
+    SacActorGrad,
+    EntropyCoefStep,
+    AddHalves,
 }
 
 impl Kernel {
     /// Every kernel, in declaration order.
-    pub const ALL: [Kernel; 35] = [
+    pub const ALL: [Kernel; 41] = [
         Kernel::Gemm,
         Kernel::ActBackward,
         Kernel::BiasGrad,
@@ -179,6 +190,12 @@ impl Kernel {
         Kernel::LerpRows,
         Kernel::SmoothTargetActions,
         Kernel::SfTdTarget,
+        Kernel::ExpElems,
+        Kernel::SacTdTarget,
+        Kernel::SacCriticGrad,
+        Kernel::SacActorGrad,
+        Kernel::EntropyCoefStep,
+        Kernel::AddHalves,
     ];
 }
 
@@ -215,6 +232,12 @@ impl Kernel {
             | Kernel::LerpRows
             | Kernel::SmoothTargetActions
             | Kernel::SfTdTarget => Shader::Baselines,
+            Kernel::ExpElems
+            | Kernel::SacTdTarget
+            | Kernel::SacCriticGrad
+            | Kernel::SacActorGrad
+            | Kernel::EntropyCoefStep
+            | Kernel::AddHalves => Shader::Sac,
         }
     }
 
@@ -255,6 +278,12 @@ impl Kernel {
             Kernel::LerpRows => "lerp_rows",
             Kernel::SmoothTargetActions => "smooth_target_actions",
             Kernel::SfTdTarget => "sf_td_target",
+            Kernel::ExpElems => "exp_elems",
+            Kernel::SacTdTarget => "sac_td_target",
+            Kernel::SacCriticGrad => "sac_critic_grad",
+            Kernel::SacActorGrad => "sac_actor_grad",
+            Kernel::EntropyCoefStep => "entropy_coef_step",
+            Kernel::AddHalves => "add_halves",
         }
     }
 }

@@ -322,6 +322,34 @@ fn baseline(
     g.dispatch(kernel, &p, &bufs, g.grid(threads, 256))
 }
 
+/// One `sac.wgsl` dispatch: up to five inputs and three outputs (the rest bound to dummies),
+/// over `groups` workgroups.
+fn sac_pass(
+    g: &GpuBackend,
+    kernel: Kernel,
+    p: uniforms::Sac,
+    ins: &[&wgpu::Buffer],
+    outs: &[&wgpu::Buffer],
+    groups: [u32; 3],
+) -> Result<()> {
+    debug_assert!(ins.len() <= 5 && !outs.is_empty() && outs.len() <= 3);
+    let (ro, rw) = g.dummies();
+    let mut bufs = [ro, ro, ro, ro, ro, rw, rw, rw];
+    bufs[..ins.len()].copy_from_slice(ins);
+    bufs[5..5 + outs.len()].copy_from_slice(outs);
+    g.dispatch(kernel, &p, &bufs, groups)
+}
+
+/// The `sac.wgsl` uniform of M agents × B transitions.
+fn sac_dims(d: &PolicyDims) -> Result<uniforms::Sac> {
+    Ok(uniforms::Sac {
+        models: u(d.models, "M")?,
+        batch: u(d.batch, "B")?,
+        n: u(d.models * d.batch, "M · B")?,
+        ..Default::default()
+    })
+}
+
 /// The uniform of an elementwise pass over `n` elements with scalar `scale`, bound `bound`.
 fn base_n(n: usize, scale: f32, bound: f32) -> Result<uniforms::Base> {
     Ok(uniforms::Base {
@@ -416,6 +444,9 @@ impl Backend for GpuBackend {
     fn sync(&self) -> Result<()> {
         let index = self.submit()?;
         self.wait(index)
+    }
+    fn flush(&self) -> Result<()> {
+        self.submit().map(|_| ())
     }
     fn transfers(&self) -> crate::engine::Transfers {
         self.transfers.get()
@@ -939,11 +970,13 @@ impl Backend for GpuBackend {
         &self,
         d: PolicyDims,
         draw: PolicyDraw,
+        seeds: &GpuIdx,
         head: &GpuBuf,
         actions: &mut GpuBuf,
         noise: &mut GpuBuf,
         log_prob: &mut GpuBuf,
     ) -> Result<()> {
+        checks::same_len("policy_sample", d.models, &[("seeds (M,)", seeds.len)])?;
         checks::policy(
             "policy_sample",
             &d,
@@ -957,7 +990,7 @@ impl Backend for GpuBackend {
         let p = uniforms::Policy {
             rows: u(d.rows(), "rows")?,
             act_dim: u(d.act_dim, "A")?,
-            seed: draw.seed,
+            batch: u(d.batch, "B")?,
             counter: draw.counter,
             deterministic: draw.deterministic as u32,
             ..Default::default()
@@ -970,6 +1003,7 @@ impl Backend for GpuBackend {
                 &actions.buffer,
                 &noise.buffer,
                 &log_prob.buffer,
+                &seeds.buffer,
             ],
             self.grid(d.rows(), 256),
         )
@@ -1396,6 +1430,186 @@ impl Backend for GpuBackend {
             &[&phi.buffer, &next1.buffer, &next2.buffer, &discount.buffer],
             &[&y.buffer],
             rows * dim,
+        )
+    }
+
+    fn exp(&self, n: usize, x: &GpuBuf, out: &mut GpuBuf) -> Result<()> {
+        checks::same_len("exp", n, &[("x", x.len), ("out", out.len)])?;
+        let p = uniforms::Sac {
+            n: u(n, "n")?,
+            ..Default::default()
+        };
+        let groups = self.grid(n, 256);
+        sac_pass(
+            self,
+            Kernel::ExpElems,
+            p,
+            &[&x.buffer],
+            &[&out.buffer],
+            groups,
+        )
+    }
+
+    fn sac_td_target(
+        &self,
+        d: PolicyDims,
+        gamma: f32,
+        q_next: &GpuBuf,
+        logp_next: &GpuBuf,
+        alpha: &GpuBuf,
+        rewards: &GpuBuf,
+        not_done: &GpuBuf,
+        y: &mut GpuBuf,
+    ) -> Result<()> {
+        let bs = d.batch;
+        checks::agents(
+            "sac_td_target",
+            &d,
+            &[
+                ("q_next (2M, B)", q_next.len, 2 * bs),
+                ("logp_next (M, B)", logp_next.len, bs),
+                ("alpha (M,)", alpha.len, 1),
+                ("rewards (M, B)", rewards.len, bs),
+                ("not_done (M, B)", not_done.len, bs),
+                ("y (M, B)", y.len, bs),
+            ],
+        )?;
+        let p = uniforms::Sac {
+            gamma,
+            ..sac_dims(&d)?
+        };
+        sac_pass(
+            self,
+            Kernel::SacTdTarget,
+            p,
+            &[
+                &q_next.buffer,
+                &logp_next.buffer,
+                &alpha.buffer,
+                &rewards.buffer,
+                &not_done.buffer,
+            ],
+            &[&y.buffer],
+            self.grid(d.models * bs, 256),
+        )
+    }
+
+    fn sac_critic_grad(
+        &self,
+        d: PolicyDims,
+        q: &GpuBuf,
+        y: &GpuBuf,
+        dq: &mut GpuBuf,
+        critic_loss: &mut GpuBuf,
+        q_mean: &mut GpuBuf,
+    ) -> Result<()> {
+        let bs = d.batch;
+        checks::agents(
+            "sac_critic_grad",
+            &d,
+            &[
+                ("q (2M, B)", q.len, 2 * bs),
+                ("y (M, B)", y.len, bs),
+                ("dq (2M, B)", dq.len, 2 * bs),
+                ("critic_loss (M,)", critic_loss.len, 1),
+                ("q_mean (M,)", q_mean.len, 1),
+            ],
+        )?;
+        sac_pass(
+            self,
+            Kernel::SacCriticGrad,
+            sac_dims(&d)?,
+            &[&q.buffer, &y.buffer],
+            &[&dq.buffer, &critic_loss.buffer, &q_mean.buffer],
+            [u(d.models, "M")?, 1, 1],
+        )
+    }
+
+    fn sac_actor_grad(
+        &self,
+        d: PolicyDims,
+        q_pi: &GpuBuf,
+        logp_pi: &GpuBuf,
+        alpha: &GpuBuf,
+        dq: &mut GpuBuf,
+        dlogp: &mut GpuBuf,
+        actor_loss: &mut GpuBuf,
+    ) -> Result<()> {
+        let bs = d.batch;
+        checks::agents(
+            "sac_actor_grad",
+            &d,
+            &[
+                ("q_pi (2M, B)", q_pi.len, 2 * bs),
+                ("logp_pi (M, B)", logp_pi.len, bs),
+                ("alpha (M,)", alpha.len, 1),
+                ("dq (2M, B)", dq.len, 2 * bs),
+                ("dlogp (M, B)", dlogp.len, bs),
+                ("actor_loss (M,)", actor_loss.len, 1),
+            ],
+        )?;
+        sac_pass(
+            self,
+            Kernel::SacActorGrad,
+            sac_dims(&d)?,
+            &[&q_pi.buffer, &logp_pi.buffer, &alpha.buffer],
+            &[&dq.buffer, &dlogp.buffer, &actor_loss.buffer],
+            [u(d.models, "M")?, 1, 1],
+        )
+    }
+
+    fn entropy_coef_step(
+        &self,
+        d: PolicyDims,
+        step: u32,
+        lr: f32,
+        target_entropy: f32,
+        logp_pi: &GpuBuf,
+        log_alpha: &mut GpuBuf,
+        adam: &mut GpuBuf,
+        alpha_loss: &mut GpuBuf,
+    ) -> Result<()> {
+        checks::agents(
+            "entropy_coef_step",
+            &d,
+            &[
+                ("logp_pi (M, B)", logp_pi.len, d.batch),
+                ("log_alpha (M,)", log_alpha.len, 1),
+                ("adam (2M,)", adam.len, 2),
+                ("alpha_loss (M,)", alpha_loss.len, 1),
+            ],
+        )?;
+        let p = uniforms::Sac {
+            step,
+            lr,
+            target_entropy,
+            ..sac_dims(&d)?
+        };
+        sac_pass(
+            self,
+            Kernel::EntropyCoefStep,
+            p,
+            &[&logp_pi.buffer],
+            &[&log_alpha.buffer, &adam.buffer, &alpha_loss.buffer],
+            [u(d.models, "M")?, 1, 1],
+        )
+    }
+
+    fn add_halves(&self, n: usize, x: &GpuBuf, out: &mut GpuBuf) -> Result<()> {
+        checks::same_len("add_halves", n, &[("out (n,)", out.len)])?;
+        checks::same_len("add_halves", 2 * n, &[("x (2n,)", x.len)])?;
+        let p = uniforms::Sac {
+            n: u(n, "n")?,
+            ..Default::default()
+        };
+        let groups = self.grid(n, 256);
+        sac_pass(
+            self,
+            Kernel::AddHalves,
+            p,
+            &[&x.buffer],
+            &[&out.buffer],
+            groups,
         )
     }
 }

@@ -113,7 +113,7 @@ uniform! {
 uniform! {
     /// Squashed-Gaussian action sampling (`policy_sample.wgsl`).
     Policy in PolicySample {
-        rows: u32, act_dim: u32, seed: u32, counter: u32,
+        rows: u32, act_dim: u32, batch: u32, counter: u32,
         deterministic: u32, _p0: u32, _p1: u32, _p2: u32,
     }
 }
@@ -138,6 +138,15 @@ uniform! {
     Base in Baselines {
         n: u32, rows: u32, dim: u32, _p0: u32,
         scale: f32, bound: f32, _p1: f32, _p2: f32,
+    }
+}
+
+uniform! {
+    /// SAC's per-update pieces (`sac.wgsl`): M agents × B transitions, `n` elements, Adam's
+    /// step, γ, the learning rate and the target entropy.
+    Sac in Sac {
+        models: u32, batch: u32, n: u32, step: u32,
+        gamma: f32, lr: f32, target_entropy: f32, _p0: f32,
     }
 }
 
@@ -192,6 +201,7 @@ mod tests {
         check::<PolicyB>();
         check::<Layout>();
         check::<Base>();
+        check::<Sac>();
     }
 
     /// Every shader has one uniform struct, and the test above covers each.
@@ -211,6 +221,7 @@ mod tests {
             PolicyB::SHADER,
             Layout::SHADER,
             Base::SHADER,
+            Sac::SHADER,
         ];
         for shader in Shader::ALL {
             assert!(covered.contains(&shader), "{}: no uniform", shader.file());
