@@ -195,6 +195,8 @@ fn report_groups_seeds_and_writes_tables_curves_and_maps() {
         "heatmaps/a-s0/preference.png",
         "holds its latent maps",
         "## Where the time goes",
+        "| × ConTraIRL |",
+        "| G1 | swimmer | ConTraIRL | preset |",
         "mean of 2 epochs after the first",
         "| sac update | ",
     ] {
@@ -215,6 +217,12 @@ fn report_groups_seeds_and_writes_tables_curves_and_maps() {
         (parts - epoch).abs() < 1e-3 * epoch.max(1.0),
         "{parts} vs {epoch}"
     );
+    // the cost table: G1 is the env's ConTraIRL reference, so its ratio is 1
+    let row = md
+        .lines()
+        .find(|l| l.starts_with("| G1 | swimmer | ConTraIRL | preset |"))
+        .unwrap();
+    assert!(row.contains(" | 1.00 | "), "{row}");
     for (png, panels) in [
         ("curves_swimmer_target.png", 3),
         ("curves_swimmer_source.png", 3),

@@ -345,11 +345,13 @@ fn gradient_penalty_double_backprop_matches_finite_differences() {
     let h = 1e-2f32;
     let want: Vec<f64> = (0..params.len())
         .map(|j| {
-            params[j] += h;
+            // restored exactly (x + h − 2h + h need not round back to x)
+            let orig = params[j];
+            params[j] = orig + h;
             let up = gp.penalty(&cpu, &params, &z, None).unwrap() as f64;
-            params[j] -= 2.0 * h;
+            params[j] = orig - h;
             let down = gp.penalty(&cpu, &params, &z, None).unwrap() as f64;
-            params[j] += h;
+            params[j] = orig;
             (up - down) / (2.0 * h as f64)
         })
         .collect();

@@ -43,6 +43,7 @@ pub mod gpu;
 pub mod nn;
 pub mod rng;
 pub mod shapes;
+pub mod tanh;
 pub mod testing;
 pub mod transfers;
 

@@ -26,7 +26,7 @@ impl Act {
         match self {
             Act::Identity => z,
             Act::Relu => z.max(0.0),
-            Act::Tanh => z.tanh(),
+            Act::Tanh => super::tanh::tanh(z),
         }
     }
 
@@ -52,7 +52,7 @@ impl Act {
         match self {
             Act::Identity => {}
             Act::Relu => ys.iter_mut().for_each(|v| *v = v.max(0.0)),
-            Act::Tanh => ys.iter_mut().for_each(|v| *v = v.tanh()),
+            Act::Tanh => super::tanh::tanh_in_place(ys),
         }
     }
 

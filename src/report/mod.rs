@@ -163,6 +163,7 @@ pub fn write_report(paths: &[PathBuf], out: &Path, include_oracle: bool) -> anyh
     timings::csv_lines(&times, &groups, &mut times_csv);
     if !times.is_empty() {
         md.push_str("\n## Where the time goes (`timings.csv`)\n");
+        md.push_str(&timings::cost_markdown(&times, &groups));
         md.push_str(&timings::markdown(&times, &groups));
     }
     md.push_str("\n## Runs\n\n| run | group | seed | epochs | scored epochs | targets, oracle-norm. | sources, oracle-norm. | directory |\n|---|---|---:|---|---|---:|---:|---|\n");

@@ -81,6 +81,49 @@ fn epoch_secs(t: &GroupTimes) -> f64 {
         .map_or(0.0, |p| p.1)
 }
 
+/// The epoch cost of every group against its env's ConTraIRL group (the one at its preset,
+/// else the first): `(group index, seconds per epoch, ratio)`, the ratio `None` where the
+/// env has no ConTraIRL group with timings.
+pub fn epoch_costs(times: &[GroupTimes], groups: &[Group]) -> Vec<(usize, f64, Option<f64>)> {
+    let reference = |env: &str| {
+        let of_env = || {
+            times.iter().filter(move |t| {
+                groups[t.group].env == env && groups[t.group].method == "ConTraIRL"
+            })
+        };
+        of_env()
+            .find(|t| groups[t.group].label == "preset")
+            .or_else(|| of_env().next())
+            .map(epoch_secs)
+    };
+    times
+        .iter()
+        .map(|t| {
+            let secs = epoch_secs(t);
+            let ratio = reference(&groups[t.group].env).map(|r| secs / r.max(1e-12));
+            (t.group, secs, ratio)
+        })
+        .collect()
+}
+
+/// One row per group: seconds per epoch and the ratio to its env's ConTraIRL epoch.
+pub fn cost_markdown(times: &[GroupTimes], groups: &[Group]) -> String {
+    let mut md = String::from(
+        "
+| group | env | method | variant | s per epoch | × ConTraIRL | epochs averaged |\n|---|---|---|---|---:|---:|---:|\n",
+    );
+    for ((gi, secs, ratio), t) in epoch_costs(times, groups).into_iter().zip(times) {
+        let g = &groups[gi];
+        let ratio = ratio.map_or_else(|| "n/a".into(), |r| format!("{r:.2}"));
+        let _ = writeln!(
+            md,
+            "| {} | {} | {} | {} | {secs:.2} | {ratio} | {} |",
+            g.id, g.env, g.method, g.label, t.epochs
+        );
+    }
+    md
+}
+
 /// A markdown table per group: seconds per epoch and share of the epoch, by phase.
 pub fn markdown(times: &[GroupTimes], groups: &[Group]) -> String {
     let mut md = String::new();
