@@ -92,6 +92,39 @@ fn training_is_identical_under_load_and_with_another_thread_count() {
     );
 }
 
+/// `run.relabel_cache` (each drawn transition's reward computed once per epoch) gives the
+/// run that relabelling every batch in full gives, bit for bit: ConTraIRL, ConTraIRL with a
+/// replay of 150 that wraps within each epoch (slots reused by newer transitions), TraIRL.
+#[test]
+fn relabel_cache_gives_the_run_of_relabelling_every_batch() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = |name: &str, method: Method, text: &str, cache: bool| {
+        let out = dir.path().join(name);
+        let mut c = config(text);
+        c.run.relabel_cache = cache;
+        in_pool(2, || {
+            train_new(&CpuBackend::new(), &out, &spec(method), &c, &mut Quiet).unwrap()
+        });
+        out
+    };
+    let (a, b) = (
+        run("every", Method::Contrairl, SMALL, false),
+        run("cached", Method::Contrairl, SMALL, true),
+    );
+    assert_same_run(&a, &b);
+    let wraps = format!("{SMALL}buffer_size = 150\n");
+    let (a, b) = (
+        run("w-every", Method::Contrairl, &wraps, false),
+        run("w-cached", Method::Contrairl, &wraps, true),
+    );
+    assert_same_run(&a, &b);
+    let (a, b) = (
+        run("t-every", Method::Trairl, SMALL, false),
+        run("t-cached", Method::Trairl, SMALL, true),
+    );
+    assert_same_run(&a, &b);
+}
+
 fn small_config_file(dir: &Path) -> PathBuf {
     let p = dir.join("small.toml");
     std::fs::write(&p, SMALL).unwrap();

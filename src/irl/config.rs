@@ -274,6 +274,12 @@ pub struct RunConfig {
     /// What SAC optimises (see [`RewardKind`]).
     #[serde(default)]
     pub reward: RewardKind,
+    /// SAC reuses a drawn transition's learned reward until the next reward-learning phase
+    /// instead of recomputing it in every batch it is drawn into (for a method whose reward
+    /// is a function of the row and its parameters alone; C-AIRL's running normaliser is
+    /// not): the same rewards, each computed once per transition and epoch.
+    #[serde(default = "yes")]
+    pub relabel_cache: bool,
     /// Worker threads for the envs and the CPU backend (0 = all cores).
     pub threads: usize,
 }

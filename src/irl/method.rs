@@ -246,6 +246,14 @@ pub trait RewardModel<B: Backend> {
     /// The reward `(n,)` of every row.
     fn reward(&mut self, b: &B, rows: &RewardRows, why: RewardUse) -> anyhow::Result<Vec<f32>>;
 
+    /// Whether a row's training reward depends on that row and the parameters alone — not
+    /// on the other rows of its batch nor on statistics SAC's batches update — so that it
+    /// may be computed once per transition between two reward-learning phases
+    /// (`run.relabel_cache`). `false` unless a method says so.
+    fn reward_is_per_row(&self) -> bool {
+        false
+    }
+
     /// Everything a resume needs (parameters, optimiser moments, statistics).
     fn save(&self, b: &B, ck: &mut Checkpoint) -> anyhow::Result<()>;
 

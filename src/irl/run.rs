@@ -642,12 +642,13 @@ impl<'a, B: Backend> State<'a, B> {
         let b = self.b;
         match &mut self.trainer {
             Learner::Sac(t) => {
-                let mut learned = LearnedReward {
-                    backend: b,
-                    model: self.model.as_mut(),
-                    norm: &self.pool.norm,
-                    contexts: &self.ctx_ids,
-                };
+                let mut learned = LearnedReward::new(
+                    b,
+                    self.model.as_mut(),
+                    &self.pool.norm,
+                    &self.ctx_ids,
+                    self.config.run.relabel_cache,
+                );
                 let mut truth = GroundTruth;
                 let reward: &mut dyn RewardSource = if ground_truth {
                     &mut truth

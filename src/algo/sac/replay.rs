@@ -35,6 +35,9 @@ pub struct ReplayBuffer {
     capacity: usize,
     len: usize,
     pos: usize,
+    /// Transitions pushed since this buffer was made or restored: the ordinal of the next
+    /// one (slot `ordinal mod capacity`).
+    pushes: u64,
     obs: Vec<f32>,
     next_obs: Vec<f32>,
     actions: Vec<f32>,
@@ -53,6 +56,7 @@ impl ReplayBuffer {
             capacity,
             len: 0,
             pos: 0,
+            pushes: 0,
             obs: Vec::new(),
             next_obs: Vec::new(),
             actions: Vec::new(),
@@ -112,6 +116,16 @@ impl ReplayBuffer {
             self.next_phase[i] = t.next_phase;
         }
         self.pos = (self.pos + 1) % self.capacity;
+        self.pushes += 1;
+    }
+
+    /// The ordinal of the transition now in slot `i` (its place in the push order): two
+    /// draws with one ordinal are one transition, so a learned reward can be cached per
+    /// ordinal while the buffer wraps.
+    pub fn ordinal(&self, i: usize) -> u64 {
+        debug_assert!(i < self.len);
+        let (p, c, i) = (self.pushes, self.capacity as u64, i as u64);
+        p - 1 - (p - 1 - i) % c
     }
 
     /// Stored transition `i` (in insertion order until the buffer wraps):
@@ -142,6 +156,8 @@ impl ReplayBuffer {
             out.env_reward.push(self.rewards[i]);
             out.terminated.push(self.terminated[i]);
             out.next_phase.push(self.next_phase[i]);
+            out.slots.push(i as u32);
+            out.ordinals.push(self.ordinal(i));
         }
     }
 
@@ -271,6 +287,12 @@ impl ReplayBuffer {
             capacity,
             len: n,
             pos,
+            // consistent with `pos` (pushes ≡ pos mod capacity, every slot written)
+            pushes: if n < capacity {
+                n as u64
+            } else {
+                (capacity + pos) as u64
+            },
             obs: get("obs", n * obs_dim)?,
             next_obs: get("next_obs", n * obs_dim)?,
             actions: get("actions", n * act_dim)?,
@@ -301,6 +323,10 @@ pub struct SampledBatch {
     pub terminated: Vec<bool>,
     /// `(M, B)`: phase ψ of `next_obs`.
     pub next_phase: Vec<f32>,
+    /// `(M, B)`: the slot each row was drawn from in its agent's buffer.
+    pub slots: Vec<u32>,
+    /// `(M, B)`: the drawn transition's ordinal ([`ReplayBuffer::ordinal`]).
+    pub ordinals: Vec<u64>,
 }
 
 impl SampledBatch {
@@ -316,6 +342,8 @@ impl SampledBatch {
             env_reward: std::mem::take(&mut self.env_reward),
             terminated: std::mem::take(&mut self.terminated),
             next_phase: std::mem::take(&mut self.next_phase),
+            slots: std::mem::take(&mut self.slots),
+            ordinals: std::mem::take(&mut self.ordinals),
         };
         self.obs.clear();
         self.actions.clear();
@@ -323,6 +351,8 @@ impl SampledBatch {
         self.env_reward.clear();
         self.terminated.clear();
         self.next_phase.clear();
+        self.slots.clear();
+        self.ordinals.clear();
     }
 }
 
@@ -355,6 +385,15 @@ mod tests {
         rb.sample_into(&mut rand_chacha::ChaCha8Rng::seed_from_u64(0), 8, &mut out);
         assert_eq!(out.obs.len(), 8);
         assert!(out.env_reward.iter().all(|&r| r == 1.0 || r == 2.0));
+        // slot 0 was overwritten by the third push: ordinals follow the push order
+        assert_eq!([rb.ordinal(0), rb.ordinal(1)], [2, 1]);
+        for j in 0..8 {
+            assert_eq!(
+                out.ordinals[j] as f32, out.env_reward[j],
+                "reward i was push i"
+            );
+            assert_eq!(out.ordinals[j] % 2, out.slots[j] as u64);
+        }
     }
 
     /// Segments split at episode starts and ends, the ring's overwritten start dropped, the

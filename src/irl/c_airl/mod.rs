@@ -204,6 +204,12 @@ impl<B: Backend> RewardModel<B> for CAirl<B> {
         })
     }
 
+    /// `g` and the shaped logit are; `RunningNorm(g)` (the default) is not: its statistics
+    /// follow every SAC batch.
+    fn reward_is_per_row(&self) -> bool {
+        self.config.reward != PolicyReward::NormalizedG
+    }
+
     /// The reward of `c_airl.reward` on every row: by default RunningNorm(g(s; c)), the
     /// statistics updated first on SAC's batches ([`RewardUse::Train`]).
     fn reward(&mut self, b: &B, rows: &RewardRows, why: RewardUse) -> anyhow::Result<Vec<f32>> {

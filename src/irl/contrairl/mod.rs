@@ -140,6 +140,11 @@ impl<B: Backend> RewardModel<B> for ContraModel<B> {
 
     /// R(s′, d, g) of Eq. 3 at the phase of s′ (s and the termination do not enter), with the
     /// joint space's share where `encoder.joint_weight > 0`.
+    /// Eq. 3 of the row's next state, context and phase under fixed encoders and centroids.
+    fn reward_is_per_row(&self) -> bool {
+        true
+    }
+
     fn reward(&mut self, b: &B, rows: &RewardRows, _why: RewardUse) -> anyhow::Result<Vec<f32>> {
         ContraModel::reward(
             self,

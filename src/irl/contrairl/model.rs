@@ -117,13 +117,13 @@ pub struct Space<B: Backend> {
     /// One-hot descriptors of the factor values `(G, G)`.
     descriptors: B::Buf,
     pub encoder: Encoder<B>,
-    infer: Encoder<B>,
+    /// Inference passes (reward relabelling, buffer refresh, evaluation): a full one of the
+    /// SAC batch of all agents, so relabelling a batch is one pass without padding, and a
+    /// small one for the few rows a cached relabel still needs (`run.relabel_cache`).
+    infer: [InferPass<B>; 2],
     opt_ctx: Adam<B>,
     opt_trunk: Adam<B>,
     pub centroids: PhaseCentroids,
-    /// Rows per inference pass (reward relabelling, buffer refresh, evaluation): the SAC
-    /// batch of all agents, so relabelling is one pass without padding.
-    infer_rows: usize,
     n: usize,
     u: B::Buf,
     norms: B::Buf,
@@ -140,10 +140,36 @@ pub struct Space<B: Backend> {
     du_cal: B::Buf,
     dc_unused: B::Buf,
     loss: B::Buf,
-    infer_u: B::Buf,
-    infer_norms: B::Buf,
-    infer_c: B::Buf,
-    infer_sim: B::Buf,
+}
+
+/// One inference pass of `rows` rows: a copy of the encoder and its buffers.
+struct InferPass<B: Backend> {
+    rows: usize,
+    encoder: Encoder<B>,
+    /// `(rows, k)` unit latents, `(rows,)` norms, `(rows, k)` centroids, `(rows,)` cosines.
+    u: B::Buf,
+    norms: B::Buf,
+    c: B::Buf,
+    sim: B::Buf,
+}
+
+impl<B: Backend> InferPass<B> {
+    fn new(b: &B, spec: EncoderSpec, rows: usize, seed: u64) -> anyhow::Result<Self> {
+        let k = spec.latent;
+        Ok(InferPass {
+            rows,
+            encoder: Encoder::new(b, spec, rows, seed)?,
+            u: b.zeros(rows * k)?,
+            norms: b.zeros(rows)?,
+            c: b.zeros(rows * k)?,
+            sim: b.zeros(rows)?,
+        })
+    }
+}
+
+/// Rows of the small inference pass: 1/16 of the full one (at least 1).
+fn small_pass_rows(infer_rows: usize) -> usize {
+    (infer_rows / 16).max(1)
 }
 
 fn one_hot(g: usize) -> Vec<f32> {
@@ -175,7 +201,10 @@ impl<B: Backend> Space<B> {
         let n = train.encoder.batch;
         let k = config.latent;
         let encoder = Encoder::new(b, spec.clone(), 2 * n, seed)?;
-        let infer = Encoder::new(b, spec, infer_rows, seed)?;
+        let infer = [
+            InferPass::new(b, spec.clone(), infer_rows, seed)?,
+            InferPass::new(b, spec, small_pass_rows(infer_rows), seed)?,
+        ];
         let adam = AdamConfig {
             lr: train.encoder.lr,
             weight_decay: train.encoder.weight_decay,
@@ -199,7 +228,6 @@ impl<B: Backend> Space<B> {
             groups,
             encoder,
             infer,
-            infer_rows,
             n,
             u: z(2 * n * k)?,
             norms: z(2 * n)?,
@@ -216,10 +244,6 @@ impl<B: Backend> Space<B> {
             du_cal: z(2 * n * k)?,
             dc_unused: z(2 * n * k)?,
             loss: z(2)?,
-            infer_u: z(infer_rows * k)?,
-            infer_norms: z(infer_rows)?,
-            infer_c: z(infer_rows * k)?,
-            infer_sim: z(infer_rows)?,
         })
     }
 
@@ -320,26 +344,42 @@ impl<B: Backend> Space<B> {
         self.sync_infer(b)
     }
 
-    /// Copies the trained parameters into the inference encoder (after every step and load;
-    /// both start from the same seed).
+    /// Copies the trained parameters into the inference encoders (after every step and load;
+    /// all start from the same seed).
     fn sync_infer(&mut self, b: &B) -> anyhow::Result<()> {
-        let n = b.len(&self.encoder.input.ctx.params);
-        b.copy(
-            &self.encoder.input.ctx.params,
-            0,
-            &mut self.infer.input.ctx.params,
-            0,
-            n,
-        )?;
-        let n = b.len(&self.encoder.trunk.params);
-        b.copy(
-            &self.encoder.trunk.params,
-            0,
-            &mut self.infer.trunk.params,
-            0,
-            n,
-        )?;
+        for pass in &mut self.infer {
+            let n = b.len(&self.encoder.input.ctx.params);
+            b.copy(
+                &self.encoder.input.ctx.params,
+                0,
+                &mut pass.encoder.input.ctx.params,
+                0,
+                n,
+            )?;
+            let n = b.len(&self.encoder.trunk.params);
+            b.copy(
+                &self.encoder.trunk.params,
+                0,
+                &mut pass.encoder.trunk.params,
+                0,
+                n,
+            )?;
+        }
         Ok(())
+    }
+
+    /// `(start, len, pass)` chunks covering `n` rows: full passes, the last chunk on the
+    /// small pass where it fits.
+    fn chunks(&self, n: usize) -> Vec<(usize, usize, usize)> {
+        let (full, small) = (self.infer[0].rows, self.infer[1].rows);
+        let mut out = Vec::new();
+        let mut at = 0;
+        while at < n {
+            let len = (n - at).min(full);
+            out.push((at, len, usize::from(len <= small)));
+            at += len;
+        }
+        out
     }
 
     /// Raw latents `(n, k)` of normalised `states: (n, obs)` with factor ids `groups`.
@@ -347,16 +387,15 @@ impl<B: Backend> Space<B> {
         let o = states.len() / groups.len().max(1);
         let k = self.config.latent;
         let mut out = Vec::with_capacity(groups.len() * k);
-        for (rows, g) in states
-            .chunks(self.infer_rows * o)
-            .zip(groups.chunks(self.infer_rows))
-        {
-            let (x, ids) = pad(rows, g, o, self.infer_rows);
+        for (at, len, p) in self.chunks(groups.len()) {
+            let pass = &mut self.infer[p];
+            let g = &groups[at..at + len];
+            let (x, ids) = pad(&states[at * o..(at + len) * o], g, o, pass.rows);
             let xb = b.upload(&x)?;
             let gb = b.upload_u32(&ids)?;
-            self.infer.forward(b, &self.descriptors, &xb, &gb)?;
-            let z = b.read(self.infer.output())?;
-            out.extend_from_slice(&z[..g.len() * k]);
+            pass.encoder.forward(b, &self.descriptors, &xb, &gb)?;
+            let z = b.read(pass.encoder.output())?;
+            out.extend_from_slice(&z[..len * k]);
         }
         Ok(out)
     }
@@ -388,36 +427,28 @@ impl<B: Backend> Space<B> {
         let o = states.len() / groups.len().max(1);
         let k = self.config.latent;
         let mut out = Vec::with_capacity(groups.len());
-        let mut c = Vec::with_capacity(self.infer_rows * k);
-        for ((rows, g), p) in states
-            .chunks(self.infer_rows * o)
-            .zip(groups.chunks(self.infer_rows))
-            .zip(phases.chunks(self.infer_rows))
-        {
-            let (x, ids) = pad(rows, g, o, self.infer_rows);
+        let mut c = Vec::with_capacity(self.infer[0].rows * k);
+        for (at, len, p) in self.chunks(groups.len()) {
+            let pass = &mut self.infer[p];
+            let (g, ph) = (&groups[at..at + len], &phases[at..at + len]);
+            let (x, ids) = pad(&states[at * o..(at + len) * o], g, o, pass.rows);
             c.clear();
-            self.centroids.gather_into(g, p, &mut c);
-            c.resize(self.infer_rows * k, 0.0);
+            self.centroids.gather_into(g, ph, &mut c);
+            c.resize(pass.rows * k, 0.0);
             let xb = b.upload(&x)?;
             let gb = b.upload_u32(&ids)?;
-            b.write(&mut self.infer_c, &c)?;
-            self.infer.forward(b, &self.descriptors, &xb, &gb)?;
+            b.write(&mut pass.c, &c)?;
+            pass.encoder.forward(b, &self.descriptors, &xb, &gb)?;
             b.l2_normalize(
-                self.infer_rows,
+                pass.rows,
                 k,
-                self.infer.output(),
-                &mut self.infer_u,
-                &mut self.infer_norms,
+                pass.encoder.output(),
+                &mut pass.u,
+                &mut pass.norms,
             )?;
-            b.rowwise_dot(
-                self.infer_rows,
-                k,
-                &self.infer_u,
-                &self.infer_c,
-                &mut self.infer_sim,
-            )?;
-            let sim = b.read(&self.infer_sim)?;
-            out.extend_from_slice(&sim[..g.len()]);
+            b.rowwise_dot(pass.rows, k, &pass.u, &pass.c, &mut pass.sim)?;
+            let sim = b.read(&pass.sim)?;
+            out.extend_from_slice(&sim[..len]);
         }
         Ok(out)
     }

@@ -259,6 +259,11 @@ impl<B: Backend> RewardModel<B> for Trairl<B> {
     }
 
     /// clamp(r_θ(μ_ω(s; c)), ±`reward_clamp`) of every row's s (state-only, as f-IRL).
+    /// The critic on the VAE's mean latent of the row's state: no sampling, no statistics.
+    fn reward_is_per_row(&self) -> bool {
+        true
+    }
+
     fn reward(&mut self, b: &B, rows: &RewardRows, _why: RewardUse) -> anyhow::Result<Vec<f32>> {
         self.nets.reward_of_states(b, &rows.states, &rows.context)
     }
