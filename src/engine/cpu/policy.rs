@@ -51,7 +51,8 @@ pub fn sample(
                 )
             };
             let u = h[k] + ls.exp() * eps;
-            actions[idx] = u.tanh();
+            // the rational tanh of the tanh layers: libm's tanhf was ≈ 14% of a quick epoch
+            actions[idx] = crate::engine::tanh::tanh(u);
             noise[idx] = eps;
             lp += -0.5 * eps * eps - ls - HALF_LN_2PI - (sech2(u) + TANH_EPS).ln();
         }
