@@ -203,6 +203,74 @@ pub fn agents(
     Ok(())
 }
 
+/// `sac_td_target`'s buffers: `[q_next, logp_next, alpha, rewards, not_done, y]` lengths.
+pub fn sac_td_target(d: &PolicyDims, lens: [usize; 6]) -> Result<()> {
+    let [q_next, logp_next, alpha, rewards, not_done, y] = lens;
+    let bs = d.batch;
+    agents(
+        "sac_td_target",
+        d,
+        &[
+            ("q_next (2M, B)", q_next, 2 * bs),
+            ("logp_next (M, B)", logp_next, bs),
+            ("alpha (M,)", alpha, 1),
+            ("rewards (M, B)", rewards, bs),
+            ("not_done (M, B)", not_done, bs),
+            ("y (M, B)", y, bs),
+        ],
+    )
+}
+
+/// `sac_critic_grad`'s buffers: `[q, y, dq, critic_loss, q_mean]` lengths.
+pub fn sac_critic_grad(d: &PolicyDims, lens: [usize; 5]) -> Result<()> {
+    let [q, y, dq, critic_loss, q_mean] = lens;
+    let bs = d.batch;
+    agents(
+        "sac_critic_grad",
+        d,
+        &[
+            ("q (2M, B)", q, 2 * bs),
+            ("y (M, B)", y, bs),
+            ("dq (2M, B)", dq, 2 * bs),
+            ("critic_loss (M,)", critic_loss, 1),
+            ("q_mean (M,)", q_mean, 1),
+        ],
+    )
+}
+
+/// `sac_actor_grad`'s buffers: `[q_pi, logp_pi, alpha, dq, dlogp, actor_loss]` lengths.
+pub fn sac_actor_grad(d: &PolicyDims, lens: [usize; 6]) -> Result<()> {
+    let [q_pi, logp_pi, alpha, dq, dlogp, actor_loss] = lens;
+    let bs = d.batch;
+    agents(
+        "sac_actor_grad",
+        d,
+        &[
+            ("q_pi (2M, B)", q_pi, 2 * bs),
+            ("logp_pi (M, B)", logp_pi, bs),
+            ("alpha (M,)", alpha, 1),
+            ("dq (2M, B)", dq, 2 * bs),
+            ("dlogp (M, B)", dlogp, bs),
+            ("actor_loss (M,)", actor_loss, 1),
+        ],
+    )
+}
+
+/// `entropy_coef_step`'s buffers: `[logp_pi, log_alpha, adam, alpha_loss]` lengths.
+pub fn entropy_coef_step(d: &PolicyDims, lens: [usize; 4]) -> Result<()> {
+    let [logp_pi, log_alpha, adam, alpha_loss] = lens;
+    agents(
+        "entropy_coef_step",
+        d,
+        &[
+            ("logp_pi (M, B)", logp_pi, d.batch),
+            ("log_alpha (M,)", log_alpha, 1),
+            ("adam (2M,)", adam, 2),
+            ("alpha_loss (M,)", alpha_loss, 1),
+        ],
+    )
+}
+
 pub fn concat(
     kernel: &'static str,
     rows: usize,

@@ -84,7 +84,7 @@ fn epoch_secs(t: &GroupTimes) -> f64 {
 /// The epoch cost of every group against its env's ConTraIRL group (the one at its preset,
 /// else the first): `(group index, seconds per epoch, ratio)`, the ratio `None` where the
 /// env has no ConTraIRL group with timings.
-pub fn epoch_costs(times: &[GroupTimes], groups: &[Group]) -> Vec<(usize, f64, Option<f64>)> {
+fn epoch_costs(times: &[GroupTimes], groups: &[Group]) -> Vec<(usize, f64, Option<f64>)> {
     let reference = |env: &str| {
         let of_env = || {
             times.iter().filter(move |t| {

@@ -1,32 +1,15 @@
-//! The actor of one agent on the host: acting (stochastic, for exploration) and the
-//! deterministic policy `a = tanh(mean)` used for evaluation, demos and checkpoints.
+//! The actor of one agent on the host: the deterministic policy `a = tanh(mean)` used for
+//! evaluation, demos and checkpoints (acting during training draws on the engine,
+//! `Backend::policy_sample`).
 
 use std::path::Path;
 
 use crate::data::checkpoint::{Checkpoint, Tensor};
 use crate::engine::nn::MlpSpec;
-use crate::engine::rng::normal;
-use crate::engine::shapes::{LOG_STD_MAX, LOG_STD_MIN};
 use crate::engine::Act;
 use crate::envs::{Env, EnvKind};
 
 use super::obs_norm::ObsNorm;
-
-/// `a_k = tanh(mean_k + exp(clamp(log_std_k)) ε_k)` from one head row `[mean | log_std]`, with
-/// `ε_k = normal(seed, counter, k)` (the engine's counter-based draws), or `ε = 0` when
-/// `deterministic`.
-pub fn squash_sample(head: &[f32], seed: u32, counter: u32, deterministic: bool, out: &mut [f32]) {
-    let a = out.len();
-    for k in 0..a {
-        let eps = if deterministic {
-            0.0
-        } else {
-            normal(seed, counter, k as u32)
-        };
-        let ls = head[a + k].clamp(LOG_STD_MIN, LOG_STD_MAX);
-        out[k] = (head[k] + ls.exp() * eps).tanh();
-    }
-}
 
 /// Host forward of a one-model MLP (ReLU hidden layers, identity output), in f32.
 pub fn mlp_forward(spec: &MlpSpec, params: &[f32], x: &[f32]) -> Vec<f32> {
@@ -64,8 +47,10 @@ impl SacPolicy {
     /// `obs` (raw) → env action (in the control range), deterministic.
     pub fn act(&self, obs: &[f64], out: &mut [f32]) {
         let x = self.obs_norm.normalize(obs);
-        let head = mlp_forward(&self.spec, &self.params, &x);
-        squash_sample(&head, 0, 0, true, out);
+        let head = mlp_forward(&self.spec, &self.params, &x); // [mean | log_std]
+        for (o, m) in out.iter_mut().zip(&head) {
+            *o = m.tanh();
+        }
         unscale(&self.ctrl_range, out);
     }
 }

@@ -818,16 +818,15 @@ impl Backend for CpuBackend {
         y: &mut Vec<f32>,
     ) -> Result<()> {
         let bs = d.batch;
-        checks::agents(
-            "sac_td_target",
+        checks::sac_td_target(
             &d,
-            &[
-                ("q_next (2M, B)", q_next.len(), 2 * bs),
-                ("logp_next (M, B)", logp_next.len(), bs),
-                ("alpha (M,)", alpha.len(), 1),
-                ("rewards (M, B)", rewards.len(), bs),
-                ("not_done (M, B)", not_done.len(), bs),
-                ("y (M, B)", y.len(), bs),
+            [
+                q_next.len(),
+                logp_next.len(),
+                alpha.len(),
+                rewards.len(),
+                not_done.len(),
+                y.len(),
             ],
         )?;
         sac::td_target(bs, gamma, q_next, logp_next, alpha, rewards, not_done, y);
@@ -844,16 +843,9 @@ impl Backend for CpuBackend {
         q_mean: &mut Vec<f32>,
     ) -> Result<()> {
         let bs = d.batch;
-        checks::agents(
-            "sac_critic_grad",
+        checks::sac_critic_grad(
             &d,
-            &[
-                ("q (2M, B)", q.len(), 2 * bs),
-                ("y (M, B)", y.len(), bs),
-                ("dq (2M, B)", dq.len(), 2 * bs),
-                ("critic_loss (M,)", critic_loss.len(), 1),
-                ("q_mean (M,)", q_mean.len(), 1),
-            ],
+            [q.len(), y.len(), dq.len(), critic_loss.len(), q_mean.len()],
         )?;
         sac::critic_grad(bs, q, y, dq, critic_loss, q_mean);
         Ok(())
@@ -870,16 +862,15 @@ impl Backend for CpuBackend {
         actor_loss: &mut Vec<f32>,
     ) -> Result<()> {
         let bs = d.batch;
-        checks::agents(
-            "sac_actor_grad",
+        checks::sac_actor_grad(
             &d,
-            &[
-                ("q_pi (2M, B)", q_pi.len(), 2 * bs),
-                ("logp_pi (M, B)", logp_pi.len(), bs),
-                ("alpha (M,)", alpha.len(), 1),
-                ("dq (2M, B)", dq.len(), 2 * bs),
-                ("dlogp (M, B)", dlogp.len(), bs),
-                ("actor_loss (M,)", actor_loss.len(), 1),
+            [
+                q_pi.len(),
+                logp_pi.len(),
+                alpha.len(),
+                dq.len(),
+                dlogp.len(),
+                actor_loss.len(),
             ],
         )?;
         sac::actor_grad(bs, q_pi, logp_pi, alpha, dq, dlogp, actor_loss);
@@ -897,15 +888,9 @@ impl Backend for CpuBackend {
         adam: &mut Vec<f32>,
         alpha_loss: &mut Vec<f32>,
     ) -> Result<()> {
-        checks::agents(
-            "entropy_coef_step",
+        checks::entropy_coef_step(
             &d,
-            &[
-                ("logp_pi (M, B)", logp_pi.len(), d.batch),
-                ("log_alpha (M,)", log_alpha.len(), 1),
-                ("adam (2M,)", adam.len(), 2),
-                ("alpha_loss (M,)", alpha_loss.len(), 1),
-            ],
+            [logp_pi.len(), log_alpha.len(), adam.len(), alpha_loss.len()],
         )?;
         sac::entropy_coef_step(
             d.batch,

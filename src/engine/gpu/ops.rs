@@ -340,6 +340,21 @@ fn sac_pass(
     g.dispatch(kernel, &p, &bufs, groups)
 }
 
+/// A `sac.wgsl` elementwise entry over `n` outputs: one thread each, input `x`.
+fn sac_elementwise(
+    g: &GpuBackend,
+    kernel: Kernel,
+    n: usize,
+    x: &GpuBuf,
+    out: &mut GpuBuf,
+) -> Result<()> {
+    let p = uniforms::Sac {
+        n: u(n, "n")?,
+        ..Default::default()
+    };
+    sac_pass(g, kernel, p, &[&x.buffer], &[&out.buffer], g.grid(n, 256))
+}
+
 /// The `sac.wgsl` uniform of M agents × B transitions.
 fn sac_dims(d: &PolicyDims) -> Result<uniforms::Sac> {
     Ok(uniforms::Sac {
@@ -1435,19 +1450,7 @@ impl Backend for GpuBackend {
 
     fn exp(&self, n: usize, x: &GpuBuf, out: &mut GpuBuf) -> Result<()> {
         checks::same_len("exp", n, &[("x", x.len), ("out", out.len)])?;
-        let p = uniforms::Sac {
-            n: u(n, "n")?,
-            ..Default::default()
-        };
-        let groups = self.grid(n, 256);
-        sac_pass(
-            self,
-            Kernel::ExpElems,
-            p,
-            &[&x.buffer],
-            &[&out.buffer],
-            groups,
-        )
+        sac_elementwise(self, Kernel::ExpElems, n, x, out)
     }
 
     fn sac_td_target(
@@ -1462,16 +1465,15 @@ impl Backend for GpuBackend {
         y: &mut GpuBuf,
     ) -> Result<()> {
         let bs = d.batch;
-        checks::agents(
-            "sac_td_target",
+        checks::sac_td_target(
             &d,
-            &[
-                ("q_next (2M, B)", q_next.len, 2 * bs),
-                ("logp_next (M, B)", logp_next.len, bs),
-                ("alpha (M,)", alpha.len, 1),
-                ("rewards (M, B)", rewards.len, bs),
-                ("not_done (M, B)", not_done.len, bs),
-                ("y (M, B)", y.len, bs),
+            [
+                q_next.len,
+                logp_next.len,
+                alpha.len,
+                rewards.len,
+                not_done.len,
+                y.len,
             ],
         )?;
         let p = uniforms::Sac {
@@ -1503,18 +1505,7 @@ impl Backend for GpuBackend {
         critic_loss: &mut GpuBuf,
         q_mean: &mut GpuBuf,
     ) -> Result<()> {
-        let bs = d.batch;
-        checks::agents(
-            "sac_critic_grad",
-            &d,
-            &[
-                ("q (2M, B)", q.len, 2 * bs),
-                ("y (M, B)", y.len, bs),
-                ("dq (2M, B)", dq.len, 2 * bs),
-                ("critic_loss (M,)", critic_loss.len, 1),
-                ("q_mean (M,)", q_mean.len, 1),
-            ],
-        )?;
+        checks::sac_critic_grad(&d, [q.len, y.len, dq.len, critic_loss.len, q_mean.len])?;
         sac_pass(
             self,
             Kernel::SacCriticGrad,
@@ -1535,17 +1526,15 @@ impl Backend for GpuBackend {
         dlogp: &mut GpuBuf,
         actor_loss: &mut GpuBuf,
     ) -> Result<()> {
-        let bs = d.batch;
-        checks::agents(
-            "sac_actor_grad",
+        checks::sac_actor_grad(
             &d,
-            &[
-                ("q_pi (2M, B)", q_pi.len, 2 * bs),
-                ("logp_pi (M, B)", logp_pi.len, bs),
-                ("alpha (M,)", alpha.len, 1),
-                ("dq (2M, B)", dq.len, 2 * bs),
-                ("dlogp (M, B)", dlogp.len, bs),
-                ("actor_loss (M,)", actor_loss.len, 1),
+            [
+                q_pi.len,
+                logp_pi.len,
+                alpha.len,
+                dq.len,
+                dlogp.len,
+                actor_loss.len,
             ],
         )?;
         sac_pass(
@@ -1569,16 +1558,7 @@ impl Backend for GpuBackend {
         adam: &mut GpuBuf,
         alpha_loss: &mut GpuBuf,
     ) -> Result<()> {
-        checks::agents(
-            "entropy_coef_step",
-            &d,
-            &[
-                ("logp_pi (M, B)", logp_pi.len, d.batch),
-                ("log_alpha (M,)", log_alpha.len, 1),
-                ("adam (2M,)", adam.len, 2),
-                ("alpha_loss (M,)", alpha_loss.len, 1),
-            ],
-        )?;
+        checks::entropy_coef_step(&d, [logp_pi.len, log_alpha.len, adam.len, alpha_loss.len])?;
         let p = uniforms::Sac {
             step,
             lr,
@@ -1598,18 +1578,6 @@ impl Backend for GpuBackend {
     fn add_halves(&self, n: usize, x: &GpuBuf, out: &mut GpuBuf) -> Result<()> {
         checks::same_len("add_halves", n, &[("out (n,)", out.len)])?;
         checks::same_len("add_halves", 2 * n, &[("x (2n,)", x.len)])?;
-        let p = uniforms::Sac {
-            n: u(n, "n")?,
-            ..Default::default()
-        };
-        let groups = self.grid(n, 256);
-        sac_pass(
-            self,
-            Kernel::AddHalves,
-            p,
-            &[&x.buffer],
-            &[&out.buffer],
-            groups,
-        )
+        sac_elementwise(self, Kernel::AddHalves, n, x, out)
     }
 }
