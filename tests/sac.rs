@@ -368,3 +368,53 @@ fn transfers_are_counted_and_a_sac_update_is_one_submit_without_readback() {
     eprintln!("one training step of the trainer, M = 2, on the software adapter: {d}");
     assert_eq!((d.readbacks, d.bytes_read), (1, 2 * 4), "{d}");
 }
+
+/// A SAC expert run extended from a checkpoint (`--steps 1000`, then `--steps 1500`) ends with
+/// the policy of one straight `--steps 1500` run, byte for byte; a rerun with other contexts
+/// is refused with a message naming the state file.
+#[test]
+fn sac_expert_resumes_from_its_checkpoint_bit_identically() {
+    let dir = tempfile::tempdir().unwrap();
+    let bin = env!("CARGO_BIN_EXE_contrairl-gpu");
+    let run = |out: &std::path::Path, steps: &str, contexts: &str| {
+        let o = std::process::Command::new(bin)
+            .args(["expert", "--env", "swimmer", "--algo", "sac"])
+            .args(["--contexts", contexts, "--steps", steps])
+            .args(["--sac-hidden", "16,16", "--sac-batch", "32"])
+            .args(["--checkpoint-every", "500", "--demo-episodes", "1"])
+            .arg("--out")
+            .arg(out)
+            .output()
+            .unwrap();
+        let s = |b: Vec<u8>| String::from_utf8(b).unwrap();
+        (o.status.code(), s(o.stdout), s(o.stderr))
+    };
+    let contexts = "swimmer/joint-1/forward,swimmer/all-joints/backward";
+    let (straight, extended) = (dir.path().join("straight"), dir.path().join("extended"));
+    let (code, _, stderr) = run(&straight, "1500", contexts);
+    assert_eq!(code, Some(0), "{stderr}");
+    let (code, _, stderr) = run(&extended, "1000", contexts);
+    assert_eq!(code, Some(0), "{stderr}");
+    let (code, stdout, stderr) = run(&extended, "1500", contexts);
+    assert_eq!(code, Some(0), "{stderr}");
+    assert!(
+        stdout.contains("resuming the SAC run of 2 context(s) at 1000 env steps"),
+        "{stdout}"
+    );
+    for f in [
+        "joint-1/forward.policy.safetensors",
+        "all-joints/backward.npz",
+    ] {
+        assert!(
+            std::fs::read(straight.join(f)).unwrap() == std::fs::read(extended.join(f)).unwrap(),
+            "{f} differs between the straight and the extended run"
+        );
+    }
+    let (code, _, stderr) = run(&extended, "2000", "swimmer/joint-1/forward");
+    assert_eq!(code, Some(2));
+    assert!(
+        stderr.contains("sac.train.safetensors")
+            && stderr.contains("holds a SAC run with contexts"),
+        "{stderr}"
+    );
+}

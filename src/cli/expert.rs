@@ -66,6 +66,10 @@ pub struct Args {
     /// SAC: minibatch size per context (paper: 1024).
     #[arg(long, default_value_t = 1024)]
     pub sac_batch: usize,
+    /// SAC: env steps between checkpoints of the whole training state
+    /// (`<out>/sac.train.safetensors`, replay buffers included); a rerun resumes from the last.
+    #[arg(long, default_value_t = 20_000)]
+    pub checkpoint_every: u64,
 }
 
 impl Args {
@@ -183,8 +187,12 @@ pub fn run(args: &Args) -> Result<()> {
             let backend = select(args.device.parse::<DeviceRequest>()?)?;
             let config = args.sac_config()?;
             match backend {
-                SelectedBackend::Cpu(b) => train_sac(&b, &job, config, &mut bar)?,
-                SelectedBackend::Gpu(b) => train_sac(b.as_ref(), &job, config, &mut bar)?,
+                SelectedBackend::Cpu(b) => {
+                    train_sac(&b, &job, config, args.checkpoint_every, &mut bar)?
+                }
+                SelectedBackend::Gpu(b) => {
+                    train_sac(b.as_ref(), &job, config, args.checkpoint_every, &mut bar)?
+                }
             }
         }
         Algo::Ars => train_ars(&job, &args.ars_config(kind)?, &mut bar)?,

@@ -4,9 +4,11 @@
 //! the leave-one-out k-NN accuracy of the dynamics, the goal and the context read off the
 //! space. A factorised Φ_d should carry the dynamics and not the goal, Φ_g the reverse.
 //!
-//! PCA, not UMAP: no maintained UMAP crate exists for Rust, and the latents are 4-D unit
-//! vectors (the preset's `latent = 4`), so two principal axes already show most of their
-//! variance (the share is printed with every map).
+//! PCA, not UMAP: the one current Rust UMAP crate (umap-rs 0.4.5, checked 2026-12) draws its
+//! negative samples from an unseeded thread RNG in parallel (Hogwild) SGD, so a map would
+//! differ on every run of `reward-check`; and the latents are 4-D unit vectors (the preset's
+//! `latent = 4`), so two principal axes already show most of their variance (the share is
+//! printed with every map).
 
 use faer::{Mat, Side};
 

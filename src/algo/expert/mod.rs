@@ -20,7 +20,7 @@ use crate::mujoco::Model;
 pub use ars::train_ars;
 pub use files::{outputs, write_manifest, write_returns_table, Outputs};
 pub use policy::{load_policy, ExpertPolicy};
-pub use sac::train_sac;
+pub use sac::{sac_state_path, train_sac};
 
 /// What to train and where to write it (checked by the caller).
 pub struct ExpertJob {

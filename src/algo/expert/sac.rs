@@ -1,38 +1,113 @@
 //! SAC experts: one agent per context, all unfinished contexts trained side by side in one
-//! batched update.
+//! batched update, checkpointed every `checkpoint_every` env steps so an interrupted or
+//! extended run continues where it stopped.
+
+use std::path::{Path, PathBuf};
 
 use super::{
     context_seed, evaluate_and_write, outputs, ExpertJob, ExpertProgress, Trained, Trainer,
 };
 use crate::algo::sac::{GroundTruth, SacConfig, SacTrainer};
+use crate::data::checkpoint::Checkpoint;
 use crate::engine::Backend;
 use crate::envs::{Context, Env};
 
-/// SAC experts for every unfinished context of `job`, trained together on `b`, then evaluated
-/// and written one by one. Resumes per context: finished contexts are skipped; an interrupted
-/// SAC run restarts its contexts from scratch (the replay buffers are not saved).
+/// The training state of a demo directory's SAC run (all its contexts together).
+pub fn sac_state_path(out: &Path) -> PathBuf {
+    out.join("sac.train.safetensors")
+}
+
+/// Env steps trained by context `c`'s finished expert in `job.out`, if it has one.
+fn trained_steps(job: &ExpertJob, c: &Context) -> anyhow::Result<Option<u64>> {
+    let o = outputs(&job.out, &job.table, c);
+    if !(o.demo.is_file() && o.policy.is_file()) {
+        return Ok(None);
+    }
+    let ck = Checkpoint::load(&o.policy)?;
+    Ok(Some(ck.get_meta(&o.policy, "train_env_steps")?.parse()?))
+}
+
+/// The seed every env and host RNG is re-seeded from when training continues after the
+/// checkpoint at `timesteps` env steps ([`SacTrainer::restart_episodes`]): a resumed run then
+/// draws what the uninterrupted one drew.
+fn restart_seed(seed: u64, timesteps: usize) -> u64 {
+    seed.wrapping_mul(0x2545_F491_4F6C_DD1D)
+        .wrapping_add(timesteps as u64)
+}
+
+/// What the state file must match for a run to resume from it.
+struct RunKey {
+    contexts: String,
+    config: String,
+    seed: String,
+}
+
+impl RunKey {
+    fn new(todo: &[&Context], config: &SacConfig, seed: u64) -> Self {
+        let names: Vec<&str> = todo.iter().map(|c| c.name.as_str()).collect();
+        RunKey {
+            contexts: names.join(","),
+            config: format!("{config:?}"),
+            seed: seed.to_string(),
+        }
+    }
+
+    fn write(&self, ck: &mut Checkpoint) {
+        ck.meta("contexts", &self.contexts);
+        ck.meta("sac_config", &self.config);
+        ck.meta("seed", &self.seed);
+    }
+
+    /// Refuses a state file written by another run, saying what it holds.
+    fn check(&self, ck: &Checkpoint, path: &Path) -> anyhow::Result<()> {
+        let got = RunKey {
+            contexts: ck.get_meta(path, "contexts")?.to_string(),
+            config: ck.get_meta(path, "sac_config")?.to_string(),
+            seed: ck.get_meta(path, "seed")?.to_string(),
+        };
+        for (what, want, have) in [
+            ("contexts", &self.contexts, &got.contexts),
+            ("SAC config", &self.config, &got.config),
+            ("seed", &self.seed, &got.seed),
+        ] {
+            anyhow::ensure!(
+                want == have,
+                "{}: holds a SAC run with {what} {have}, but this run has {want}. Rerun with the \
+                 run's --contexts, --seed and --sac-* flags to resume or extend it, or delete \
+                 the file to start over",
+                path.display()
+            );
+        }
+        Ok(())
+    }
+}
+
+/// SAC experts for every context of `job` without a finished expert of `job.steps` env
+/// steps, trained together on `b`, then evaluated and written one by one. Every
+/// `checkpoint_every` env steps (and at the end) the whole training state (networks,
+/// optimisers, replay buffers, observation statistics) is written to [`sac_state_path`], and
+/// training goes on with a fresh episode in every env; a rerun resumes from the file, and a
+/// rerun with a larger `--steps` extends the finished run. Runs that resume at a checkpoint
+/// continue bit-identically.
 pub fn train_sac<B: Backend>(
     b: &B,
     job: &ExpertJob,
     config: SacConfig,
+    checkpoint_every: u64,
     progress: &mut dyn ExpertProgress,
 ) -> anyhow::Result<()> {
-    let todo: Vec<&Context> = job
-        .contexts
-        .iter()
-        .filter(|c| {
-            let o = outputs(&job.out, &job.table, c);
-            let done = o.demo.is_file() && o.policy.is_file();
-            if done {
-                progress.line(&format!(
-                    "{}: done already; delete {} to redo",
-                    c.name,
-                    o.demo.display()
-                ));
-            }
-            !done
-        })
-        .collect();
+    anyhow::ensure!(checkpoint_every > 0, "--checkpoint-every must be positive");
+    let mut todo: Vec<&Context> = Vec::new();
+    for c in &job.contexts {
+        match trained_steps(job, c)? {
+            Some(n) if n >= job.steps => progress.line(&format!(
+                "{}: done already ({n} env steps); delete {} to redo",
+                c.name,
+                outputs(&job.out, &job.table, c).demo.display()
+            )),
+            _ => todo.push(c),
+        }
+    }
     if todo.is_empty() {
         return Ok(());
     }
@@ -42,35 +117,43 @@ pub fn train_sac<B: Backend>(
         .zip(&seeds)
         .map(|(c, &s)| Env::for_context(&job.table, c, job.model.clone(), s))
         .collect::<Result<Vec<_>, _>>()?;
+    let key = RunKey::new(&todo, &config, job.seed);
     let mut trainer = SacTrainer::new(b, config, envs, &seeds, 0)?;
+    let state = sac_state_path(&job.out);
+    if state.is_file() {
+        let ck = Checkpoint::load(&state)?;
+        key.check(&ck, &state)?;
+        trainer.load_state(b, &ck, &state, "sac.")?;
+        progress.line(&format!(
+            "resuming the SAC run of {} context(s) at {} env steps from {}",
+            todo.len(),
+            trainer.timesteps,
+            state.display()
+        ));
+    }
+    let total = job.steps as usize;
     progress.line(&format!(
         "SAC on {} for {} context(s) x {} env steps",
         b.name(),
         todo.len(),
         job.steps
     ));
-    progress.start(None, job.steps, 0);
-    trainer.train(b, job.steps as usize, &mut GroundTruth, &mut |t| {
-        let status = t.timesteps.is_multiple_of(1000).then(|| {
-            let last: Vec<String> = t
-                .episodes
-                .iter()
-                .map(|e| {
-                    e.last()
-                        .map_or("-".into(), |e| format!("{:.0}", e.ground_truth_return))
-                })
-                .collect();
-            let r = &t.last_rewards;
-            let mean = |v: &[f32]| v.iter().sum::<f32>() / v.len().max(1) as f32;
-            format!(
-                "last returns {} | batch reward: train {:.3}, ground truth {:.3}",
-                last.join(" "),
-                mean(&r.train_reward),
-                mean(&r.ground_truth_reward)
-            )
-        });
-        progress.advance(t.timesteps as u64, status);
-    })?;
+    progress.start(None, job.steps, trainer.timesteps as u64);
+    while trainer.timesteps < total {
+        if trainer.timesteps > 0 {
+            // every chunk after a checkpoint starts here, resumed or not (as `train`'s epochs)
+            trainer.restart_episodes(restart_seed(job.seed, trainer.timesteps))?;
+        }
+        let every = checkpoint_every as usize;
+        let next = ((trainer.timesteps / every + 1) * every).min(total);
+        trainer.train(b, next - trainer.timesteps, &mut GroundTruth, &mut |t| {
+            report(t, progress)
+        })?;
+        let mut ck = Checkpoint::default();
+        key.write(&mut ck);
+        let replay = trainer.save_state(b, &mut ck, "sac.")?;
+        ck.save_with(&state, &replay)?;
+    }
     progress.finish();
     for (m, c) in todo.iter().enumerate() {
         let policy = trainer.policy(b, m)?;
@@ -85,4 +168,28 @@ pub fn train_sac<B: Backend>(
         evaluate_and_write(job, c, expert, progress)?;
     }
     Ok(())
+}
+
+/// The progress bar after an env step: every 1000 steps, each context's last episode return
+/// and the batch's mean rewards.
+fn report<B: Backend>(t: &SacTrainer<B>, progress: &mut dyn ExpertProgress) {
+    let status = t.timesteps.is_multiple_of(1000).then(|| {
+        let last: Vec<String> = t
+            .episodes
+            .iter()
+            .map(|e| {
+                e.last()
+                    .map_or("-".into(), |e| format!("{:.0}", e.ground_truth_return))
+            })
+            .collect();
+        let r = &t.last_rewards;
+        let mean = |v: &[f32]| v.iter().sum::<f32>() / v.len().max(1) as f32;
+        format!(
+            "last returns {} | batch reward: train {:.3}, ground truth {:.3}",
+            last.join(" "),
+            mean(&r.train_reward),
+            mean(&r.ground_truth_reward)
+        )
+    });
+    progress.advance(t.timesteps as u64, status);
 }
