@@ -376,12 +376,13 @@ fn transfers_are_counted_and_a_sac_update_is_one_submit_without_readback() {
 fn sac_expert_resumes_from_its_checkpoint_bit_identically() {
     let dir = tempfile::tempdir().unwrap();
     let bin = env!("CARGO_BIN_EXE_contrairl-gpu");
-    let run = |out: &std::path::Path, steps: &str, contexts: &str| {
+    let run = |out: &std::path::Path, steps: &str, contexts: &str, more: &[&str]| {
         let o = std::process::Command::new(bin)
             .args(["expert", "--env", "swimmer", "--algo", "sac"])
             .args(["--contexts", contexts, "--steps", steps])
             .args(["--sac-hidden", "16,16", "--sac-batch", "32"])
             .args(["--checkpoint-every", "500", "--demo-episodes", "1"])
+            .args(more)
             .arg("--out")
             .arg(out)
             .output()
@@ -391,11 +392,11 @@ fn sac_expert_resumes_from_its_checkpoint_bit_identically() {
     };
     let contexts = "swimmer/joint-1/forward,swimmer/all-joints/backward";
     let (straight, extended) = (dir.path().join("straight"), dir.path().join("extended"));
-    let (code, _, stderr) = run(&straight, "1500", contexts);
+    let (code, _, stderr) = run(&straight, "1500", contexts, &[]);
     assert_eq!(code, Some(0), "{stderr}");
-    let (code, _, stderr) = run(&extended, "1000", contexts);
+    let (code, _, stderr) = run(&extended, "1000", contexts, &[]);
     assert_eq!(code, Some(0), "{stderr}");
-    let (code, stdout, stderr) = run(&extended, "1500", contexts);
+    let (code, stdout, stderr) = run(&extended, "1500", contexts, &[]);
     assert_eq!(code, Some(0), "{stderr}");
     assert!(
         stdout.contains("resuming the SAC run of 2 context(s) at 1000 env steps"),
@@ -410,11 +411,27 @@ fn sac_expert_resumes_from_its_checkpoint_bit_identically() {
             "{f} differs between the straight and the extended run"
         );
     }
-    let (code, _, stderr) = run(&extended, "2000", "swimmer/joint-1/forward");
+    // an expert lost (as when a run is interrupted while writing them) is written again from
+    // the state alone, the others left as they are
+    std::fs::remove_file(extended.join("joint-1/forward.npz")).unwrap();
+    let (code, stdout, stderr) = run(&extended, "1500", contexts, &[]);
+    assert_eq!(code, Some(0), "{stderr}");
+    assert_eq!(stdout.matches("expert return").count(), 1, "{stdout}");
+    assert!(
+        std::fs::read(straight.join("joint-1/forward.npz")).unwrap()
+            == std::fs::read(extended.join("joint-1/forward.npz")).unwrap()
+    );
+    let (code, _, stderr) = run(&extended, "2000", contexts, &["--seed", "1"]);
     assert_eq!(code, Some(2));
     assert!(
         stderr.contains("sac.train.safetensors")
-            && stderr.contains("holds a SAC run with contexts"),
+            && stderr.contains("holds a SAC run with seed 0, but this run has 1"),
         "{stderr}"
     );
+    // a one-context run keeps its state beside the context's files
+    let (code, _, stderr) = run(&extended, "600", "swimmer/joint-2/forward", &[]);
+    assert_eq!(code, Some(0), "{stderr}");
+    assert!(extended
+        .join("joint-2/forward.sac.train.safetensors")
+        .is_file());
 }

@@ -10,11 +10,18 @@ use super::{
 use crate::algo::sac::{GroundTruth, SacConfig, SacTrainer};
 use crate::data::checkpoint::Checkpoint;
 use crate::engine::Backend;
-use crate::envs::{Context, Env};
+use crate::envs::{Context, ContextTable, Env};
 
-/// The training state of a demo directory's SAC run (all its contexts together).
-pub fn sac_state_path(out: &Path) -> PathBuf {
-    out.join("sac.train.safetensors")
+/// The training state of a SAC expert run in demo directory `out`: beside the context's own
+/// files for a one-context run (so one array task per context can share a directory), else
+/// `<out>/sac.train.safetensors` (all the run's contexts together).
+pub fn sac_state_path(out: &Path, table: &ContextTable, contexts: &[Context]) -> PathBuf {
+    match contexts {
+        [c] => outputs(out, table, c)
+            .demo
+            .with_extension("sac.train.safetensors"),
+        _ => out.join("sac.train.safetensors"),
+    }
 }
 
 /// Env steps trained by context `c`'s finished expert in `job.out`, if it has one.
@@ -35,50 +42,76 @@ fn restart_seed(seed: u64, timesteps: usize) -> u64 {
         .wrapping_add(timesteps as u64)
 }
 
-/// What the state file must match for a run to resume from it.
+/// What a state file records of its run: the contexts trained together, the SAC config and
+/// the seed. A rerun must match the config and seed, and its unfinished contexts must be
+/// among the file's.
 struct RunKey {
-    contexts: String,
+    contexts: Vec<String>,
     config: String,
     seed: String,
 }
 
 impl RunKey {
-    fn new(todo: &[&Context], config: &SacConfig, seed: u64) -> Self {
-        let names: Vec<&str> = todo.iter().map(|c| c.name.as_str()).collect();
+    fn new(contexts: &[&Context], config: &SacConfig, seed: u64) -> Self {
         RunKey {
-            contexts: names.join(","),
+            contexts: contexts.iter().map(|c| c.name.clone()).collect(),
             config: format!("{config:?}"),
             seed: seed.to_string(),
         }
     }
 
+    fn read(ck: &Checkpoint, path: &Path) -> anyhow::Result<Self> {
+        Ok(RunKey {
+            contexts: ck
+                .get_meta(path, "contexts")?
+                .split(',')
+                .map(str::to_string)
+                .collect(),
+            config: ck.get_meta(path, "sac_config")?.to_string(),
+            seed: ck.get_meta(path, "seed")?.to_string(),
+        })
+    }
+
     fn write(&self, ck: &mut Checkpoint) {
-        ck.meta("contexts", &self.contexts);
+        ck.meta("contexts", self.contexts.join(","));
         ck.meta("sac_config", &self.config);
         ck.meta("seed", &self.seed);
     }
 
-    /// Refuses a state file written by another run, saying what it holds.
-    fn check(&self, ck: &Checkpoint, path: &Path) -> anyhow::Result<()> {
-        let got = RunKey {
-            contexts: ck.get_meta(path, "contexts")?.to_string(),
-            config: ck.get_meta(path, "sac_config")?.to_string(),
-            seed: ck.get_meta(path, "seed")?.to_string(),
+    /// Refuses a state file whose run differs from this one, saying what it holds.
+    fn check(&self, file: &RunKey, todo: &[&Context], path: &Path) -> anyhow::Result<()> {
+        let missing: Vec<&str> = todo
+            .iter()
+            .map(|c| c.name.as_str())
+            .filter(|n| !file.contexts.iter().any(|f| f == n))
+            .collect();
+        let why = if !missing.is_empty() {
+            Some(format!(
+                "holds a SAC run of {} without {}",
+                file.contexts.join(","),
+                missing.join(",")
+            ))
+        } else if file.config != self.config {
+            Some(format!(
+                "holds a SAC run with config {}, but this run has {}",
+                file.config, self.config
+            ))
+        } else if file.seed != self.seed {
+            Some(format!(
+                "holds a SAC run with seed {}, but this run has {}",
+                file.seed, self.seed
+            ))
+        } else {
+            None
         };
-        for (what, want, have) in [
-            ("contexts", &self.contexts, &got.contexts),
-            ("SAC config", &self.config, &got.config),
-            ("seed", &self.seed, &got.seed),
-        ] {
-            anyhow::ensure!(
-                want == have,
-                "{}: holds a SAC run with {what} {have}, but this run has {want}. Rerun with the \
-                 run's --contexts, --seed and --sac-* flags to resume or extend it, or delete \
-                 the file to start over",
+        match why {
+            None => Ok(()),
+            Some(why) => anyhow::bail!(
+                "{}: {why}. Rerun with that run's --contexts, --seed and --sac-* flags to resume \
+                 or extend it, or delete the file to start over",
                 path.display()
-            );
+            ),
         }
-        Ok(())
     }
 }
 
@@ -111,22 +144,39 @@ pub fn train_sac<B: Backend>(
     if todo.is_empty() {
         return Ok(());
     }
-    let seeds: Vec<u64> = todo.iter().map(|c| context_seed(job.seed, c)).collect();
-    let envs = todo
+    // The contexts trained together: a state file's, when one exists (a run interrupted
+    // while its experts were written has fewer unfinished contexts than it trains), else the
+    // unfinished ones.
+    let state = sac_state_path(&job.out, &job.table, &job.contexts);
+    let saved = if state.is_file() {
+        let ck = Checkpoint::load(&state)?;
+        let key = RunKey::read(&ck, &state)?;
+        RunKey::new(&todo, &config, job.seed).check(&key, &todo, &state)?;
+        Some((ck, key))
+    } else {
+        None
+    };
+    let train: Vec<&Context> = match &saved {
+        Some((_, key)) => key
+            .contexts
+            .iter()
+            .map(|n| job.table.find(n))
+            .collect::<Result<_, _>>()?,
+        None => todo.clone(),
+    };
+    let key = RunKey::new(&train, &config, job.seed);
+    let seeds: Vec<u64> = train.iter().map(|c| context_seed(job.seed, c)).collect();
+    let envs = train
         .iter()
         .zip(&seeds)
         .map(|(c, &s)| Env::for_context(&job.table, c, job.model.clone(), s))
         .collect::<Result<Vec<_>, _>>()?;
-    let key = RunKey::new(&todo, &config, job.seed);
     let mut trainer = SacTrainer::new(b, config, envs, &seeds, 0)?;
-    let state = sac_state_path(&job.out);
-    if state.is_file() {
-        let ck = Checkpoint::load(&state)?;
-        key.check(&ck, &state)?;
-        trainer.load_state(b, &ck, &state, "sac.")?;
+    if let Some((ck, _)) = &saved {
+        trainer.load_state(b, ck, &state, "sac.")?;
         progress.line(&format!(
             "resuming the SAC run of {} context(s) at {} env steps from {}",
-            todo.len(),
+            train.len(),
             trainer.timesteps,
             state.display()
         ));
@@ -135,7 +185,7 @@ pub fn train_sac<B: Backend>(
     progress.line(&format!(
         "SAC on {} for {} context(s) x {} env steps",
         b.name(),
-        todo.len(),
+        train.len(),
         job.steps
     ));
     progress.start(None, job.steps, trainer.timesteps as u64);
@@ -155,7 +205,10 @@ pub fn train_sac<B: Backend>(
         ck.save_with(&state, &replay)?;
     }
     progress.finish();
-    for (m, c) in todo.iter().enumerate() {
+    for (m, c) in train.iter().enumerate() {
+        if !todo.iter().any(|t| t.name == c.name) {
+            continue; // written before an interruption
+        }
         let policy = trainer.policy(b, m)?;
         let act = |obs: &[f64], a: &mut [f32]| policy.act(obs, a);
         let expert = Trained {
