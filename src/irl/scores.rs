@@ -46,7 +46,7 @@ pub fn random_returns(table: &ContextTable) -> anyhow::Result<Vec<f64>> {
 }
 
 /// The oracle of a protocol: per context, the mean ground-truth return of its last
-/// `score_epochs` epochs, from a `ground-truth` run (`contrairl-gpu oracle`).
+/// `score_epochs` epochs, from a `ground-truth` run (`contrairl-gpu train --oracle`).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Oracle {
     /// [`oracle_key`] of the protocol it was made with.

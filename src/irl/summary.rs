@@ -73,7 +73,7 @@ pub fn markdown(
         k * eval_episodes
     );
     if oracle.is_none() {
-        out.push_str("\nNo oracle for this protocol in the oracle cache: make it with `contrairl-gpu oracle` (same env, preset, config and seed) to get oracle-normalised scores.\n");
+        out.push_str("\nNo oracle for this protocol in the oracle cache: make it with `contrairl-gpu train --oracle` and this run's env, preset, config and seed (`--oracle-cache` if not `runs/oracle`) to get oracle-normalised scores.\n");
     }
     let of = |split: &str| -> Vec<&ContextScore> {
         scores.iter().filter(|s| s.split == split).collect()
