@@ -204,18 +204,13 @@ fn shipped_demo_sets_cover_every_context_and_load() {
                 .unwrap();
             assert!(mean.is_finite());
             // Consistent experts (issue [6/9] part 5): evaluation spread at most 25% of the
-            // mean. The known exceptions are listed in the Swimmer and Walker2d MANIFESTs.
+            // mean. The one known exception is listed in the Swimmer MANIFEST.
             let std: f64 = ck
                 .get_meta(&policy, "eval_return_std")
                 .unwrap()
                 .parse()
                 .unwrap();
-            const KNOWN_INCONSISTENT: [&str; 3] = [
-                "swimmer/joint-2/forward",
-                "walker2d/full/run-forward",
-                "walker2d/full/run-backward",
-            ];
-            if !KNOWN_INCONSISTENT.contains(&s.context.name.as_str()) {
+            if s.context.name != "swimmer/joint-2/forward" {
                 assert!(
                     std <= 0.25 * mean.abs(),
                     "{}: expert return {mean:.1} ± {std:.1}, spread above 25%",
