@@ -66,8 +66,9 @@ pub struct Args {
     /// SAC: minibatch size per context (paper: 1024).
     #[arg(long, default_value_t = 1024)]
     pub sac_batch: usize,
-    /// SAC: env steps between checkpoints of the whole training state
-    /// (`<out>/sac.train.safetensors`, replay buffers included); a rerun resumes from the last.
+    /// SAC: env steps between checkpoints of the whole training state, replay buffers included
+    /// (`<out>/sac.train.safetensors`; one context: `<out>/<dynamics>/<goal>.sac.train.safetensors`);
+    /// a rerun resumes from the last.
     #[arg(long, default_value_t = 20_000)]
     pub checkpoint_every: u64,
 }

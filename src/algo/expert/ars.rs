@@ -1,7 +1,8 @@
 //! ARS experts, one context after the other; each resumes from its training state.
 
 use super::{
-    context_seed, evaluate_and_write, outputs, ExpertJob, ExpertProgress, Trained, Trainer,
+    context_seed, evaluate_and_write, outputs, trained_steps, ExpertJob, ExpertProgress, Trained,
+    Trainer,
 };
 use crate::algo::ars::{Ars, ArsConfig};
 use crate::data::checkpoint::Checkpoint;
@@ -17,20 +18,13 @@ pub fn train_ars(
 ) -> anyhow::Result<()> {
     for c in &job.contexts {
         let o = outputs(&job.out, &job.table, c);
-        if o.demo.is_file() && o.policy.is_file() {
-            let ck = Checkpoint::load(&o.policy)?;
-            let trained: u64 = ck
-                .get_meta(&o.policy, "train_env_steps")?
-                .parse()
-                .unwrap_or(0);
-            if trained >= job.steps {
-                progress.line(&format!(
-                    "{}: done already ({trained} env steps; {}); delete it to redo",
-                    c.name,
-                    o.demo.display()
-                ));
-                continue;
-            }
+        if let Some(trained) = trained_steps(job, c)?.filter(|&n| n >= job.steps) {
+            progress.line(&format!(
+                "{}: done already ({trained} env steps; {}); delete it to redo",
+                c.name,
+                o.demo.display()
+            ));
+            continue;
         }
         let make_env = |seed: u64| Env::for_context(&job.table, c, job.model.clone(), seed);
         let seed = context_seed(job.seed, c);

@@ -20,7 +20,7 @@ use crate::mujoco::Model;
 pub use ars::train_ars;
 pub use files::{outputs, write_manifest, write_returns_table, Outputs};
 pub use policy::{load_policy, ExpertPolicy};
-pub use sac::{sac_state_path, train_sac};
+pub use sac::train_sac;
 
 /// What to train and where to write it (checked by the caller).
 pub struct ExpertJob {
@@ -84,6 +84,21 @@ const EVAL_SEED_OFFSET: u64 = 1_000_000_007;
 /// The training seed of context `c`'s expert.
 fn context_seed(seed: u64, c: &Context) -> u64 {
     seed.wrapping_mul(1_000_003).wrapping_add(c.id as u64)
+}
+
+/// Env steps trained by context `c`'s finished expert in `job.out` (its demo set and policy
+/// both written), if it has one; a policy without a readable count counts as 0.
+fn trained_steps(job: &ExpertJob, c: &Context) -> anyhow::Result<Option<u64>> {
+    let o = outputs(&job.out, &job.table, c);
+    if !(o.demo.is_file() && o.policy.is_file()) {
+        return Ok(None);
+    }
+    let ck = Checkpoint::load(&o.policy)?;
+    let steps = ck
+        .get_meta(&o.policy, "train_env_steps")?
+        .parse()
+        .unwrap_or(0);
+    Ok(Some(steps))
 }
 
 /// A trained expert of context `c`.

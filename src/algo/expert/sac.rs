@@ -5,7 +5,8 @@
 use std::path::{Path, PathBuf};
 
 use super::{
-    context_seed, evaluate_and_write, outputs, ExpertJob, ExpertProgress, Trained, Trainer,
+    context_seed, evaluate_and_write, outputs, trained_steps, ExpertJob, ExpertProgress, Trained,
+    Trainer,
 };
 use crate::algo::sac::{GroundTruth, SacConfig, SacTrainer};
 use crate::data::checkpoint::Checkpoint;
@@ -15,23 +16,13 @@ use crate::envs::{Context, ContextTable, Env};
 /// The training state of a SAC expert run in demo directory `out`: beside the context's own
 /// files for a one-context run (so one array task per context can share a directory), else
 /// `<out>/sac.train.safetensors` (all the run's contexts together).
-pub fn sac_state_path(out: &Path, table: &ContextTable, contexts: &[Context]) -> PathBuf {
+fn sac_state_path(out: &Path, table: &ContextTable, contexts: &[Context]) -> PathBuf {
     match contexts {
         [c] => outputs(out, table, c)
             .demo
             .with_extension("sac.train.safetensors"),
         _ => out.join("sac.train.safetensors"),
     }
-}
-
-/// Env steps trained by context `c`'s finished expert in `job.out`, if it has one.
-fn trained_steps(job: &ExpertJob, c: &Context) -> anyhow::Result<Option<u64>> {
-    let o = outputs(&job.out, &job.table, c);
-    if !(o.demo.is_file() && o.policy.is_file()) {
-        return Ok(None);
-    }
-    let ck = Checkpoint::load(&o.policy)?;
-    Ok(Some(ck.get_meta(&o.policy, "train_env_steps")?.parse()?))
 }
 
 /// The seed every env and host RNG is re-seeded from when training continues after the
@@ -78,40 +69,46 @@ impl RunKey {
         ck.meta("seed", &self.seed);
     }
 
-    /// Refuses a state file whose run differs from this one, saying what it holds.
-    fn check(&self, file: &RunKey, todo: &[&Context], path: &Path) -> anyhow::Result<()> {
-        let missing: Vec<&str> = todo
+    /// Refuses to resume this state file's run for a rerun with `config` and `seed` whose
+    /// unfinished contexts are `todo`, saying what the file holds.
+    fn check(
+        &self,
+        todo: &[&Context],
+        config: &SacConfig,
+        seed: u64,
+        path: &Path,
+    ) -> anyhow::Result<()> {
+        let want = RunKey::new(todo, config, seed);
+        let missing: Vec<&str> = want
+            .contexts
             .iter()
-            .map(|c| c.name.as_str())
-            .filter(|n| !file.contexts.iter().any(|f| f == n))
+            .map(String::as_str)
+            .filter(|n| !self.contexts.iter().any(|f| f == n))
             .collect();
         let why = if !missing.is_empty() {
-            Some(format!(
+            format!(
                 "holds a SAC run of {} without {}",
-                file.contexts.join(","),
+                self.contexts.join(","),
                 missing.join(",")
-            ))
-        } else if file.config != self.config {
-            Some(format!(
+            )
+        } else if self.config != want.config {
+            format!(
                 "holds a SAC run with config {}, but this run has {}",
-                file.config, self.config
-            ))
-        } else if file.seed != self.seed {
-            Some(format!(
+                self.config, want.config
+            )
+        } else if self.seed != want.seed {
+            format!(
                 "holds a SAC run with seed {}, but this run has {}",
-                file.seed, self.seed
-            ))
+                self.seed, want.seed
+            )
         } else {
-            None
+            return Ok(());
         };
-        match why {
-            None => Ok(()),
-            Some(why) => anyhow::bail!(
-                "{}: {why}. Rerun with that run's --contexts, --seed and --sac-* flags to resume \
-                 or extend it, or delete the file to start over",
-                path.display()
-            ),
-        }
+        anyhow::bail!(
+            "{}: {why}. Rerun with that run's --contexts, --seed and --sac-* flags to resume \
+             or extend it, or delete the file to start over",
+            path.display()
+        )
     }
 }
 
@@ -151,7 +148,7 @@ pub fn train_sac<B: Backend>(
     let saved = if state.is_file() {
         let ck = Checkpoint::load(&state)?;
         let key = RunKey::read(&ck, &state)?;
-        RunKey::new(&todo, &config, job.seed).check(&key, &todo, &state)?;
+        key.check(&todo, &config, job.seed, &state)?;
         Some((ck, key))
     } else {
         None
