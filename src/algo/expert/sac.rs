@@ -115,7 +115,8 @@ impl RunKey {
 /// SAC experts for every context of `job` without a finished expert of `job.steps` env
 /// steps, trained together on `b`, then evaluated and written one by one. Every
 /// `checkpoint_every` env steps (and at the end) the whole training state (networks,
-/// optimisers, replay buffers, observation statistics) is written to [`sac_state_path`], and
+/// optimisers, replay buffers, observation statistics) is written to
+/// `DIR/sac.train.safetensors` (one context: `DIR/<dynamics>/<goal>.sac.train.safetensors`), and
 /// training goes on with a fresh episode in every env; a rerun resumes from the file, and a
 /// rerun with a larger `--steps` extends the finished run. Runs that resume at a checkpoint
 /// continue bit-identically.
