@@ -97,7 +97,6 @@ impl Progress for Bars {
 
 pub fn run(args: &Args) -> Result<()> {
     let backend = select(args.device.parse::<DeviceRequest>()?)?;
-    println!("device: {}", backend.describe());
     let hardware_gpu = matches!(backend, SelectedBackend::Gpu(_)) && args.device != "software";
     // everything is read and validated before anything is written
     let job = if let Some(dir) = &args.resume {
@@ -125,8 +124,15 @@ pub fn run(args: &Args) -> Result<()> {
         SelectedBackend::Cpu(b) => rayon::ThreadPoolBuilder::new()
             .num_threads(threads)
             .build()?
-            .install(|| run_job(&b, args, job)),
-        SelectedBackend::Gpu(b) => run_job(b.as_ref(), args, job),
+            .install(|| {
+                // inside the run's pool, so the line names the threads the run uses
+                println!("device: {}", b.name());
+                run_job(&b, args, job)
+            }),
+        SelectedBackend::Gpu(b) => {
+            println!("device: {}", b.name());
+            run_job(b.as_ref(), args, job)
+        }
     }
 }
 

@@ -77,11 +77,9 @@ impl Backend for CpuBackend {
     type Idx = Vec<u32>;
 
     fn name(&self) -> String {
-        format!(
-            "cpu ({} threads, {} GEMM)",
-            rayon::current_num_threads(),
-            self.gemm.name()
-        )
+        let threads = rayon::current_num_threads();
+        let plural = if threads == 1 { "" } else { "s" };
+        format!("cpu ({threads} thread{plural}, {} GEMM)", self.gemm.name())
     }
     fn upload(&self, data: &[f32]) -> Result<Vec<f32>> {
         Ok(data.to_vec())
