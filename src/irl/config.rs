@@ -274,6 +274,16 @@ pub struct RunConfig {
     /// What SAC optimises (see [`RewardKind`]).
     #[serde(default)]
     pub reward: RewardKind,
+    /// A constant added to the learned reward of every transition SAC trains on (not to the
+    /// ground truth, not to what the probe and `reward-check` read). Only termination makes
+    /// it matter: with it SAC's returns are those of the paper's reward with a terminated
+    /// episode continued in an absorbing state worth `−reward_shift` per step, so `1`
+    /// prices a fall at the floor of Eq. 3's cosine reward, −1, for ever, and a learner can
+    /// no longer earn more by ending its episode early (a negative reward per step pays
+    /// that on Walker2d and Ant). 0 (the paper's reward, and the default) leaves every bit
+    /// as before. Not for SFM, which trains on no reward.
+    #[serde(default)]
+    pub reward_shift: f32,
     /// SAC reuses a drawn transition's learned reward until the next reward-learning phase
     /// instead of recomputing it in every batch it is drawn into (for a method whose reward
     /// is a function of the row and its parameters alone; C-AIRL's running normaliser is
@@ -412,6 +422,18 @@ impl TrainConfig {
         anyhow::ensure!(r.eval_episodes > 0, "run.eval_episodes must be positive");
         anyhow::ensure!(r.score_epochs > 0, "run.score_epochs must be positive");
         in_range("run.label_noise", r.label_noise, Closed(0.0), Open(1.0))?;
+        anyhow::ensure!(
+            r.reward_shift.is_finite(),
+            "run.reward_shift = {} must be a finite number (1 gives a terminated episode the \
+             reward's floor, −1, for ever; 0 is the paper's reward)",
+            r.reward_shift
+        );
+        anyhow::ensure!(
+            r.reward_shift == 0.0 || r.reward == RewardKind::Contrairl,
+            "run.reward_shift = {} shifts the learned reward, and run.reward = ground-truth \
+             trains on the env's: set one of them",
+            r.reward_shift
+        );
         let e = &self.encoder;
         anyhow::ensure!(e.batch >= 2, "encoder.batch must be at least 2");
         anyhow::ensure!(
@@ -775,5 +797,29 @@ mod tests {
             TrainConfig::from_file_over("[run]\nreward = \"ground-truth\"\n", "my.toml", "quick")
                 .unwrap();
         assert_eq!(c.run.reward, RewardKind::GroundTruth);
+    }
+
+    #[test]
+    fn reward_shift_is_a_finite_number_for_a_learned_reward() {
+        assert_eq!(TrainConfig::preset("quick").unwrap().run.reward_shift, 0.0);
+        let c =
+            TrainConfig::from_file_over("[run]\nreward_shift = 1.0\n", "my.toml", "quick").unwrap();
+        assert_eq!(c.run.reward_shift, 1.0);
+        for (text, says) in [
+            ("[run]\nreward_shift = nan\n", "finite"),
+            ("[run]\nreward_shift = inf\n", "finite"),
+            (
+                "[run]\nreward_shift = 1.0\nreward = \"ground-truth\"\n",
+                "ground-truth",
+            ),
+        ] {
+            let err = TrainConfig::from_file_over(text, "my.toml", "quick")
+                .unwrap_err()
+                .to_string();
+            assert!(
+                err.contains("run.reward_shift") && err.contains(says),
+                "{text}: {err}"
+            );
+        }
     }
 }

@@ -18,6 +18,8 @@ pub struct ContextEval {
     pub split: String,
     pub ground_truth_returns: Vec<f64>,
     pub learned_returns: Vec<f64>,
+    /// Env steps of each episode (below the time limit where it terminated).
+    pub episode_lengths: Vec<usize>,
     pub expert_return: f64,
 }
 
@@ -27,6 +29,11 @@ impl ContextEval {
     }
     pub fn learned(&self) -> (f64, f64) {
         mean_std(&self.learned_returns)
+    }
+    /// Mean episode length in env steps.
+    pub fn episode_length(&self) -> f64 {
+        let n = self.episode_lengths.len().max(1) as f64;
+        self.episode_lengths.iter().sum::<usize>() as f64 / n
     }
     /// Mean ground-truth return / expert return (NaN when the expert return is not positive).
     pub fn normalized_score(&self) -> f64 {
@@ -135,6 +142,7 @@ pub fn evaluate<B: Backend>(
             split: c.split.to_string(),
             ground_truth_returns: trajectories.iter().map(|t| t.ret()).collect(),
             learned_returns: learned,
+            episode_lengths: trajectories.iter().map(|t| t.len()).collect(),
             expert_return: expert_returns[m],
         });
     }

@@ -20,6 +20,10 @@ pub struct MetricsRow {
     pub ground_truth_return_std: f64,
     pub learned_return: f64,
     pub learned_return_std: f64,
+    /// Mean length in env steps of this epoch's evaluation episodes (shorter than the time
+    /// limit where they terminated: a fall); absent in rows written before the column.
+    #[serde(default)]
+    pub episode_length: Option<f64>,
     pub expert_return: f64,
     /// Mean return of a uniform-random policy in this context ([`super::scores`]).
     #[serde(default)]
@@ -48,7 +52,7 @@ pub struct MetricsRow {
 }
 
 /// The CSV columns before the loss parts (`loss_total` last) and after them.
-const HEADER_HEAD: &str = "epoch,context,split,env_steps,wall_s,ground_truth_return,ground_truth_return_std,learned_return,learned_return_std,expert_return,random_return,oracle_return,normalized_score,oracle_normalized_score,train_reward,train_reward_ground_truth,loss_total";
+const HEADER_HEAD: &str = "epoch,context,split,env_steps,wall_s,ground_truth_return,ground_truth_return_std,learned_return,learned_return_std,episode_length,expert_return,random_return,oracle_return,normalized_score,oracle_normalized_score,train_reward,train_reward_ground_truth,loss_total";
 const HEADER_TAIL: &str = "pearson_r_epoch";
 
 fn opt(x: Option<f64>) -> String {
@@ -63,7 +67,7 @@ impl MetricsRow {
             .map(|n| format!(",{}", opt(self.losses.get(*n).copied())))
             .collect();
         format!(
-            "{},{},{},{},{:.3},{},{},{},{},{},{},{},{},{},{},{},{}{parts},{}",
+            "{},{},{},{},{:.3},{},{},{},{},{},{},{},{},{},{},{},{},{}{parts},{}",
             self.epoch,
             self.context,
             self.split,
@@ -73,6 +77,7 @@ impl MetricsRow {
             self.ground_truth_return_std,
             self.learned_return,
             self.learned_return_std,
+            opt(self.episode_length),
             self.expert_return,
             self.random_return,
             opt(self.oracle_return),

@@ -3,7 +3,7 @@
 //! `ReplayBufferRewardWrapper`), rows `(s, s′, context, d, g, ψ′, term)` — each drawn
 //! transition computed once between two reward-learning phases where the reward is a
 //! function of the row (`run.relabel_cache`); the ground truth stays in the batch for
-//! logging only.
+//! logging only. `run.reward_shift` is added here, to what SAC trains on and nothing else.
 
 use std::collections::HashMap;
 
@@ -24,18 +24,22 @@ pub struct LearnedReward<'a, 'm, B: Backend> {
     contexts: &'a [(u32, u32)],
     /// `None`: every batch relabelled in full.
     cache: Option<RelabelCache>,
+    /// `run.reward_shift`, added to every relabelled reward (the cache holds the model's own).
+    shift: f32,
 }
 
 impl<'a, 'm, B: Backend> LearnedReward<'a, 'm, B> {
     /// With `cache` (`run.relabel_cache`) a transition's reward is computed once and reused
     /// in every later batch it is drawn into — where the model says its reward is a function
     /// of the row alone ([`RewardModel::reward_is_per_row`]); otherwise every batch in full.
+    /// `shift` is added to every reward SAC gets (`run.reward_shift`; 0 adds nothing).
     pub fn new(
         backend: &'a B,
         model: &'a mut (dyn RewardModel<B> + 'm),
         norm: &'a StateNorm,
         contexts: &'a [(u32, u32)],
         cache: bool,
+        shift: f32,
     ) -> Self {
         let cache = (cache && model.reward_is_per_row()).then(RelabelCache::default);
         LearnedReward {
@@ -44,6 +48,7 @@ impl<'a, 'm, B: Backend> LearnedReward<'a, 'm, B> {
             norm,
             contexts,
             cache,
+            shift,
         }
     }
 
@@ -123,6 +128,17 @@ impl<B: Backend> RewardSource for LearnedReward<'_, '_, B> {
     }
 
     fn relabel(&mut self, batch: &SampledBatch, out: &mut [f32]) -> anyhow::Result<()> {
+        self.model_reward(batch, out)?;
+        if self.shift != 0.0 {
+            out.iter_mut().for_each(|r| *r += self.shift);
+        }
+        Ok(())
+    }
+}
+
+impl<B: Backend> LearnedReward<'_, '_, B> {
+    /// The model's reward of every row of `batch` into `out`, from the cache where it holds one.
+    fn model_reward(&mut self, batch: &SampledBatch, out: &mut [f32]) -> anyhow::Result<()> {
         let Some(cache) = &mut self.cache else {
             let rows = batch_rows(batch, self.norm, self.contexts);
             let r = self.model.reward(self.backend, &rows, RewardUse::Train)?;
@@ -244,7 +260,7 @@ mod tests {
         let mut batch = SampledBatch::default();
         for per_row in [true, false] {
             let mut model = FirstCoordinate { per_row, rows: 0 };
-            let mut src = LearnedReward::new(&cpu, &mut model, &norm, &contexts, true);
+            let mut src = LearnedReward::new(&cpu, &mut model, &norm, &contexts, true, 0.0);
             assert_eq!(src.cache().is_some(), per_row);
             let mut drawn = 0;
             for step in 0..12 {
@@ -270,6 +286,52 @@ mod tests {
                 assert_eq!(model.rows, computed);
             } else {
                 assert_eq!(model.rows, drawn, "no cache: every row computed");
+            }
+        }
+    }
+
+    /// `run.reward_shift` moves every reward SAC gets by the shift, also those served from
+    /// the cache (which keeps the model's own: a doubly shifted reuse would show).
+    #[test]
+    fn shift_is_added_once_to_every_relabelled_reward() {
+        let cpu = CpuBackend::new();
+        let norm = StateNorm {
+            mean: vec![0.0; 2],
+            std: vec![1.0; 2],
+        };
+        let contexts = [(0, 0), (1, 1)];
+        for cache in [true, false] {
+            let mut buffers = vec![ReplayBuffer::new(2, 1, 4), ReplayBuffer::new(2, 1, 4)];
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+            let mut batch = SampledBatch::default();
+            let (mut plain, mut shifted) = (
+                FirstCoordinate {
+                    per_row: true,
+                    rows: 0,
+                },
+                FirstCoordinate {
+                    per_row: true,
+                    rows: 0,
+                },
+            );
+            let mut a = LearnedReward::new(&cpu, &mut plain, &norm, &contexts, cache, 0.0);
+            let mut b = LearnedReward::new(&cpu, &mut shifted, &norm, &contexts, cache, 1.5);
+            for step in 0..8 {
+                push(&mut buffers, step);
+                batch.clear(2, 8, 2, 1);
+                for rb in &buffers {
+                    rb.sample_into(&mut rng, 8, &mut batch);
+                }
+                let (mut ra, mut rb) = (vec![0.0; 16], vec![0.0; 16]);
+                a.relabel(&batch, &mut ra).unwrap();
+                b.relabel(&batch, &mut rb).unwrap();
+                for i in 0..16 {
+                    assert_eq!(ra[i], batch.next_obs[2 * i], "row {i}, step {step}");
+                    assert_eq!(rb[i], ra[i] + 1.5, "row {i}, step {step}, cache {cache}");
+                }
+            }
+            if cache {
+                assert!(b.cache().unwrap().reused > 0, "the cache served rows");
             }
         }
     }

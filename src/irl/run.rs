@@ -369,6 +369,8 @@ pub fn train_oracle<B: Backend>(
 ) -> anyhow::Result<(Oracle, PathBuf)> {
     let mut config = config.clone();
     config.run.reward = RewardKind::GroundTruth;
+    // the oracle trains on the env's reward, which is never shifted
+    config.run.reward_shift = 0.0;
     // the same oracle run whichever method asks for it (its reward model is never trained)
     let spec = &RunSpec {
         method: Method::Contrairl,
@@ -493,6 +495,11 @@ impl<'a, B: Backend> State<'a, B> {
             anyhow::ensure!(
                 config.run.reward != RewardKind::GroundTruth,
                 "run.reward = ground-truth trains SAC on the env reward; SFM learns no reward for SAC (run the oracle with another method)"
+            );
+            anyhow::ensure!(
+                config.run.reward_shift == 0.0,
+                "run.reward_shift = {} shifts a learned reward for SAC; SFM's TD3 learner trains on its successor features, not a reward: leave it 0",
+                config.run.reward_shift
             );
             let noise = config.sfm.clone().unwrap_or_default().action_noise;
             Learner::Td3(Box::new(Td3Trainer::new(
@@ -648,6 +655,7 @@ impl<'a, B: Backend> State<'a, B> {
                     &self.pool.norm,
                     &self.ctx_ids,
                     self.config.run.relabel_cache,
+                    self.config.run.reward_shift,
                 );
                 let mut truth = GroundTruth;
                 let reward: &mut dyn RewardSource = if ground_truth {
@@ -775,6 +783,7 @@ impl<'a, B: Backend> State<'a, B> {
                 ground_truth_return_std: gt_std,
                 learned_return: lr,
                 learned_return_std: lr_std,
+                episode_length: Some(e.episode_length()),
                 expert_return: e.expert_return,
                 normalized_score: s.is_finite().then_some(s),
                 train_reward: rewards.train_reward.get(m).copied().unwrap_or(f32::NAN) as f64,

@@ -146,6 +146,19 @@ fn last_epochs(rows: &[MetricsRow], k: usize) -> BTreeMap<String, Vec<f64>> {
     out
 }
 
+/// Mean evaluation episode length of `context` over the last `k` epochs (`None` if a row
+/// of those lacks it).
+fn last_episode_length(rows: &[MetricsRow], k: usize, context: &str) -> Option<f64> {
+    let last = rows.iter().map(|r| r.epoch).max().unwrap_or(0);
+    let first = last.saturating_sub(k.max(1)) + 1;
+    let v: Option<Vec<f64>> = rows
+        .iter()
+        .filter(|r| r.epoch >= first && r.context == context)
+        .map(|r| r.episode_length)
+        .collect();
+    v.filter(|v| !v.is_empty()).map(|v| mean_std(&v).0)
+}
+
 /// One context's scores over the last epochs of a run.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct ContextScore {
@@ -172,6 +185,9 @@ pub struct ContextScore {
     pub expert_level: Option<f64>,
     /// Pearson r of learned vs ground-truth return across all epochs of this context.
     pub pearson_r: Option<f64>,
+    /// Mean evaluation episode length over the last `epochs` epochs, in env steps (`None`
+    /// where a row predates the column).
+    pub episode_length: Option<f64>,
 }
 
 /// (R − lo) / (hi − lo) when hi is above lo.
@@ -214,6 +230,7 @@ pub fn context_scores(
                 expert_level: oracle_r
                     .and_then(|o| normalize(r0.expert_return, r0.random_return, o)),
                 pearson_r: pearson(&x, &y),
+                episode_length: last_episode_length(rows, k, &r0.context),
             }
         })
         .collect()

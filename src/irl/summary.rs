@@ -10,13 +10,37 @@ fn cell(x: Option<f64>) -> String {
     x.map(|v| format!("{v:.3}")).unwrap_or_else(|| "n/a".into())
 }
 
-fn section(out: &mut String, title: &str, scores: &[&ContextScore]) {
+fn cell1(x: Option<f64>) -> String {
+    x.map(|v| format!("{v:.1}")).unwrap_or_else(|| "n/a".into())
+}
+
+/// Whether a learner's evaluation episodes end before the time limit anywhere in `scores`
+/// (a terminating env: then the tables show the episode length, the first sign of a
+/// learner that falls, or that learned to).
+fn episodes_end_early(scores: &[ContextScore]) -> bool {
+    scores.iter().any(|s| {
+        s.episode_length
+            .is_some_and(|l| l < crate::envs::MAX_EPISODE_STEPS as f64 - 0.5)
+    })
+}
+
+fn section(out: &mut String, title: &str, scores: &[&ContextScore], lengths: bool) {
+    let (head, rule) = if lengths {
+        (" learner steps |", "---:|")
+    } else {
+        ("", "")
+    };
     out.push_str(&format!(
-        "\n### {title}\n\n| context | random | expert | oracle | learner (mean ± std of epochs) | oracle-normalised | expert-normalised | r (epochs) | expert level |\n|---|---:|---:|---:|---:|---:|---:|---:|---:|\n"
+        "\n### {title}\n\n| context | random | expert | oracle | learner (mean ± std of epochs) | oracle-normalised | expert-normalised | r (epochs) | expert level |{head}\n|---|---:|---:|---:|---:|---:|---:|---:|---:|{rule}\n"
     ));
     for s in scores {
+        let steps = if lengths {
+            format!(" {} |", cell1(s.episode_length))
+        } else {
+            String::new()
+        };
         out.push_str(&format!(
-            "| {} | {:.1} | {:.1} | {} | {:.1} ± {:.1} | {} | {} | {} | {} |\n",
+            "| {} | {:.1} | {:.1} | {} | {:.1} ± {:.1} | {} | {} | {} | {} |{steps}\n",
             s.context,
             s.random,
             s.expert,
@@ -78,12 +102,65 @@ pub fn markdown(
     let of = |split: &str| -> Vec<&ContextScore> {
         scores.iter().filter(|s| s.split == split).collect()
     };
-    section(&mut out, "Target contexts (unseen pairings)", &of("target"));
-    section(&mut out, "Source contexts", &of("source"));
+    let lengths = episodes_end_early(&scores);
+    if lengths {
+        out.push_str(&format!(
+            "Learner steps = the mean length of the learner's evaluation episodes over those epochs (the time limit is {}; shorter episodes ended in a fall).\n",
+            crate::envs::MAX_EPISODE_STEPS
+        ));
+    }
+    section(
+        &mut out,
+        "Target contexts (unseen pairings)",
+        &of("target"),
+        lengths,
+    );
+    section(&mut out, "Source contexts", &of("source"), lengths);
     out.push_str(&format!(
         "\nTargets: {}.\n\nSources: {}.\n",
         split_line(&scores, "target"),
         split_line(&scores, "source")
     ));
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn rows(length: Option<f64>) -> Vec<MetricsRow> {
+        (1..=3)
+            .flat_map(|epoch| {
+                ["a/x", "b/y"].map(|c| MetricsRow {
+                    epoch,
+                    context: c.into(),
+                    split: if c == "a/x" { "target" } else { "source" }.into(),
+                    ground_truth_return: 10.0 * epoch as f64,
+                    expert_return: 100.0,
+                    episode_length: length.map(|l| l + epoch as f64),
+                    ..MetricsRow::default()
+                })
+            })
+            .collect()
+    }
+
+    #[test]
+    fn learner_steps_column_only_where_episodes_end_early() {
+        let early = markdown(
+            "ConTraIRL",
+            "walker2d",
+            "cpu",
+            &rows(Some(100.0)),
+            2,
+            10,
+            None,
+        );
+        assert!(early.contains("| learner steps |"), "{early}");
+        // epochs 2 and 3: lengths 102 and 103
+        assert!(early.contains("| 102.5 |"), "{early}");
+        for full in [Some(997.0), None] {
+            let md = markdown("ConTraIRL", "halfcheetah", "cpu", &rows(full), 2, 10, None);
+            assert!(!md.contains("learner steps"), "{md}");
+        }
+    }
 }
