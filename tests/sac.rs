@@ -236,7 +236,8 @@ fn sac_expert_command_trains_contexts_together_and_eval_loads_the_policy() {
     ]);
     assert_eq!(code, Some(0), "{stderr}");
     assert!(
-        stdout.contains("return") && stdout.contains("over 10 episodes"),
+        // Swimmer never terminates: every episode runs to the time limit
+        stdout.contains("return") && stdout.contains("over 10 episodes of 1000.0 ± 0.0 steps"),
         "{stdout}"
     );
     // rerunning skips the finished contexts

@@ -32,13 +32,15 @@ pub fn run(args: &Args) -> Result<()> {
     let trajectories = record(&make_env, &act, args.episodes, args.seed)?;
     let returns: Vec<f64> = trajectories.iter().map(|t| t.ret()).collect();
     let (mean, std) = mean_std(&returns);
+    let lengths: Vec<f64> = trajectories.iter().map(|t| t.len() as f64).collect();
+    let (steps, steps_std) = mean_std(&lengths);
     let trained = ck
         .metadata
         .get("context")
         .map(String::as_str)
         .unwrap_or("?");
     println!(
-        "policy {} (trained on {trained}) in {}: return {mean:.2} ± {std:.2} over {} episodes",
+        "policy {} (trained on {trained}) in {}: return {mean:.2} ± {std:.2} over {} episodes of {steps:.1} ± {steps_std:.1} steps",
         args.policy.display(),
         c.name,
         returns.len()
