@@ -257,6 +257,37 @@ pub fn split_mean(
 mod tests {
     use super::*;
 
+    /// Every shipped oracle is the oracle of the quick preset's protocol for its env, its
+    /// epochs and one of the seeds 0–2: a change of the SAC settings or of the key would
+    /// otherwise orphan them silently (every run would print "no oracle").
+    #[test]
+    fn shipped_oracles_match_the_quick_protocol() {
+        let root = Path::new(env!("CARGO_MANIFEST_DIR")).join(SHIPPED_ORACLES);
+        let mut n = 0;
+        for entry in std::fs::read_dir(&root).unwrap() {
+            let dir = entry.unwrap().path();
+            let text = std::fs::read_to_string(dir.join("oracle.json")).unwrap();
+            let o: Oracle = serde_json::from_str(&text).unwrap();
+            assert_eq!(dir.file_name().unwrap().to_str(), Some(o.key.as_str()));
+            let mut config = crate::irl::config::TrainConfig::preset("quick").unwrap();
+            config.run.epochs = o.epochs;
+            let keys: Vec<String> = (0..3)
+                .map(|seed| {
+                    config.run.seed = seed;
+                    oracle_key(&o.env, None, &config)
+                })
+                .collect();
+            assert!(
+                keys.contains(&o.key),
+                "{}: key {} is none of the quick protocol's for seeds 0-2: {keys:?}",
+                dir.display(),
+                o.key
+            );
+            n += 1;
+        }
+        assert!(n >= 7, "{n} shipped oracles");
+    }
+
     fn row(epoch: usize, context: &str, gt: f64, learned: f64) -> MetricsRow {
         MetricsRow {
             epoch,
