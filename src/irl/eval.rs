@@ -32,8 +32,8 @@ impl ContextEval {
     }
     /// Mean episode length in env steps.
     pub fn episode_length(&self) -> f64 {
-        let n = self.episode_lengths.len().max(1) as f64;
-        self.episode_lengths.iter().sum::<usize>() as f64 / n
+        let lengths: Vec<f64> = self.episode_lengths.iter().map(|&l| l as f64).collect();
+        mean_std(&lengths).0
     }
     /// Mean ground-truth return / expert return (NaN when the expert return is not positive).
     pub fn normalized_score(&self) -> f64 {

@@ -247,13 +247,26 @@ mod tests {
         }
     }
 
+    /// The normaliser that leaves the 2-d test states as they are.
+    fn identity_norm() -> StateNorm {
+        StateNorm {
+            mean: vec![0.0; 2],
+            std: vec![1.0; 2],
+        }
+    }
+
+    /// A batch of 8 transitions from each buffer.
+    fn draw(buffers: &[ReplayBuffer], rng: &mut impl rand::Rng, batch: &mut SampledBatch) {
+        batch.clear(2, 8, 2, 1);
+        for rb in buffers {
+            rb.sample_into(rng, 8, batch);
+        }
+    }
+
     #[test]
     fn cache_computes_each_transition_once_and_follows_the_ring() {
         let cpu = CpuBackend::new();
-        let norm = StateNorm {
-            mean: vec![0.0; 2],
-            std: vec![1.0; 2],
-        };
+        let norm = identity_norm();
         let contexts = [(0, 0), (1, 1)];
         let mut buffers = vec![ReplayBuffer::new(2, 1, 4), ReplayBuffer::new(2, 1, 4)];
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
@@ -265,10 +278,7 @@ mod tests {
             let mut drawn = 0;
             for step in 0..12 {
                 push(&mut buffers, step);
-                batch.clear(2, 8, 2, 1);
-                for rb in &buffers {
-                    rb.sample_into(&mut rng, 8, &mut batch);
-                }
+                draw(&buffers, &mut rng, &mut batch);
                 let mut out = vec![0.0; 16];
                 src.relabel(&batch, &mut out).unwrap();
                 drawn += 16;
@@ -295,10 +305,7 @@ mod tests {
     #[test]
     fn shift_is_added_once_to_every_relabelled_reward() {
         let cpu = CpuBackend::new();
-        let norm = StateNorm {
-            mean: vec![0.0; 2],
-            std: vec![1.0; 2],
-        };
+        let norm = identity_norm();
         let contexts = [(0, 0), (1, 1)];
         for cache in [true, false] {
             let mut buffers = vec![ReplayBuffer::new(2, 1, 4), ReplayBuffer::new(2, 1, 4)];
@@ -318,10 +325,7 @@ mod tests {
             let mut b = LearnedReward::new(&cpu, &mut shifted, &norm, &contexts, cache, 1.5);
             for step in 0..8 {
                 push(&mut buffers, step);
-                batch.clear(2, 8, 2, 1);
-                for rb in &buffers {
-                    rb.sample_into(&mut rng, 8, &mut batch);
-                }
+                draw(&buffers, &mut rng, &mut batch);
                 let (mut ra, mut rb) = (vec![0.0; 16], vec![0.0; 16]);
                 a.relabel(&batch, &mut ra).unwrap();
                 b.relabel(&batch, &mut rb).unwrap();

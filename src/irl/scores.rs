@@ -133,10 +133,15 @@ pub fn last_epochs_mean(rows: &[MetricsRow], k: usize) -> BTreeMap<String, f64> 
     out
 }
 
+/// The first of the last `k` epochs of `rows`: the scores average epochs from here on.
+fn first_scored_epoch(rows: &[MetricsRow], k: usize) -> usize {
+    let last = rows.iter().map(|r| r.epoch).max().unwrap_or(0);
+    last.saturating_sub(k.max(1)) + 1
+}
+
 /// Ground-truth returns (epoch means) of the last `k` epochs, per context.
 fn last_epochs(rows: &[MetricsRow], k: usize) -> BTreeMap<String, Vec<f64>> {
-    let last = rows.iter().map(|r| r.epoch).max().unwrap_or(0);
-    let first = last.saturating_sub(k.max(1)) + 1;
+    let first = first_scored_epoch(rows, k);
     let mut out: BTreeMap<String, Vec<f64>> = BTreeMap::new();
     for r in rows.iter().filter(|r| r.epoch >= first) {
         out.entry(r.context.clone())
@@ -149,8 +154,7 @@ fn last_epochs(rows: &[MetricsRow], k: usize) -> BTreeMap<String, Vec<f64>> {
 /// Mean evaluation episode length of `context` over the last `k` epochs (`None` if a row
 /// of those lacks it).
 fn last_episode_length(rows: &[MetricsRow], k: usize, context: &str) -> Option<f64> {
-    let last = rows.iter().map(|r| r.epoch).max().unwrap_or(0);
-    let first = last.saturating_sub(k.max(1)) + 1;
+    let first = first_scored_epoch(rows, k);
     let v: Option<Vec<f64>> = rows
         .iter()
         .filter(|r| r.epoch >= first && r.context == context)

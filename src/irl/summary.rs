@@ -6,12 +6,14 @@
 use super::metrics::MetricsRow;
 use super::scores::{context_scores, split_mean, ContextScore, Oracle};
 
-fn cell(x: Option<f64>) -> String {
-    x.map(|v| format!("{v:.3}")).unwrap_or_else(|| "n/a".into())
+/// `x` with `digits` decimals, `n/a` when absent.
+fn cell_to(x: Option<f64>, digits: usize) -> String {
+    x.map(|v| format!("{v:.digits$}"))
+        .unwrap_or_else(|| "n/a".into())
 }
 
-fn cell1(x: Option<f64>) -> String {
-    x.map(|v| format!("{v:.1}")).unwrap_or_else(|| "n/a".into())
+fn cell(x: Option<f64>) -> String {
+    cell_to(x, 3)
 }
 
 /// Whether a learner's evaluation episodes end before the time limit anywhere in `scores`
@@ -35,7 +37,7 @@ fn section(out: &mut String, title: &str, scores: &[&ContextScore], lengths: boo
     ));
     for s in scores {
         let steps = if lengths {
-            format!(" {} |", cell1(s.episode_length))
+            format!(" {} |", cell_to(s.episode_length, 1))
         } else {
             String::new()
         };
