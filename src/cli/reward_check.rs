@@ -181,6 +181,7 @@ pub fn run(args: &Args) -> Result<()> {
         &kept,
         config.run.eval_episodes,
         eval_seed(config.run.seed),
+        config.run.reward_shift,
     )?;
     let curve_md = match &curve {
         Some(h) => h.markdown(),
@@ -195,7 +196,7 @@ pub fn run(args: &Args) -> Result<()> {
         args.run.display(),
         reward.spec.method.title(),
         reward.epoch,
-        markdown(&episodes, &table),
+        markdown(&episodes, &table, config.run.reward_shift),
         slope.as_ref().map(|s| s.markdown()).unwrap_or_default(),
         curve_md,
         latent.as_ref().map(|l| l.markdown()).unwrap_or_default()

@@ -7,7 +7,7 @@ use anyhow::Result;
 
 use crate::engine::{select, Backend, DeviceRequest, SelectedBackend};
 use crate::envs::EnvKind;
-use crate::irl::config::TrainConfig;
+use crate::irl::config::{RewardKind, TrainConfig};
 use crate::irl::method::Method;
 use crate::irl::run::{read_run, resume, train_new, train_oracle, Progress, RunSpec};
 
@@ -178,6 +178,16 @@ fn new_job(args: &Args, hardware_gpu: bool) -> Result<Job> {
     let method = args.method.unwrap_or_default();
     config.add_method_section(method);
     config.validate()?;
+    if kind.terminates()
+        && method != Method::Sfm
+        && !args.oracle
+        && config.run.reward == RewardKind::Contrairl
+        && config.run.reward_shift == 0.0
+    {
+        tracing::warn!(
+            "{kind} ends an episode on a fall (an unhealthy state), and the learned reward SAC trains on is unshifted (run.reward_shift = 0, the paper's): where it is negative a learner earns more by falling early. run.reward_shift = 1 (experiments/termination/reward-shift.toml) prices a fall at the reward's floor (README \"Termination\")"
+        );
+    }
     let env_name = kind.to_string();
     let spec = RunSpec {
         method,

@@ -39,6 +39,11 @@ impl EnvKind {
     ];
 
     /// Gymnasium id, e.g. `HalfCheetah-v5`.
+    /// Whether an unhealthy state (a fall) ends the episode: Ant, Walker2d, InvertedPendulum.
+    pub fn terminates(self) -> bool {
+        super::task::terminates(self)
+    }
+
     pub fn gym_id(self) -> &'static str {
         match self {
             EnvKind::Ant => "Ant-v5",

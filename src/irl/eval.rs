@@ -112,7 +112,19 @@ pub fn learned_return<B: Backend>(
     Ok(r.iter().map(|&x| x as f64).sum())
 }
 
-/// Evaluates `policies[m]` in `contexts[m]` for `episodes` episodes (reset seeds from `seed`).
+/// Learned return with `run.reward_shift` `shift`: [`learned_return`] + shift per step, the
+/// return SAC maximises (with 1, the paper's reward with a fall continued at −1 to the time
+/// limit, up to a constant). 0 adds nothing.
+pub fn shifted_return(learned: f64, steps: usize, shift: f32) -> f64 {
+    if shift == 0.0 {
+        learned
+    } else {
+        learned + shift as f64 * steps as f64
+    }
+}
+
+/// Evaluates `policies[m]` in `contexts[m]` for `episodes` episodes (reset seeds from `seed`);
+/// the learned returns are [`shifted_return`]s with `shift` (`run.reward_shift`).
 #[allow(clippy::too_many_arguments)]
 pub fn evaluate<B: Backend>(
     b: &B,
@@ -124,6 +136,7 @@ pub fn evaluate<B: Backend>(
     expert_returns: &[f64],
     episodes: usize,
     seed: u64,
+    shift: f32,
 ) -> anyhow::Result<Vec<ContextEval>> {
     let env_model = Env::load_model(table.env)?;
     let o = table.env.obs_dim();
@@ -135,7 +148,8 @@ pub fn evaluate<B: Backend>(
         let trajectories = record(&make_env, &act, episodes, seed)?;
         let mut learned = Vec::with_capacity(episodes);
         for tr in &trajectories {
-            learned.push(learned_return(b, model, norm, &tr.obs, o, c)?);
+            let r = learned_return(b, model, norm, &tr.obs, o, c)?;
+            learned.push(shifted_return(r, tr.len(), shift));
         }
         out.push(ContextEval {
             context: c.name.clone(),
@@ -152,6 +166,14 @@ pub fn evaluate<B: Backend>(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn shifted_return_adds_the_shift_per_step_and_nothing_at_zero() {
+        assert_eq!(shifted_return(-3.25, 40, 0.0), -3.25);
+        assert_eq!(shifted_return(-0.0, 7, 0.0).to_bits(), (-0.0f64).to_bits());
+        assert_eq!(shifted_return(-3.25, 40, 1.0), 36.75);
+        assert_eq!(shifted_return(2.0, 0, 1.0), 2.0);
+    }
 
     #[test]
     fn pearson_of_lines_and_flat_data() {

@@ -121,7 +121,8 @@ impl Hindsight {
 
 /// Replays the policies of `epochs` (from [`epochs_kept`]) for `episodes` deterministic
 /// episodes each, reset seeds from `seed` (the run's [`super::run::eval_seed`]), and scores
-/// them with `model`. `None` when fewer than one epoch is kept.
+/// them with `model` (learned returns shifted by `shift`, `run.reward_shift`, as in training's
+/// evaluation). `None` when fewer than one epoch is kept.
 #[allow(clippy::too_many_arguments)]
 pub fn measure<B: Backend>(
     b: &B,
@@ -132,6 +133,7 @@ pub fn measure<B: Backend>(
     epochs: &[usize],
     episodes: usize,
     seed: u64,
+    shift: f32,
 ) -> anyhow::Result<Option<Hindsight>> {
     if epochs.is_empty() {
         return Ok(None);
@@ -159,6 +161,7 @@ pub fn measure<B: Backend>(
             &vec![0.0; m],
             episodes,
             seed,
+            shift,
         )?;
         for (c, ev) in evals.iter().enumerate() {
             ground_truth[c].push(ev.ground_truth().0);

@@ -18,6 +18,8 @@ pub struct MetricsRow {
     pub wall_s: f64,
     pub ground_truth_return: f64,
     pub ground_truth_return_std: f64,
+    /// The learned reward's return, shifted by `run.reward_shift` per step (the return SAC
+    /// maximises; `irl::eval::shifted_return`).
     pub learned_return: f64,
     pub learned_return_std: f64,
     /// Mean length in env steps of this epoch's evaluation episodes (shorter than the time

@@ -11,7 +11,7 @@ use crate::data::demos::{DemoSet, Trajectory};
 use crate::engine::Backend;
 use crate::envs::{ContextTable, Env, Split};
 
-use super::eval::{learned_return, pearson};
+use super::eval::{learned_return, pearson, shifted_return};
 use super::expert_data::StateNorm;
 use super::method::RewardModel;
 
@@ -152,8 +152,10 @@ pub fn probe<B: Backend>(
     score(b, model, norm, table, &trajectories)
 }
 
-/// Markdown: mean per-step learned reward per context and behaviour, then Pearson r.
-pub fn markdown(episodes: &[ProbeEpisode], table: &ContextTable) -> String {
+/// Markdown: mean per-step learned reward per context and behaviour (the model's own), then
+/// Pearson r of learned vs true return, the learned return shifted by `shift`
+/// (`run.reward_shift`, [`shifted_return`]) like training's evaluation.
+pub fn markdown(episodes: &[ProbeEpisode], table: &ContextTable, shift: f32) -> String {
     let mut s = String::from(
         "\n### Reward probe (mean per-step learned reward; expert episodes of target contexts are held out)\n\n| context | split | expert | random | learner |\n|---|---|---:|---:|---:|\n",
     );
@@ -183,7 +185,10 @@ pub fn markdown(episodes: &[ProbeEpisode], table: &ContextTable) -> String {
         let (x, y): (Vec<f64>, Vec<f64>) = episodes
             .iter()
             .filter(|e| f(e))
-            .map(|e| (e.learned_return, e.ground_truth_return))
+            .map(|e| {
+                let learned = shifted_return(e.learned_return, e.steps, shift);
+                (learned, e.ground_truth_return)
+            })
             .unzip();
         pearson(&x, &y)
             .map(|v| format!("{v:.3} ({} episodes)", x.len()))

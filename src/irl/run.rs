@@ -706,7 +706,8 @@ impl<'a, B: Backend> State<'a, B> {
             jsonl.push('\n');
         }
         write_atomic(&self.dir.join("probe.jsonl"), jsonl.as_bytes())?;
-        let md = self.summary() + &probe_markdown(&episodes, &self.table);
+        let md =
+            self.summary() + &probe_markdown(&episodes, &self.table, self.config.run.reward_shift);
         write_atomic(&self.dir.join("summary.md"), md.as_bytes())?;
         Ok(md)
     }
@@ -739,6 +740,7 @@ impl<'a, B: Backend> State<'a, B> {
             &self.expert_returns,
             self.config.run.eval_episodes,
             eval_seed(self.config.run.seed),
+            self.config.run.reward_shift,
         )
     }
 
