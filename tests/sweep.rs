@@ -343,8 +343,44 @@ fn bad_input_is_one_error_line() {
         "lower --jobs or --threads",
     );
     check(sweep(&["--status", s(tmp.path())]), "not a sweep directory");
+    check(
+        sweep(&["--grid", s(&g), "--out", s(&out), "--only", "seed-7"]),
+        "--only `seed-7` matches none of the grid's 1 runs (seed-0)",
+    );
     assert!(
-        !out.join("seed-0").exists(),
-        "nothing was trained by a refused command"
+        !out.join("seed-0").exists() && !out.join("sweep").exists(),
+        "nothing was planned or trained by a refused command"
+    );
+}
+
+#[test]
+fn only_runs_the_grid_points_it_names_and_the_rest_stay_planned() {
+    let tmp = tempfile::tempdir().unwrap();
+    let g = grid(tmp.path(), 1, "0, 1, 2", "");
+    let out = tmp.path().join("out");
+    let o = sweep(&["--grid", s(&g), "--out", s(&out), "--only", "seed-2,seed-0"]);
+    assert!(o.status.success(), "{}", text(&o));
+    assert!(text(&o).contains("2 finished now"), "{}", text(&o));
+    let epochs = |seed: usize| run_state(&out.join(format!("seed-{seed}")), 1).unwrap();
+    assert_eq!(epochs(0), RunState::Done { done: 1 });
+    assert_eq!(epochs(1), RunState::NotStarted);
+    assert_eq!(epochs(2), RunState::Done { done: 1 });
+    // the whole grid is planned: --status sees all three, or those --only names
+    let t = text(&sweep(&["--status", s(&out)]));
+    assert!(
+        t.contains("3 runs — 2 done, 0 running, 0 stopped (resumable), 1 not started"),
+        "{t}"
+    );
+    let t = text(&sweep(&["--status", s(&out), "--only", "seed-1"]));
+    assert!(
+        t.contains("1 runs — 0 done") && !t.contains("| seed-0 |"),
+        "{t}"
+    );
+    // the rest, by the same grid without --only
+    let o = sweep(&["--grid", s(&g), "--out", s(&out)]);
+    assert!(
+        text(&o).contains("1 finished now, 2 done before"),
+        "{}",
+        text(&o)
     );
 }

@@ -8,6 +8,7 @@ use anyhow::Result;
 use crate::sweep::grid::Grid;
 use crate::sweep::local::{run_local, LocalOptions};
 use crate::sweep::plan::{RunState, Sweep};
+use crate::sweep::select::select;
 use crate::sweep::slurm::{submit, write_script, SlurmOptions};
 use crate::sweep::status_table;
 
@@ -29,6 +30,12 @@ pub struct Args {
     /// Threads per run. Default: the cores divided by --jobs (local), 1 (Slurm).
     #[arg(long)]
     pub threads: Option<usize>,
+    /// Only the grid points whose run names match one of these comma-separated patterns
+    /// (`*` = any characters), e.g. 'sfm_*' or 'contrairl_seed-*,c-airl_*': the whole grid
+    /// is planned, these alone are listed, run or submitted (two sweeps with disjoint --only
+    /// may run the same directory at once).
+    #[arg(long, value_name = "PATTERNS")]
+    pub only: Option<String>,
     /// List the runs and their states; start nothing.
     #[arg(long)]
     pub dry_run: bool,
@@ -45,7 +52,10 @@ pub struct Args {
 
 pub fn run(a: &Args) -> Result<bool> {
     if let Some(dir) = &a.status {
-        print!("{}", status_table(&Sweep::open(dir)?)?);
+        let sweep = Sweep::open(dir)?;
+        let names: Vec<&str> = sweep.entries.iter().map(|e| e.name.as_str()).collect();
+        let keep = select(a.only.as_deref(), &names)?;
+        print!("{}", status_table(&sweep.restricted(&keep))?);
         return Ok(true);
     }
     let (grid_path, out) = (
@@ -56,7 +66,14 @@ pub fn run(a: &Args) -> Result<bool> {
     let local = local_options(a)?;
     let grid = Grid::read(grid_path)?;
     let runs = grid.expand()?;
-    let sweep = Sweep::plan(grid_path, &grid, &runs, out)?;
+    let names: Vec<&str> = runs.iter().map(|r| r.name.as_str()).collect();
+    let keep = select(a.only.as_deref(), &names)?;
+    let sweep = Sweep::plan(grid_path, &grid, &runs, out)?.restricted(&keep);
+    let runs: Vec<_> = runs
+        .into_iter()
+        .zip(&keep)
+        .filter_map(|(r, &k)| k.then_some(r))
+        .collect();
     if a.dry_run {
         print!("{}", status_table(&sweep)?);
         return Ok(true);

@@ -5,11 +5,13 @@
 //!
 //! - [`grid`]: the grid file and its expansion into resolved, validated runs.
 //! - [`plan`]: the sweep directory, each run's state, and the `train` command of each run.
+//! - [`select`]: `--only`, the grid points one command acts on.
 //! - [`local`], [`slurm`]: the two executors.
 
 pub mod grid;
 pub mod local;
 pub mod plan;
+pub mod select;
 pub mod slurm;
 
 use plan::{RunState, Sweep};

@@ -110,6 +110,21 @@ impl Sweep {
         })
     }
 
+    /// The same sweep with only the entries `keep` marks (`sweep --only`), in plan order.
+    pub fn restricted(&self, keep: &[bool]) -> Self {
+        debug_assert_eq!(keep.len(), self.entries.len());
+        Self {
+            dir: self.dir.clone(),
+            entries: self
+                .entries
+                .iter()
+                .zip(keep)
+                .filter(|(_, &k)| k)
+                .map(|(e, _)| e.clone())
+                .collect(),
+        }
+    }
+
     /// The sweep planned in `dir` earlier (for `--status`).
     pub fn open(dir: &Path) -> anyhow::Result<Self> {
         let path = dir.join("sweep/plan.json");
