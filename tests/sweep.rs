@@ -371,6 +371,17 @@ fn only_runs_the_grid_points_it_names_and_the_rest_stay_planned() {
         t.contains("3 runs — 2 done, 0 running, 0 stopped (resumable), 1 not started"),
         "{t}"
     );
+    // each finished run shows its pace; seed-1 borrows its other seeds' (≈), and the time
+    // left is that pace times its one epoch
+    assert!(t.contains("time left: "), "{t}");
+    let row = t.lines().find(|l| l.starts_with("| seed-1 |")).unwrap();
+    let cells: Vec<&str> = row.split('|').map(str::trim).collect();
+    assert!(
+        cells[4].starts_with('≈') && cells[5].starts_with('≈'),
+        "{row}"
+    );
+    let pace: f64 = cells[4].trim_start_matches('≈').parse().unwrap();
+    assert!(pace > 0.0, "{row}");
     let t = text(&sweep(&["--status", s(&out), "--only", "seed-1"]));
     assert!(
         t.contains("1 runs — 0 done") && !t.contains("| seed-0 |"),

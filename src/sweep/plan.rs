@@ -241,6 +241,25 @@ pub fn run_state(dir: &Path, epochs: usize) -> anyhow::Result<RunState> {
     })
 }
 
+/// Seconds per epoch of the run in `dir` so far: its last checkpoint's wall time (start-up,
+/// resumes and the first epoch's random fill included) over its epochs; `None` before its
+/// first checkpoint.
+pub fn run_pace(dir: &Path) -> anyhow::Result<Option<f64>> {
+    let state = dir.join("checkpoints/state.safetensors");
+    if !state.exists() {
+        return Ok(None);
+    }
+    let meta = Checkpoint::read_metadata(&state)?;
+    let field = |k: &str| -> anyhow::Result<f64> {
+        meta.get(k)
+            .ok_or_else(|| anyhow::anyhow!("{}: no `{k}` in its metadata", state.display()))?
+            .parse::<f64>()
+            .map_err(|e| anyhow::anyhow!("{}: {k}: {e}", state.display()))
+    };
+    let (epoch, wall) = (field("epoch")?, field("wall_s")?);
+    Ok((epoch > 0.0).then(|| wall / epoch))
+}
+
 /// An existing run directory must be the planned run: same method, env, demos, contexts and
 /// config (its thread count and epochs aside: the sweep sets both).
 fn check_existing(r: &PlannedRun, dir: &Path) -> anyhow::Result<()> {
