@@ -19,7 +19,6 @@ use contrairl_gpu::engine::testing::uniform;
 use contrairl_gpu::engine::CpuBackend;
 use contrairl_gpu::irl::config::TrainConfig;
 use contrairl_gpu::irl::sfm::learner::{SfBatch, SfLearner};
-use contrairl_gpu::irl::sfm::SfmConfig;
 
 const OBS: usize = 17;
 const ACT: usize = 6;
@@ -51,7 +50,7 @@ fn learners(c: &mut Criterion) {
             })
         });
 
-        let sfm = config.sfm.clone().unwrap_or_else(SfmConfig::default);
+        let sfm = config.sfm.clone().unwrap_or_default();
         let d = sfm.features;
         let mut learner = SfLearner::new(&b, &sfm, OBS, ACT, bs, 1, &seeds).unwrap();
         let mut batch = SfBatch {
