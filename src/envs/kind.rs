@@ -38,12 +38,12 @@ impl EnvKind {
         EnvKind::Swimmer,
     ];
 
-    /// Gymnasium id, e.g. `HalfCheetah-v5`.
     /// Whether an unhealthy state (a fall) ends the episode: Ant, Walker2d, InvertedPendulum.
     pub fn terminates(self) -> bool {
         super::task::terminates(self)
     }
 
+    /// Gymnasium id, e.g. `HalfCheetah-v5`.
     pub fn gym_id(self) -> &'static str {
         match self {
             EnvKind::Ant => "Ant-v5",

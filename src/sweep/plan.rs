@@ -222,15 +222,9 @@ pub fn run_state(dir: &Path, epochs: usize) -> anyhow::Result<RunState> {
             RunState::NotStarted
         });
     }
-    let state = dir.join("checkpoints/state.safetensors");
-    let done = if state.exists() {
-        let meta = Checkpoint::read_metadata(&state)?;
-        meta.get("epoch")
-            .ok_or_else(|| anyhow::anyhow!("{}: no `epoch` in its metadata", state.display()))?
-            .parse::<usize>()
-            .map_err(|e| anyhow::anyhow!("{}: epoch: {e}", state.display()))?
-    } else {
-        0
+    let done = match LastCheckpoint::read(dir)? {
+        Some(c) => c.field::<usize>("epoch")?,
+        None => 0,
     };
     Ok(if is_locked(dir)? {
         RunState::Running { done }
@@ -245,19 +239,43 @@ pub fn run_state(dir: &Path, epochs: usize) -> anyhow::Result<RunState> {
 /// resumes and the first epoch's random fill included) over its epochs; `None` before its
 /// first checkpoint.
 pub fn run_pace(dir: &Path) -> anyhow::Result<Option<f64>> {
-    let state = dir.join("checkpoints/state.safetensors");
-    if !state.exists() {
+    let Some(c) = LastCheckpoint::read(dir)? else {
         return Ok(None);
-    }
-    let meta = Checkpoint::read_metadata(&state)?;
-    let field = |k: &str| -> anyhow::Result<f64> {
-        meta.get(k)
-            .ok_or_else(|| anyhow::anyhow!("{}: no `{k}` in its metadata", state.display()))?
-            .parse::<f64>()
-            .map_err(|e| anyhow::anyhow!("{}: {k}: {e}", state.display()))
     };
-    let (epoch, wall) = (field("epoch")?, field("wall_s")?);
+    let (epoch, wall) = (c.field::<f64>("epoch")?, c.field::<f64>("wall_s")?);
     Ok((epoch > 0.0).then(|| wall / epoch))
+}
+
+/// The header of a run's last committed checkpoint (`checkpoints/state.safetensors`), read
+/// without its tensors.
+struct LastCheckpoint {
+    path: PathBuf,
+    meta: std::collections::BTreeMap<String, String>,
+}
+
+impl LastCheckpoint {
+    /// `None` before the run's first checkpoint.
+    fn read(dir: &Path) -> anyhow::Result<Option<Self>> {
+        let path = dir.join("checkpoints/state.safetensors");
+        if !path.exists() {
+            return Ok(None);
+        }
+        let meta = Checkpoint::read_metadata(&path)?;
+        Ok(Some(Self { path, meta }))
+    }
+
+    /// Metadata `key`, parsed; a missing or malformed one names the file.
+    fn field<T: std::str::FromStr>(&self, key: &str) -> anyhow::Result<T>
+    where
+        T::Err: std::fmt::Display,
+    {
+        let p = self.path.display();
+        self.meta
+            .get(key)
+            .ok_or_else(|| anyhow::anyhow!("{p}: no `{key}` in its metadata"))?
+            .parse::<T>()
+            .map_err(|e| anyhow::anyhow!("{p}: {key}: {e}"))
+    }
 }
 
 /// An existing run directory must be the planned run: same method, env, demos, contexts and
