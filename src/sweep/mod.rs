@@ -53,7 +53,7 @@ pub fn status_table(sweep: &Sweep) -> anyhow::Result<String> {
         };
         words.push(word);
         let (pace_cell, left_cell) = match (pace, state.is_done()) {
-            (Some(p), true) => (format!("{p:.0}"), String::new()),
+            (Some(p), true) => (seconds(*p), String::new()),
             (_, true) => (String::new(), String::new()),
             (own, false) => {
                 let todo = e.epochs.saturating_sub(state.epochs_done()) as f64;
@@ -61,7 +61,7 @@ pub fn status_table(sweep: &Sweep) -> anyhow::Result<String> {
                     Some((p, mark)) => {
                         left_total += todo * p;
                         (
-                            format!("{mark}{p:.0}"),
+                            format!("{mark}{}", seconds(p)),
                             format!("{mark}{}", duration(todo * p)),
                         )
                     }
@@ -98,6 +98,16 @@ pub fn status_table(sweep: &Sweep) -> anyhow::Result<String> {
         n("failed"),
         duration(left_total)
     ))
+}
+
+/// A pace in seconds: whole seconds, two decimals below 10 s (a tiny run's epoch is a
+/// fraction of a second, which must not read as 0).
+fn seconds(secs: f64) -> String {
+    if secs < 10.0 {
+        format!("{secs:.2}")
+    } else {
+        format!("{secs:.0}")
+    }
 }
 
 /// `secs` as minutes below an hour, else hours with one decimal.
