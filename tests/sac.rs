@@ -429,6 +429,19 @@ fn sac_expert_resumes_from_its_checkpoint_bit_identically() {
             && stderr.contains("holds a SAC run with seed 0, but this run has 1"),
         "{stderr}"
     );
+    // another discount is another run: refused the same way, naming the config's γ
+    let (code, _, stderr) = run(&extended, "2000", contexts, &["--sac-gamma", "0.9999"]);
+    assert_eq!(code, Some(2));
+    assert!(
+        stderr.contains("holds a SAC run with config") && stderr.contains("gamma: 0.9999"),
+        "{stderr}"
+    );
+    let (code, _, stderr) = run(&extended, "2000", contexts, &["--sac-gamma", "1"]);
+    assert_eq!(code, Some(2));
+    assert!(
+        stderr.contains("--sac-gamma must be in (0, 1) (got 1)"),
+        "{stderr}"
+    );
     // a one-context run keeps its state beside the context's files
     let (code, _, stderr) = run(&extended, "600", "swimmer/joint-2/forward", &[]);
     assert_eq!(code, Some(0), "{stderr}");

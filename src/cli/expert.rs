@@ -66,6 +66,10 @@ pub struct Args {
     /// SAC: minibatch size per context (paper: 1024).
     #[arg(long, default_value_t = 1024)]
     pub sac_batch: usize,
+    /// SAC: discount γ in (0, 1) (paper: 0.99; Swimmer's SAC in RL Baselines3 Zoo uses 0.9999,
+    /// its reward being a slow drift that 0.99 barely sees).
+    #[arg(long, default_value_t = 0.99)]
+    pub sac_gamma: f32,
     /// SAC: env steps between checkpoints of the whole training state, replay buffers included
     /// (`<out>/sac.train.safetensors`; one context: `<out>/<dynamics>/<goal>.sac.train.safetensors`);
     /// a rerun resumes from the last.
@@ -97,10 +101,14 @@ impl Args {
         let config = SacConfig {
             hidden: self.sac_hidden.clone(),
             batch_size: self.sac_batch,
+            gamma: self.sac_gamma,
             ..SacConfig::default()
         };
         if config.hidden.is_empty() || config.hidden.contains(&0) || config.batch_size == 0 {
             bail!("--sac-hidden needs positive sizes and --sac-batch must be positive");
+        }
+        if !(config.gamma > 0.0 && config.gamma < 1.0) {
+            bail!("--sac-gamma must be in (0, 1) (got {})", config.gamma);
         }
         Ok(config)
     }
