@@ -16,7 +16,10 @@ use contrairl_gpu::irl::metrics::read_rows;
 use contrairl_gpu::irl::run::{train_new, Quiet};
 
 mod common;
-use common::{assert_one_line_error, assert_resume_matches, cli, config, pool, spec};
+use common::{
+    assert_not_resumed_as, assert_one_short_epoch, assert_other_methods_refused,
+    assert_resume_matches, cli, config, pool, spec,
+};
 
 /// Losses of one update on two backends (f32, different summation orders).
 const TOL_LOSS: Tol = Tol {
@@ -72,8 +75,6 @@ fn tiny_c_airl_run_writes_resumes_and_inspects() {
     ] {
         assert!(full.join(f).is_file(), "{f} missing");
     }
-    let run_toml = std::fs::read_to_string(full.join("run.toml")).unwrap();
-    assert!(run_toml.contains("method = \"c-airl\""), "{run_toml}");
     let rows = read_rows(&full.join("metrics.jsonl")).unwrap();
     assert_eq!(rows.len(), 2 * 6);
     for r in &rows {
@@ -112,81 +113,22 @@ fn tiny_c_airl_run_writes_resumes_and_inspects() {
     );
     assert!(full.join("inspect/preference.csv").is_file());
 
-    // a mismatched method is refused, by reward-check and by --resume
-    assert_one_line_error(
-        cli(
-            &["reward-check", "--method", "contrairl", "--run"],
-            &[&full],
-        ),
-        &["c-airl", "contrairl"],
-    );
-    assert_one_line_error(
-        cli(
-            &[
-                "train",
-                "--device",
-                "cpu",
-                "--method",
-                "contrairl",
-                "--resume",
-            ],
-            &[&full],
-        ),
-        &["c-airl", "--method contrairl"],
-    );
-    // a run.toml that names another method than its checkpoints
-    let forged = dir.path().join("forged");
-    std::fs::create_dir_all(forged.join("checkpoints")).unwrap();
-    std::fs::write(
-        forged.join("run.toml"),
-        run_toml.replace("method = \"c-airl\"", "method = \"contrairl\""),
-    )
-    .unwrap();
-    for f in ["config.toml", "checkpoints/reward.safetensors"] {
-        std::fs::copy(full.join(f), forged.join(f)).unwrap();
-    }
-    assert_one_line_error(
-        cli(&["reward-check", "--run"], &[&forged]),
-        &["written by method c-airl", "contrairl"],
-    );
+    // every other method is refused, by reward-check and by --resume
+    assert_other_methods_refused(&full, dir.path(), Method::CAirl);
 }
 
 /// The same run on the software adapter (WGSL kernels end to end), one short epoch.
 #[test]
 fn tiny_c_airl_run_on_the_software_adapter() {
     let Some(b) = software_or_skip() else { return };
-    let mut config = tiny();
-    config.run.epochs = 1;
-    config.policy.updates_per_epoch = 20;
-    config.policy.learning_starts = 40;
-    let dir = tempfile::tempdir().unwrap();
-    let run = dir.path().join("run");
-    let md = train_new(&b, &run, &spec(Method::CAirl), &config, &mut Quiet).unwrap();
-    assert!(md.contains("# C-AIRL on swimmer"), "{md}");
-    let rows = read_rows(&run.join("metrics.jsonl")).unwrap();
-    assert_eq!(rows.len(), 6);
-    assert!(rows
-        .iter()
-        .all(|r| r.loss_total.is_finite() && r.learned_return.is_finite()));
+    assert_one_short_epoch(&b, Method::CAirl, &tiny(), "# C-AIRL on swimmer");
 }
 
 /// A ConTraIRL run directory (its first epoch not finished: run.toml and config.toml) is not
 /// resumed as C-AIRL.
 #[test]
 fn a_contrairl_run_is_not_resumed_as_c_airl() {
-    let dir = tempfile::tempdir().unwrap();
-    let run = dir.path().join("run");
-    std::fs::create_dir_all(&run).unwrap();
-    let spec = toml::to_string(&spec(Method::Contrairl)).unwrap();
-    std::fs::write(run.join("run.toml"), spec).unwrap();
-    std::fs::write(run.join("config.toml"), tiny().to_toml()).unwrap();
-    assert_one_line_error(
-        cli(
-            &["train", "--device", "cpu", "--method", "c-airl", "--resume"],
-            &[&run],
-        ),
-        &["contrairl run", "--method c-airl"],
-    );
+    assert_not_resumed_as(Method::Contrairl, Method::CAirl, &tiny());
 }
 
 /// The expert transitions are consecutive states of one trajectory: 200 in a target's

@@ -177,6 +177,35 @@ fn ars_resume_and_thread_count_do_not_change_the_run() {
     }
 }
 
+/// `rollouts = R` runs R episodes per perturbed policy (Swimmer never terminates: 2·N·R·1000
+/// env steps an iteration) and ranks directions by their mean, so the step differs from one
+/// episode's; a checkpoint written before the key existed reads as 1.
+#[test]
+fn ars_rollouts_average_more_episodes_per_direction() {
+    let table = ContextTable::builtin(EnvKind::Swimmer).unwrap();
+    let model = Env::load_model(EnvKind::Swimmer).unwrap();
+    let c = table.find("swimmer/joint-2/forward").unwrap();
+    let make_env = |s: u64| Env::for_context(&table, c, model.clone(), s);
+    let (mut one, mut two) = (small_ars(), small_ars());
+    two.config.rollouts = 2;
+    one.iterate(&make_env).unwrap();
+    two.iterate(&make_env).unwrap();
+    assert_eq!(one.env_steps, 2 * 3 * 1000);
+    assert_eq!(two.env_steps, 2 * one.env_steps);
+    assert_ne!(one.policy.weights, two.policy.weights);
+
+    let mut ck = two.to_checkpoint();
+    let json = ck
+        .get_meta(std::path::Path::new("mem"), "config")
+        .unwrap()
+        .to_string();
+    let mut cfg: serde_json::Value = serde_json::from_str(&json).unwrap();
+    cfg.as_object_mut().unwrap().remove("rollouts").unwrap();
+    ck.meta("config", cfg.to_string());
+    let back = Ars::from_checkpoint(&ck, std::path::Path::new("mem"), EnvKind::Swimmer).unwrap();
+    assert_eq!(back.config.rollouts, 1);
+}
+
 #[test]
 fn shipped_demo_sets_cover_every_context_and_load() {
     for kind in [EnvKind::Swimmer, EnvKind::HalfCheetah, EnvKind::Walker2d] {

@@ -22,7 +22,10 @@ use contrairl_gpu::irl::sfm::learner::{SfBatch, SfLearner};
 use contrairl_gpu::irl::sfm::SfmConfig;
 
 mod common;
-use common::{assert_one_line_error, assert_resume_matches, cli, config, spec};
+use common::{
+    assert_not_resumed_as, assert_one_short_epoch, assert_other_methods_refused,
+    assert_resume_matches, cli, config, spec,
+};
 
 const TINY: &str = r#"
 [run]
@@ -70,8 +73,6 @@ fn tiny_sfm_run_writes_resumes_and_inspects() {
     ] {
         assert!(full.join(f).is_file(), "{f} missing");
     }
-    let run_toml = std::fs::read_to_string(full.join("run.toml")).unwrap();
-    assert!(run_toml.contains("method = \"sfm\""), "{run_toml}");
     let rows = read_rows(&full.join("metrics.jsonl")).unwrap();
     assert_eq!(rows.len(), 2 * 6);
     for r in &rows {
@@ -112,58 +113,21 @@ fn tiny_sfm_run_writes_resumes_and_inspects() {
         "{out}"
     );
 
-    // a mismatched method is refused, by reward-check and by --resume
-    assert_one_line_error(
-        cli(&["reward-check", "--method", "trairl", "--run"], &[&full]),
-        &["sfm", "trairl"],
-    );
-    assert_one_line_error(
-        cli(
-            &["train", "--device", "cpu", "--method", "c-airl", "--resume"],
-            &[&full],
-        ),
-        &["sfm", "--method c-airl"],
-    );
+    // every other method is refused, by reward-check and by --resume
+    assert_other_methods_refused(&full, dir.path(), Method::Sfm);
 }
 
 /// The same run on the software adapter, one short epoch.
 #[test]
 fn tiny_sfm_run_on_the_software_adapter() {
     let Some(b) = software_or_skip() else { return };
-    let mut config = tiny();
-    config.run.epochs = 1;
-    config.policy.updates_per_epoch = 20;
-    config.policy.learning_starts = 40;
-    let dir = tempfile::tempdir().unwrap();
-    let run = dir.path().join("run");
-    let md = train_new(&b, &run, &spec(Method::Sfm), &config, &mut Quiet).unwrap();
-    assert!(md.contains("# SFM on swimmer"), "{md}");
-    let rows = read_rows(&run.join("metrics.jsonl")).unwrap();
-    assert_eq!(rows.len(), 6);
-    assert!(rows
-        .iter()
-        .all(|r| r.loss_total.is_finite() && r.learned_return.is_finite()));
+    assert_one_short_epoch(&b, Method::Sfm, &tiny(), "# SFM on swimmer");
 }
 
 /// A TraIRL run directory (its first epoch not finished) is not resumed as SFM.
 #[test]
 fn a_trairl_run_is_not_resumed_as_sfm() {
-    let dir = tempfile::tempdir().unwrap();
-    let run = dir.path().join("run");
-    std::fs::create_dir_all(&run).unwrap();
-    std::fs::write(
-        run.join("run.toml"),
-        toml::to_string(&spec(Method::Trairl)).unwrap(),
-    )
-    .unwrap();
-    std::fs::write(run.join("config.toml"), tiny().to_toml()).unwrap();
-    assert_one_line_error(
-        cli(
-            &["train", "--device", "cpu", "--method", "sfm", "--resume"],
-            &[&run],
-        ),
-        &["trairl run", "--method sfm"],
-    );
+    assert_not_resumed_as(Method::Trairl, Method::Sfm, &tiny());
 }
 
 #[test]

@@ -23,7 +23,7 @@ use contrairl_gpu::irl::metrics::read_rows;
 use contrairl_gpu::irl::run::{load_reward, resume, train_new, Quiet, RunSpec};
 
 mod common;
-use common::{cli, config, demos, pool, spec, BIN};
+use common::{assert_one_short_epoch, cli, config, demos, pool, spec, BIN};
 
 /// The losses of one encoder update on two backends (f32, different summation orders).
 const TOL_LOSS: Tol = Tol {
@@ -222,26 +222,11 @@ fn tiny_run_on_cpu_writes_the_run_directory() {
         .contains("Reward probe"));
 }
 
+/// The same run on the software adapter, one short epoch.
 #[test]
 fn tiny_run_on_the_software_adapter() {
     let Some(b) = software_or_skip() else { return };
-    let mut config = tiny();
-    config.run.epochs = 1;
-    config.policy.updates_per_epoch = 20;
-    config.policy.learning_starts = 40;
-    let dir = tempfile::tempdir().unwrap();
-    let md = train_new(
-        &b,
-        &dir.path().join("run"),
-        &spec(Method::Contrairl),
-        &config,
-        &mut Quiet,
-    )
-    .unwrap();
-    assert!(md.contains("Target contexts"), "{md}");
-    let rows = read_rows(&dir.path().join("run/metrics.jsonl")).unwrap();
-    assert_eq!(rows.len(), 6);
-    assert!(rows.iter().all(|r| r.loss_total.is_finite()));
+    assert_one_short_epoch(&b, Method::Contrairl, &tiny(), "Target contexts");
 }
 
 #[test]

@@ -19,7 +19,10 @@ use contrairl_gpu::irl::trairl::model::GradPenalty;
 use contrairl_gpu::irl::trairl::{ModelBatch, Nets, Part, TrairlConfig, Trajectories};
 
 mod common;
-use common::{assert_one_line_error, assert_resume_matches, cli, config, spec};
+use common::{
+    assert_not_resumed_as, assert_one_short_epoch, assert_other_methods_refused,
+    assert_resume_matches, cli, config, spec,
+};
 
 /// Central differences of f32 losses with step 1e-2 (second derivatives of tanh nets in the
 /// penalty make the truncation error larger than for a plain backward).
@@ -86,8 +89,6 @@ fn tiny_trairl_run_writes_resumes_and_inspects() {
     ] {
         assert!(full.join(f).is_file(), "{f} missing");
     }
-    let run_toml = std::fs::read_to_string(full.join("run.toml")).unwrap();
-    assert!(run_toml.contains("method = \"trairl\""), "{run_toml}");
     let rows = read_rows(&full.join("metrics.jsonl")).unwrap();
     assert_eq!(rows.len(), 2 * 6);
     for r in &rows {
@@ -125,40 +126,8 @@ fn tiny_trairl_run_writes_resumes_and_inspects() {
         "{out}"
     );
 
-    // a mismatched method is refused, by reward-check and by --resume
-    assert_one_line_error(
-        cli(&["reward-check", "--method", "c-airl", "--run"], &[&full]),
-        &["trairl", "c-airl"],
-    );
-    assert_one_line_error(
-        cli(
-            &[
-                "train",
-                "--device",
-                "cpu",
-                "--method",
-                "contrairl",
-                "--resume",
-            ],
-            &[&full],
-        ),
-        &["trairl", "--method contrairl"],
-    );
-    // a run.toml that names another method than its checkpoints
-    let forged = dir.path().join("forged");
-    std::fs::create_dir_all(forged.join("checkpoints")).unwrap();
-    std::fs::write(
-        forged.join("run.toml"),
-        run_toml.replace("method = \"trairl\"", "method = \"contrairl\""),
-    )
-    .unwrap();
-    for f in ["config.toml", "checkpoints/reward.safetensors"] {
-        std::fs::copy(full.join(f), forged.join(f)).unwrap();
-    }
-    assert_one_line_error(
-        cli(&["reward-check", "--run"], &[&forged]),
-        &["written by method trairl", "contrairl"],
-    );
+    // every other method is refused, by reward-check and by --resume
+    assert_other_methods_refused(&full, dir.path(), Method::Trairl);
 }
 
 /// The same run on the software adapter (the backend's kernels with the host pieces between
@@ -166,40 +135,13 @@ fn tiny_trairl_run_writes_resumes_and_inspects() {
 #[test]
 fn tiny_trairl_run_on_the_software_adapter() {
     let Some(b) = software_or_skip() else { return };
-    let mut config = tiny();
-    config.run.epochs = 1;
-    config.policy.updates_per_epoch = 20;
-    config.policy.learning_starts = 40;
-    let dir = tempfile::tempdir().unwrap();
-    let run = dir.path().join("run");
-    let md = train_new(&b, &run, &spec(Method::Trairl), &config, &mut Quiet).unwrap();
-    assert!(md.contains("# TraIRL on swimmer"), "{md}");
-    let rows = read_rows(&run.join("metrics.jsonl")).unwrap();
-    assert_eq!(rows.len(), 6);
-    assert!(rows
-        .iter()
-        .all(|r| r.loss_total.is_finite() && r.learned_return.is_finite()));
+    assert_one_short_epoch(&b, Method::Trairl, &tiny(), "# TraIRL on swimmer");
 }
 
 /// A C-AIRL run directory (its first epoch not finished) is not resumed as TraIRL.
 #[test]
 fn a_c_airl_run_is_not_resumed_as_trairl() {
-    let dir = tempfile::tempdir().unwrap();
-    let run = dir.path().join("run");
-    std::fs::create_dir_all(&run).unwrap();
-    std::fs::write(
-        run.join("run.toml"),
-        toml::to_string(&spec(Method::CAirl)).unwrap(),
-    )
-    .unwrap();
-    std::fs::write(run.join("config.toml"), tiny().to_toml()).unwrap();
-    assert_one_line_error(
-        cli(
-            &["train", "--device", "cpu", "--method", "trairl", "--resume"],
-            &[&run],
-        ),
-        &["c-airl run", "--method trairl"],
-    );
+    assert_not_resumed_as(Method::CAirl, Method::Trairl, &tiny());
 }
 
 #[test]

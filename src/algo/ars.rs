@@ -30,9 +30,19 @@ pub struct ArsConfig {
     pub step_size: f64,
     /// Exploration noise ν.
     pub noise: f64,
+    /// Episodes per perturbed policy, each from its own reset, their returns averaged (the
+    /// ARS paper uses 1). More of them rank a direction by its mean over initial states, not
+    /// by one lucky start: a linear policy with few actuators can swim either way depending
+    /// on the start (Swimmer's joint-2/forward).
+    #[serde(default = "one_rollout")]
+    pub rollouts: usize,
     /// Subtracted from each step's reward while training (the paper removes the alive bonus
     /// of Ant/Walker2d so that standing still is not a local optimum); evaluation uses the true reward.
     pub survival_shift: f64,
+}
+
+fn one_rollout() -> usize {
+    1
 }
 
 impl ArsConfig {
@@ -49,6 +59,7 @@ impl ArsConfig {
             top,
             step_size,
             noise,
+            rollouts: 1,
             survival_shift,
         }
     }
@@ -228,8 +239,11 @@ impl Ars {
         let deltas: Vec<Vec<f64>> = (0..cfg.directions)
             .map(|_| (0..n_w).map(|_| StandardNormal.sample(&mut rng)).collect())
             .collect();
-        let jobs: Vec<(usize, f64)> = (0..cfg.directions)
-            .flat_map(|i| [(i, 1.0), (i, -1.0)])
+        // job j = 2i + (0 for +δ_i, 1 for −δ_i), its q-th episode seeded by j + q·2N (so one
+        // episode per perturbation keeps the seeds of the ARS paper's single rollout)
+        let (n2, reps) = (2 * cfg.directions, cfg.rollouts.max(1));
+        let jobs: Vec<(usize, f64, usize)> = (0..reps)
+            .flat_map(|q| (0..cfg.directions).flat_map(move |i| [(i, 1.0, q), (i, -1.0, q)]))
             .collect();
         let policy = &self.policy;
         let (iteration, seed, noise, shift) =
@@ -237,7 +251,7 @@ impl Ars {
         let results: Vec<Result<Rollout, EnvError>> = jobs
             .par_iter()
             .enumerate()
-            .map(|(j, &(i, sign))| {
+            .map(|(j, &(i, sign, _))| {
                 let mut env = make_env(mix(seed, iteration, j as u64))?;
                 let w: Vec<f64> = policy
                     .weights
@@ -255,13 +269,15 @@ impl Ars {
             iter_stats.merge(&r.stats);
             steps += r.steps;
         }
+        // (r+, r−) of direction i: the mean over its episodes
+        let mean_of = |j: usize| {
+            (0..reps)
+                .map(|q| rollouts[j + q * n2].shifted_return)
+                .sum::<f64>()
+                / reps as f64
+        };
         let returns: Vec<(f64, f64)> = (0..cfg.directions)
-            .map(|i| {
-                (
-                    rollouts[2 * i].shifted_return,
-                    rollouts[2 * i + 1].shifted_return,
-                )
-            })
+            .map(|i| (mean_of(2 * i), mean_of(2 * i + 1)))
             .collect();
         let mut order: Vec<usize> = (0..cfg.directions).collect();
         order.sort_by(|&a, &b| {

@@ -57,6 +57,9 @@ pub struct Args {
     /// ARS: exploration noise ν.
     #[arg(long)]
     pub ars_noise: Option<f64>,
+    /// ARS: episodes per perturbed policy, their returns averaged (ARS paper: 1).
+    #[arg(long)]
+    pub ars_rollouts: Option<usize>,
     /// SAC: compute device (`auto`, `gpu`, `software`, `cpu`).
     #[arg(long, default_value = "cpu")]
     pub device: String,
@@ -84,12 +87,16 @@ impl Args {
         c.top = self.ars_top.unwrap_or(c.top.min(c.directions));
         c.step_size = self.ars_step_size.unwrap_or(c.step_size);
         c.noise = self.ars_noise.unwrap_or(c.noise);
+        c.rollouts = self.ars_rollouts.unwrap_or(c.rollouts);
         if c.directions == 0 || c.top == 0 || c.top > c.directions {
             bail!(
                 "ARS needs 1 <= --ars-top <= --ars-directions (got {} and {})",
                 c.top,
                 c.directions
             );
+        }
+        if c.rollouts == 0 {
+            bail!("--ars-rollouts must be at least 1");
         }
         if !(c.step_size > 0.0 && c.noise > 0.0) {
             bail!("--ars-step-size and --ars-noise must be positive");

@@ -144,6 +144,111 @@ pub fn assert_resume_matches<B: Backend>(
     assert_eq!(rows_without_wall(full), rows_without_wall(split));
 }
 
+/// One short epoch of `method` on a backend (the software adapter: its kernels with the host
+/// pieces between them), from `config` with one epoch of 20 SAC updates: the summary opens
+/// with `heading`, one metrics row per context (six), every loss and learned return finite.
+pub fn assert_one_short_epoch<B: Backend>(
+    b: &B,
+    method: Method,
+    config: &TrainConfig,
+    heading: &str,
+) {
+    let mut config = config.clone();
+    config.run.epochs = 1;
+    config.policy.updates_per_epoch = 20;
+    config.policy.learning_starts = 40;
+    let dir = tempfile::tempdir().unwrap();
+    let run = dir.path().join("run");
+    let md = train_new(b, &run, &spec(method), &config, &mut Quiet).unwrap();
+    assert!(md.contains(heading), "{md}");
+    let rows = read_rows(&run.join("metrics.jsonl")).unwrap();
+    assert_eq!(rows.len(), 6);
+    assert!(rows
+        .iter()
+        .all(|r| r.loss_total.is_finite() && r.learned_return.is_finite()));
+}
+
+/// A run directory of `earlier` whose first epoch did not finish (run.toml and config.toml
+/// only) is not resumed as `method`: one error line naming both.
+pub fn assert_not_resumed_as(earlier: Method, method: Method, config: &TrainConfig) {
+    let dir = tempfile::tempdir().unwrap();
+    let run = dir.path().join("run");
+    std::fs::create_dir_all(&run).unwrap();
+    std::fs::write(
+        run.join("run.toml"),
+        toml::to_string(&spec(earlier)).unwrap(),
+    )
+    .unwrap();
+    std::fs::write(run.join("config.toml"), config.to_toml()).unwrap();
+    assert_one_line_error(
+        cli(
+            &[
+                "train",
+                "--device",
+                "cpu",
+                "--method",
+                method.key(),
+                "--resume",
+            ],
+            &[&run],
+        ),
+        &[
+            &format!("{} run", earlier.key()),
+            &format!("--method {}", method.key()),
+        ],
+    );
+}
+
+/// A finished run of `own` in `full` refuses every other method: `reward-check --method
+/// <other>` and `train --resume --method <other>`, each with one error line naming both; and
+/// a copy whose run.toml names ConTraIRL while its checkpoints are `own`'s (made in `scratch`)
+/// is refused by `reward-check`.
+pub fn assert_other_methods_refused(full: &Path, scratch: &Path, own: Method) {
+    let others = [
+        Method::Contrairl,
+        Method::CAirl,
+        Method::Trairl,
+        Method::Sfm,
+    ];
+    for other in others.into_iter().filter(|&m| m != own) {
+        assert_one_line_error(
+            cli(&["reward-check", "--method", other.key(), "--run"], &[full]),
+            &[own.key(), other.key()],
+        );
+        assert_one_line_error(
+            cli(
+                &[
+                    "train",
+                    "--device",
+                    "cpu",
+                    "--method",
+                    other.key(),
+                    "--resume",
+                ],
+                &[full],
+            ),
+            &[own.key(), &format!("--method {}", other.key())],
+        );
+    }
+    let run_toml = std::fs::read_to_string(full.join("run.toml")).unwrap();
+    let written = format!("method = \"{}\"", own.key());
+    assert!(run_toml.contains(&written), "{run_toml}");
+    let forged = scratch.join("forged");
+    std::fs::create_dir_all(forged.join("checkpoints")).unwrap();
+    std::fs::write(
+        forged.join("run.toml"),
+        run_toml.replace(&written, "method = \"contrairl\""),
+    )
+    .unwrap();
+    for f in ["config.toml", "checkpoints/reward.safetensors"] {
+        std::fs::copy(full.join(f), forged.join(f)).unwrap();
+    }
+    assert_one_line_error(
+        cli(&["reward-check", "--run"], &[&forged]),
+        &[&format!("written by method {}", own.key()), "contrairl"],
+    );
+}
+
 /// Decodes a PNG fully: `(width, height, RGB of every pixel)`.
 pub fn png_pixels(path: &Path) -> (u32, u32, Vec<[u8; 3]>) {
     let bytes = std::fs::read(path).unwrap();

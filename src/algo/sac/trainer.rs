@@ -12,7 +12,7 @@ use rand_distr::StandardNormal;
 use crate::algo::phase_times::PhaseTimes;
 use crate::engine::nn::Mlp;
 use crate::engine::{Backend, PolicyDims, PolicyDraw};
-use crate::envs::{Env, VecEnv};
+use crate::envs::{Env, StepOutcome, VecEnv};
 
 use super::config::SacConfig;
 use super::obs_norm::ObsNorm;
@@ -30,6 +30,53 @@ pub struct EpisodeLog {
     pub ground_truth_return: f64,
     pub length: usize,
     pub truncated: bool,
+}
+
+/// One agent's episode in progress: its ground-truth return and length so far.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct RunningEpisode {
+    ret: f64,
+    len: usize,
+}
+
+impl RunningEpisode {
+    /// Stores the episode's next step in `replay` and counts it. `next_obs` is the
+    /// observation the step led to (for a finished episode, which the env has reset already,
+    /// the one that ended it); truncated → stored as s′ and bootstrapped, terminated → d = 1,
+    /// no bootstrap. At the episode's end returns its log (`timestep`: the agent's env steps
+    /// with this one) and begins the next.
+    pub fn record(
+        &mut self,
+        replay: &mut ReplayBuffer,
+        obs: &[f64],
+        action: &[f32],
+        outcome: &StepOutcome,
+        next_obs: &[f64],
+        timestep: usize,
+    ) -> Option<EpisodeLog> {
+        replay.push(&Transition {
+            obs,
+            action,
+            reward: outcome.reward,
+            next_obs,
+            terminated: outcome.terminated,
+            truncated: outcome.truncated && !outcome.terminated,
+            next_phase: crate::envs::phase_of_step(self.len + 1),
+        });
+        self.ret += outcome.reward;
+        self.len += 1;
+        if !(outcome.terminated || outcome.truncated) {
+            return None;
+        }
+        let log = EpisodeLog {
+            timestep,
+            ground_truth_return: self.ret,
+            length: self.len,
+            truncated: !outcome.terminated,
+        };
+        *self = RunningEpisode::default();
+        Some(log)
+    }
 }
 
 /// Means of the last update's sampled batch, per agent: the reward trained on next to the
@@ -84,8 +131,7 @@ pub struct SacTrainer<B: Backend> {
     ctrl_range: Vec<(f64, f64)>,
     /// Env steps taken by each agent.
     pub timesteps: usize,
-    ep_return: Vec<f64>,
-    ep_len: Vec<usize>,
+    running: Vec<RunningEpisode>,
     /// Finished episodes per agent.
     pub episodes: Vec<Vec<EpisodeLog>>,
     pub last_rewards: RewardLog,
@@ -161,8 +207,7 @@ impl<B: Backend> SacTrainer<B> {
             acting,
             ctrl_range,
             timesteps: 0,
-            ep_return: vec![0.0; m],
-            ep_len: vec![0; m],
+            running: vec![RunningEpisode::default(); m],
             episodes: vec![Vec::new(); m],
             last_rewards: RewardLog::default(),
             batch: SampledBatch::default(),
@@ -246,35 +291,21 @@ impl<B: Backend> SacTrainer<B> {
         let start = Instant::now();
         let o = self.sac.obs_dim;
         for k in 0..m {
-            let res = &out.outcomes[k];
             // A finished episode was reset already: its true last observation is `final_obs`.
-            // Truncated → stored as s' and bootstrapped; terminated → d = 1, no bootstrap.
             let now = self.envs.envs()[k].obs();
             let next = out.final_obs[k].as_deref().unwrap_or(now);
-            let next_phase = crate::envs::phase_of_step(self.ep_len[k] + 1);
-            self.buffers[k].push(&Transition {
-                obs: &obs[k * o..(k + 1) * o],
-                action: &actions[k * a..(k + 1) * a],
-                reward: res.reward,
-                next_obs: next,
-                terminated: res.terminated,
-                truncated: res.truncated && !res.terminated,
-                next_phase,
-            });
-            self.obs_norm[k].update(now);
-            self.ep_return[k] += res.reward;
-            self.ep_len[k] += 1;
-            if res.terminated || res.truncated {
-                self.episodes[k].push(EpisodeLog {
-                    timestep: self.timesteps + 1,
-                    ground_truth_return: self.ep_return[k],
-                    length: self.ep_len[k],
-                    truncated: !res.terminated,
-                });
-                self.ep_return[k] = 0.0;
-                self.ep_len[k] = 0;
+            if let Some(log) = self.running[k].record(
+                &mut self.buffers[k],
+                &obs[k * o..(k + 1) * o],
+                &actions[k * a..(k + 1) * a],
+                &out.outcomes[k],
+                next,
+                self.timesteps + 1,
+            ) {
+                self.episodes[k].push(log);
                 self.noise[k].reset();
             }
+            self.obs_norm[k].update(now);
         }
         self.timesteps += 1;
         self.times.add("replay push", start);
@@ -367,8 +398,7 @@ impl<B: Backend> SacTrainer<B> {
             self.envs.env_mut(k).seed(s);
             self.rngs[k] = ChaCha8Rng::seed_from_u64(s ^ 0x5AC);
             self.noise[k].reset();
-            self.ep_return[k] = 0.0;
-            self.ep_len[k] = 0;
+            self.running[k] = RunningEpisode::default();
         }
         self.envs.reset_all()?;
         for (n, e) in self.obs_norm.iter_mut().zip(self.envs.envs()) {

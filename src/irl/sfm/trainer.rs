@@ -11,9 +11,9 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
 
 use crate::algo::sac::policy::unscale;
-use crate::algo::sac::replay::{ReplayBuffer, SampledBatch, Transition};
+use crate::algo::sac::replay::{ReplayBuffer, SampledBatch};
 use crate::algo::sac::state::take;
-use crate::algo::sac::trainer::{EpisodeLog, RewardLog};
+use crate::algo::sac::trainer::{EpisodeLog, RewardLog, RunningEpisode};
 use crate::algo::sac::{SacConfig, SacPolicy};
 use crate::data::checkpoint::{Borrowed, Checkpoint};
 use crate::engine::Backend;
@@ -34,8 +34,7 @@ pub struct Td3Trainer {
     ctrl_range: Vec<(f64, f64)>,
     /// Env steps taken by each agent.
     pub timesteps: usize,
-    ep_return: Vec<f64>,
-    ep_len: Vec<usize>,
+    running: Vec<RunningEpisode>,
     /// Finished episodes per agent.
     pub episodes: Vec<Vec<EpisodeLog>>,
     pub last_rewards: RewardLog,
@@ -68,8 +67,7 @@ impl Td3Trainer {
                 .collect(),
             ctrl_range,
             timesteps: 0,
-            ep_return: vec![0.0; m],
-            ep_len: vec![0; m],
+            running: vec![RunningEpisode::default(); m],
             episodes: vec![Vec::new(); m],
             last_rewards: RewardLog::default(),
             batch: SampledBatch::default(),
@@ -133,31 +131,17 @@ impl Td3Trainer {
         }
         let out = self.envs.step(&env_actions)?;
         for k in 0..m {
-            let res = &out.outcomes[k];
             // truncated → stored as s′ and bootstrapped; terminated → no bootstrap (§1.3)
             let now = self.envs.envs()[k].obs();
-            let next = out.final_obs[k].as_deref().unwrap_or(now);
-            let next_phase = crate::envs::phase_of_step(self.ep_len[k] + 1);
-            self.buffers[k].push(&Transition {
-                obs: &obs[k * o..(k + 1) * o],
-                action: &actions[k * a..(k + 1) * a],
-                reward: res.reward,
-                next_obs: next,
-                terminated: res.terminated,
-                truncated: res.truncated && !res.terminated,
-                next_phase,
-            });
-            self.ep_return[k] += res.reward;
-            self.ep_len[k] += 1;
-            if res.terminated || res.truncated {
-                self.episodes[k].push(EpisodeLog {
-                    timestep: self.timesteps + 1,
-                    ground_truth_return: self.ep_return[k],
-                    length: self.ep_len[k],
-                    truncated: !res.terminated,
-                });
-                self.ep_return[k] = 0.0;
-                self.ep_len[k] = 0;
+            if let Some(log) = self.running[k].record(
+                &mut self.buffers[k],
+                &obs[k * o..(k + 1) * o],
+                &actions[k * a..(k + 1) * a],
+                &out.outcomes[k],
+                out.final_obs[k].as_deref().unwrap_or(now),
+                self.timesteps + 1,
+            ) {
+                self.episodes[k].push(log);
             }
         }
         self.timesteps += 1;
@@ -210,8 +194,7 @@ impl Td3Trainer {
                 .wrapping_add(k as u64);
             self.envs.env_mut(k).seed(s);
             self.rngs[k] = ChaCha8Rng::seed_from_u64(s ^ 0x7D3);
-            self.ep_return[k] = 0.0;
-            self.ep_len[k] = 0;
+            self.running[k] = RunningEpisode::default();
         }
         agent.reseed(seed);
         self.envs.reset_all()?;
