@@ -168,6 +168,21 @@ pub fn assert_one_short_epoch<B: Backend>(
         .all(|r| r.loss_total.is_finite() && r.learned_return.is_finite()));
 }
 
+/// `contrairl-gpu train --device cpu --method <method> --resume RUN`.
+pub fn resume_as(method: Method, run: &Path) -> (i32, String, String) {
+    cli(
+        &[
+            "train",
+            "--device",
+            "cpu",
+            "--method",
+            method.key(),
+            "--resume",
+        ],
+        &[run],
+    )
+}
+
 /// A run directory of `earlier` whose first epoch did not finish (run.toml and config.toml
 /// only) is not resumed as `method`: one error line naming both.
 pub fn assert_not_resumed_as(earlier: Method, method: Method, config: &TrainConfig) {
@@ -181,17 +196,7 @@ pub fn assert_not_resumed_as(earlier: Method, method: Method, config: &TrainConf
     .unwrap();
     std::fs::write(run.join("config.toml"), config.to_toml()).unwrap();
     assert_one_line_error(
-        cli(
-            &[
-                "train",
-                "--device",
-                "cpu",
-                "--method",
-                method.key(),
-                "--resume",
-            ],
-            &[&run],
-        ),
+        resume_as(method, &run),
         &[
             &format!("{} run", earlier.key()),
             &format!("--method {}", method.key()),
@@ -216,17 +221,7 @@ pub fn assert_other_methods_refused(full: &Path, scratch: &Path, own: Method) {
             &[own.key(), other.key()],
         );
         assert_one_line_error(
-            cli(
-                &[
-                    "train",
-                    "--device",
-                    "cpu",
-                    "--method",
-                    other.key(),
-                    "--resume",
-                ],
-                &[full],
-            ),
+            resume_as(other, full),
             &[own.key(), &format!("--method {}", other.key())],
         );
     }
