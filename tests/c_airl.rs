@@ -18,7 +18,7 @@ use contrairl_gpu::irl::run::{train_new, Quiet};
 mod common;
 use common::{
     assert_not_resumed_as, assert_one_short_epoch, assert_other_methods_refused,
-    assert_resume_matches, cli, config, pool, spec,
+    assert_resume_matches, assert_run_files, cli, config, pool, spec,
 };
 
 /// Losses of one update on two backends (f32, different summation orders).
@@ -62,19 +62,7 @@ fn tiny_c_airl_run_writes_resumes_and_inspects() {
         md.contains("# C-AIRL on swimmer") && md.contains("Target contexts"),
         "{md}"
     );
-    for f in [
-        "config.toml",
-        "run.toml",
-        "metrics.csv",
-        "metrics.jsonl",
-        "summary.md",
-        "probe.jsonl",
-        "checkpoints/state.safetensors",
-        "checkpoints/reward.safetensors",
-        "checkpoints/policies/joint-1/forward.policy.safetensors",
-    ] {
-        assert!(full.join(f).is_file(), "{f} missing");
-    }
+    assert_run_files(&full);
     let rows = read_rows(&full.join("metrics.jsonl")).unwrap();
     assert_eq!(rows.len(), 2 * 6);
     for r in &rows {

@@ -24,7 +24,7 @@ use contrairl_gpu::irl::sfm::SfmConfig;
 mod common;
 use common::{
     assert_not_resumed_as, assert_one_short_epoch, assert_other_methods_refused,
-    assert_resume_matches, cli, config, spec,
+    assert_resume_matches, assert_run_files, cli, config, spec,
 };
 
 const TINY: &str = r#"
@@ -60,19 +60,7 @@ fn tiny_sfm_run_writes_resumes_and_inspects() {
         md.contains("# SFM on swimmer") && md.contains("Target contexts"),
         "{md}"
     );
-    for f in [
-        "config.toml",
-        "run.toml",
-        "metrics.csv",
-        "metrics.jsonl",
-        "summary.md",
-        "probe.jsonl",
-        "checkpoints/state.safetensors",
-        "checkpoints/reward.safetensors",
-        "checkpoints/policies/joint-1/forward.policy.safetensors",
-    ] {
-        assert!(full.join(f).is_file(), "{f} missing");
-    }
+    assert_run_files(&full);
     let rows = read_rows(&full.join("metrics.jsonl")).unwrap();
     assert_eq!(rows.len(), 2 * 6);
     for r in &rows {

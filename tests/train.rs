@@ -23,7 +23,7 @@ use contrairl_gpu::irl::metrics::read_rows;
 use contrairl_gpu::irl::run::{load_reward, resume, train_new, Quiet, RunSpec};
 
 mod common;
-use common::{assert_one_short_epoch, cli, config, demos, pool, spec, BIN};
+use common::{assert_one_short_epoch, assert_run_files, cli, config, demos, pool, spec, BIN};
 
 /// The losses of one encoder update on two backends (f32, different summation orders).
 const TOL_LOSS: Tol = Tol {
@@ -111,18 +111,7 @@ fn tiny_run_on_cpu_writes_the_run_directory() {
         md.contains("Target contexts") && md.contains("swimmer/all-joints/forward"),
         "{md}"
     );
-    for f in [
-        "config.toml",
-        "run.toml",
-        "metrics.csv",
-        "metrics.jsonl",
-        "summary.md",
-        "checkpoints/state.safetensors",
-        "checkpoints/reward.safetensors",
-        "checkpoints/policies/joint-1/forward.policy.safetensors",
-    ] {
-        assert!(run.join(f).is_file(), "{f} missing");
-    }
+    assert_run_files(&run);
     let rows = read_rows(&run.join("metrics.jsonl")).unwrap();
     assert_eq!(rows.len(), 2 * 6);
     assert!(rows

@@ -168,6 +168,24 @@ pub fn assert_one_short_epoch<B: Backend>(
         .all(|r| r.loss_total.is_finite() && r.learned_return.is_finite()));
 }
 
+/// What a finished run directory holds, whatever its method: its config and spec, metrics,
+/// summary, reward probe, training state, reward and one policy per context.
+pub fn assert_run_files(run: &Path) {
+    for f in [
+        "config.toml",
+        "run.toml",
+        "metrics.csv",
+        "metrics.jsonl",
+        "summary.md",
+        "probe.jsonl",
+        "checkpoints/state.safetensors",
+        "checkpoints/reward.safetensors",
+        "checkpoints/policies/joint-1/forward.policy.safetensors",
+    ] {
+        assert!(run.join(f).is_file(), "{f} missing in {}", run.display());
+    }
+}
+
 /// `contrairl-gpu train --device cpu --method <method> --resume RUN`.
 pub fn resume_as(method: Method, run: &Path) -> (i32, String, String) {
     cli(
