@@ -242,8 +242,8 @@ impl Ars {
         // job j = 2i + (0 for +δ_i, 1 for −δ_i), its q-th episode seeded by j + q·2N (so one
         // episode per perturbation keeps the seeds of the ARS paper's single rollout)
         let (n2, reps) = (2 * cfg.directions, cfg.rollouts.max(1));
-        let jobs: Vec<(usize, f64, usize)> = (0..reps)
-            .flat_map(|q| (0..cfg.directions).flat_map(move |i| [(i, 1.0, q), (i, -1.0, q)]))
+        let jobs: Vec<(usize, f64)> = (0..reps)
+            .flat_map(|_| (0..cfg.directions).flat_map(|i| [(i, 1.0), (i, -1.0)]))
             .collect();
         let policy = &self.policy;
         let (iteration, seed, noise, shift) =
@@ -251,7 +251,7 @@ impl Ars {
         let results: Vec<Result<Rollout, EnvError>> = jobs
             .par_iter()
             .enumerate()
-            .map(|(j, &(i, sign, _))| {
+            .map(|(j, &(i, sign))| {
                 let mut env = make_env(mix(seed, iteration, j as u64))?;
                 let w: Vec<f64> = policy
                     .weights

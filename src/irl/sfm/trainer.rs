@@ -131,7 +131,8 @@ impl Td3Trainer {
         }
         let out = self.envs.step(&env_actions)?;
         for k in 0..m {
-            // truncated → stored as s′ and bootstrapped; terminated → no bootstrap (§1.3)
+            // a finished episode was reset already: its true last observation is `final_obs`
+            // (truncated → bootstrapped from it, terminated → not; §1.3)
             let now = self.envs.envs()[k].obs();
             if let Some(log) = self.running[k].record(
                 &mut self.buffers[k],
