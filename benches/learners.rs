@@ -18,7 +18,7 @@ use contrairl_gpu::algo::sac::Sac;
 use contrairl_gpu::engine::testing::uniform;
 use contrairl_gpu::engine::CpuBackend;
 use contrairl_gpu::irl::config::TrainConfig;
-use contrairl_gpu::irl::sfm::learner::{SfBatch, SfLearner};
+use contrairl_gpu::irl::methods::sfm::learner::{SfBatch, SfLearner};
 
 const OBS: usize = 17;
 const ACT: usize = 6;

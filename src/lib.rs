@@ -10,3 +10,4 @@ pub mod irl;
 pub mod mujoco;
 pub mod report;
 pub mod sweep;
+pub mod validate;

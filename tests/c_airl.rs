@@ -9,10 +9,10 @@ use rand::{Rng, SeedableRng};
 use contrairl_gpu::engine::testing::{assert_close32, software_or_skip, Tol, TOL_FD};
 use contrairl_gpu::engine::{Backend, CpuBackend};
 use contrairl_gpu::envs::Split;
-use contrairl_gpu::irl::c_airl::{CAirl, CAirlConfig, DiscBatch, Discriminator};
 use contrairl_gpu::irl::config::{TargetSubset, TrainConfig};
+use contrairl_gpu::irl::eval::metrics::read_rows;
 use contrairl_gpu::irl::method::Method;
-use contrairl_gpu::irl::metrics::read_rows;
+use contrairl_gpu::irl::methods::c_airl::{CAirlConfig, DiscBatch, Discriminator};
 use contrairl_gpu::irl::run::{train_new, Quiet};
 
 mod common;
@@ -146,10 +146,16 @@ fn expert_transitions_follow_the_protocol() {
     let mut strided = tiny();
     strided.run.target_subset = TargetSubset::Strided;
     let (table, pool) = self::pool(&strided);
-    let err = CAirl::new(&CpuBackend::new(), &strided, &table, Some(&pool))
-        .err()
-        .expect("a strided subset has no transitions")
-        .to_string();
+    let err = contrairl_gpu::irl::registry::build(
+        Method::CAirl,
+        &CpuBackend::new(),
+        &strided,
+        &table,
+        Some(&pool),
+    )
+    .err()
+    .expect("a strided subset has no transitions")
+    .to_string();
     assert!(
         err.contains("consecutive") && err.contains("prefix"),
         "{err}"

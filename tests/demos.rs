@@ -283,8 +283,8 @@ fn outlier_episodes_are_named_and_consistent_ones_are_not() {
 #[test]
 fn run_demo_outliers_drop_removes_them_and_refuses_a_target_subset_source() {
     use contrairl_gpu::envs::Split;
+    use contrairl_gpu::irl::config::apply_demo_outliers;
     use contrairl_gpu::irl::config::{DemoOutliers, RunConfig, TrainConfig};
-    use contrairl_gpu::irl::expert_data::apply_demo_outliers;
     let run = |demo_outliers, all_contexts_full_demos| RunConfig {
         demo_outliers,
         all_contexts_full_demos,

@@ -8,8 +8,8 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
 use contrairl_gpu::engine::CpuBackend;
+use contrairl_gpu::irl::eval::metrics::read_rows;
 use contrairl_gpu::irl::method::Method;
-use contrairl_gpu::irl::metrics::read_rows;
 use contrairl_gpu::irl::run::{train_new, Quiet};
 
 mod common;
@@ -163,7 +163,7 @@ fn report_groups_seeds_and_writes_tables_curves_and_maps() {
             col(&curves, r, "context"),
             col(&curves, r, "epoch").parse().unwrap(),
         );
-        let gt = |rows: &[contrairl_gpu::irl::metrics::MetricsRow]| {
+        let gt = |rows: &[contrairl_gpu::irl::eval::metrics::MetricsRow]| {
             rows.iter()
                 .find(|m| m.context == ctx && m.epoch == epoch)
                 .unwrap()

@@ -14,12 +14,12 @@ use contrairl_gpu::data::checkpoint::Checkpoint;
 use contrairl_gpu::engine::testing::{assert_close, software_or_skip, Tol};
 use contrairl_gpu::engine::{Backend, CpuBackend};
 use contrairl_gpu::irl::config::TrainConfig;
+use contrairl_gpu::irl::eval::metrics::read_rows;
 use contrairl_gpu::irl::method::Method;
-use contrairl_gpu::irl::metrics::read_rows;
+use contrairl_gpu::irl::methods::sfm::features::{FeaturePart, Features};
+use contrairl_gpu::irl::methods::sfm::learner::{SfBatch, SfLearner};
+use contrairl_gpu::irl::methods::sfm::SfmConfig;
 use contrairl_gpu::irl::run::{train_new, Quiet};
-use contrairl_gpu::irl::sfm::features::{FeaturePart, Features};
-use contrairl_gpu::irl::sfm::learner::{SfBatch, SfLearner};
-use contrairl_gpu::irl::sfm::SfmConfig;
 
 mod common;
 use common::{

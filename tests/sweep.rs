@@ -10,7 +10,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
-use contrairl_gpu::irl::metrics::read_rows;
+use contrairl_gpu::irl::eval::metrics::read_rows;
 use contrairl_gpu::sweep::plan::{run_state, RunState};
 
 mod common;
@@ -196,7 +196,7 @@ fn a_run_another_process_takes_while_the_sweep_runs_is_left_alone() {
         std::thread::sleep(Duration::from_millis(10));
     }
     std::fs::create_dir_all(out.join("seed-1")).unwrap();
-    let lock = contrairl_gpu::irl::run_lock::RunLock::acquire(&out.join("seed-1")).unwrap();
+    let lock = contrairl_gpu::irl::run::lock::RunLock::acquire(&out.join("seed-1")).unwrap();
     let o = child.wait_with_output().unwrap();
     drop(lock);
     let t = String::from_utf8_lossy(&o.stdout).to_string();

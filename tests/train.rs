@@ -16,10 +16,11 @@ use contrairl_gpu::engine::testing::{assert_close32, Tol, TOL_FD};
 use contrairl_gpu::engine::{Backend, CpuBackend};
 use contrairl_gpu::envs::{ContextTable, EnvKind, Split};
 use contrairl_gpu::irl::config::{RewardCombination, RewardSimilarity, TrainConfig};
-use contrairl_gpu::irl::contrairl::{epoch_rng, sample_batch, ContraModel, EncoderBatch};
-use contrairl_gpu::irl::expert_data::ExpertPool;
+use contrairl_gpu::irl::eval::metrics::read_rows;
 use contrairl_gpu::irl::method::Method;
-use contrairl_gpu::irl::metrics::read_rows;
+use contrairl_gpu::irl::methods::contrairl::{sample_batch, ContraModel, EncoderBatch};
+use contrairl_gpu::irl::protocol::expert_pool::ExpertPool;
+use contrairl_gpu::irl::protocol::seeds::{epoch_rng, EpochStream};
 use contrairl_gpu::irl::run::{load_reward, resume, train_new, Quiet, RunSpec};
 
 mod common;
@@ -61,7 +62,7 @@ fn batch(config: &TrainConfig, table: &ContextTable, pool: &ExpertPool) -> Encod
         .iter()
         .map(|c| (c.dynamics as u32, c.goal as u32))
         .collect();
-    let mut rng = epoch_rng(3, 1);
+    let mut rng = epoch_rng(EpochStream::Contrairl, 3, 1);
     let raw: Vec<f32> = (0..pool.len() * pool.obs_dim)
         .map(|i| (i % 7) as f32 * 0.1 - 0.3)
         .collect();
@@ -84,11 +85,11 @@ fn batch(config: &TrainConfig, table: &ContextTable, pool: &ExpertPool) -> Encod
 fn model<B: Backend>(b: &B, config: &TrainConfig, table: &ContextTable) -> ContraModel<B> {
     ContraModel::new(
         b,
-        config,
+        &config.encoder,
         EnvKind::Swimmer.obs_dim(),
         table.dynamics.len(),
         table.goals.len(),
-        &contrairl_gpu::irl::run::context_ids(table),
+        &contrairl_gpu::irl::protocol::contexts::context_ids(table),
         256,
         11,
     )
@@ -240,7 +241,7 @@ fn losses_gradients_and_reward_match_between_backends() {
     );
     let lc = mc.loss_and_grads(&cpu, &batch).unwrap();
     let lg = mg.loss_and_grads(&gpu, &batch).unwrap();
-    let v = |l: &contrairl_gpu::irl::contrairl::EncoderLosses| l.parts().to_vec();
+    let v = |l: &contrairl_gpu::irl::methods::contrairl::EncoderLosses| l.parts().to_vec();
     assert_close32("losses", &v(&lg), &v(&lc), TOL_LOSS);
     for (what, gc, gg) in [
         (
@@ -623,15 +624,15 @@ fn reward_combination_joins_the_two_similarities() {
     let sd = m.dynamics.similarity(&cpu, s, d, p).unwrap();
     let sg = m.goal.similarity(&cpu, s, g, p).unwrap();
     let mean = m.reward(&cpu, s, d, g, p).unwrap();
-    m.config.encoder.reward_combination = RewardCombination::Min;
+    m.config.reward_combination = RewardCombination::Min;
     let min = m.reward(&cpu, s, d, g, p).unwrap();
-    m.config.encoder.reward_combination = RewardCombination::Weighted;
-    m.config.encoder.reward_min_weight = 0.75;
+    m.config.reward_combination = RewardCombination::Weighted;
+    m.config.reward_min_weight = 0.75;
     let weighted = m.reward(&cpu, s, d, g, p).unwrap();
-    m.config.encoder.reward_combination = RewardCombination::Mean;
-    m.config.encoder.reward_similarity = RewardSimilarity::Angle;
+    m.config.reward_combination = RewardCombination::Mean;
+    m.config.reward_similarity = RewardSimilarity::Angle;
     let angle = m.reward(&cpu, s, d, g, p).unwrap();
-    m.config.encoder.reward_similarity = RewardSimilarity::AngleFloor;
+    m.config.reward_similarity = RewardSimilarity::AngleFloor;
     let angle_floor = m.reward(&cpu, s, d, g, p).unwrap();
     let mut differ = 0;
     for i in 0..n {
@@ -674,7 +675,7 @@ fn joint_space_takes_the_reward_where_the_context_has_demos() {
     ablation.encoder.factorized = false;
     let mut both = joint.clone();
     both.encoder.factorized = false;
-    let err = ContraModel::new(&cpu, &both, 8, 3, 2, &[(0, 0)], 16, 0)
+    let err = ContraModel::new(&cpu, &both.encoder, 8, 3, 2, &[(0, 0)], 16, 0)
         .err()
         .expect("a joint space without factorisation is refused")
         .to_string();
@@ -747,7 +748,7 @@ fn joint_space_takes_the_reward_where_the_context_has_demos() {
     let r0 = m0.reward(&cpu, &s, &d, &g, &p).unwrap();
     let rf = mf.reward(&cpu, &s, &d, &g, &p).unwrap();
     let rj = mj.reward(&cpu, &s, &d, &g, &p).unwrap();
-    mj.config.encoder.joint_weight = 0.25;
+    mj.config.joint_weight = 0.25;
     let blend = mj.reward(&cpu, &s, &d, &g, &p).unwrap();
     for i in 0..r0.len() {
         if target[i] {

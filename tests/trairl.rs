@@ -12,11 +12,11 @@ use contrairl_gpu::engine::shapes::Act;
 use contrairl_gpu::engine::testing::{assert_close, software_or_skip, uniform, Tol};
 use contrairl_gpu::engine::CpuBackend;
 use contrairl_gpu::irl::config::TrainConfig;
+use contrairl_gpu::irl::eval::metrics::read_rows;
 use contrairl_gpu::irl::method::Method;
-use contrairl_gpu::irl::metrics::read_rows;
+use contrairl_gpu::irl::methods::trairl::model::GradPenalty;
+use contrairl_gpu::irl::methods::trairl::{ModelBatch, Nets, Part, TrairlConfig, Trajectories};
 use contrairl_gpu::irl::run::{train_new, Quiet};
-use contrairl_gpu::irl::trairl::model::GradPenalty;
-use contrairl_gpu::irl::trairl::{ModelBatch, Nets, Part, TrairlConfig, Trajectories};
 
 mod common;
 use common::{
@@ -164,7 +164,7 @@ fn config_errors_name_the_key() {
         .unwrap();
     assert_eq!(
         c.trairl.unwrap().conditioning,
-        contrairl_gpu::irl::trairl::Conditioning::None
+        contrairl_gpu::irl::methods::trairl::Conditioning::None
     );
 }
 
@@ -536,7 +536,7 @@ fn losses_gradients_and_rewards_match_between_backends() {
 #[test]
 fn unconditioned_encoder_ignores_the_context() {
     use contrairl_gpu::envs::{ContextTable, EnvKind};
-    use contrairl_gpu::irl::trairl::{descriptors, Conditioning};
+    use contrairl_gpu::irl::methods::trairl::{descriptors, Conditioning};
     let cpu = CpuBackend::new();
     let table = ContextTable::builtin(EnvKind::Swimmer).unwrap();
     let m = table.contexts.len();

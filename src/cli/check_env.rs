@@ -7,7 +7,7 @@ use std::process::ExitCode;
 
 #[derive(clap::Args, Debug)]
 pub struct Args {
-    /// Reference rollout files (format: shared/reference/README.md).
+    /// Reference rollout files (format: docs/environments.md).
     #[arg(required = true)]
     pub files: Vec<PathBuf>,
     /// Largest accepted absolute error of observations and rewards.

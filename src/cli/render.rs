@@ -171,7 +171,7 @@ pub fn run(a: &Args) -> Result<()> {
         );
         frame += shown(k) as usize;
     }
-    crate::irl::metrics::write_atomic(&csv_path, csv.as_bytes())?;
+    crate::data::write_atomic(&csv_path, csv.as_bytes())?;
     let ret: f64 = true_reward.iter().sum();
     println!(
         "{} in {}: {steps} steps, ground-truth return {ret:.1}{}; {frames} frames {w}×{out_h} at {fps:.0} fps → {} (per step: {})",

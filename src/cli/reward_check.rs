@@ -1,10 +1,10 @@
 //! `contrairl-gpu reward-check`: the reward probe of a trained run (see
-//! [`crate::irl::probe`]) and the reward inspection (see [`crate::irl::inspect`]): held-out
+//! [`crate::irl::eval::probe`]) and the reward inspection (see [`crate::irl::inspect`]): held-out
 //! expert, uniform-random and learner episodes per context, their learned and ground-truth
 //! returns, the mean learned reward by phase, the cross-context preference matrix, and the
-//! slope of the reward along a degraded expert policy (see [`crate::irl::slope`]), the
-//! learning curve under the final reward (see [`crate::irl::hindsight`]) and the latent maps
-//! of the abstractions (see [`crate::irl::latent`]), written as CSV, markdown and PNG.
+//! slope of the reward along a degraded expert policy (see [`crate::irl::inspect::slope`]), the
+//! learning curve under the final reward (see [`crate::irl::inspect::final_reward_curve`]) and the latent maps
+//! of the abstractions (see [`crate::irl::inspect::latent`]), written as CSV, markdown and PNG.
 
 use std::path::{Path, PathBuf};
 
@@ -16,15 +16,16 @@ use crate::data::checkpoint::{write_durably, Checkpoint};
 use crate::data::demos::{demo_path, load_dir};
 use crate::engine::CpuBackend;
 use crate::envs::{ContextTable, MAX_EPISODE_STEPS};
+use crate::irl::config::apply_demo_outliers;
 use crate::irl::eval::learned_return;
-use crate::irl::expert_data::apply_demo_outliers;
-use crate::irl::hindsight;
+use crate::irl::eval::probe::{collect, markdown, score};
+use crate::irl::inspect::final_reward_curve;
 use crate::irl::inspect::inspect;
-use crate::irl::latent;
+use crate::irl::inspect::latent;
+use crate::irl::inspect::slope;
 use crate::irl::method::Method;
-use crate::irl::probe::{collect, markdown, score};
-use crate::irl::run::{eval_seed, load_reward, read_run};
-use crate::irl::slope;
+use crate::irl::protocol::seeds::eval_seed;
+use crate::irl::run::{load_reward, read_run};
 use crate::report::scatter;
 
 #[derive(clap::Args, Debug)]
@@ -171,8 +172,8 @@ pub fn run(args: &Args) -> Result<()> {
             args.latent_states,
         )?
     };
-    let kept = hindsight::epochs_kept(&args.run, &table, reward.epoch);
-    let curve = hindsight::measure(
+    let kept = final_reward_curve::epochs_kept(&args.run, &table, reward.epoch);
+    let curve = final_reward_curve::measure(
         &b,
         reward.model.as_mut(),
         &reward.norm,
@@ -188,7 +189,7 @@ pub fn run(args: &Args) -> Result<()> {
         None => format!(
             "\n(No learning curve under the final reward: {} keeps no per-epoch policies in {}; runs started before they were kept have none.)\n",
             args.run.display(),
-            hindsight::HISTORY
+            crate::irl::run::HISTORY
         ),
     };
     let header = format!(
@@ -203,6 +204,10 @@ pub fn run(args: &Args) -> Result<()> {
     );
     let out = args.out.clone().unwrap_or_else(|| args.run.join("inspect"));
     let mut written = inspection.write(&out, &header)?;
+    written.extend(crate::report::inspection::write_heatmaps(
+        &inspection,
+        &out,
+    )?);
     if let Some(s) = &slope {
         let path = out.join("slope.csv");
         write_durably(&path, s.csv().as_bytes())?;

@@ -15,7 +15,7 @@ use crate::sweep::status_table;
 #[derive(clap::Args, Debug)]
 pub struct Args {
     /// Grid file: [base] train flags, [set] config keys of every run, [axes] lists of values
-    /// (README "Sweeps").
+    /// (docs/sweeps-and-reports.md).
     #[arg(long, required_unless_present = "status", conflicts_with = "status")]
     pub grid: Option<PathBuf>,
     /// Sweep directory: one run directory per grid point, and `sweep/` (plan, configs, logs).

@@ -48,7 +48,7 @@ pub struct Args {
     #[arg(long)]
     pub out: Option<PathBuf>,
     /// Worker threads of the CPU backend and the envs; overrides `run.threads` (0 = all
-    /// cores). Results on the CPU backend do not depend on it (README "Reproducibility").
+    /// cores). Results on the CPU backend do not depend on it (docs/reproducibility.md).
     #[arg(long)]
     pub threads: Option<usize>,
     /// Train the oracle of this protocol instead — SAC on the ground-truth reward with the
@@ -64,13 +64,60 @@ pub struct Args {
     pub resume: Option<PathBuf>,
 }
 
-/// Progress bars: one per epoch over its env steps, then the epoch's report line.
+/// Progress bars: one per epoch over its env steps, then the epoch's report line with an
+/// estimate of the time the rest of the run takes.
+#[derive(Default)]
 struct Bars {
     bar: Option<indicatif::ProgressBar>,
+    eta: RunEta,
+}
+
+/// The rest of a run's time from the epochs this process has finished: their mean wall time
+/// times the epochs left (epoch 1 also holds SAC's warm-up, so early estimates run high).
+#[derive(Default)]
+struct RunEta {
+    /// Wall seconds of each epoch finished by this process.
+    epoch_seconds: Vec<f64>,
+    started: Option<std::time::Instant>,
+    epoch: usize,
+    epochs: usize,
+}
+
+impl RunEta {
+    fn start(&mut self, epoch: usize, epochs: usize) {
+        self.started = Some(std::time::Instant::now());
+        (self.epoch, self.epochs) = (epoch, epochs);
+    }
+
+    fn finish(&mut self) {
+        if let Some(t) = self.started.take() {
+            self.epoch_seconds.push(t.elapsed().as_secs_f64());
+        }
+    }
+
+    /// Seconds left after the epochs finished so far, from their mean; `None` before the first.
+    fn seconds_left(&self, done: usize) -> Option<f64> {
+        let n = self.epoch_seconds.len();
+        (n > 0).then(|| {
+            let mean = self.epoch_seconds.iter().sum::<f64>() / n as f64;
+            mean * self.epochs.saturating_sub(done) as f64
+        })
+    }
+}
+
+/// `s` seconds as `1 h 05 min`, `12 min` or `40 s`.
+fn duration_words(s: f64) -> String {
+    let s = s.round() as u64;
+    match s {
+        0..=89 => format!("{s} s"),
+        90..=3599 => format!("{} min", (s + 30) / 60),
+        _ => format!("{} h {:02} min", s / 3600, (s % 3600 + 30) / 60),
+    }
 }
 
 impl Progress for Bars {
     fn epoch_start(&mut self, epoch: usize, epochs: usize, steps: usize) {
+        self.eta.start(epoch, epochs);
         let bar = indicatif::ProgressBar::new(steps as u64);
         bar.set_style(
             indicatif::ProgressStyle::with_template(
@@ -79,7 +126,11 @@ impl Progress for Bars {
             .expect("valid template")
             .progress_chars("=> "),
         );
-        bar.set_prefix(format!("epoch {epoch}/{epochs}"));
+        let left = match self.eta.seconds_left(epoch - 1) {
+            Some(s) => format!(", run ≈ {} left", duration_words(s)),
+            None => String::new(),
+        };
+        bar.set_prefix(format!("epoch {epoch}/{epochs}{left}"));
         self.bar = Some(bar);
     }
     fn policy_step(&mut self) {
@@ -91,7 +142,13 @@ impl Progress for Bars {
         if let Some(b) = self.bar.take() {
             b.finish_and_clear();
         }
-        println!("{line}");
+        self.eta.finish();
+        match self.eta.seconds_left(self.eta.epoch) {
+            Some(s) if self.eta.epoch < self.eta.epochs => {
+                println!("{line}; about {} left", duration_words(s))
+            }
+            _ => println!("{line}"),
+        }
     }
 }
 
@@ -176,7 +233,7 @@ fn new_job(args: &Args, hardware_gpu: bool) -> Result<Job> {
         config.run.threads = t;
     }
     let method = args.method.unwrap_or_default();
-    config.add_method_section(method);
+    crate::irl::registry::add_method_section(&mut config, method);
     config.validate()?;
     if kind.terminates()
         && method != Method::Sfm
@@ -185,7 +242,7 @@ fn new_job(args: &Args, hardware_gpu: bool) -> Result<Job> {
         && config.run.reward_shift == 0.0
     {
         tracing::warn!(
-            "{kind} ends an episode on a fall (an unhealthy state), and the learned reward SAC trains on is unshifted (run.reward_shift = 0, the paper's): where it is negative a learner earns more by falling early. run.reward_shift = 1 (experiments/termination/reward-shift.toml) prices a fall at the reward's floor (README \"Termination\")"
+            "{kind} ends an episode on a fall (an unhealthy state), and the learned reward SAC trains on is unshifted (run.reward_shift = 0, the paper's): where it is negative a learner earns more by falling early. run.reward_shift = 1 (experiments/termination/reward-shift.toml) prices a fall at the reward's floor (docs/training.md, Termination)"
         );
     }
     let env_name = kind.to_string();
@@ -219,7 +276,7 @@ fn new_job(args: &Args, hardware_gpu: bool) -> Result<Job> {
 }
 
 fn run_job<B: Backend>(b: &B, args: &Args, job: Job) -> Result<()> {
-    let mut bars = Bars { bar: None };
+    let mut bars = Bars::default();
     let summary = match job {
         Job::Resume { dir, .. } => {
             println!("resuming {}", dir.display());
@@ -256,4 +313,25 @@ fn run_job<B: Backend>(b: &B, args: &Args, job: Job) -> Result<()> {
     };
     println!("\n{summary}");
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_run_estimate_is_the_mean_epoch_times_the_epochs_left() {
+        let mut eta = RunEta {
+            epoch_seconds: vec![10.0, 30.0],
+            epochs: 5,
+            ..RunEta::default()
+        };
+        assert_eq!(eta.seconds_left(2), Some(60.0));
+        assert_eq!(eta.seconds_left(5), Some(0.0));
+        eta.epoch_seconds.clear();
+        assert_eq!(eta.seconds_left(0), None);
+        assert_eq!(duration_words(40.4), "40 s");
+        assert_eq!(duration_words(725.0), "12 min");
+        assert_eq!(duration_words(3900.0), "1 h 05 min");
+    }
 }

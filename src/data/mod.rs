@@ -6,3 +6,11 @@ pub mod demos;
 pub mod npz;
 pub mod peak_memory;
 pub mod reference;
+
+pub use checkpoint::write_durably;
+
+/// Writes `bytes` to `path` through `<path>.partial` and a rename, durably
+/// ([`write_durably`]), with the path in the error.
+pub fn write_atomic(path: &std::path::Path, bytes: &[u8]) -> anyhow::Result<()> {
+    write_durably(path, bytes).map_err(|e| anyhow::anyhow!("cannot write {}: {e}", path.display()))
+}

@@ -1,4 +1,4 @@
-//! Gymnasium reference rollouts (`.npz`, format in `shared/reference/README.md`) and their
+//! Gymnasium reference rollouts (`.npz`, format in docs/environments.md) and their
 //! replay: set the recorded initial state, replay the actions, compare obs/reward/termination.
 
 use super::npz::{NpzError, NpzIn};

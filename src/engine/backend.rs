@@ -314,10 +314,9 @@ pub trait Backend {
         dhead: &mut Self::Buf,
     ) -> Result<()>;
 
-    // ---- The baselines' elementwise pieces (baselines.md §6), between their GEMMs. ----
+    // ---- The baselines' elementwise pieces (`docs/methods.md`), between their GEMMs. ----
 
-    /// Reparameterised sample and KL of a diagonal Gaussian (TraIRL's VAE, baselines.md
-    /// §2.3–2.4): `lv = clamp(log σ², ±LOG_VAR_CLAMP)`, `z = μ + e^{lv/2} ⊙ ε` and per row
+    /// Reparameterised sample and KL of a diagonal Gaussian (TraIRL's VAE, `docs/methods.md`): `lv = clamp(log σ², ±LOG_VAR_CLAMP)`, `z = μ + e^{lv/2} ⊙ ε` and per row
     /// `kl = ½ Σ_j (μ_j² + e^{lv_j} − lv_j − 1)`. `mu, log_var, eps, z: (rows, dim)`,
     /// `kl: (rows,)` (see [`crate::engine::shapes::LOG_VAR_CLAMP`]).
     #[allow(clippy::too_many_arguments)]
@@ -350,7 +349,7 @@ pub trait Backend {
     ) -> Result<()>;
 
     /// `x ← clamp(x, ±bound)` in place, `mask = 1(|x| < bound)` of the input: the gradient
-    /// mask of the clamp (TraIRL's reward clamp ±10, baselines.md §2.4). `x, mask: (n,)`.
+    /// mask of the clamp (TraIRL's reward clamp ±10, `docs/methods.md`). `x, mask: (n,)`.
     fn clamp_with_mask(
         &self,
         n: usize,
@@ -360,11 +359,11 @@ pub trait Backend {
     ) -> Result<()>;
 
     /// `s = 1 − h²`: the slope of a tanh from its output (the gradient penalty's input
-    /// gradient, baselines.md §6.1). `h, s: (n,)`.
+    /// gradient, `docs/methods.md`). `h, s: (n,)`.
     fn tanh_slope(&self, n: usize, h: &Self::Buf, s: &mut Self::Buf) -> Result<()>;
 
     /// Backward of [`Backend::tanh_slope`] through `h = tanh(a)` to the pre-activation:
-    /// `ā = −2 h ⊙ s̄ ⊙ (1 − h²)` (baselines.md §6.1). `h, s_bar, a_bar: (n,)`.
+    /// `ā = −2 h ⊙ s̄ ⊙ (1 − h²)` (`docs/methods.md`). `h, s_bar, a_bar: (n,)`.
     fn tanh_slope_backward(
         &self,
         n: usize,
@@ -390,8 +389,7 @@ pub trait Backend {
     /// `x ← α x`, `(n,)`.
     fn scale(&self, n: usize, alpha: f32, x: &mut Self::Buf) -> Result<()>;
 
-    /// The WGAN-GP penalty's outer piece on input gradients `g: (rows, dim)` (baselines.md
-    /// §2.3, §6.1): `loss[loss_at] = P = 1/rows Σ_i (‖g_i‖ − 1)²` and
+    /// The WGAN-GP penalty's outer piece on input gradients `g: (rows, dim)` (`docs/methods.md`): `loss[loss_at] = P = 1/rows Σ_i (‖g_i‖ − 1)²` and
     /// `gbar = weight · ∂P/∂g = weight · 2 (‖g_i‖ − 1) g_i / (‖g_i‖ rows)` `(rows, dim)`
     /// (0 for a row with `g_i = 0`).
     #[allow(clippy::too_many_arguments)]
@@ -407,7 +405,7 @@ pub trait Backend {
     ) -> Result<()>;
 
     /// Row interpolation `out_i = α_i a_i + (1 − α_i) b_i` (the penalty's points
-    /// ẑ = α z̄_E + (1 − α) z̄_L, baselines.md §2.3). `alpha: (rows,)`, `a, b, out: (rows, dim)`.
+    /// ẑ = α z̄_E + (1 − α) z̄_L, `docs/methods.md`). `alpha: (rows,)`, `a, b, out: (rows, dim)`.
     #[allow(clippy::too_many_arguments)]
     fn lerp_rows(
         &self,
@@ -419,7 +417,7 @@ pub trait Backend {
         out: &mut Self::Buf,
     ) -> Result<()>;
 
-    /// TD3's target-policy smoothing (SFM, baselines.md §4.1):
+    /// TD3's target-policy smoothing (SFM, `docs/methods.md`):
     /// `out = clip(a + clip(σ n, −clip, clip), −1, 1)` with given draws `n ~ N(0, 1)`.
     /// `actions, noise, out: (n,)`.
     #[allow(clippy::too_many_arguments)]
@@ -433,7 +431,7 @@ pub trait Backend {
         out: &mut Self::Buf,
     ) -> Result<()>;
 
-    /// SFM's vector TD target with the **mean** of the twin targets (baselines.md §4.1):
+    /// SFM's vector TD target with the **mean** of the twin targets (`docs/methods.md`):
     /// `y = φ + γ_i · ½ (ψ̄₁ + ψ̄₂)`, `γ_i = γ (1 − term_i)` given per row.
     /// `phi, next1, next2, y: (rows, dim)`, `discount: (rows,)`.
     #[allow(clippy::too_many_arguments)]

@@ -341,7 +341,7 @@ pub const LOG_STD_MAX: f32 = 2.0;
 /// SB3's `TanhBijector` epsilon in `log(1 − tanh(u)² + eps)`.
 pub const TANH_EPS: f32 = 1e-6;
 /// The clamp of TraIRL's log σ² before `exp` in [`crate::engine::Backend::vae_sample_kl`]
-/// (baselines.md §2.4): `lv = clamp(log σ², ±LOG_VAR_CLAMP)`.
+/// (`docs/methods.md`): `lv = clamp(log σ², ±LOG_VAR_CLAMP)`.
 pub const LOG_VAR_CLAMP: f32 = 10.0;
 
 pub(crate) fn check_linear_io(

@@ -2,7 +2,7 @@
 //! [−9, 9] (the one of Eigen's `generic_fast_tanh_float` and tract's `tanh_f32`), clamped to
 //! [−1, 1], ±1 outside, x itself for |x| < 4e-4. Branch-free, so a loop over a slice
 //! vectorises; libm's `tanhf` (through `expm1f`) is a call per element and was 51% of an SFM
-//! [64, 64] epoch's samples and most of C-AIRL's relabelling (perf, session 14). Relative
+//! [64, 64] epoch's samples and most of C-AIRL's relabelling (`perf`, before this function). Relative
 //! error ≤ 3.4 f32 epsilons against f64's tanh on a dense grid of [−12, 12] (the test below
 //! bounds it at 4). The WGSL kernels keep the shading language's `tanh`.
 

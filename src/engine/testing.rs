@@ -293,7 +293,7 @@ pub fn ref_cross(spec: &CrossSpec, ua: &[f32], ub: &[f32]) -> (f64, Vec<f64>, Ve
     (loss / p, da, db)
 }
 
-/// The CPU backend's cross form as it was written before it was vectorised (session 10): one
+/// The CPU backend's cross form as it was written before it was vectorised: one
 /// row at a time, every pair's similarity summed over `k` in order, the pairs above the margin
 /// added to f64 sums in index order. The vectorised kernel must return the same bits.
 pub fn scalar_cross(spec: &CrossSpec, ua: &[f32], ub: &[f32]) -> (f32, Vec<f32>, Vec<f32>) {

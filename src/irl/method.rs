@@ -7,14 +7,13 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
+use crate::algo::sac::obs_norm::ObsNorm;
 use crate::algo::sac::replay::ReplayBuffer;
 use crate::data::checkpoint::Checkpoint;
+use crate::engine::nn::MlpSpec;
 use crate::engine::Backend;
 use crate::envs::ContextTable;
-
-use super::config::TrainConfig;
-use super::expert_data::{ExpertPool, StateNorm};
-use super::sfm::SfAgent;
+use crate::irl::protocol::expert_pool::{ExpertPool, StateNorm, TargetSubset};
 
 /// Which reward-learning method a run trains (recorded in `<run>/run.toml`).
 #[derive(
@@ -26,14 +25,14 @@ pub enum Method {
     #[default]
     Contrairl,
     /// C-AIRL, the paper's baseline: context-conditioned AIRL-ME,
-    /// f = g(s; c) + γ(1 − term) h_c(s′) − h_c(s) (README "Methods").
+    /// f = g(s; c) + γ(1 − term) h_c(s′) − h_c(s) (docs/methods.md).
     CAirl,
     /// TraIRL, the paper's transfer-IRL baseline: a VAE abstraction with a conditioned
     /// encoder and per-context decoders, a WGAN-GP critic and an f-IRL reward on it
-    /// (README "Methods").
+    /// (docs/methods.md).
     Trairl,
     /// SFM, the paper's non-adversarial baseline: successor feature matching with shared
-    /// adversarial base features and TD3-style per-context actors (README "Methods").
+    /// adversarial base features and TD3-style per-context actors (docs/methods.md).
     Sfm,
 }
 
@@ -58,28 +57,6 @@ impl Method {
             Method::Sfm => "SFM",
         }
     }
-
-    /// The method's model for the contexts of `table`, its inference passes sized to the SAC
-    /// batch of all agents; `pool` (training) lets it start from the expert data (ConTraIRL:
-    /// the first phase centroids); without it (loading a trained reward) the checkpoint
-    /// supplies that state.
-    pub fn build<'a, B: Backend + 'a>(
-        self,
-        b: &B,
-        config: &TrainConfig,
-        table: &ContextTable,
-        pool: Option<&ExpertPool>,
-    ) -> anyhow::Result<Box<dyn RewardModel<B> + 'a>> {
-        let infer_rows = config.policy.batch_size * table.contexts.len();
-        Ok(match self {
-            Method::Contrairl => {
-                Box::new(super::contrairl::build(b, config, table, pool, infer_rows)?)
-            }
-            Method::CAirl => Box::new(super::c_airl::CAirl::new(b, config, table, pool)?),
-            Method::Trairl => Box::new(super::trairl::Trairl::new(b, config, table, pool)?),
-            Method::Sfm => Box::new(super::sfm::Sfm::new(b, config, table, pool)?),
-        })
-    }
 }
 
 impl std::fmt::Display for Method {
@@ -100,6 +77,33 @@ impl std::str::FromStr for Method {
                 "unknown method `{s}`; the methods are: contrairl, c-airl, trairl, sfm"
             ),
         }
+    }
+}
+
+/// What a method's constructor is told of the run beside its own config section.
+#[derive(Clone, Copy)]
+pub struct MethodContext<'a> {
+    /// The env's contexts, in table order (the method's groups).
+    pub table: &'a ContextTable,
+    /// The expert pool when training, to start from the expert data (ConTraIRL: the first
+    /// phase centroids); `None` when loading a trained reward, whose checkpoint supplies
+    /// that state.
+    pub pool: Option<&'a ExpertPool>,
+    /// `run.seed`.
+    pub seed: u64,
+    /// `run.target_subset`: which states of a target's trajectory the pool holds.
+    pub target_subset: TargetSubset,
+    /// SAC's batch per agent (`policy.batch_size`): an inference pass of every agent's batch
+    /// has `policy_batch × contexts` rows.
+    pub policy_batch: usize,
+    /// SAC's discount γ (`policy.gamma`).
+    pub gamma: f32,
+}
+
+impl MethodContext<'_> {
+    /// Rows of one inference pass over every agent's SAC batch.
+    pub fn infer_rows(&self) -> usize {
+        self.policy_batch * self.table.contexts.len()
     }
 }
 
@@ -260,9 +264,9 @@ pub trait RewardModel<B: Backend> {
     /// Restores what [`RewardModel::save`] wrote.
     fn load(&mut self, b: &B, ck: &Checkpoint, path: &Path) -> anyhow::Result<()>;
 
-    /// The TD3-style agent of a method whose policies train on its own successor features
+    /// The policy-owning agent of a method whose policies train on its own objective
     /// instead of SAC on a reward (SFM); `None` for every reward-for-SAC method.
-    fn sf_agent(&mut self) -> Option<&mut dyn SfAgent<B>> {
+    fn policy_agent(&mut self) -> Option<&mut dyn PolicyAgent<B>> {
         None
     }
 
@@ -278,4 +282,23 @@ pub trait RewardModel<B: Backend> {
     ) -> anyhow::Result<Vec<Abstraction>> {
         Ok(Vec::new())
     }
+}
+
+/// A method that trains its own policies instead of handing SAC a reward (SFM's TD3-style
+/// actors on its successor features): what the run loop's TD3 learner needs from it — acting,
+/// one update on a replay batch, and the deterministic policy of an agent for evaluation.
+pub trait PolicyAgent<B: Backend> {
+    /// `π_k(s)` `(M, act)` of one pool-normalised state per agent `(M, obs)`.
+    fn act(&mut self, b: &B, states: &[f32]) -> anyhow::Result<Vec<f32>>;
+    /// One SF (and every `policy_delay`-th, actor) update on `rows` (pool-normalised, agent
+    /// m's rows are context m's) with `actions: (M, B, act)`; returns the implied reward of
+    /// every row `(M · B,)`.
+    fn update(&mut self, b: &B, rows: &RewardRows, actions: &[f32]) -> anyhow::Result<Vec<f32>>;
+    /// Agent `m`'s deterministic actor as a [`SacPolicy`](crate::algo::sac::SacPolicy)
+    /// network: `(spec, params, obs_norm)` with `tanh(mean)` = π_m(s).
+    fn policy(&self, b: &B, m: usize) -> anyhow::Result<(MlpSpec, Vec<f32>, ObsNorm)>;
+    /// Re-seeds its noise draws at each epoch start (resumable).
+    fn reseed(&mut self, seed: u64);
+    /// σ of the Gaussian exploration noise on its actions while it collects experience.
+    fn action_noise(&self) -> f32;
 }

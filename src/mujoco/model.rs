@@ -17,7 +17,7 @@ pub enum ModelError {
     },
     #[error(
         "linked libmujoco is version {library} but the headers are {header}; \
-         rebuild against one MuJoCo 3.17 install (see README, Setup)"
+         rebuild against one MuJoCo 3.17 install (see docs/setup.md)"
     )]
     VersionMismatch { library: i64, header: i64 },
     #[error("model has no {kind} named `{name}`")]

@@ -1,6 +1,7 @@
 //! Figures and reports for people, drawn with `plotters` and an embedded font.
 //!
-//! - [`heatmap`]: labelled matrices (rows × columns) with a colour bar, stacked in panels.
+//! - [`heatmap`]: labelled matrices (rows × columns) with a colour bar, stacked in panels;
+//!   [`inspection`]: `reward-check`'s heat maps of the reward by phase and across contexts.
 //! - [`font`]: the embedded DejaVu Sans every figure uses.
 //! - [`scatter`]: latent maps (`reward-check`'s `latent.png`): 2-D maps coloured by factor and phase.
 //! - [`runs`], [`groups`], [`table`], [`curves`]: `contrairl-gpu report` — run directories
@@ -13,6 +14,7 @@ pub mod curves;
 pub mod font;
 pub mod groups;
 pub mod heatmap;
+pub mod inspection;
 pub mod runs;
 pub mod scatter;
 pub mod sensitivity;
@@ -23,7 +25,7 @@ pub mod video;
 use std::fmt::Write;
 use std::path::{Path, PathBuf};
 
-use crate::irl::metrics::write_atomic;
+use crate::data::write_atomic;
 
 use groups::Group;
 use runs::RunRecord;
@@ -86,7 +88,7 @@ fn copy_heatmaps(run: &RunRecord, out: &Path) -> anyhow::Result<Vec<PathBuf>> {
         .collect()
 }
 
-const READING: &str = "Scores per run are means over its last `run.score_epochs` evaluated epochs (`irl::scores`): oracle-normalised (R − R_random) / (R_oracle − R_random), expert-normalised R / R_expert, each averaged over the split's contexts; a row is the mean ± std (population) of those run means over its seeds (one seed: the value alone). r = Pearson r of learned vs ground-truth return across a run's epochs, per context, averaged the same way. Runs that differ only in `run.seed` (and `run.threads`) form one group; a variant is labelled by the keys in which it differs from its preset among those that vary between the env's groups. Unfinished runs (fewer epochs than configured) are scored on the epochs they have, listed in the last column.";
+const READING: &str = "Scores per run are means over its last `run.score_epochs` evaluated epochs (`irl::eval::scores`): oracle-normalised (R − R_random) / (R_oracle − R_random), expert-normalised R / R_expert, each averaged over the split's contexts; a row is the mean ± std (population) of those run means over its seeds (one seed: the value alone). r = Pearson r of learned vs ground-truth return across a run's epochs, per context, averaged the same way. Runs that differ only in `run.seed` (and `run.threads`) form one group; a variant is labelled by the keys in which it differs from its preset among those that vary between the env's groups. Unfinished runs (fewer epochs than configured) are scored on the epochs they have, listed in the last column.";
 
 /// Reads the runs of `paths` and writes the report into `out`: `report.md`, `table.csv`,
 /// `runs.csv`, `contexts.csv`, `curves.csv`, `curves_<env>_<split>.png`, `sensitivity.csv`

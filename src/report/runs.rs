@@ -1,14 +1,14 @@
 //! The run directories a report reads: the given paths expanded (a directory holding run
 //! directories stands for all of them, at any depth), and per run its `run.toml`,
-//! `config.toml`, metrics and scores ([`crate::irl::scores`], unchanged).
+//! `config.toml`, metrics and scores ([`crate::irl::eval::scores`], unchanged).
 
 use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
 
 use crate::irl::config::{RewardKind, TrainConfig};
-use crate::irl::metrics::{read_rows, MetricsRow};
+use crate::irl::eval::metrics::{read_rows, MetricsRow};
+use crate::irl::eval::scores::{context_scores, find_oracle, oracle_key, ContextScore, Oracle};
 use crate::irl::run::{read_run, RunSpec};
-use crate::irl::scores::{context_scores, find_oracle, oracle_key, ContextScore, Oracle};
 
 /// One run directory, read.
 #[derive(Clone, Debug)]

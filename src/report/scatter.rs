@@ -1,4 +1,4 @@
-//! Latent maps as PNG (see [`crate::irl::latent`]): one row per abstraction (Φ_d, Φ_g), three
+//! Latent maps as PNG (see [`crate::irl::inspect::latent`]): one row per abstraction (Φ_d, Φ_g), three
 //! panels per row — the same 2-D PCA map coloured by dynamics value, by goal value and by the
 //! phase ψ — with the k-NN readout of each label in the panel's title.
 
@@ -9,7 +9,7 @@ use plotters::prelude::*;
 
 use super::curves::colour;
 use super::font::{ensure_font, font};
-use crate::irl::latent::{Label, LatentMaps};
+use crate::irl::inspect::latent::{Label, LatentMaps};
 
 const PANEL: u32 = 380;
 const LEGEND_H: u32 = 64;

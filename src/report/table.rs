@@ -271,7 +271,7 @@ pub fn runs_csv(runs: &[RunRecord], groups: &[Group]) -> String {
     out
 }
 
-/// `contexts.csv`: one line per run and context (the scores of `irl::scores`).
+/// `contexts.csv`: one line per run and context (the scores of `irl::eval::scores`).
 pub fn contexts_csv(runs: &[RunRecord], groups: &[Group]) -> String {
     let mut out = String::from("run,group,seed,context,split,learner,learner_std,epochs,episodes,random,expert,oracle,oracle_normalized,expert_normalized,pearson_r\n");
     for g in groups {

@@ -311,7 +311,7 @@ impl Grid {
         let text = toml::to_string(&overrides)?;
         let mut config =
             TrainConfig::from_file_over(&text, &format!("{}: run {name}", self.source), &preset)?;
-        config.add_method_section(method);
+        crate::irl::registry::add_method_section(&mut config, method);
         config
             .validate()
             .map_err(|e| anyhow::anyhow!("{}: run {name}: {e}", self.source))?;
@@ -548,7 +548,7 @@ method = ["contrairl", "c-airl"]
         assert_eq!(r.coords[0], ("method".to_string(), "c-airl".to_string()));
     }
 
-    /// Every shipped grid (`experiments/sweeps/*.toml`, the README's commands) expands.
+    /// Every shipped grid (`experiments/sweeps/*.toml`, the commands of docs/experiments/) expands.
     #[test]
     fn every_shipped_grid_expands() {
         let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("experiments/sweeps");

@@ -1,7 +1,7 @@
 //! The local executor: a sweep's unfinished runs as `contrairl-gpu train` child processes,
 //! `jobs` at a time with `threads` each, finished runs skipped, started ones resumed, a
 //! progress view of the whole grid (bars on a terminal, one line per event otherwise).
-//! Each child holds its run's lock ([`crate::irl::run_lock`]), so a run another process is
+//! Each child holds its run's lock ([`crate::irl::run::lock`]), so a run another process is
 //! training is left alone, and an interrupted sweep — Ctrl-C stops the children with it —
 //! picks every run up from its last checkpoint the next time.
 

@@ -18,10 +18,10 @@ use serde::{Deserialize, Serialize};
 
 use super::grid::{Grid, PlannedRun};
 use crate::data::checkpoint::Checkpoint;
+use crate::data::write_atomic;
 use crate::irl::config::TrainConfig;
-use crate::irl::metrics::write_atomic;
+use crate::irl::run::lock::is_locked;
 use crate::irl::run::read_run;
-use crate::irl::run_lock::is_locked;
 use crate::report::groups::flatten;
 
 /// What a run directory holds now.

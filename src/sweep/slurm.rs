@@ -81,7 +81,7 @@ pub fn write_script(
     ));
     std::fs::create_dir_all(dir.join("sweep/slurm"))?;
     let path = dir.join("sweep/slurm.sh");
-    crate::irl::metrics::write_atomic(&path, s.as_bytes())?;
+    crate::data::write_atomic(&path, s.as_bytes())?;
     #[cfg(unix)]
     {
         use std::os::unix::fs::PermissionsExt;

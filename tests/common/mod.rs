@@ -13,9 +13,9 @@ use contrairl_gpu::data::demos::load_dir;
 use contrairl_gpu::engine::Backend;
 use contrairl_gpu::envs::{ContextTable, EnvKind};
 use contrairl_gpu::irl::config::TrainConfig;
-use contrairl_gpu::irl::expert_data::{ExpertPool, TargetStates};
+use contrairl_gpu::irl::eval::metrics::read_rows;
 use contrairl_gpu::irl::method::Method;
-use contrairl_gpu::irl::metrics::read_rows;
+use contrairl_gpu::irl::protocol::expert_pool::ExpertPool;
 use contrairl_gpu::irl::run::{resume, train_new, Quiet, RunSpec};
 
 /// The `contrairl-gpu` binary cargo built for these tests.
@@ -58,7 +58,7 @@ pub fn pool(config: &TrainConfig) -> (ContextTable, ExpertPool) {
     let pool = ExpertPool::build(
         &table,
         &sets,
-        TargetStates::of(&config.run),
+        config.run.target_states(),
         config.run.source_trajectories,
     )
     .unwrap();

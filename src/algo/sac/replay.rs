@@ -189,7 +189,7 @@ impl ReplayBuffer {
 
     /// The storage indices of the most recent `max` episode segments, oldest first, each in
     /// step order — the learner *trajectories* of a trajectory-level loss (TraIRL's f-IRL
-    /// covariance, baselines.md §2.3). A segment is a maximal run of consecutive transitions
+    /// covariance, `docs/methods.md`). A segment is a maximal run of consecutive transitions
     /// of one episode: it starts where `next_phase` is that of step 1 and ends at a
     /// termination, a truncation, or where the next segment starts (an episode cut by the
     /// epoch's restart, or the one still running, ends where its transitions end). A segment

@@ -1,15 +1,15 @@
-//! CPU reference of the baselines' elementwise pieces (baselines.md §6): TraIRL's
-//! reparameterised Gaussian with its per-row KL and their backward (§2.3–2.4), the reward
-//! clamp with its gradient mask (§2.4), the gradient penalty's tanh slope, products, outer
-//! piece and interpolates (§6.1), and SFM's clipped target-policy noise and twin-mean SF TD
-//! target (§4.1). Plain sequential loops on row-major slices: these are the implementations
+//! CPU reference of the baselines' elementwise pieces (`docs/methods.md`): TraIRL's
+//! reparameterised Gaussian with its per-row KL and their backward, the reward
+//! clamp with its gradient mask, the gradient penalty's tanh slope, products, outer
+//! piece and interpolates, and SFM's clipped target-policy noise and twin-mean SF TD
+//! target. Plain sequential loops on row-major slices: these are the implementations
 //! the TraIRL and SFM runs on the CPU backend have always used (the same f32 operations in
 //! the same order), and the WGSL versions in `shaders/baselines.wgsl` follow them.
 //!
 //! Reductions over a whole batch stay on the host, next to the models that use them: the
-//! f-IRL covariance weights and the global gradient-norm clip (`irl::trairl::ops`), the
+//! f-IRL covariance weights and the global gradient-norm clip (`irl::methods::trairl::ops`), the
 //! telescoped and expert successor features, their EMA and the SF-gap objective
-//! (`irl::sfm::ops`). Each is a sum over a whole batch or parameter buffer into a few values
+//! (`irl::methods::sfm::ops`). Each is a sum over a whole batch or parameter buffer into a few values
 //! that the host needs anyway (for the next upload, the Adam step's scale, a log line); a
 //! one-workgroup reduction kernel per call would not save the read.
 
@@ -78,7 +78,7 @@ pub fn tanh_slope(h: &[f32], s: &mut [f32]) {
 }
 
 /// Through `s = 1 − h²` and `h = tanh(a)`: `ā = −2 h ⊙ s̄ ⊙ (1 − h²)` (the tanh's second
-/// derivative in the penalty's reverse pass, baselines.md §6.1).
+/// derivative in the penalty's reverse pass, `docs/methods.md`).
 pub fn tanh_slope_backward(h: &[f32], s_bar: &[f32], a_bar: &mut [f32]) {
     for ((o, &h), &sb) in a_bar.iter_mut().zip(h).zip(s_bar) {
         *o = -2.0 * h * sb * (1.0 - h * h);
@@ -126,7 +126,7 @@ pub fn penalty_outer(dim: usize, weight: f32, g: &[f32], gbar: &mut [f32]) -> f3
 }
 
 /// Row interpolation `out_i = α_i a_i + (1 − α_i) b_i`. `alpha: (rows,)`, `a, b, out:
-/// (rows, dim)` (the penalty's points ẑ = α z̄_E + (1 − α) z̄_L, baselines.md §2.3).
+/// (rows, dim)` (the penalty's points ẑ = α z̄_E + (1 − α) z̄_L, `docs/methods.md`).
 pub fn lerp_rows(dim: usize, alpha: &[f32], a: &[f32], b: &[f32], out: &mut [f32]) {
     for (i, &t) in alpha.iter().enumerate() {
         for j in i * dim..(i + 1) * dim {
@@ -150,7 +150,7 @@ pub fn smooth_target_actions(
 }
 
 /// The SF TD target `y = φ + γ_i · ½ (ψ̄₁ + ψ̄₂)`: the **mean** of the twin targets, with
-/// the per-row discount `γ_i = γ (1 − term_i)` (`sfm_td3.py` l. 340–380, baselines.md §4.1).
+/// the per-row discount `γ_i = γ (1 − term_i)` (`sfm_td3.py` l. 340–380, `docs/methods.md`).
 /// `phi, next1, next2, y: (rows, dim)`, `discount: (rows,)`.
 pub fn sf_td_target(
     dim: usize,

@@ -62,7 +62,7 @@ impl GemmLib {
         };
         anyhow::ensure!(
             Self::available().contains(&lib),
-            "this build has no `{name}` GEMM; rebuild with `--features {name}` (README: Engine)"
+            "this build has no `{name}` GEMM; rebuild with `--features {name}` (docs/setup.md, GEMM libraries)"
         );
         Ok(lib)
     }

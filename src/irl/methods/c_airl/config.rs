@@ -1,0 +1,104 @@
+//! The `[c_airl]` section of a `train` config: C-AIRL's sizes and optimiser (paper table
+//! "C-AIRL", l. 787–799 of `contrairl.tex`) and the freedoms the paper leaves, each a switch
+//! with the recommended reading of `docs/methods.md` as its default.
+
+use serde::{Deserialize, Serialize};
+
+pub use crate::irl::protocol::contexts::Descriptor;
+
+/// C-AIRL hyperparameters; every key may be left out (the defaults are the paper's table).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct CAirlConfig {
+    /// Hidden sizes of the shared g_θ(s; c) (table: [64, 64, 64], tanh); the first is the
+    /// width of the context-modulated input layer, then a linear output of 1.
+    pub reward_hidden: Vec<usize>,
+    /// Hidden sizes of the descriptor MLP generating the input layer's W(c), b(c) (ReLU; the
+    /// same mechanism and size as ConTraIRL's encoders, paper l. 296).
+    pub hyper_hidden: Vec<usize>,
+    /// Hidden sizes of every context's shaping net h_{φ_k}(s) (table: [64, 64, 64], tanh),
+    /// then a linear output of 1; one net per context, batched over the M contexts.
+    pub shaping_hidden: Vec<usize>,
+    /// Discriminator gradient steps per epoch (table: 10).
+    pub updates_per_epoch: usize,
+    /// Expert transitions per step (table: 2048), stratified: ⌈batch / M⌉ from every context;
+    /// as many learner transitions beside them (imitation's `demo_batch_size` reading).
+    pub batch: usize,
+    /// AdamW learning rate (table: 3e-4).
+    pub lr: f32,
+    /// AdamW decoupled weight decay (table: 1e-3), the only regulariser (no gradient penalty
+    /// in any AIRL reference).
+    pub weight_decay: f32,
+    /// How a context is described to the input layer (see [`Descriptor`]).
+    pub descriptor: Descriptor,
+    /// What SAC is trained on (see [`PolicyReward`]).
+    pub reward: PolicyReward,
+}
+
+impl Default for CAirlConfig {
+    fn default() -> Self {
+        CAirlConfig {
+            reward_hidden: vec![64, 64, 64],
+            hyper_hidden: vec![32],
+            shaping_hidden: vec![64, 64, 64],
+            updates_per_epoch: 10,
+            batch: 2048,
+            lr: 3e-4,
+            weight_decay: 1e-3,
+            descriptor: Descriptor::default(),
+            reward: PolicyReward::default(),
+        }
+    }
+}
+
+/// The reward SAC optimises (`docs/methods.md`). All are relabelled per batch.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum PolicyReward {
+    /// `RunningNorm(g(s; c))`, the unshaped reward on the current state s (AIRL-ME's
+    /// `custom_rewards.py`); the statistics follow every SAC batch and are frozen for
+    /// evaluation.
+    #[default]
+    NormalizedG,
+    /// `g(s; c)` without normalisation (the "disentangled" reward as such).
+    G,
+    /// The shaped logit `f = g(s; c) + γ(1 − term) h_c(s′) − h_c(s)` (imitation's
+    /// `reward_train`). Fu et al.'s `f − log π` is not offered: with SAC it double-counts
+    /// the entropy bonus, and the demos have no actions.
+    Shaped,
+}
+
+impl CAirlConfig {
+    /// Every value checked before anything is written; each message names the key.
+    pub fn validate(&self) -> anyhow::Result<()> {
+        for (key, sizes) in [
+            ("c_airl.reward_hidden", &self.reward_hidden),
+            ("c_airl.shaping_hidden", &self.shaping_hidden),
+        ] {
+            anyhow::ensure!(
+                !sizes.is_empty() && !sizes.contains(&0),
+                "{key} must be a non-empty list of positive sizes"
+            );
+        }
+        anyhow::ensure!(
+            !self.hyper_hidden.contains(&0),
+            "c_airl.hyper_hidden sizes must be positive"
+        );
+        anyhow::ensure!(
+            self.updates_per_epoch > 0,
+            "c_airl.updates_per_epoch must be positive"
+        );
+        anyhow::ensure!(self.batch > 0, "c_airl.batch must be positive");
+        anyhow::ensure!(
+            self.lr.is_finite() && self.lr > 0.0 && self.lr <= 1.0,
+            "c_airl.lr = {} must be a finite number in (0, 1]",
+            self.lr
+        );
+        anyhow::ensure!(
+            self.weight_decay.is_finite() && (0.0..=1.0).contains(&self.weight_decay),
+            "c_airl.weight_decay = {} must be a finite number in [0, 1]",
+            self.weight_decay
+        );
+        Ok(())
+    }
+}

@@ -1,0 +1,418 @@
+//! The C-AIRL discriminator on any [`Backend`]: the shared reward net g_θ(s; c) behind the
+//! context-modulated input layer, the per-context shaping nets h_{φ_k}, the structured logit
+//! and its BCE loss, one AdamW step; all from the engine's existing kernels.
+//!
+//! One update on `R = 2rM` rows, context-major: context k's r expert transitions, then its r
+//! learner transitions (rows `2rk .. 2r(k+1)`), so the rows are at once the `(R,)` batch of
+//! the shared g and the `(M, 2r)` model-major batch of the M shaping nets:
+//!
+//! ```text
+//! g   = g_θ(s; c)                                   (R, 1)    gathered layer + tanh MLP
+//! h   = h_φ(s),  h′ = h_φ(s′)                       (M, 2r, 1) batched tanh MLPs (shared φ)
+//! f   = g + γ (1 − term) ⊙ h′ − h                   (R,)      AIRL's logit, state-only
+//! L   = 1/(2M) Σ_k [ BCE(f_E,k, 1) + BCE(f_L,k, 0) ] (each a mean over its r rows)
+//! ```
+//!
+//! (AIRL, Fu et al. 2018, with the log π term dropped for state-only demos and AIRL-ME's
+//! per-environment h; `docs/methods.md`.) `(1 − term) ⊙ h′` is `rowwise_dot` with
+//! dim 1. Backward: dL/df = (σ(f) − y)/(2Mr); dL/dg = dL/df, dL/dh = −dL/df,
+//! dL/dh′ = γ (1 − term) ⊙ dL/df; the two h passes' gradients are summed into one step.
+
+use crate::algo::sac::state::{load_trained, save_trained};
+use crate::data::checkpoint::Checkpoint;
+use crate::engine::nn::{Adam, AdamConfig, HyperLayer, Mlp, MlpSpec};
+use crate::engine::shapes::Act;
+use crate::engine::Backend;
+
+use super::config::CAirlConfig;
+
+/// One discriminator batch: rows context-major, `r` expert then `r` learner rows per context.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct DiscBatch {
+    /// `(R, obs)`, normalised s and s′.
+    pub states: Vec<f32>,
+    pub next_states: Vec<f32>,
+    /// `(R,)`: the episode terminated at s′ (never for expert rows).
+    pub terminated: Vec<bool>,
+}
+
+/// Losses of one update: the total and its expert / learner halves (means over contexts).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct DiscLosses {
+    /// `1/M Σ_k BCE(f_E,k, 1)`.
+    pub expert: f32,
+    /// `1/M Σ_k BCE(f_L,k, 0)`.
+    pub learner: f32,
+}
+
+impl DiscLosses {
+    /// L = ½ (expert + learner), the mean BCE over all rows.
+    pub fn total(&self) -> f32 {
+        0.5 * (self.expert + self.learner)
+    }
+}
+
+/// The shared g: the gathered input layer then a tanh trunk to one output.
+pub struct RewardNet<B: Backend> {
+    pub input: HyperLayer<B>,
+    pub trunk: Mlp<B>,
+}
+
+impl<B: Backend> RewardNet<B> {
+    fn new(
+        b: &B,
+        config: &CAirlConfig,
+        obs_dim: usize,
+        contexts: usize,
+        descriptor_dim: usize,
+        rows: usize,
+        seed: u64,
+    ) -> anyhow::Result<Self> {
+        let input = HyperLayer::new(
+            b,
+            contexts,
+            descriptor_dim,
+            &config.hyper_hidden,
+            obs_dim,
+            config.reward_hidden[0],
+            Act::Tanh,
+            rows,
+            seed,
+        )?;
+        let mut sizes = config.reward_hidden.clone();
+        sizes.push(1);
+        let spec = MlpSpec {
+            models: 1,
+            sizes,
+            hidden: Act::Tanh,
+            output: Act::Identity,
+        };
+        let trunk = Mlp::new(b, spec, rows, seed.wrapping_add(1))?;
+        Ok(RewardNet { input, trunk })
+    }
+
+    /// `descriptors: (M, c_dim)`, `states: (rows, obs)`, `contexts: (rows,)` → `(rows, 1)`.
+    fn forward(
+        &mut self,
+        b: &B,
+        descriptors: &B::Buf,
+        states: &B::Buf,
+        contexts: &B::Idx,
+    ) -> anyhow::Result<()> {
+        self.input.forward(b, descriptors, states, contexts)?;
+        self.trunk.forward(b, self.input.output())?;
+        Ok(())
+    }
+
+    /// Copies `other`'s parameters (the inference copy follows the trained one).
+    fn copy_from(&mut self, b: &B, other: &RewardNet<B>) -> anyhow::Result<()> {
+        let n = b.len(&other.input.ctx.params);
+        b.copy(&other.input.ctx.params, 0, &mut self.input.ctx.params, 0, n)?;
+        let n = b.len(&other.trunk.params);
+        b.copy(&other.trunk.params, 0, &mut self.trunk.params, 0, n)?;
+        Ok(())
+    }
+}
+
+/// The shaping nets' spec: M tanh MLPs `obs → 1`.
+fn shaping_spec(config: &CAirlConfig, obs_dim: usize, contexts: usize) -> MlpSpec {
+    let mut sizes = vec![obs_dim];
+    sizes.extend_from_slice(&config.shaping_hidden);
+    sizes.push(1);
+    MlpSpec {
+        models: contexts,
+        sizes,
+        hidden: Act::Tanh,
+        output: Act::Identity,
+    }
+}
+
+/// g, the shaping nets, their optimisers, the update buffers and inference copies.
+pub struct Discriminator<B: Backend> {
+    pub gamma: f32,
+    pub contexts: usize,
+    /// Expert (and learner) rows per context of an update.
+    pub per_context: usize,
+    /// Descriptor of every context `(M, c_dim)`.
+    descriptors: B::Buf,
+    pub g: RewardNet<B>,
+    /// h_φ on s; it owns the parameters and the summed gradient.
+    pub h: Mlp<B>,
+    /// h_φ on s′ (a copy of `h`'s parameters after every step).
+    h_next: Mlp<B>,
+    opt_hyper: Adam<B>,
+    opt_trunk: Adam<B>,
+    opt_h: Adam<B>,
+    /// Context of every update row `(R,)` and the BCE labels `(R,)`.
+    row_contexts: B::Idx,
+    labels: B::Buf,
+    mask: B::Buf,
+    masked: B::Buf,
+    logit: B::Buf,
+    dlogit: B::Buf,
+    dg: B::Buf,
+    dh: B::Buf,
+    dh_next: B::Buf,
+    d_input: B::Buf,
+    loss: B::Buf,
+    /// Inference: g over `infer_rows` rows, h over `infer_per_context` rows of each context.
+    g_infer: RewardNet<B>,
+    h_infer: Mlp<B>,
+    pub infer_rows: usize,
+    pub infer_per_context: usize,
+    pub updates: usize,
+}
+
+impl<B: Backend> Discriminator<B> {
+    /// For `contexts` contexts with `descriptors: (M, c_dim)` (row-major), updates of
+    /// `per_context` expert + as many learner rows per context, inference passes of
+    /// `infer_per_context` rows per context.
+    #[allow(clippy::too_many_arguments)]
+    pub fn new(
+        b: &B,
+        config: &CAirlConfig,
+        gamma: f32,
+        obs_dim: usize,
+        descriptors: &[f32],
+        contexts: usize,
+        per_context: usize,
+        infer_per_context: usize,
+        seed: u64,
+    ) -> anyhow::Result<Self> {
+        let c_dim = descriptors.len() / contexts;
+        let rows = 2 * per_context * contexts;
+        let infer_rows = infer_per_context * contexts;
+        let g = RewardNet::new(b, config, obs_dim, contexts, c_dim, rows, seed)?;
+        let g_infer = RewardNet::new(b, config, obs_dim, contexts, c_dim, infer_rows, seed)?;
+        let hs = shaping_spec(config, obs_dim, contexts);
+        let h_seed = seed ^ 0x5_4A9E;
+        let h = Mlp::new(b, hs.clone(), 2 * per_context, h_seed)?;
+        let h_next = Mlp::new(b, hs.clone(), 2 * per_context, h_seed)?;
+        let h_infer = Mlp::new(b, hs, infer_per_context, h_seed)?;
+        let adam = AdamConfig {
+            lr: config.lr,
+            weight_decay: config.weight_decay,
+            ..AdamConfig::default()
+        };
+        let ids: Vec<u32> = (0..rows).map(|i| (i / (2 * per_context)) as u32).collect();
+        let labels: Vec<f32> = (0..rows)
+            .map(|i| f32::from(u8::from(i % (2 * per_context) < per_context)))
+            .collect();
+        let z = |n: usize| b.zeros(n);
+        Ok(Discriminator {
+            gamma,
+            contexts,
+            per_context,
+            descriptors: b.upload(descriptors)?,
+            opt_hyper: Adam::new(b, adam, b.len(&g.input.ctx.params))?,
+            opt_trunk: Adam::new(b, adam, b.len(&g.trunk.params))?,
+            opt_h: Adam::new(b, adam, b.len(&h.params))?,
+            row_contexts: b.upload_u32(&ids)?,
+            labels: b.upload(&labels)?,
+            mask: z(rows)?,
+            masked: z(rows)?,
+            logit: z(rows)?,
+            dlogit: z(rows)?,
+            dg: z(rows)?,
+            dh: z(rows)?,
+            dh_next: z(rows)?,
+            d_input: z(rows * config.reward_hidden[0])?,
+            loss: z(2 * contexts)?,
+            g,
+            h,
+            h_next,
+            g_infer,
+            h_infer,
+            infer_rows,
+            infer_per_context,
+            updates: 0,
+        })
+    }
+
+    /// Rows of an update, `R = 2rM`.
+    pub fn rows(&self) -> usize {
+        2 * self.per_context * self.contexts
+    }
+
+    /// L of `batch` and its gradient in `g`'s and `h`'s `grads` (no parameter change).
+    pub fn loss_and_grads(&mut self, b: &B, batch: &DiscBatch) -> anyhow::Result<DiscLosses> {
+        let (rows, r, m) = (self.rows(), self.per_context, self.contexts);
+        anyhow::ensure!(
+            batch.terminated.len() == rows,
+            "C-AIRL batch of {} rows, expected 2 · {r} · {m} = {rows}",
+            batch.terminated.len()
+        );
+        let s = b.upload(&batch.states)?;
+        let s_next = b.upload(&batch.next_states)?;
+        let mask: Vec<f32> = batch
+            .terminated
+            .iter()
+            .map(|&t| if t { 0.0 } else { 1.0 })
+            .collect();
+        b.write(&mut self.mask, &mask)?;
+        // f = g + γ (1 − term) ⊙ h′ − h
+        self.g
+            .forward(b, &self.descriptors, &s, &self.row_contexts)?;
+        self.h.forward(b, &s)?;
+        self.h_next.forward(b, &s_next)?;
+        b.rowwise_dot(rows, 1, self.h_next.output(), &self.mask, &mut self.masked)?;
+        b.fill_zero(&mut self.logit)?;
+        b.axpy(rows, 1.0, self.g.trunk.output(), &mut self.logit)?;
+        b.axpy(rows, self.gamma, &self.masked, &mut self.logit)?;
+        b.axpy(rows, -1.0, self.h.output(), &mut self.logit)?;
+        // 2M blocks of r rows: (expert, learner) of every context, each BCE a mean over r
+        b.bce_logits(
+            2 * m,
+            r,
+            &self.logit,
+            &self.labels,
+            &mut self.dlogit,
+            &mut self.loss,
+            0,
+        )?;
+        let w = 1.0 / (2 * m) as f32;
+        b.fill_zero(&mut self.dg)?;
+        b.axpy(rows, w, &self.dlogit, &mut self.dg)?;
+        self.g
+            .trunk
+            .backward(b, self.g.input.output(), &self.dg, Some(&mut self.d_input))?;
+        self.g.input.backward(
+            b,
+            &self.descriptors,
+            &s,
+            &self.row_contexts,
+            &self.d_input,
+            None,
+        )?;
+        b.fill_zero(&mut self.dh)?;
+        b.axpy(rows, -w, &self.dlogit, &mut self.dh)?;
+        self.h.backward(b, &s, &self.dh, None)?;
+        b.rowwise_dot(rows, 1, &self.dlogit, &self.mask, &mut self.masked)?;
+        b.fill_zero(&mut self.dh_next)?;
+        b.axpy(rows, self.gamma * w, &self.masked, &mut self.dh_next)?;
+        self.h_next.backward(b, &s_next, &self.dh_next, None)?;
+        let n = b.len(&self.h.grads);
+        b.axpy(n, 1.0, &self.h_next.grads, &mut self.h.grads)?;
+        let loss = b.read(&self.loss)?;
+        let mean = |k: usize| loss.iter().skip(k).step_by(2).sum::<f32>() / m as f32;
+        Ok(DiscLosses {
+            expert: mean(0),
+            learner: mean(1),
+        })
+    }
+
+    /// One update: the loss, its gradient and an AdamW step of g (both parameter buffers)
+    /// and h; the h′ and inference copies follow.
+    pub fn update(&mut self, b: &B, batch: &DiscBatch) -> anyhow::Result<DiscLosses> {
+        let l = self.loss_and_grads(b, batch)?;
+        anyhow::ensure!(
+            l.total().is_finite(),
+            "C-AIRL update {} produced a non-finite loss {l:?}; lower c_airl.lr or check the demos",
+            self.updates + 1
+        );
+        self.opt_hyper
+            .step(b, &mut self.g.input.ctx.params, &self.g.input.ctx.grads)?;
+        self.opt_trunk
+            .step(b, &mut self.g.trunk.params, &self.g.trunk.grads)?;
+        self.opt_h.step(b, &mut self.h.params, &self.h.grads)?;
+        self.updates += 1;
+        self.sync(b)?;
+        Ok(l)
+    }
+
+    /// The copies (h on s′, inference nets) take the trained parameters (after every step
+    /// and load; call it after changing parameters by hand).
+    pub fn sync(&mut self, b: &B) -> anyhow::Result<()> {
+        let n = b.len(&self.h.params);
+        b.copy(&self.h.params, 0, &mut self.h_next.params, 0, n)?;
+        b.copy(&self.h.params, 0, &mut self.h_infer.params, 0, n)?;
+        self.g_infer.copy_from(b, &self.g)?;
+        Ok(())
+    }
+
+    /// g_θ(s; c) `(n,)` of normalised `states: (n, obs)` in contexts `contexts: (n,)`.
+    pub fn reward_g(
+        &mut self,
+        b: &B,
+        states: &[f32],
+        contexts: &[u32],
+    ) -> anyhow::Result<Vec<f32>> {
+        let o = states.len() / contexts.len().max(1);
+        let n = self.infer_rows;
+        let mut out = Vec::with_capacity(contexts.len());
+        for (rows, c) in states.chunks(n * o).zip(contexts.chunks(n)) {
+            let mut x = rows.to_vec();
+            x.resize(n * o, 0.0);
+            let mut ids = c.to_vec();
+            ids.resize(n, 0);
+            let (xb, ib) = (b.upload(&x)?, b.upload_u32(&ids)?);
+            self.g_infer.forward(b, &self.descriptors, &xb, &ib)?;
+            out.extend_from_slice(&b.read(self.g_infer.trunk.output())?[..c.len()]);
+        }
+        Ok(out)
+    }
+
+    /// h_{φ_c}(s) `(n,)` of normalised `states: (n, obs)` in contexts `contexts: (n,)`: each
+    /// pass fills every context's block with up to `infer_per_context` of its rows.
+    pub fn shaping(&mut self, b: &B, states: &[f32], contexts: &[u32]) -> anyhow::Result<Vec<f32>> {
+        let o = states.len() / contexts.len().max(1);
+        let (m, per) = (self.contexts, self.infer_per_context);
+        let mut rows_of: Vec<Vec<usize>> = vec![Vec::new(); m];
+        for (i, &c) in contexts.iter().enumerate() {
+            rows_of[c as usize].push(i);
+        }
+        let passes = rows_of
+            .iter()
+            .map(|r| r.len().div_ceil(per))
+            .max()
+            .unwrap_or(0);
+        let mut out = vec![0.0f32; contexts.len()];
+        for p in 0..passes {
+            let mut x = vec![0.0f32; m * per * o];
+            for (k, rows) in rows_of.iter().enumerate() {
+                for (j, &i) in rows.iter().skip(p * per).take(per).enumerate() {
+                    x[(k * per + j) * o..(k * per + j + 1) * o]
+                        .copy_from_slice(&states[i * o..(i + 1) * o]);
+                }
+            }
+            let xb = b.upload(&x)?;
+            self.h_infer.forward(b, &xb)?;
+            let h = b.read(self.h_infer.output())?;
+            for (k, rows) in rows_of.iter().enumerate() {
+                for (j, &i) in rows.iter().skip(p * per).take(per).enumerate() {
+                    out[i] = h[k * per + j];
+                }
+            }
+        }
+        Ok(out)
+    }
+
+    /// Both networks under `<name>.<part>`, their optimisers' moments under `<name>.<part>.adam`.
+    pub fn save(&self, b: &B, ck: &mut Checkpoint, name: &str) -> anyhow::Result<()> {
+        let parts = [
+            ("g.hyper", &self.g.input.ctx.params, &self.opt_hyper),
+            ("g.trunk", &self.g.trunk.params, &self.opt_trunk),
+            ("h", &self.h.params, &self.opt_h),
+        ];
+        save_trained(b, ck, name, &parts)?;
+        ck.meta(&format!("{name}.updates"), self.updates);
+        Ok(())
+    }
+
+    pub fn load(
+        &mut self,
+        b: &B,
+        ck: &Checkpoint,
+        path: &std::path::Path,
+        name: &str,
+    ) -> anyhow::Result<()> {
+        let mut parts = [
+            ("g.hyper", &mut self.g.input.ctx.params, &mut self.opt_hyper),
+            ("g.trunk", &mut self.g.trunk.params, &mut self.opt_trunk),
+            ("h", &mut self.h.params, &mut self.opt_h),
+        ];
+        load_trained(b, ck, path, name, &mut parts)?;
+        self.updates = ck.get_meta(path, &format!("{name}.updates"))?.parse()?;
+        self.sync(b)
+    }
+}

@@ -1,0 +1,177 @@
+//! SFM's hyperparameters (paper table "SFM", l. 795–812 of `contrairl.tex`) and the freedoms
+//! the paper leaves, each with the recommended reading of `docs/methods.md`
+//! as its default.
+
+use serde::{Deserialize, Serialize};
+
+/// SFM hyperparameters; the defaults are the paper's table where it has a value and
+/// the reading `docs/methods.md` recommends where it does not.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SfmConfig {
+    /// Hidden sizes of the base-feature trunk (table: activation tanh; sizes not given,
+    /// `docs/methods.md`: [64, 64, 64]); the first is the width of the context-modulated input
+    /// layer. The trunk ends in a tanh layer of `features` units, then φ = √d · x/‖x‖.
+    pub feature_hidden: Vec<usize>,
+    /// Hidden sizes of the descriptor MLP generating the input layer's W(c), b(c) (ReLU).
+    pub hyper_hidden: Vec<usize>,
+    /// Dimension d of the base features φ(s; c) (not in the table; the reading of `docs/methods.md` is 64, the SFM code's 128).
+    pub features: usize,
+    /// Hidden sizes of every context's twin SF critics ψ_k(s, a) → ℝ^d (ReLU, as SAC: [256, 256]).
+    pub sf_hidden: Vec<usize>,
+    /// Hidden sizes of every context's deterministic actor π_k(s) → tanh (ReLU, [256, 256]).
+    pub actor_hidden: Vec<usize>,
+    /// SF discount γ (table: 0.99).
+    pub gamma: f32,
+    /// AdamW learning rates (table: 5e-4 each).
+    pub sf_lr: f32,
+    pub actor_lr: f32,
+    pub feature_lr: f32,
+    /// Decoupled weight decay of every net (table: 1e-3).
+    pub weight_decay: f32,
+    /// TD3 target-policy noise σ and its clip (table: 0.2, 0.5).
+    pub target_noise: f32,
+    pub noise_clip: f32,
+    /// Exploration noise σ of the acting policy (table: 0.1).
+    pub action_noise: f32,
+    /// Polyak rate of the SF targets (the repo: 1 − 0.995).
+    pub tau: f32,
+    /// Actor (and target) update every this many SF updates (the repo: 2).
+    pub policy_delay: usize,
+    /// EMA rate β of the learner's SF estimate ψ̃^π (the repo: 0.98), read debiased.
+    pub ema: f64,
+    /// Discriminator (feature) steps per epoch (a few per epoch, e.g. 10 as C-AIRL).
+    pub feature_updates: usize,
+    /// Expert states per discriminator step (table: 2048), stratified ⌈batch / M⌉ per context,
+    /// as many learner states beside them.
+    pub feature_batch: usize,
+}
+
+impl Default for SfmConfig {
+    fn default() -> Self {
+        SfmConfig {
+            feature_hidden: vec![64, 64, 64],
+            hyper_hidden: vec![32],
+            features: 64,
+            sf_hidden: vec![256, 256],
+            actor_hidden: vec![256, 256],
+            gamma: 0.99,
+            sf_lr: 5e-4,
+            actor_lr: 5e-4,
+            feature_lr: 5e-4,
+            weight_decay: 1e-3,
+            target_noise: 0.2,
+            noise_clip: 0.5,
+            action_noise: 0.1,
+            tau: 0.005,
+            policy_delay: 2,
+            ema: 0.98,
+            feature_updates: 10,
+            feature_batch: 2048,
+        }
+    }
+}
+
+impl SfmConfig {
+    /// Checks every key, naming it (`sfm.<key>`) in the error.
+    pub fn validate(&self) -> anyhow::Result<()> {
+        let sizes = [
+            ("feature_hidden", &self.feature_hidden),
+            ("sf_hidden", &self.sf_hidden),
+            ("actor_hidden", &self.actor_hidden),
+        ];
+        for (k, v) in sizes {
+            anyhow::ensure!(
+                !v.is_empty() && v.iter().all(|&h| h > 0),
+                "sfm.{k} must be a non-empty list of positive sizes (got {v:?})"
+            );
+        }
+        anyhow::ensure!(
+            self.hyper_hidden.iter().all(|&h| h > 0),
+            "sfm.hyper_hidden sizes must be positive (got {:?})",
+            self.hyper_hidden
+        );
+        anyhow::ensure!(self.features > 0, "sfm.features must be positive");
+        anyhow::ensure!(
+            self.gamma > 0.0 && self.gamma < 1.0,
+            "sfm.gamma must be in (0, 1) (got {})",
+            self.gamma
+        );
+        for (k, v) in [
+            ("sf_lr", self.sf_lr),
+            ("actor_lr", self.actor_lr),
+            ("feature_lr", self.feature_lr),
+        ] {
+            anyhow::ensure!(
+                v > 0.0 && v.is_finite(),
+                "sfm.{k} must be positive (got {v})"
+            );
+        }
+        for (k, v) in [
+            ("weight_decay", self.weight_decay),
+            ("target_noise", self.target_noise),
+            ("noise_clip", self.noise_clip),
+            ("action_noise", self.action_noise),
+        ] {
+            anyhow::ensure!(v >= 0.0 && v.is_finite(), "sfm.{k} must be ≥ 0 (got {v})");
+        }
+        anyhow::ensure!(
+            self.tau > 0.0 && self.tau <= 1.0,
+            "sfm.tau must be in (0, 1] (got {})",
+            self.tau
+        );
+        anyhow::ensure!(self.policy_delay > 0, "sfm.policy_delay must be positive");
+        anyhow::ensure!(
+            (0.0..1.0).contains(&self.ema),
+            "sfm.ema must be in [0, 1) (got {})",
+            self.ema
+        );
+        anyhow::ensure!(self.feature_batch > 0, "sfm.feature_batch must be positive");
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn defaults_are_valid_and_errors_name_the_key() {
+        SfmConfig::default().validate().unwrap();
+        let bad = [
+            SfmConfig {
+                gamma: 1.0,
+                ..SfmConfig::default()
+            },
+            SfmConfig {
+                sf_hidden: vec![],
+                ..SfmConfig::default()
+            },
+            SfmConfig {
+                noise_clip: -1.0,
+                ..SfmConfig::default()
+            },
+            SfmConfig {
+                policy_delay: 0,
+                ..SfmConfig::default()
+            },
+        ];
+        for (c, key) in bad.iter().zip([
+            "sfm.gamma",
+            "sfm.sf_hidden",
+            "sfm.noise_clip",
+            "sfm.policy_delay",
+        ]) {
+            let e = c.validate().unwrap_err().to_string();
+            assert!(e.contains(key), "{e}");
+        }
+    }
+
+    #[test]
+    fn unknown_keys_are_refused() {
+        let e = toml::from_str::<SfmConfig>("gama = 0.9")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("gama"), "{e}");
+    }
+}
