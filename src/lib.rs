@@ -9,5 +9,6 @@ pub mod envs;
 pub mod irl;
 pub mod mujoco;
 pub mod report;
+pub mod stats;
 pub mod sweep;
 pub mod validate;

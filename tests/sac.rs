@@ -2,11 +2,12 @@
 //! for bit; M agents batched in one update equal the same agents trained alone; one update
 //! agrees between the CPU backend and the WGSL kernels on the software adapter (lavapipe).
 
-use contrairl_gpu::algo::episodes::{mean_std, record};
+use contrairl_gpu::algo::episodes::record;
 use contrairl_gpu::algo::sac::{GroundTruth, Sac, SacConfig, SacTrainer};
 use contrairl_gpu::engine::testing::*;
 use contrairl_gpu::engine::{Backend, CpuBackend, Transfers};
 use contrairl_gpu::envs::{Env, EnvKind};
+use contrairl_gpu::stats::mean_std;
 
 /// CI-sized SAC: the paper's settings except smaller networks and batch.
 fn small_config() -> SacConfig {

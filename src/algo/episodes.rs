@@ -98,13 +98,3 @@ fn one_episode(
         }
     }
 }
-
-/// Mean and (population) standard deviation.
-pub fn mean_std(xs: &[f64]) -> (f64, f64) {
-    let n = xs.len().max(1) as f64;
-    let mean = xs.iter().sum::<f64>() / n;
-    (
-        mean,
-        (xs.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / n).sqrt(),
-    )
-}

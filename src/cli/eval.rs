@@ -1,7 +1,8 @@
 //! `contrairl-gpu eval`: ground-truth return of a policy checkpoint in one context.
 
-use crate::algo::episodes::{mean_std, record};
+use crate::algo::episodes::record;
 use crate::envs::{ContextTable, Env};
+use crate::stats::mean_std;
 use anyhow::{bail, Result};
 use std::path::PathBuf;
 

@@ -115,7 +115,7 @@ pub fn run(args: &Args) -> Result<()> {
     for l in lines {
         println!("{l}");
     }
-    let (mean, std) = crate::algo::episodes::mean_std(&returns);
+    let (mean, std) = crate::stats::mean_std(&returns);
     println!(
         "return over {} episodes: {mean:.3} ± {std:.3}",
         returns.len()

@@ -238,7 +238,7 @@ fn new_job(args: &Args, hardware_gpu: bool) -> Result<Job> {
     if kind.terminates()
         && method != Method::Sfm
         && !args.oracle
-        && config.run.reward == RewardKind::Contrairl
+        && config.run.reward == RewardKind::Learned
         && config.run.reward_shift == 0.0
     {
         tracing::warn!(

@@ -135,9 +135,11 @@ fn five() -> usize {
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum RewardKind {
-    /// The learned reward R of Eq. 3.
+    /// The method's learned reward (ConTraIRL: R of Eq. 3). Written `"contrairl"`, the name
+    /// every run's config.toml has used; `"learned"` reads the same.
     #[default]
-    Contrairl,
+    #[serde(rename = "contrairl", alias = "learned")]
+    Learned,
     /// The env reward: an oracle reference on the same protocol (the encoders still train
     /// and are evaluated).
     GroundTruth,
@@ -240,7 +242,7 @@ impl TrainConfig {
             r.reward_shift
         );
         anyhow::ensure!(
-            r.reward_shift == 0.0 || r.reward == RewardKind::Contrairl,
+            r.reward_shift == 0.0 || r.reward == RewardKind::Learned,
             "run.reward_shift = {} shifts the learned reward, and run.reward = ground-truth \
              trains on the env's: set one of them",
             r.reward_shift

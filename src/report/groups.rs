@@ -6,10 +6,10 @@
 
 use std::collections::BTreeMap;
 
-use crate::algo::episodes::mean_std;
 use crate::irl::config::{CAirlConfig, SfmConfig, TrainConfig, TrairlConfig};
 use crate::irl::eval::scores::{split_mean, ContextScore};
 use crate::irl::method::Method;
+use crate::stats::mean_std;
 
 use super::runs::RunRecord;
 

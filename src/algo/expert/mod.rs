@@ -11,11 +11,12 @@ mod sac;
 use std::path::PathBuf;
 use std::sync::Arc;
 
-use crate::algo::episodes::{mean_std, record};
+use crate::algo::episodes::record;
 use crate::data::checkpoint::Checkpoint;
 use crate::data::demos::DemoSet;
 use crate::envs::{Context, ContextTable, Env, EnvKind};
 use crate::mujoco::Model;
+use crate::stats::mean_std;
 
 pub use ars::train_ars;
 pub use files::{outputs, write_manifest, write_returns_table, Outputs};

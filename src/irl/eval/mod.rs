@@ -11,10 +11,11 @@ pub mod metrics;
 pub mod probe;
 pub mod scores;
 
-use crate::algo::episodes::{mean_std, record};
+use crate::algo::episodes::record;
 use crate::algo::sac::SacPolicy;
 use crate::engine::Backend;
 use crate::envs::{Context, ContextTable, Env, MAX_EPISODE_STEPS};
+use crate::stats::mean_std;
 
 use crate::irl::method::{RewardModel, RewardRows, RewardUse};
 use crate::irl::protocol::expert_pool::{phase_of_step, StateNorm};
@@ -51,25 +52,6 @@ impl ContextEval {
             f64::NAN
         }
     }
-}
-
-/// Pearson correlation; `None` when either side has no spread or fewer than 3 points.
-pub fn pearson(x: &[f64], y: &[f64]) -> Option<f64> {
-    if x.len() != y.len() || x.len() < 3 {
-        return None;
-    }
-    let (mx, _) = mean_std(x);
-    let (my, _) = mean_std(y);
-    let (mut sxy, mut sxx, mut syy) = (0.0, 0.0, 0.0);
-    for (a, b) in x.iter().zip(y) {
-        sxy += (a - mx) * (b - my);
-        sxx += (a - mx).powi(2);
-        syy += (b - my).powi(2);
-    }
-    if sxx <= 1e-12 || syy <= 1e-12 {
-        return None;
-    }
-    Some(sxy / (sxx * syy).sqrt())
 }
 
 /// Phase of each reward of an episode of `steps` transitions: `(steps,)`, ψ_t = t/T for
@@ -181,14 +163,5 @@ mod tests {
         assert_eq!(shifted_return(-0.0, 7, 0.0).to_bits(), (-0.0f64).to_bits());
         assert_eq!(shifted_return(-3.25, 40, 1.0), 36.75);
         assert_eq!(shifted_return(2.0, 0, 1.0), 2.0);
-    }
-
-    #[test]
-    fn pearson_of_lines_and_flat_data() {
-        let x = [1.0, 2.0, 3.0, 4.0];
-        assert!((pearson(&x, &[2.0, 4.0, 6.0, 8.0]).unwrap() - 1.0).abs() < 1e-12);
-        assert!((pearson(&x, &[8.0, 6.0, 4.0, 2.0]).unwrap() + 1.0).abs() < 1e-12);
-        assert_eq!(pearson(&x, &[1.0; 4]), None);
-        assert_eq!(pearson(&x[..2], &x[..2]), None);
     }
 }

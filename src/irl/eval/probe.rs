@@ -5,15 +5,17 @@
 //! return under the learned reward (any method). Pearson r over these episodes says whether the
 //! learned reward orders behaviour the way the true reward does.
 
-use crate::algo::episodes::{mean_std, record, record_uniform};
+use crate::algo::episodes::{record, record_uniform};
 use crate::algo::sac::SacPolicy;
 use crate::data::demos::{DemoSet, Trajectory};
 use crate::engine::Backend;
 use crate::envs::{ContextTable, Env, Split};
+use crate::stats::mean_std;
 
-use crate::irl::eval::{learned_return, pearson, shifted_return};
+use crate::irl::eval::{learned_return, shifted_return};
 use crate::irl::method::RewardModel;
 use crate::irl::protocol::expert_pool::StateNorm;
+use crate::stats::pearson;
 
 /// Which kind of behaviour produced an episode.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize)]

@@ -15,12 +15,13 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
-use crate::algo::episodes::{mean_std, record_uniform};
+use crate::algo::episodes::record_uniform;
 use crate::envs::{ContextTable, Env};
+use crate::stats::mean_std;
 
 use crate::irl::config::TrainConfig;
 use crate::irl::eval::metrics::MetricsRow;
-use crate::irl::eval::pearson;
+use crate::stats::pearson;
 
 /// Episodes of the uniform-random policy per context.
 pub const RANDOM_EPISODES: usize = 10;

@@ -17,10 +17,11 @@ use crate::data::checkpoint::Checkpoint;
 use crate::engine::Backend;
 use crate::envs::ContextTable;
 
-use crate::irl::eval::{evaluate, pearson};
+use crate::irl::eval::evaluate;
 use crate::irl::method::RewardModel;
 use crate::irl::protocol::expert_pool::StateNorm;
 use crate::irl::run::{epoch_dir, policy_path};
+use crate::stats::pearson;
 
 /// Epochs `1..=last` whose policies are all in the history, in order (a run from before the
 /// history was kept has none).

@@ -4,10 +4,11 @@
 //! climb rises steadily as p falls; a sharp expert detector stays flat until p ≈ 0.
 //! Method-agnostic: the learned return of an episode comes in as a closure.
 
-use crate::algo::episodes::{mean_std, record_mixed};
+use crate::algo::episodes::record_mixed;
 use crate::envs::{ContextTable, Env, Split};
+use crate::stats::mean_std;
 
-use crate::irl::eval::pearson;
+use crate::stats::pearson;
 
 /// `(context id, raw observation, action out)`: the undegraded policy of every context.
 pub type ContextPolicy<'a> = dyn Fn(usize, &[f64], &mut [f32]) + Sync + 'a;

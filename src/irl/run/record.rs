@@ -10,8 +10,9 @@ use crate::data::write_atomic;
 use crate::engine::Backend;
 use crate::irl::eval::metrics::{write_all, MetricsRow};
 use crate::irl::eval::scores::normalize;
-use crate::irl::eval::{pearson, ContextEval};
+use crate::irl::eval::ContextEval;
 use crate::irl::method::Losses;
+use crate::stats::pearson;
 
 use super::dir::TIMINGS;
 use super::State;
@@ -128,7 +129,7 @@ impl<B: Backend> State<'_, B> {
             if v.is_empty() {
                 "n/a".to_string()
             } else {
-                let (m, s) = crate::algo::episodes::mean_std(&v);
+                let (m, s) = crate::stats::mean_std(&v);
                 format!("{m:.3} ± {s:.3}")
             }
         };
