@@ -10,9 +10,9 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
 
+use crate::algo::params::take;
 use crate::algo::sac::policy::unscale;
 use crate::algo::sac::replay::{ReplayBuffer, SampledBatch};
-use crate::algo::sac::state::take;
 use crate::algo::sac::trainer::{EpisodeLog, RewardLog, RunningEpisode};
 use crate::algo::sac::{SacConfig, SacPolicy};
 use crate::data::checkpoint::{Borrowed, Checkpoint};

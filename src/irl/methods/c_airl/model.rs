@@ -18,7 +18,7 @@
 //! dim 1. Backward: dL/df = (σ(f) − y)/(2Mr); dL/dg = dL/df, dL/dh = −dL/df,
 //! dL/dh′ = γ (1 − term) ⊙ dL/df; the two h passes' gradients are summed into one step.
 
-use crate::algo::sac::state::{load_trained, save_trained};
+use crate::algo::params::{load_trained, save_trained};
 use crate::data::checkpoint::Checkpoint;
 use crate::engine::nn::{Adam, AdamConfig, HyperLayer, Mlp, MlpSpec};
 use crate::engine::shapes::Act;

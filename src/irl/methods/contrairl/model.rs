@@ -24,7 +24,7 @@
 
 use rand_chacha::ChaCha8Rng;
 
-use crate::algo::sac::state::{load_trained, save_trained};
+use crate::algo::params::{load_trained, save_trained};
 use crate::data::checkpoint::{Checkpoint, Tensor};
 use crate::engine::nn::{Adam, AdamConfig, Encoder, EncoderSpec};
 use crate::engine::Backend;

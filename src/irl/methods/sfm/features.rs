@@ -10,7 +10,7 @@
 //! L_φ = mean BCE(D, y)                         expert rows y = 1, learner rows y = 0
 //! ```
 
-use crate::algo::sac::state::{load_trained, save_trained};
+use crate::algo::params::{load_trained, save_trained};
 use crate::data::checkpoint::Checkpoint;
 use crate::engine::nn::{Adam, AdamConfig, HyperLayer, Mlp, MlpSpec};
 use crate::engine::shapes::Act;

@@ -17,7 +17,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 
-use crate::algo::sac::state::{load_adam, put, save_adam, take};
+use crate::algo::params::{load_adam, put, save_adam, take};
 use crate::algo::sac::update::unstack_params;
 use crate::data::checkpoint::{Checkpoint, Tensor};
 use crate::engine::nn::{Adam, AdamConfig, Mlp, MlpSpec};

@@ -27,7 +27,7 @@ use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
 
-use crate::algo::sac::state::{load_trained, save_trained};
+use crate::algo::params::{load_trained, save_trained};
 use crate::data::checkpoint::Checkpoint;
 use crate::engine::nn::{Adam, AdamConfig, HyperLayer, Mlp, MlpSpec};
 use crate::engine::shapes::{Act, LinearDims, ParamAt};
