@@ -14,7 +14,7 @@ use contrairl_gpu::engine::CpuBackend;
 use contrairl_gpu::irl::config::TrainConfig;
 use contrairl_gpu::irl::eval::metrics::read_rows;
 use contrairl_gpu::irl::method::Method;
-use contrairl_gpu::irl::methods::trairl::model::GradPenalty;
+use contrairl_gpu::irl::methods::trairl::penalty::GradPenalty;
 use contrairl_gpu::irl::methods::trairl::{ModelBatch, Nets, Part, TrairlConfig, Trajectories};
 use contrairl_gpu::irl::run::{train_new, Quiet};
 

@@ -29,6 +29,8 @@
 pub mod config;
 pub mod model;
 pub mod ops;
+pub mod penalty;
+pub mod vae;
 
 use std::path::Path;
 
