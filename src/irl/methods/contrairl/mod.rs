@@ -21,9 +21,11 @@
 //! | 9 | L_L = E[log D(s_E)] + E[log(1 − D(s_L))], D = σ(R) |
 //! | 10 | L_total = L_E − L_L, minimised by the encoders |
 
+pub mod batch;
 pub mod centroids;
 pub mod config;
 pub mod model;
+pub mod space;
 
 use std::path::Path;
 
@@ -35,8 +37,9 @@ use crate::irl::method::{
 use crate::irl::protocol::contexts::context_ids;
 use crate::irl::protocol::seeds::{epoch_rng, EpochStream};
 
+pub use batch::{add_state_noise, sample_batch, EncoderBatch};
 pub use config::{EncoderConfig, RewardCombination, RewardSimilarity, Sampling, SpaceConfig};
-pub use model::{add_state_noise, sample_batch, ContraModel, EncoderBatch, EncoderLosses};
+pub use model::{ContraModel, EncoderLosses};
 
 /// The model of the `[encoder]` section for the contexts of `ctx`; with the expert pool, its
 /// first centroids from the untrained encoders.
