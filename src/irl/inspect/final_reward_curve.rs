@@ -39,7 +39,7 @@ pub fn epochs_kept(run: &Path, table: &ContextTable, last: usize) -> Vec<usize> 
 
 /// Ground-truth and final-reward returns of every kept epoch's policies, per context.
 #[derive(Clone, Debug, PartialEq)]
-pub struct Hindsight {
+pub struct FinalRewardCurve {
     pub epochs: Vec<usize>,
     pub contexts: Vec<String>,
     pub splits: Vec<String>,
@@ -48,7 +48,7 @@ pub struct Hindsight {
     pub learned: Vec<Vec<f64>>,
 }
 
-impl Hindsight {
+impl FinalRewardCurve {
     /// Pearson r of learned vs ground-truth return across the epochs of context `c`.
     pub fn r(&self, c: usize) -> Option<f64> {
         pearson(&self.learned[c], &self.ground_truth[c])
@@ -122,7 +122,7 @@ pub fn measure<B: Backend>(
     episodes: usize,
     seed: u64,
     shift: f32,
-) -> anyhow::Result<Option<Hindsight>> {
+) -> anyhow::Result<Option<FinalRewardCurve>> {
     if epochs.is_empty() {
         return Ok(None);
     }
@@ -156,7 +156,7 @@ pub fn measure<B: Backend>(
             learned[c].push(ev.learned().0);
         }
     }
-    Ok(Some(Hindsight {
+    Ok(Some(FinalRewardCurve {
         epochs: epochs.to_vec(),
         contexts: table.contexts.iter().map(|c| c.name.clone()).collect(),
         splits: table.contexts.iter().map(|c| c.split.to_string()).collect(),
