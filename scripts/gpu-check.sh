@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # One prepared correctness-and-speed pass of the GPU path, for a machine with a hardware GPU
-# (no GPU was available when this was written, so none of its figures exist yet):
+# (no hardware GPU has run it, so none of its figures exist; docs/performance.md):
 #   1. the kernel and training tests on the hardware adapter's backend code paths (the
 #      software-adapter tests run the same WGSL; here they stay on for comparison),
 #   2. `bench` CPU vs GPU side by side (JSON into $OUT or ./gpu-check/), with the GPU
