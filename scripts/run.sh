@@ -4,7 +4,8 @@
 # preset (`quick` on a CPU, `paper` when a hardware GPU is present) for 20 epochs — the protocol
 # of the shipped oracle, so the table is oracle-normalised — then prints the target-context
 # table (HalfCheetah is where the quick preset shows transfer; docs/results.md). Run again
-# without arguments, it continues (or just re-prints) the default run directory. Extra arguments go to `train`, e.g. `scripts/run.sh --epochs 5 --out runs/try`.
+# without arguments, it continues (or just re-prints) the default run directory. Extra
+# arguments go to `train`, e.g. `scripts/run.sh --epochs 5 --out runs/try`.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 scripts/setup.sh
