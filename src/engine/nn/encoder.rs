@@ -1,5 +1,7 @@
-//! The ConTraIRL encoder Φ(s, c) → z (Sec. 4.1): the context-modulated input layer, then a
-//! ReLU trunk to the latent. (Normalisation and the losses are separate kernels.)
+//! A context-conditioned network (Sec. 4.1): the context-modulated input layer, then an MLP
+//! trunk to the output. ConTraIRL's encoders Φ(s, c) → z (ReLU, linear output), C-AIRL's
+//! g(s; c), TraIRL's VAE encoder and SFM's base features (tanh) are each one of these.
+//! (Normalisation and the losses are separate kernels.)
 
 use crate::engine::error::Result;
 use crate::engine::shapes::Act;
@@ -19,7 +21,12 @@ pub struct EncoderSpec {
     pub hyper_hidden: Vec<usize>,
     /// Encoder hidden sizes; the first is the context-modulated layer's width.
     pub hidden: Vec<usize>,
+    /// Output width (ConTraIRL: the latent dimension).
     pub latent: usize,
+    /// Activation of the input layer and of every hidden layer of the trunk.
+    pub act: Act,
+    /// Activation of the output layer.
+    pub output: Act,
 }
 
 impl EncoderSpec {
@@ -32,6 +39,8 @@ impl EncoderSpec {
             hyper_hidden: vec![32],
             hidden: vec![32, 32, 32, 32],
             latent: 4,
+            act: Act::Relu,
+            output: Act::Identity,
         }
     }
 
@@ -44,6 +53,8 @@ impl EncoderSpec {
             hyper_hidden: vec![32],
             hidden: vec![8, 8, 8],
             latent: 2,
+            act: Act::Relu,
+            output: Act::Identity,
         }
     }
 }
@@ -65,7 +76,7 @@ impl<B: Backend> Encoder<B> {
             &spec.hyper_hidden,
             spec.state_dim,
             h0,
-            Act::Relu,
+            spec.act,
             batch,
             seed,
         )?;
@@ -76,8 +87,8 @@ impl<B: Backend> Encoder<B> {
             MlpSpec {
                 models: 1,
                 sizes,
-                hidden: Act::Relu,
-                output: Act::Identity,
+                hidden: spec.act,
+                output: spec.output,
             },
             batch,
             seed.wrapping_add(1),
@@ -119,5 +130,13 @@ impl<B: Backend> Encoder<B> {
             .backward(b, self.input.output(), dz, Some(&mut self.dh))?;
         self.input
             .backward(b, descriptors, states, groups, &self.dh, None)
+    }
+
+    /// Copies `other`'s parameters (an inference copy follows the trained one).
+    pub fn copy_from(&mut self, b: &B, other: &Encoder<B>) -> Result<()> {
+        let n = b.len(&other.input.ctx.params);
+        b.copy(&other.input.ctx.params, 0, &mut self.input.ctx.params, 0, n)?;
+        let n = b.len(&other.trunk.params);
+        b.copy(&other.trunk.params, 0, &mut self.trunk.params, 0, n)
     }
 }

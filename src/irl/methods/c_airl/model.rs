@@ -20,7 +20,7 @@
 
 use crate::algo::params::{load_trained, save_trained};
 use crate::data::checkpoint::Checkpoint;
-use crate::engine::nn::{Adam, AdamConfig, HyperLayer, Mlp, MlpSpec};
+use crate::engine::nn::{Adam, AdamConfig, Encoder, EncoderSpec, Mlp, MlpSpec};
 use crate::engine::shapes::Act;
 use crate::engine::Backend;
 
@@ -53,65 +53,26 @@ impl DiscLosses {
 }
 
 /// The shared g: the gathered input layer then a tanh trunk to one output.
-pub struct RewardNet<B: Backend> {
-    pub input: HyperLayer<B>,
-    pub trunk: Mlp<B>,
-}
-
-impl<B: Backend> RewardNet<B> {
-    fn new(
-        b: &B,
-        config: &CAirlConfig,
-        obs_dim: usize,
-        contexts: usize,
-        descriptor_dim: usize,
-        rows: usize,
-        seed: u64,
-    ) -> anyhow::Result<Self> {
-        let input = HyperLayer::new(
-            b,
-            contexts,
-            descriptor_dim,
-            &config.hyper_hidden,
-            obs_dim,
-            config.reward_hidden[0],
-            Act::Tanh,
-            rows,
-            seed,
-        )?;
-        let mut sizes = config.reward_hidden.clone();
-        sizes.push(1);
-        let spec = MlpSpec {
-            models: 1,
-            sizes,
-            hidden: Act::Tanh,
-            output: Act::Identity,
-        };
-        let trunk = Mlp::new(b, spec, rows, seed.wrapping_add(1))?;
-        Ok(RewardNet { input, trunk })
-    }
-
-    /// `descriptors: (M, c_dim)`, `states: (rows, obs)`, `contexts: (rows,)` → `(rows, 1)`.
-    fn forward(
-        &mut self,
-        b: &B,
-        descriptors: &B::Buf,
-        states: &B::Buf,
-        contexts: &B::Idx,
-    ) -> anyhow::Result<()> {
-        self.input.forward(b, descriptors, states, contexts)?;
-        self.trunk.forward(b, self.input.output())?;
-        Ok(())
-    }
-
-    /// Copies `other`'s parameters (the inference copy follows the trained one).
-    fn copy_from(&mut self, b: &B, other: &RewardNet<B>) -> anyhow::Result<()> {
-        let n = b.len(&other.input.ctx.params);
-        b.copy(&other.input.ctx.params, 0, &mut self.input.ctx.params, 0, n)?;
-        let n = b.len(&other.trunk.params);
-        b.copy(&other.trunk.params, 0, &mut self.trunk.params, 0, n)?;
-        Ok(())
-    }
+fn reward_net<B: Backend>(
+    b: &B,
+    config: &CAirlConfig,
+    obs_dim: usize,
+    contexts: usize,
+    descriptor_dim: usize,
+    rows: usize,
+    seed: u64,
+) -> anyhow::Result<Encoder<B>> {
+    let spec = EncoderSpec {
+        state_dim: obs_dim,
+        groups: contexts,
+        descriptor_dim,
+        hyper_hidden: config.hyper_hidden.clone(),
+        hidden: config.reward_hidden.clone(),
+        latent: 1,
+        act: Act::Tanh,
+        output: Act::Identity,
+    };
+    Ok(Encoder::new(b, spec, rows, seed)?)
 }
 
 /// The shaping nets' spec: M tanh MLPs `obs → 1`.
@@ -135,7 +96,7 @@ pub struct Discriminator<B: Backend> {
     pub per_context: usize,
     /// Descriptor of every context `(M, c_dim)`.
     descriptors: B::Buf,
-    pub g: RewardNet<B>,
+    pub g: Encoder<B>,
     /// h_φ on s; it owns the parameters and the summed gradient.
     pub h: Mlp<B>,
     /// h_φ on s′ (a copy of `h`'s parameters after every step).
@@ -156,7 +117,7 @@ pub struct Discriminator<B: Backend> {
     d_input: B::Buf,
     loss: B::Buf,
     /// Inference: g over `infer_rows` rows, h over `infer_per_context` rows of each context.
-    g_infer: RewardNet<B>,
+    g_infer: Encoder<B>,
     h_infer: Mlp<B>,
     pub infer_rows: usize,
     pub infer_per_context: usize,
@@ -182,8 +143,8 @@ impl<B: Backend> Discriminator<B> {
         let c_dim = descriptors.len() / contexts;
         let rows = 2 * per_context * contexts;
         let infer_rows = infer_per_context * contexts;
-        let g = RewardNet::new(b, config, obs_dim, contexts, c_dim, rows, seed)?;
-        let g_infer = RewardNet::new(b, config, obs_dim, contexts, c_dim, infer_rows, seed)?;
+        let g = reward_net(b, config, obs_dim, contexts, c_dim, rows, seed)?;
+        let g_infer = reward_net(b, config, obs_dim, contexts, c_dim, infer_rows, seed)?;
         let hs = shaping_spec(config, obs_dim, contexts);
         let h_seed = seed ^ 0x5_4A9E;
         let h = Mlp::new(b, hs.clone(), 2 * per_context, h_seed)?;

@@ -5,6 +5,7 @@
 use crate::algo::params::{load_trained, save_trained};
 use crate::data::checkpoint::{Checkpoint, Tensor};
 use crate::engine::nn::{Adam, AdamConfig, Encoder, EncoderSpec};
+use crate::engine::shapes::Act;
 use crate::engine::Backend;
 
 use super::centroids::PhaseCentroids;
@@ -97,6 +98,8 @@ impl<B: Backend> Space<B> {
             hyper_hidden: config.hyper_hidden.clone(),
             hidden: config.hidden.clone(),
             latent: config.latent,
+            act: Act::Relu,
+            output: Act::Identity,
         };
         let n = train.batch;
         let k = config.latent;

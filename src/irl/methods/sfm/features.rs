@@ -12,7 +12,7 @@
 
 use crate::algo::params::{load_trained, save_trained};
 use crate::data::checkpoint::Checkpoint;
-use crate::engine::nn::{Adam, AdamConfig, HyperLayer, Mlp, MlpSpec};
+use crate::engine::nn::{Adam, AdamConfig, Encoder, EncoderSpec, Mlp, MlpSpec};
 use crate::engine::shapes::Act;
 use crate::engine::Backend;
 
@@ -20,8 +20,8 @@ use super::config::SfmConfig;
 
 /// φ and its discriminator head, for batches of a fixed `rows`.
 pub struct Features<B: Backend> {
-    pub input: HyperLayer<B>,
-    pub trunk: Mlp<B>,
+    /// φ before its normalisation: the context-modulated input layer and the tanh trunk.
+    pub net: Encoder<B>,
     /// `d → 1`, identity: the discriminator's logit.
     pub head: Mlp<B>,
     pub rows: usize,
@@ -32,7 +32,6 @@ pub struct Features<B: Backend> {
     dphi: B::Buf,
     du: B::Buf,
     dz: B::Buf,
-    dh: B::Buf,
     dlogit: B::Buf,
     labels: B::Buf,
     loss: B::Buf,
@@ -68,32 +67,18 @@ impl<B: Backend> Features<B> {
         rows: usize,
         seed: u64,
     ) -> anyhow::Result<Self> {
-        let h0 = config.feature_hidden[0];
         let d = config.features;
-        let input = HyperLayer::new(
-            b,
+        let spec = EncoderSpec {
+            state_dim: obs_dim,
             groups,
-            c_dim,
-            &config.hyper_hidden,
-            obs_dim,
-            h0,
-            Act::Tanh,
-            rows,
-            seed,
-        )?;
-        let mut sizes = config.feature_hidden.clone();
-        sizes.push(d);
-        let trunk = Mlp::new(
-            b,
-            MlpSpec {
-                models: 1,
-                sizes,
-                hidden: Act::Tanh,
-                output: Act::Tanh,
-            },
-            rows,
-            seed.wrapping_add(1),
-        )?;
+            descriptor_dim: c_dim,
+            hyper_hidden: config.hyper_hidden.clone(),
+            hidden: config.feature_hidden.clone(),
+            latent: d,
+            act: Act::Tanh,
+            output: Act::Tanh,
+        };
+        let net = Encoder::new(b, spec, rows, seed)?;
         let head = Mlp::new(
             b,
             MlpSpec {
@@ -106,8 +91,7 @@ impl<B: Backend> Features<B> {
             seed.wrapping_add(2),
         )?;
         Ok(Features {
-            input,
-            trunk,
+            net,
             head,
             rows,
             d,
@@ -117,7 +101,6 @@ impl<B: Backend> Features<B> {
             dphi: b.zeros(rows * d)?,
             du: b.zeros(rows * d)?,
             dz: b.zeros(rows * d)?,
-            dh: b.zeros(rows * h0)?,
             dlogit: b.zeros(rows)?,
             labels: b.zeros(rows)?,
             loss: b.zeros(1)?,
@@ -126,22 +109,22 @@ impl<B: Backend> Features<B> {
 
     pub fn params(&self, part: FeaturePart) -> &B::Buf {
         match part {
-            FeaturePart::Hyper => &self.input.ctx.params,
-            FeaturePart::Trunk => &self.trunk.params,
+            FeaturePart::Hyper => &self.net.input.ctx.params,
+            FeaturePart::Trunk => &self.net.trunk.params,
             FeaturePart::Head => &self.head.params,
         }
     }
     pub fn params_mut(&mut self, part: FeaturePart) -> &mut B::Buf {
         match part {
-            FeaturePart::Hyper => &mut self.input.ctx.params,
-            FeaturePart::Trunk => &mut self.trunk.params,
+            FeaturePart::Hyper => &mut self.net.input.ctx.params,
+            FeaturePart::Trunk => &mut self.net.trunk.params,
             FeaturePart::Head => &mut self.head.params,
         }
     }
     pub fn grads(&self, part: FeaturePart) -> &B::Buf {
         match part {
-            FeaturePart::Hyper => &self.input.ctx.grads,
-            FeaturePart::Trunk => &self.trunk.grads,
+            FeaturePart::Hyper => &self.net.input.ctx.grads,
+            FeaturePart::Trunk => &self.net.trunk.grads,
             FeaturePart::Head => &self.head.grads,
         }
     }
@@ -155,12 +138,11 @@ impl<B: Backend> Features<B> {
         states: &B::Buf,
         groups: &B::Idx,
     ) -> anyhow::Result<()> {
-        self.input.forward(b, descriptors, states, groups)?;
-        self.trunk.forward(b, self.input.output())?;
+        self.net.forward(b, descriptors, states, groups)?;
         b.l2_normalize(
             self.rows,
             self.d,
-            self.trunk.output(),
+            self.net.output(),
             &mut self.u,
             &mut self.norms,
         )?;
@@ -218,10 +200,8 @@ impl<B: Backend> Features<B> {
             &self.du,
             &mut self.dz,
         )?;
-        self.trunk
-            .backward(b, self.input.output(), &self.dz, Some(&mut self.dh))?;
-        self.input
-            .backward(b, descriptors, states, groups, &self.dh, None)?;
+        self.net
+            .backward(b, descriptors, states, groups, &self.dz)?;
         Ok(b.read(&self.loss)?[0])
     }
 
@@ -257,9 +237,8 @@ impl<B: Backend> FeatureOpt<B> {
 
     /// One step on the gradients [`Features::loss_and_grads`] left.
     pub fn step(&mut self, b: &B, f: &mut Features<B>) -> anyhow::Result<()> {
-        let Features {
-            input, trunk, head, ..
-        } = f;
+        let Features { net, head, .. } = f;
+        let (input, trunk) = (&mut net.input, &mut net.trunk);
         self.opts[0].step(b, &mut input.ctx.params, &input.ctx.grads)?;
         self.opts[1].step(b, &mut trunk.params, &trunk.grads)?;
         self.opts[2].step(b, &mut head.params, &head.grads)?;
@@ -290,9 +269,8 @@ impl<B: Backend> FeatureOpt<B> {
         path: &std::path::Path,
         name: &str,
     ) -> anyhow::Result<()> {
-        let Features {
-            input, trunk, head, ..
-        } = f;
+        let Features { net, head, .. } = f;
+        let (input, trunk) = (&mut net.input, &mut net.trunk);
         // in the order of `FeaturePart::ALL`
         let params = [&mut input.ctx.params, &mut trunk.params, &mut head.params];
         let mut parts: Vec<_> = FeaturePart::ALL

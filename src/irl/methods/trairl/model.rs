@@ -29,14 +29,14 @@ use rand_distr::StandardNormal;
 
 use crate::algo::params::{load_trained, save_trained};
 use crate::data::checkpoint::Checkpoint;
-use crate::engine::nn::{Adam, AdamConfig, Mlp, MlpSpec};
+use crate::engine::nn::{Adam, AdamConfig, Encoder, Mlp, MlpSpec};
 use crate::engine::shapes::Act;
 use crate::engine::Backend;
 
 use super::config::TrairlConfig;
 use super::ops;
 use super::penalty::GradPenalty;
-use super::vae::VaeEncoder;
+use super::vae::vae_encoder;
 
 pub(super) fn tanh_mlp(inp: usize, hidden: &[usize], out: usize, models: usize) -> MlpSpec {
     let mut sizes = vec![inp];
@@ -135,8 +135,8 @@ pub struct Nets<B: Backend> {
     pub horizon: usize,
     descriptors: B::Buf,
     row_contexts: B::Idx,
-    pub encoder: VaeEncoder<B>,
-    encoder_infer: VaeEncoder<B>,
+    pub encoder: Encoder<B>,
+    encoder_infer: Encoder<B>,
     pub decoders: Mlp<B>,
     pub critic: Mlp<B>,
     critic_infer: Mlp<B>,
@@ -213,8 +213,8 @@ impl<B: Backend> Nets<B> {
         let l = config.latent;
         let rm = per_context * contexts;
         let rows = 2 * rm;
-        let encoder = VaeEncoder::new(b, config, obs_dim, contexts, c_dim, rows, seed)?;
-        let encoder_infer = VaeEncoder::new(b, config, obs_dim, contexts, c_dim, infer_rows, seed)?;
+        let encoder = vae_encoder(b, config, obs_dim, contexts, c_dim, rows, seed)?;
+        let encoder_infer = vae_encoder(b, config, obs_dim, contexts, c_dim, infer_rows, seed)?;
         let dec_spec = tanh_mlp(l, &config.decoder_hidden, obs_dim, contexts);
         let decoders = Mlp::new(b, dec_spec, per_context, seed ^ 0xDEC)?;
         let critic_spec = tanh_mlp(l, &config.critic_hidden, 1, 1);
