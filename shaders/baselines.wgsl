@@ -1,4 +1,4 @@
-// baselines.wgsl: the baselines' elementwise pieces between their GEMMs (baselines.md §6):
+// baselines.wgsl: the baselines' elementwise pieces between their GEMMs (docs/methods.md):
 // TraIRL's reparameterised Gaussian with its per-row KL and their backward (§2.3-2.4), the
 // reward clamp with its gradient mask (§2.4), the gradient penalty's tanh slope, products,
 // outer piece and interpolates (§6.1), SFM's clipped target-policy noise and twin-mean SF TD

@@ -72,7 +72,7 @@ pub fn demo_path(dir: &Path, table: &ContextTable, context: &Context) -> PathBuf
 }
 
 /// How far an episode's return may sit from the median of its demo set (as a share of the
-/// median's magnitude) before [`DemoSet::outliers`] names it: the 25% consistency bar.
+/// median's magnitude) before [`DemoSet::outliers`] names it: the demo sets' 25% consistency bar.
 pub const OUTLIER_SHARE: f64 = 0.25;
 
 impl DemoSet {
