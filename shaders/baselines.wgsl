@@ -1,8 +1,8 @@
 // baselines.wgsl: the baselines' elementwise pieces between their GEMMs (docs/methods.md):
-// TraIRL's reparameterised Gaussian with its per-row KL and their backward (§2.3-2.4), the
-// reward clamp with its gradient mask (§2.4), the gradient penalty's tanh slope, products,
-// outer piece and interpolates (§6.1), SFM's clipped target-policy noise and twin-mean SF TD
-// target (§4.1). The CPU reference, op for op: src/engine/cpu/baselines.rs.
+// TraIRL's reparameterised Gaussian with its per-row KL and their backward, the
+// reward clamp with its gradient mask, the gradient penalty's tanh slope, products,
+// outer piece and interpolates, SFM's clipped target-policy noise and twin-mean SF TD
+// target. The CPU reference, op for op: src/engine/cpu/baselines.rs.
 // One binding layout for all: four read-only inputs, two read-write outputs; each entry says
 // which it uses (the others are bound to dummies). One thread per element unless it says
 // "per row".
