@@ -16,8 +16,7 @@ use contrairl_gpu::irl::config::TrainConfig;
 use contrairl_gpu::irl::method::Method;
 use contrairl_gpu::irl::run::{train_new, Quiet};
 
-mod common;
-use common::{config, demos, rows_without_wall, spec, tensors_equal, BIN};
+use crate::common::{config, demos, rows_without_wall, spec, tensors_equal, BIN};
 
 /// Big enough that every parallel reduction of the CPU backend splits into several chunks
 /// (pairwise: 128 row tasks; gathered layer: 1024 rows), small enough for the debug profile.

@@ -306,7 +306,7 @@ fn sac_replay_keeps_truncation_apart_from_termination() {
 
 /// The GPU backend's transfer counters count what happens (an upload, a write, a readback
 /// with the submit before it), the CPU backend reports none, one SAC update on the device is
-/// its batch's five writes and one submit, with no readback (issue 13, item 1), and a training
+/// its batch's five writes and one submit, with no readback, and a training
 /// step of the trainer reads back only its actions.
 #[test]
 fn transfers_are_counted_and_a_sac_update_is_one_submit_without_readback() {

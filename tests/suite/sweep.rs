@@ -13,8 +13,7 @@ use std::time::{Duration, Instant};
 use contrairl_gpu::irl::metrics::read_rows;
 use contrairl_gpu::sweep::plan::{run_state, RunState};
 
-mod common;
-use common::{demos, BIN};
+use crate::common::{demos, BIN};
 
 /// A grid of tiny Swimmer runs (`epochs` each) over `seeds`, plus `extra` lines in [set].
 fn grid(dir: &Path, epochs: usize, seeds: &str, extra: &str) -> PathBuf {

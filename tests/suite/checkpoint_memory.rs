@@ -1,10 +1,13 @@
 //! A checkpoint write streams the replay from its own memory: the resident memory it adds at
-//! its peak is at most 0.2× the replay's size (issue [9/9]: peak ≤ 1.2× the replay), and the
-//! file loads back into the same buffer. Its own test binary: the peak is process-wide.
+//! its peak is at most 0.2× the replay's size (the whole write peaks at ≤ 1.2× the replay), and the
+//! file loads back into the same buffer. It runs alone in a child process of the test binary
+//! ([`alone`]): the peak is process-wide.
 
 use contrairl_gpu::algo::sac::replay::{ReplayBuffer, Transition};
 use contrairl_gpu::data::checkpoint::Checkpoint;
 use contrairl_gpu::data::peak_memory;
+
+use crate::common::alone;
 
 /// Ant's sizes (105-d observations, 8 actions), 200k transitions ≈ 176 MB.
 const OBS: usize = 105;
@@ -39,6 +42,9 @@ fn filled_replay() -> ReplayBuffer {
 
 #[test]
 fn a_checkpoint_write_adds_at_most_a_fifth_of_the_replay() {
+    if !alone("checkpoint_memory::a_checkpoint_write_adds_at_most_a_fifth_of_the_replay") {
+        return;
+    }
     let rb = filled_replay();
     let bytes = rb.stored_bytes() as f64;
     let dir = tempfile::tempdir().unwrap();

@@ -232,7 +232,7 @@ fn shipped_demo_sets_cover_every_context_and_load() {
                 .parse()
                 .unwrap();
             assert!(mean.is_finite());
-            // Consistent experts (issue [6/9] part 5): evaluation spread at most 25% of the
+            // Consistent experts: evaluation spread at most 25% of the
             // mean. The one known exception is listed in the Swimmer MANIFEST.
             let std: f64 = ck
                 .get_meta(&policy, "eval_return_std")

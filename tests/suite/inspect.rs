@@ -14,8 +14,7 @@ use contrairl_gpu::irl::method::Method;
 use contrairl_gpu::irl::metrics::read_rows;
 use contrairl_gpu::irl::run::{train_new, Quiet};
 
-mod common;
-use common::{config, png_pixels, spec, tiny, BIN};
+use crate::common::{config, png_pixels, spec, tiny, BIN};
 
 /// Contexts of the built-in Swimmer table.
 const M: usize = 6;

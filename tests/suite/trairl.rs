@@ -18,8 +18,7 @@ use contrairl_gpu::irl::run::{train_new, Quiet};
 use contrairl_gpu::irl::trairl::model::GradPenalty;
 use contrairl_gpu::irl::trairl::{ModelBatch, Nets, Part, TrairlConfig, Trajectories};
 
-mod common;
-use common::{
+use crate::common::{
     assert_not_resumed_as, assert_one_short_epoch, assert_other_methods_refused,
     assert_resume_matches, assert_run_files, cli, config, spec,
 };

@@ -1,9 +1,7 @@
 //! What the integration tests that train tiny runs on the shipped Swimmer demos share: the
 //! demos and the run spec, configs over the `quick` preset, the binary and its one-line
-//! errors, and bit-for-bit comparisons of checkpoints, metrics and a resumed run.
-
-// each test file (its own crate) uses a part of this module
-#![allow(dead_code)]
+//! errors, and bit-for-bit comparisons of checkpoints, metrics and a resumed run; and
+//! [`alone`], a test run by itself in a child process of the test binary.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -274,4 +272,36 @@ pub fn png_pixels(path: &Path) -> (u32, u32, Vec<[u8; 3]>) {
         .map(|p| [p[0], p[1], p[2]])
         .collect();
     (info.width, info.height, pixels)
+}
+
+/// Set in the child process [`alone`] starts: the name of the one test it runs.
+const ALONE: &str = "CONTRAIRL_TEST_ALONE";
+
+/// For a test that measures the whole process (its peak resident memory): `true` in a child
+/// process of this test binary that runs only `test` (its full name, `module::function`),
+/// where the caller then does its work; in the calling process it starts that child, asserts
+/// that it ran exactly that one test and that the test passed, and returns `false`.
+pub fn alone(test: &str) -> bool {
+    if std::env::var_os(ALONE).is_some_and(|t| t == test) {
+        return true;
+    }
+    let out = Command::new(std::env::current_exe().unwrap())
+        .args([test, "--exact", "--test-threads=1", "--nocapture"])
+        .env(ALONE, test)
+        .output()
+        .unwrap();
+    let (stdout, stderr) = (
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr),
+    );
+    eprint!("{stderr}");
+    assert!(
+        out.status.success(),
+        "{test} failed in its own process:\n{stdout}\n{stderr}"
+    );
+    assert!(
+        stdout.contains("test result: ok. 1 passed"),
+        "{test}: the child process did not run exactly this test:\n{stdout}"
+    );
+    false
 }

@@ -12,8 +12,7 @@ use contrairl_gpu::irl::method::Method;
 use contrairl_gpu::irl::metrics::read_rows;
 use contrairl_gpu::irl::run::{train_new, Quiet};
 
-mod common;
-use common::{config, png_pixels, spec, tiny, BIN};
+use crate::common::{config, png_pixels, spec, tiny, BIN};
 
 fn train(dir: &Path, seed: u64, extra: &str) {
     let text = tiny("epochs = 2\nscore_epochs = 2\n")

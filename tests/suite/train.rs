@@ -22,8 +22,9 @@ use contrairl_gpu::irl::method::Method;
 use contrairl_gpu::irl::metrics::read_rows;
 use contrairl_gpu::irl::run::{load_reward, resume, train_new, Quiet, RunSpec};
 
-mod common;
-use common::{assert_one_short_epoch, assert_run_files, cli, config, demos, pool, spec, BIN};
+use crate::common::{
+    assert_one_short_epoch, assert_run_files, cli, config, demos, pool, spec, BIN,
+};
 
 /// The losses of one encoder update on two backends (f32, different summation orders).
 const TOL_LOSS: Tol = Tol {

@@ -15,8 +15,7 @@ use contrairl_gpu::irl::method::Method;
 use contrairl_gpu::irl::metrics::read_rows;
 use contrairl_gpu::irl::run::{train_new, Quiet};
 
-mod common;
-use common::{
+use crate::common::{
     assert_not_resumed_as, assert_one_short_epoch, assert_other_methods_refused,
     assert_resume_matches, assert_run_files, cli, config, pool, spec,
 };

@@ -11,8 +11,7 @@ use contrairl_gpu::engine::CpuBackend;
 use contrairl_gpu::irl::method::Method;
 use contrairl_gpu::irl::run::{train_new, Quiet};
 
-mod common;
-use common::{config, spec, tiny, BIN};
+use crate::common::{config, spec, tiny, BIN};
 
 fn render(args: &[&str]) -> Output {
     Command::new(BIN).arg("render").args(args).output().unwrap()

@@ -1,4 +1,4 @@
-//! SFM (the paper's successor-feature-matching baseline, baselines.md §4) on the shipped
+//! SFM (the paper's successor-feature-matching baseline) on the shipped
 //! Swimmer demos: a tiny CPU run that writes the run directory, resumes bit for bit and whose
 //! reward-check works; a tiny run on the software adapter; a mismatched method refused; config
 //! errors naming the key. And its pieces: central
@@ -21,8 +21,7 @@ use contrairl_gpu::irl::sfm::features::{FeaturePart, Features};
 use contrairl_gpu::irl::sfm::learner::{SfBatch, SfLearner};
 use contrairl_gpu::irl::sfm::SfmConfig;
 
-mod common;
-use common::{
+use crate::common::{
     assert_not_resumed_as, assert_one_short_epoch, assert_other_methods_refused,
     assert_resume_matches, assert_run_files, cli, config, spec,
 };

@@ -239,7 +239,7 @@ fn unknown_names_list_the_valid_ones() {
 
 #[test]
 fn context_file_typos_are_reported() {
-    let good = include_str!("../assets/contexts/swimmer.toml");
+    let good = include_str!("../../assets/contexts/swimmer.toml");
     let cases = [
         (
             good.replace("disabled_joints", "disabled_jionts"),

@@ -1,7 +1,7 @@
 //! Central finite-difference checks of every backward on the CPU backend: each kernel's
 //! analytic gradient of a scalar objective `L = Σ r·output` (random `r`) against
 //! `(L(x + h) − L(x − h)) / 2h`, with the objective accumulated in f64 — the baselines'
-//! pieces (baselines.md §6) included: the VAE sample + KL (with the log-variance clamp's mask),
+//! pieces included: the VAE sample + KL (with the log-variance clamp's mask),
 //! the tanh slope and the gradient penalty's outer piece.
 
 use contrairl_gpu::engine::nn::{Mlp, MlpSpec};
