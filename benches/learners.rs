@@ -7,8 +7,8 @@
 //! second update (`sfm.policy_delay` = 2), so two updates are one whole cycle. At the quick
 //! preset the update is ≈ 99% of an SFM epoch and ≈ 65% of a ConTraIRL one (README "Epoch
 //! cost of every method"): where ConTraIRL's other phases (encoder, relabel) outweigh SFM's
-//! (features, φ), SFM/SAC here is an upper bound of SFM/ConTraIRL per epoch. Issue [7/9]'s
-//! target is ≤ 1.5× per epoch on the same preset.
+//! (features, φ), SFM/SAC here is an upper bound of SFM/ConTraIRL per epoch. The aim
+//! is ≤ 1.5× per epoch on the same preset.
 //!
 //! `cargo bench --bench learners` (`RAYON_NUM_THREADS=1` for one thread).
 

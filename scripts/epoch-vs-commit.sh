@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Times `quick` epochs of this checkout against an older commit, both built here and run one
-# after the other on the same machine (issue [9/9]: "≥ 2× faster than 92bdb81").
+# after the other on the same machine (the aim: ≥ 2× faster than 92bdb81).
 #
 #   scripts/epoch-vs-commit.sh [COMMIT] [ENV] [EPOCHS]     # defaults: 92bdb81 halfcheetah 4
 #

@@ -4,10 +4,10 @@
 # socket, ports and state directory, so nothing else on the machine is touched), submits a
 # 2-task array of tiny Swimmer runs, waits for both, checks both run directories, and stops the
 # daemons. On failure it prints the daemons' logs. Usage: scripts/slurm-test.sh [BINARY]
-# (default target/debug/contrairl-gpu, as `cargo test` builds it).
+# (default the debug binary `cargo test` builds, under $CARGO_TARGET_DIR or target/).
 set -euo pipefail
 cd "$(dirname "$0")/.."
-bin="$(realpath "${1:-target/debug/contrairl-gpu}")"
+bin="$(realpath "${1:-${CARGO_TARGET_DIR:-target}/debug/contrairl-gpu}")"
 [ -x "$bin" ] || { echo "slurm-test: $bin not found; build it first (cargo build)" >&2; exit 1; }
 
 SUDO=""

@@ -1,30 +1,68 @@
 #!/usr/bin/env bash
 # The whole test suite, as CI runs it: installs what is missing (scripts/setup.sh), then
-# formatting, lints, the docs, the tests and a Slurm sweep (scripts/slurm-test.sh). Run from anywhere; exits non-zero on any failure.
+# formatting, lints, the docs, the tests and a Slurm sweep (scripts/slurm-test.sh), printing
+# each stage's wall time and the total. Run from anywhere; exits non-zero on any failure.
+# The CPU backend's other GEMM libraries (OpenBLAS, MKL) are a rebuild each: scripts/test-blas.sh.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-scripts/setup.sh
 export CARGO_TERM_COLOR="${CARGO_TERM_COLOR:-never}"
 # Mesa's Vulkan loader complains on headless machines without it; harmless for compute.
 export XDG_RUNTIME_DIR="${XDG_RUNTIME_DIR:-/tmp}"
-echo "== cargo fmt --check"
+target="${CARGO_TARGET_DIR:-target}"
+
+start=$SECONDS
+stage_name=""
+stage_start=0
+done_stages=()
+# closes the running stage, printing its wall time
+end_stage() {
+  if [ -n "$stage_name" ]; then
+    local s=$((SECONDS - stage_start))
+    local line
+    line="$(printf '== %s (%dm %02ds)' "$stage_name" $((s / 60)) $((s % 60)))"
+    echo "$line"
+    done_stages+=("$line")
+  fi
+  stage_name=""
+}
+# `stage NAME`: the stage before ends, NAME begins
+stage() {
+  end_stage
+  stage_name="$1"
+  stage_start=$SECONDS
+  echo "== $1"
+}
+summary() {
+  local rc=$?
+  local failed="$stage_name"
+  end_stage
+  local s=$((SECONDS - start))
+  echo "== stage times:"
+  for l in "${done_stages[@]}"; do echo "  ${l#== }"; done
+  if [ $rc -eq 0 ]; then
+    printf '== all checks passed (total %dm %02ds)\n' $((s / 60)) $((s % 60))
+  else
+    printf '== FAILED in %s (exit %d, total %dm %02ds)\n' "$failed" $rc $((s / 60)) $((s % 60))
+  fi
+}
+trap summary EXIT
+
+stage "set-up (scripts/setup.sh)"
+scripts/setup.sh
+stage "cargo fmt --check"
 cargo fmt --all --check
-echo "== cargo clippy --all-targets -- -D warnings"
+# every target on the default build; then the library again with `--features mkl`, which
+# compiles in the CBLAS GEMM (src/engine/cpu/gemm.rs, the only code a feature switches; the
+# tests and benches are the same under every feature)
+stage "cargo clippy --all-targets, --lib --features mkl -- -D warnings"
 cargo clippy --all-targets --quiet -- -D warnings
-cargo clippy --all-targets --quiet --features mkl -- -D warnings
+cargo clippy --lib --quiet --features mkl -- -D warnings
 # the docs right after the lints: a broken intra-doc link fails in seconds, not after the tests
-echo "== cargo doc"
+stage "cargo doc"
 RUSTDOCFLAGS="-D warnings" cargo doc --no-deps --quiet
-echo "== cargo test"
+# the library's unit tests, the one integration-test binary (tests/suite) and the doc tests
+stage "cargo test"
 cargo test --quiet
-# the CPU backend on each BLAS GEMM path: its GEMM unit tests, the CPU-vs-GPU kernel and
-# gradient tests, and (MKL, the fastest here) bit-reproducibility across threads and load
-echo "== cargo test --features openblas (GEMM, engine)"
-cargo test --quiet --features openblas --lib engine::cpu
-cargo test --quiet --features openblas --test engine_kernels --test engine_gradcheck --test engine_nn
-echo "== cargo test --features mkl (GEMM, engine, reproducibility)"
-cargo test --quiet --features mkl --lib engine::cpu
-cargo test --quiet --features mkl --test engine_kernels --test engine_gradcheck --test engine_nn --test reproducibility
-echo "== sweep --slurm on a real single-node Slurm (scripts/slurm-test.sh)"
-scripts/slurm-test.sh target/debug/contrairl-gpu
-echo "== all checks passed"
+stage "sweep --slurm on a real single-node Slurm (scripts/slurm-test.sh)"
+scripts/slurm-test.sh "$target/debug/contrairl-gpu"
+end_stage
