@@ -18,8 +18,7 @@ use contrairl_gpu::irl::methods::trairl::penalty::GradPenalty;
 use contrairl_gpu::irl::methods::trairl::{ModelBatch, Nets, Part, TrairlConfig, Trajectories};
 use contrairl_gpu::irl::run::{train_new, Quiet};
 
-mod common;
-use common::{
+use crate::common::{
     assert_not_resumed_as, assert_one_short_epoch, assert_other_methods_refused,
     assert_resume_matches, assert_run_files, cli, config, spec,
 };

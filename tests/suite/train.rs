@@ -23,8 +23,9 @@ use contrairl_gpu::irl::protocol::expert_pool::ExpertPool;
 use contrairl_gpu::irl::protocol::seeds::{epoch_rng, EpochStream};
 use contrairl_gpu::irl::run::{load_reward, resume, train_new, Quiet, RunSpec};
 
-mod common;
-use common::{assert_one_short_epoch, assert_run_files, cli, config, demos, pool, spec, BIN};
+use crate::common::{
+    assert_one_short_epoch, assert_run_files, cli, config, demos, pool, spec, BIN,
+};
 
 /// The losses of one encoder update on two backends (f32, different summation orders).
 const TOL_LOSS: Tol = Tol {
