@@ -1,5 +1,7 @@
 //! Shape validation shared by every backend: each kernel checks its buffers here first, so a
-//! mismatch is the same clear error on the CPU and on the GPU.
+//! mismatch is the same clear error on the CPU and on the GPU. One public function per op
+//! of [`Backend`](super::Backend), named after it, takes the op's dims and its buffers'
+//! lengths in the op's argument order, so each op's shapes are stated once.
 
 use super::error::{check_len, check_min_len, EngineError, Result};
 use super::shapes::{
@@ -61,7 +63,7 @@ pub fn linear_backward(
     Ok(())
 }
 
-pub fn gather(
+fn gather(
     kernel: &'static str,
     d: &GatherDims,
     x: usize,
@@ -83,7 +85,7 @@ pub fn gather(
     check_len(kernel, "y (N, out)", y, d.batch * d.out, s)
 }
 
-pub fn group_ids(kernel: &'static str, groups: &[u32], n_groups: usize) -> Result<()> {
+fn group_ids(kernel: &'static str, groups: &[u32], n_groups: usize) -> Result<()> {
     if let Some((i, &g)) = groups
         .iter()
         .enumerate()
@@ -97,7 +99,7 @@ pub fn group_ids(kernel: &'static str, groups: &[u32], n_groups: usize) -> Resul
     Ok(())
 }
 
-pub fn rows(
+fn by_rows(
     kernel: &'static str,
     rows: usize,
     dim: usize,
@@ -112,7 +114,7 @@ pub fn rows(
     Ok(())
 }
 
-pub fn loss_slot(kernel: &'static str, loss: usize, at: usize) -> Result<()> {
+fn loss_slot(kernel: &'static str, loss: usize, at: usize) -> Result<()> {
     if at >= loss {
         return Err(EngineError::Shape {
             kernel,
@@ -125,12 +127,14 @@ pub fn loss_slot(kernel: &'static str, loss: usize, at: usize) -> Result<()> {
     Ok(())
 }
 
-pub fn pairwise(
+pub fn pairwise_margin(
     spec: &PairwiseSpec,
     u: usize,
     factor: usize,
     phase: usize,
     du: usize,
+    loss: usize,
+    loss_at: usize,
 ) -> Result<()> {
     let k = "pairwise_margin";
     spec.validate(k)?;
@@ -138,20 +142,30 @@ pub fn pairwise(
     check_len(k, "u (N, d)", u, spec.n * spec.dim, s)?;
     check_len(k, "du (N, d)", du, spec.n * spec.dim, s)?;
     check_len(k, "factor (N,)", factor, spec.n, s)?;
-    check_len(k, "phase (N,)", phase, spec.n, s)
+    check_len(k, "phase (N,)", phase, spec.n, s)?;
+    loss_slot(k, loss, loss_at)
 }
 
-pub fn cross(spec: &CrossSpec, ua: usize, ub: usize, dua: usize, dub: usize) -> Result<()> {
+pub fn cross_margin(
+    spec: &CrossSpec,
+    ua: usize,
+    ub: usize,
+    dua: usize,
+    dub: usize,
+    loss: usize,
+    loss_at: usize,
+) -> Result<()> {
     let k = "cross_margin";
     spec.validate(k)?;
     let s = || format!("(|A|={}, |B|={}, d={})", spec.na, spec.nb, spec.dim);
     check_len(k, "ua (|A|, d)", ua, spec.na * spec.dim, s)?;
     check_len(k, "dua (|A|, d)", dua, spec.na * spec.dim, s)?;
     check_len(k, "ub (|B|, d)", ub, spec.nb * spec.dim, s)?;
-    check_len(k, "dub (|B|, d)", dub, spec.nb * spec.dim, s)
+    check_len(k, "dub (|B|, d)", dub, spec.nb * spec.dim, s)?;
+    loss_slot(k, loss, loss_at)
 }
 
-pub fn same_len(kernel: &'static str, n: usize, bufs: &[(&'static str, usize)]) -> Result<()> {
+fn same_len(kernel: &'static str, n: usize, bufs: &[(&'static str, usize)]) -> Result<()> {
     nonzero(kernel, "n", &[n])?;
     for &(what, len) in bufs {
         check_len(kernel, what, len, n, || format!("(n={n},)"))?;
@@ -160,7 +174,7 @@ pub fn same_len(kernel: &'static str, n: usize, bufs: &[(&'static str, usize)]) 
 }
 
 /// Every buffer holds at least the first `n` elements a kernel touches.
-pub fn prefix(kernel: &'static str, n: usize, bufs: &[(&'static str, usize)]) -> Result<()> {
+fn prefix(kernel: &'static str, n: usize, bufs: &[(&'static str, usize)]) -> Result<()> {
     nonzero(kernel, "n", &[n])?;
     for &(what, len) in bufs {
         check_min_len(kernel, what, len, n, || format!("first {n} elements"))?;
@@ -168,7 +182,7 @@ pub fn prefix(kernel: &'static str, n: usize, bufs: &[(&'static str, usize)]) ->
     Ok(())
 }
 
-pub fn policy(
+fn policy(
     kernel: &'static str,
     d: &PolicyDims,
     head: usize,
@@ -189,7 +203,7 @@ pub fn policy(
 
 /// SAC's per-update buffers: each holds `M · per_agent` elements (`per_agent` = 2B for the
 /// twin critics' `(2M, B)`, B for `(M, B)`, 1 for `(M,)`).
-pub fn agents(
+fn agents(
     kernel: &'static str,
     d: &PolicyDims,
     bufs: &[(&'static str, usize, usize)],
@@ -271,7 +285,7 @@ pub fn entropy_coef_step(d: &PolicyDims, lens: [usize; 4]) -> Result<()> {
     )
 }
 
-pub fn concat(
+fn concat(
     kernel: &'static str,
     rows: usize,
     da: usize,
@@ -291,4 +305,344 @@ pub fn concat(
         rows * (da + db),
         s,
     )
+}
+
+pub fn write(buf: usize, data: usize) -> Result<()> {
+    check_len("write", "data", data, buf, || "buffer length".into())
+}
+
+pub fn copy(src: usize, src_at: usize, dst: usize, dst_at: usize, len: usize) -> Result<()> {
+    check_min_len("copy", "src", src, src_at + len, || {
+        format!("{len} from {src_at}")
+    })?;
+    check_min_len("copy", "dst", dst, dst_at + len, || {
+        format!("{len} at {dst_at}")
+    })
+}
+
+/// `ids` are the group ids where the host holds them (the CPU backend): each must be below
+/// the group count.
+pub fn gather_linear_forward(
+    d: &GatherDims,
+    x: usize,
+    groups: usize,
+    table: usize,
+    y: usize,
+    ids: Option<&[u32]>,
+) -> Result<()> {
+    let k = "gather_linear_forward";
+    gather(k, d, x, groups, table, y)?;
+    ids.map_or(Ok(()), |ids| group_ids(k, ids, d.groups))
+}
+
+/// `ids` as in [`gather_linear_forward`].
+#[allow(clippy::too_many_arguments)]
+pub fn gather_linear_backward(
+    d: &GatherDims,
+    x: usize,
+    groups: usize,
+    table: usize,
+    y: usize,
+    dy: usize,
+    dtable: usize,
+    dx: Option<usize>,
+    ids: Option<&[u32]>,
+) -> Result<()> {
+    let k = "gather_linear_backward";
+    gather(k, d, x, groups, table, y)?;
+    if let Some(ids) = ids {
+        group_ids(k, ids, d.groups)?;
+    }
+    check_len(k, "dy (N, out)", dy, y, || d.describe())?;
+    check_len(k, "dtable", dtable, table, || d.describe())?;
+    if let Some(dx) = dx {
+        check_len(k, "dx (N, in)", dx, x, || d.describe())?;
+    }
+    Ok(())
+}
+
+pub fn l2_normalize(rows: usize, dim: usize, z: usize, u: usize, norms: usize) -> Result<()> {
+    let bufs = [("z", z, dim), ("u", u, dim), ("norms", norms, 1)];
+    by_rows("l2_normalize", rows, dim, &bufs)
+}
+
+pub fn l2_normalize_backward(
+    rows: usize,
+    dim: usize,
+    u: usize,
+    norms: usize,
+    du: usize,
+    dz: usize,
+) -> Result<()> {
+    let bufs = [
+        ("u", u, dim),
+        ("norms", norms, 1),
+        ("du", du, dim),
+        ("dz", dz, dim),
+    ];
+    by_rows("l2_normalize_backward", rows, dim, &bufs)
+}
+
+pub fn rowwise_dot(rows: usize, dim: usize, a: usize, b: usize, out: usize) -> Result<()> {
+    let bufs = [("a", a, dim), ("b", b, dim), ("out", out, 1)];
+    by_rows("rowwise_dot", rows, dim, &bufs)
+}
+
+pub fn rowwise_dot_backward(
+    rows: usize,
+    dim: usize,
+    a: usize,
+    b: usize,
+    dout: usize,
+    da: usize,
+    db: usize,
+) -> Result<()> {
+    let bufs = [
+        ("a", a, dim),
+        ("b", b, dim),
+        ("dout", dout, 1),
+        ("da", da, dim),
+        ("db", db, dim),
+    ];
+    by_rows("rowwise_dot_backward", rows, dim, &bufs)
+}
+
+pub fn concat_cols(
+    rows: usize,
+    da: usize,
+    db: usize,
+    a: usize,
+    b: usize,
+    out: usize,
+) -> Result<()> {
+    concat("concat_cols", rows, da, db, a, b, out)
+}
+
+pub fn split_cols(
+    rows: usize,
+    da: usize,
+    db: usize,
+    dout: usize,
+    grad_a: usize,
+    grad_b: usize,
+) -> Result<()> {
+    concat("split_cols", rows, da, db, grad_a, grad_b, dout)
+}
+
+/// A per-model loss: every buffer holds `models` blocks of `n`, and `loss` has a slot for
+/// each model from `at` on.
+fn per_model(
+    kernel: &'static str,
+    models: usize,
+    n: usize,
+    bufs: &[(&'static str, usize)],
+    loss: usize,
+    at: usize,
+) -> Result<()> {
+    same_len(kernel, models * n, bufs)?;
+    loss_slot(kernel, loss, at + models - 1)
+}
+
+pub fn mse(
+    models: usize,
+    n: usize,
+    pred: usize,
+    target: usize,
+    dpred: usize,
+    loss: usize,
+    at: usize,
+) -> Result<()> {
+    let bufs = [("pred", pred), ("target", target), ("dpred", dpred)];
+    per_model("mse", models, n, &bufs, loss, at)
+}
+
+pub fn bce_logits(
+    models: usize,
+    n: usize,
+    logits: usize,
+    labels: usize,
+    dlogits: usize,
+    loss: usize,
+    at: usize,
+) -> Result<()> {
+    let bufs = [("logits", logits), ("labels", labels), ("dlogits", dlogits)];
+    per_model("bce_logits", models, n, &bufs, loss, at)
+}
+
+pub fn mean(models: usize, n: usize, x: usize, out: usize, at: usize) -> Result<()> {
+    per_model("mean", models, n, &[("x", x)], out, at)
+}
+
+pub fn adam(params: usize, grads: usize, m: usize, v: usize) -> Result<()> {
+    same_len("adam", params, &[("grads", grads), ("m", m), ("v", v)])
+}
+
+pub fn polyak(source: usize, target: usize) -> Result<()> {
+    same_len("polyak", target, &[("source", source)])
+}
+
+pub fn axpy(n: usize, x: usize, y: usize) -> Result<()> {
+    prefix("axpy", n, &[("x", x), ("y", y)])
+}
+
+pub fn policy_sample(
+    d: &PolicyDims,
+    seeds: usize,
+    head: usize,
+    actions: usize,
+    noise: usize,
+    log_prob: usize,
+) -> Result<()> {
+    let k = "policy_sample";
+    same_len(k, d.models, &[("seeds (M,)", seeds)])?;
+    let per_act = [("actions (M, B, A)", actions), ("noise (M, B, A)", noise)];
+    policy(k, d, head, &per_act, &[("log_prob (M, B)", log_prob)])
+}
+
+pub fn policy_backward(
+    d: &PolicyDims,
+    head: usize,
+    actions: usize,
+    noise: usize,
+    dactions: usize,
+    dlog_prob: usize,
+    dhead: usize,
+) -> Result<()> {
+    let k = "policy_backward";
+    let per_act = [
+        ("actions", actions),
+        ("noise", noise),
+        ("dactions", dactions),
+    ];
+    policy(k, d, head, &per_act, &[("dlog_prob", dlog_prob)])?;
+    check_len(k, "dhead (M, B, 2A)", dhead, head, || d.describe())
+}
+
+pub fn vae_sample_kl(
+    rows: usize,
+    dim: usize,
+    mu: usize,
+    log_var: usize,
+    eps: usize,
+    z: usize,
+    kl: usize,
+) -> Result<()> {
+    let bufs = [
+        ("mu", mu, dim),
+        ("log_var", log_var, dim),
+        ("eps", eps, dim),
+        ("z", z, dim),
+        ("kl", kl, 1),
+    ];
+    by_rows("vae_sample_kl", rows, dim, &bufs)
+}
+
+#[allow(clippy::too_many_arguments)]
+pub fn vae_sample_kl_backward(
+    rows: usize,
+    dim: usize,
+    mu: usize,
+    log_var: usize,
+    eps: usize,
+    dz: usize,
+    dmu: usize,
+    dlog_var: usize,
+) -> Result<()> {
+    let bufs = [
+        ("mu", mu, dim),
+        ("log_var", log_var, dim),
+        ("eps", eps, dim),
+        ("dz", dz, dim),
+        ("dmu", dmu, dim),
+        ("dlog_var", dlog_var, dim),
+    ];
+    by_rows("vae_sample_kl_backward", rows, dim, &bufs)
+}
+
+pub fn clamp_with_mask(n: usize, x: usize, mask: usize) -> Result<()> {
+    same_len("clamp_with_mask", n, &[("x", x), ("mask", mask)])
+}
+
+pub fn tanh_slope(n: usize, h: usize, s: usize) -> Result<()> {
+    same_len("tanh_slope", n, &[("h", h), ("s", s)])
+}
+
+pub fn tanh_slope_backward(n: usize, h: usize, s_bar: usize, a_bar: usize) -> Result<()> {
+    let bufs = [("h", h), ("s_bar", s_bar), ("a_bar", a_bar)];
+    same_len("tanh_slope_backward", n, &bufs)
+}
+
+pub fn mul(n: usize, a: usize, b: usize, out: usize) -> Result<()> {
+    same_len("mul", n, &[("a", a), ("b", b), ("out", out)])
+}
+
+pub fn add_mul(n: usize, a: usize, b: usize, y: usize) -> Result<()> {
+    same_len("add_mul", n, &[("a", a), ("b", b), ("y", y)])
+}
+
+pub fn scale(n: usize, x: usize) -> Result<()> {
+    same_len("scale", n, &[("x", x)])
+}
+
+pub fn penalty_outer(
+    rows: usize,
+    dim: usize,
+    g: usize,
+    gbar: usize,
+    loss: usize,
+    loss_at: usize,
+) -> Result<()> {
+    let k = "penalty_outer";
+    by_rows(k, rows, dim, &[("g", g, dim), ("gbar", gbar, dim)])?;
+    loss_slot(k, loss, loss_at)
+}
+
+pub fn lerp_rows(
+    rows: usize,
+    dim: usize,
+    alpha: usize,
+    a: usize,
+    b: usize,
+    out: usize,
+) -> Result<()> {
+    let bufs = [
+        ("alpha", alpha, 1),
+        ("a", a, dim),
+        ("b", b, dim),
+        ("out", out, dim),
+    ];
+    by_rows("lerp_rows", rows, dim, &bufs)
+}
+
+pub fn smooth_target_actions(n: usize, actions: usize, noise: usize, out: usize) -> Result<()> {
+    let bufs = [("actions", actions), ("noise", noise), ("out", out)];
+    same_len("smooth_target_actions", n, &bufs)
+}
+
+pub fn sf_td_target(
+    rows: usize,
+    dim: usize,
+    phi: usize,
+    next1: usize,
+    next2: usize,
+    discount: usize,
+    y: usize,
+) -> Result<()> {
+    let bufs = [
+        ("phi", phi, dim),
+        ("next1", next1, dim),
+        ("next2", next2, dim),
+        ("discount", discount, 1),
+        ("y", y, dim),
+    ];
+    by_rows("sf_td_target", rows, dim, &bufs)
+}
+
+pub fn exp(n: usize, x: usize, out: usize) -> Result<()> {
+    same_len("exp", n, &[("x", x), ("out", out)])
+}
+
+pub fn add_halves(n: usize, x: usize, out: usize) -> Result<()> {
+    same_len("add_halves", n, &[("out (n,)", out)])?;
+    same_len("add_halves", 2 * n, &[("x (2n,)", x)])
 }

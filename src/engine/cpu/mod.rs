@@ -19,7 +19,7 @@ pub use linear::dot;
 
 use super::backend::Backend;
 use super::checks;
-use super::error::{check_len, Result};
+use super::error::Result;
 use super::shapes::{
     Act, AdamStep, CrossSpec, GatherDims, LinearDims, PairwiseSpec, ParamAt, PolicyDims, PolicyDraw,
 };
@@ -91,9 +91,7 @@ impl Backend for CpuBackend {
         Ok(vec![0.0; len])
     }
     fn write(&self, buf: &mut Vec<f32>, data: &[f32]) -> Result<()> {
-        check_len("write", "data", data.len(), buf.len(), || {
-            "buffer length".into()
-        })?;
+        checks::write(buf.len(), data.len())?;
         buf.copy_from_slice(data);
         Ok(())
     }
@@ -120,12 +118,7 @@ impl Backend for CpuBackend {
         dst_at: usize,
         len: usize,
     ) -> Result<()> {
-        super::error::check_min_len("copy", "src", src.len(), src_at + len, || {
-            format!("{len} from {src_at}")
-        })?;
-        super::error::check_min_len("copy", "dst", dst.len(), dst_at + len, || {
-            format!("{len} at {dst_at}")
-        })?;
+        checks::copy(src.len(), src_at, dst.len(), dst_at, len)?;
         dst[dst_at..dst_at + len].copy_from_slice(&src[src_at..src_at + len]);
         Ok(())
     }
@@ -195,15 +188,14 @@ impl Backend for CpuBackend {
         table: &Vec<f32>,
         y: &mut Vec<f32>,
     ) -> Result<()> {
-        checks::gather(
-            "gather_linear_forward",
+        checks::gather_linear_forward(
             &d,
             x.len(),
             groups.len(),
             table.len(),
             y.len(),
+            Some(groups),
         )?;
-        checks::group_ids("gather_linear_forward", groups, d.groups)?;
         gather::forward(d, act, x, groups, table, y);
         Ok(())
     }
@@ -220,14 +212,17 @@ impl Backend for CpuBackend {
         dtable: &mut Vec<f32>,
         dx: Option<&mut Vec<f32>>,
     ) -> Result<()> {
-        let k = "gather_linear_backward";
-        checks::gather(k, &d, x.len(), groups.len(), table.len(), y.len())?;
-        checks::group_ids(k, groups, d.groups)?;
-        check_len(k, "dy (N, out)", dy.len(), y.len(), || d.describe())?;
-        check_len(k, "dtable", dtable.len(), table.len(), || d.describe())?;
-        if let Some(dx) = dx.as_ref() {
-            check_len(k, "dx (N, in)", dx.len(), x.len(), || d.describe())?;
-        }
+        checks::gather_linear_backward(
+            &d,
+            x.len(),
+            groups.len(),
+            table.len(),
+            y.len(),
+            dy.len(),
+            dtable.len(),
+            dx.as_ref().map(|v| v.len()),
+            Some(groups),
+        )?;
         gather::backward(
             d,
             act,
@@ -250,16 +245,7 @@ impl Backend for CpuBackend {
         u: &mut Vec<f32>,
         norms: &mut Vec<f32>,
     ) -> Result<()> {
-        checks::rows(
-            "l2_normalize",
-            rows,
-            dim,
-            &[
-                ("z", z.len(), dim),
-                ("u", u.len(), dim),
-                ("norms", norms.len(), 1),
-            ],
-        )?;
+        checks::l2_normalize(rows, dim, z.len(), u.len(), norms.len())?;
         elementwise::l2_normalize(dim, z, u, norms);
         Ok(())
     }
@@ -273,17 +259,7 @@ impl Backend for CpuBackend {
         du: &Vec<f32>,
         dz: &mut Vec<f32>,
     ) -> Result<()> {
-        checks::rows(
-            "l2_normalize_backward",
-            rows,
-            dim,
-            &[
-                ("u", u.len(), dim),
-                ("norms", norms.len(), 1),
-                ("du", du.len(), dim),
-                ("dz", dz.len(), dim),
-            ],
-        )?;
+        checks::l2_normalize_backward(rows, dim, u.len(), norms.len(), du.len(), dz.len())?;
         elementwise::l2_normalize_backward(dim, u, norms, du, dz);
         Ok(())
     }
@@ -296,16 +272,7 @@ impl Backend for CpuBackend {
         b: &Vec<f32>,
         out: &mut Vec<f32>,
     ) -> Result<()> {
-        checks::rows(
-            "rowwise_dot",
-            rows,
-            dim,
-            &[
-                ("a", a.len(), dim),
-                ("b", b.len(), dim),
-                ("out", out.len(), 1),
-            ],
-        )?;
+        checks::rowwise_dot(rows, dim, a.len(), b.len(), out.len())?;
         elementwise::rowwise_dot(dim, a, b, out);
         Ok(())
     }
@@ -320,18 +287,7 @@ impl Backend for CpuBackend {
         da: &mut Vec<f32>,
         db: &mut Vec<f32>,
     ) -> Result<()> {
-        checks::rows(
-            "rowwise_dot_backward",
-            rows,
-            dim,
-            &[
-                ("a", a.len(), dim),
-                ("b", b.len(), dim),
-                ("dout", dout.len(), 1),
-                ("da", da.len(), dim),
-                ("db", db.len(), dim),
-            ],
-        )?;
+        checks::rowwise_dot_backward(rows, dim, a.len(), b.len(), dout.len(), da.len(), db.len())?;
         for r in 0..rows {
             for k in 0..dim {
                 da[r * dim + k] = dout[r] * b[r * dim + k];
@@ -351,8 +307,15 @@ impl Backend for CpuBackend {
         loss: &mut Vec<f32>,
         loss_at: usize,
     ) -> Result<()> {
-        checks::pairwise(spec, u.len(), factor.len(), phase.len(), du.len())?;
-        checks::loss_slot("pairwise_margin", loss.len(), loss_at)?;
+        checks::pairwise_margin(
+            spec,
+            u.len(),
+            factor.len(),
+            phase.len(),
+            du.len(),
+            loss.len(),
+            loss_at,
+        )?;
         loss[loss_at] = pairwise::pairwise(spec, u, factor, phase, du);
         Ok(())
     }
@@ -367,8 +330,15 @@ impl Backend for CpuBackend {
         loss: &mut Vec<f32>,
         loss_at: usize,
     ) -> Result<()> {
-        checks::cross(spec, ua.len(), ub.len(), dua.len(), dub.len())?;
-        checks::loss_slot("cross_margin", loss.len(), loss_at)?;
+        checks::cross_margin(
+            spec,
+            ua.len(),
+            ub.len(),
+            dua.len(),
+            dub.len(),
+            loss.len(),
+            loss_at,
+        )?;
         loss[loss_at] = cross::cross(spec, ua, ub, dua, dub);
         Ok(())
     }
@@ -382,7 +352,7 @@ impl Backend for CpuBackend {
         b: &Vec<f32>,
         out: &mut Vec<f32>,
     ) -> Result<()> {
-        checks::concat("concat_cols", rows, da, db, a.len(), b.len(), out.len())?;
+        checks::concat_cols(rows, da, db, a.len(), b.len(), out.len())?;
         for ((o, ra), rb) in out
             .chunks_exact_mut(da + db)
             .zip(a.chunks_exact(da))
@@ -403,15 +373,7 @@ impl Backend for CpuBackend {
         grad_a: &mut Vec<f32>,
         grad_b: &mut Vec<f32>,
     ) -> Result<()> {
-        checks::concat(
-            "split_cols",
-            rows,
-            da,
-            db,
-            grad_a.len(),
-            grad_b.len(),
-            dout.len(),
-        )?;
+        checks::split_cols(rows, da, db, dout.len(), grad_a.len(), grad_b.len())?;
         for ((o, ra), rb) in dout
             .chunks_exact(da + db)
             .zip(grad_a.chunks_exact_mut(da))
@@ -433,18 +395,24 @@ impl Backend for CpuBackend {
         loss: &mut Vec<f32>,
         loss_at: usize,
     ) -> Result<()> {
-        let names = ["mse", "pred", "target", "dpred"];
-        per_model_loss(
-            names,
+        checks::mse(
             models,
+            n,
+            pred.len(),
+            target.len(),
+            dpred.len(),
+            loss.len(),
+            loss_at,
+        )?;
+        per_model_loss(
             n,
             pred,
             target,
             dpred,
-            loss,
-            loss_at,
+            &mut loss[loss_at..],
             elementwise::mse,
-        )
+        );
+        Ok(())
     }
 
     fn bce_logits(
@@ -457,18 +425,24 @@ impl Backend for CpuBackend {
         loss: &mut Vec<f32>,
         loss_at: usize,
     ) -> Result<()> {
-        let names = ["bce_logits", "logits", "labels", "dlogits"];
-        per_model_loss(
-            names,
+        checks::bce_logits(
             models,
+            n,
+            logits.len(),
+            labels.len(),
+            dlogits.len(),
+            loss.len(),
+            loss_at,
+        )?;
+        per_model_loss(
             n,
             logits,
             labels,
             dlogits,
-            loss,
-            loss_at,
+            &mut loss[loss_at..],
             elementwise::bce_logits,
-        )
+        );
+        Ok(())
     }
 
     fn mean(
@@ -479,8 +453,7 @@ impl Backend for CpuBackend {
         out: &mut Vec<f32>,
         out_at: usize,
     ) -> Result<()> {
-        checks::same_len("mean", models * n, &[("x", x.len())])?;
-        checks::loss_slot("mean", out.len(), out_at + models - 1)?;
+        checks::mean(models, n, x.len(), out.len(), out_at)?;
         for (m, xm) in x.chunks(n).enumerate() {
             out[out_at + m] = elementwise::mean(xm);
         }
@@ -495,23 +468,19 @@ impl Backend for CpuBackend {
         m: &mut Vec<f32>,
         v: &mut Vec<f32>,
     ) -> Result<()> {
-        checks::same_len(
-            "adam",
-            params.len(),
-            &[("grads", grads.len()), ("m", m.len()), ("v", v.len())],
-        )?;
+        checks::adam(params.len(), grads.len(), m.len(), v.len())?;
         elementwise::adam(step, params, grads, m, v);
         Ok(())
     }
 
     fn polyak(&self, tau: f32, source: &Vec<f32>, target: &mut Vec<f32>) -> Result<()> {
-        checks::same_len("polyak", target.len(), &[("source", source.len())])?;
+        checks::polyak(source.len(), target.len())?;
         elementwise::polyak(tau, source, target);
         Ok(())
     }
 
     fn axpy(&self, n: usize, alpha: f32, x: &Vec<f32>, y: &mut Vec<f32>) -> Result<()> {
-        checks::prefix("axpy", n, &[("x", x.len()), ("y", y.len())])?;
+        checks::axpy(n, x.len(), y.len())?;
         elementwise::axpy(alpha, &x[..n], &mut y[..n]);
         Ok(())
     }
@@ -526,16 +495,13 @@ impl Backend for CpuBackend {
         noise: &mut Vec<f32>,
         log_prob: &mut Vec<f32>,
     ) -> Result<()> {
-        checks::same_len("policy_sample", d.models, &[("seeds (M,)", seeds.len())])?;
-        checks::policy(
-            "policy_sample",
+        checks::policy_sample(
             &d,
+            seeds.len(),
             head.len(),
-            &[
-                ("actions (M, B, A)", actions.len()),
-                ("noise (M, B, A)", noise.len()),
-            ],
-            &[("log_prob (M, B)", log_prob.len())],
+            actions.len(),
+            noise.len(),
+            log_prob.len(),
         )?;
         policy::sample(d, draw, seeds, head, actions, noise, log_prob);
         Ok(())
@@ -551,23 +517,14 @@ impl Backend for CpuBackend {
         dlog_prob: &Vec<f32>,
         dhead: &mut Vec<f32>,
     ) -> Result<()> {
-        checks::policy(
-            "policy_backward",
+        checks::policy_backward(
             &d,
             head.len(),
-            &[
-                ("actions", actions.len()),
-                ("noise", noise.len()),
-                ("dactions", dactions.len()),
-            ],
-            &[("dlog_prob", dlog_prob.len())],
-        )?;
-        check_len(
-            "policy_backward",
-            "dhead (M, B, 2A)",
+            actions.len(),
+            noise.len(),
+            dactions.len(),
+            dlog_prob.len(),
             dhead.len(),
-            head.len(),
-            || d.describe(),
         )?;
         policy::backward(d, head, actions, noise, dactions, dlog_prob, dhead);
         Ok(())
@@ -583,17 +540,14 @@ impl Backend for CpuBackend {
         z: &mut Vec<f32>,
         kl: &mut Vec<f32>,
     ) -> Result<()> {
-        checks::rows(
-            "vae_sample_kl",
+        checks::vae_sample_kl(
             rows,
             dim,
-            &[
-                ("mu", mu.len(), dim),
-                ("log_var", log_var.len(), dim),
-                ("eps", eps.len(), dim),
-                ("z", z.len(), dim),
-                ("kl", kl.len(), 1),
-            ],
+            mu.len(),
+            log_var.len(),
+            eps.len(),
+            z.len(),
+            kl.len(),
         )?;
         baselines::vae_sample_kl(dim, mu, log_var, eps, z, kl);
         Ok(())
@@ -611,18 +565,15 @@ impl Backend for CpuBackend {
         dmu: &mut Vec<f32>,
         dlog_var: &mut Vec<f32>,
     ) -> Result<()> {
-        checks::rows(
-            "vae_sample_kl_backward",
+        checks::vae_sample_kl_backward(
             rows,
             dim,
-            &[
-                ("mu", mu.len(), dim),
-                ("log_var", log_var.len(), dim),
-                ("eps", eps.len(), dim),
-                ("dz", dz.len(), dim),
-                ("dmu", dmu.len(), dim),
-                ("dlog_var", dlog_var.len(), dim),
-            ],
+            mu.len(),
+            log_var.len(),
+            eps.len(),
+            dz.len(),
+            dmu.len(),
+            dlog_var.len(),
         )?;
         baselines::vae_sample_kl_backward(w_kl, mu, log_var, eps, dz, dmu, dlog_var);
         Ok(())
@@ -635,17 +586,13 @@ impl Backend for CpuBackend {
         x: &mut Vec<f32>,
         mask: &mut Vec<f32>,
     ) -> Result<()> {
-        checks::same_len(
-            "clamp_with_mask",
-            n,
-            &[("x", x.len()), ("mask", mask.len())],
-        )?;
+        checks::clamp_with_mask(n, x.len(), mask.len())?;
         baselines::clamp_with_mask(bound, x, mask);
         Ok(())
     }
 
     fn tanh_slope(&self, n: usize, h: &Vec<f32>, s: &mut Vec<f32>) -> Result<()> {
-        checks::same_len("tanh_slope", n, &[("h", h.len()), ("s", s.len())])?;
+        checks::tanh_slope(n, h.len(), s.len())?;
         baselines::tanh_slope(h, s);
         Ok(())
     }
@@ -657,25 +604,13 @@ impl Backend for CpuBackend {
         s_bar: &Vec<f32>,
         a_bar: &mut Vec<f32>,
     ) -> Result<()> {
-        checks::same_len(
-            "tanh_slope_backward",
-            n,
-            &[
-                ("h", h.len()),
-                ("s_bar", s_bar.len()),
-                ("a_bar", a_bar.len()),
-            ],
-        )?;
+        checks::tanh_slope_backward(n, h.len(), s_bar.len(), a_bar.len())?;
         baselines::tanh_slope_backward(h, s_bar, a_bar);
         Ok(())
     }
 
     fn mul(&self, n: usize, a: &Vec<f32>, b: &Vec<f32>, out: &mut Vec<f32>) -> Result<()> {
-        checks::same_len(
-            "mul",
-            n,
-            &[("a", a.len()), ("b", b.len()), ("out", out.len())],
-        )?;
+        checks::mul(n, a.len(), b.len(), out.len())?;
         baselines::mul(a, b, out);
         Ok(())
     }
@@ -688,17 +623,13 @@ impl Backend for CpuBackend {
         b: &Vec<f32>,
         y: &mut Vec<f32>,
     ) -> Result<()> {
-        checks::same_len(
-            "add_mul",
-            n,
-            &[("a", a.len()), ("b", b.len()), ("y", y.len())],
-        )?;
+        checks::add_mul(n, a.len(), b.len(), y.len())?;
         baselines::add_mul(alpha, a, b, y);
         Ok(())
     }
 
     fn scale(&self, n: usize, alpha: f32, x: &mut Vec<f32>) -> Result<()> {
-        checks::same_len("scale", n, &[("x", x.len())])?;
+        checks::scale(n, x.len())?;
         baselines::scale(alpha, x);
         Ok(())
     }
@@ -713,13 +644,7 @@ impl Backend for CpuBackend {
         loss: &mut Vec<f32>,
         loss_at: usize,
     ) -> Result<()> {
-        checks::rows(
-            "penalty_outer",
-            rows,
-            dim,
-            &[("g", g.len(), dim), ("gbar", gbar.len(), dim)],
-        )?;
-        checks::loss_slot("penalty_outer", loss.len(), loss_at)?;
+        checks::penalty_outer(rows, dim, g.len(), gbar.len(), loss.len(), loss_at)?;
         loss[loss_at] = baselines::penalty_outer(dim, weight, g, gbar);
         Ok(())
     }
@@ -733,17 +658,7 @@ impl Backend for CpuBackend {
         b: &Vec<f32>,
         out: &mut Vec<f32>,
     ) -> Result<()> {
-        checks::rows(
-            "lerp_rows",
-            rows,
-            dim,
-            &[
-                ("alpha", alpha.len(), 1),
-                ("a", a.len(), dim),
-                ("b", b.len(), dim),
-                ("out", out.len(), dim),
-            ],
-        )?;
+        checks::lerp_rows(rows, dim, alpha.len(), a.len(), b.len(), out.len())?;
         baselines::lerp_rows(dim, alpha, a, b, out);
         Ok(())
     }
@@ -757,15 +672,7 @@ impl Backend for CpuBackend {
         noise: &Vec<f32>,
         out: &mut Vec<f32>,
     ) -> Result<()> {
-        checks::same_len(
-            "smooth_target_actions",
-            n,
-            &[
-                ("actions", actions.len()),
-                ("noise", noise.len()),
-                ("out", out.len()),
-            ],
-        )?;
+        checks::smooth_target_actions(n, actions.len(), noise.len(), out.len())?;
         baselines::smooth_target_actions(sigma, clip, actions, noise, out);
         Ok(())
     }
@@ -780,24 +687,21 @@ impl Backend for CpuBackend {
         discount: &Vec<f32>,
         y: &mut Vec<f32>,
     ) -> Result<()> {
-        checks::rows(
-            "sf_td_target",
+        checks::sf_td_target(
             rows,
             dim,
-            &[
-                ("phi", phi.len(), dim),
-                ("next1", next1.len(), dim),
-                ("next2", next2.len(), dim),
-                ("discount", discount.len(), 1),
-                ("y", y.len(), dim),
-            ],
+            phi.len(),
+            next1.len(),
+            next2.len(),
+            discount.len(),
+            y.len(),
         )?;
         baselines::sf_td_target(dim, phi, next1, next2, discount, y);
         Ok(())
     }
 
     fn exp(&self, n: usize, x: &Vec<f32>, out: &mut Vec<f32>) -> Result<()> {
-        checks::same_len("exp", n, &[("x", x.len()), ("out", out.len())])?;
+        checks::exp(n, x.len(), out.len())?;
         for (o, &v) in out.iter_mut().zip(x) {
             *o = v.exp();
         }
@@ -904,42 +808,28 @@ impl Backend for CpuBackend {
     }
 
     fn add_halves(&self, n: usize, x: &Vec<f32>, out: &mut Vec<f32>) -> Result<()> {
-        checks::same_len("add_halves", n, &[("out (n,)", out.len())])?;
-        checks::same_len("add_halves", 2 * n, &[("x (2n,)", x.len())])?;
+        checks::add_halves(n, x.len(), out.len())?;
         sac::add_halves(x, out);
         Ok(())
     }
 }
 
-/// Shared body of the per-model losses: checks shapes, then `loss[loss_at + m] = f(block m)`
-/// for each of the `models` blocks of `n` elements, `f` also writing the block's gradient.
-/// `names` = [op, input, target, gradient] for error messages.
-#[allow(clippy::too_many_arguments)]
+/// Shared body of the per-model losses: `loss[m] = f(block m)` for each block of `n`
+/// elements, `f` also writing the block's gradient.
 fn per_model_loss(
-    names: [&'static str; 4],
-    models: usize,
     n: usize,
     x: &[f32],
     target: &[f32],
     grad: &mut [f32],
     loss: &mut [f32],
-    loss_at: usize,
     f: fn(&[f32], &[f32], &mut [f32]) -> f32,
-) -> Result<()> {
-    let [op, xn, tn, gn] = names;
-    checks::same_len(
-        op,
-        models * n,
-        &[(xn, x.len()), (tn, target.len()), (gn, grad.len())],
-    )?;
-    checks::loss_slot(op, loss.len(), loss_at + models - 1)?;
+) {
     for (m, ((x, t), g)) in x
         .chunks(n)
         .zip(target.chunks(n))
         .zip(grad.chunks_mut(n))
         .enumerate()
     {
-        loss[loss_at + m] = f(x, t, g);
+        loss[m] = f(x, t, g);
     }
-    Ok(())
 }

@@ -2,10 +2,10 @@
 //! checks, the uniform and the dispatches of its kernels.
 
 use super::kernels::Kernel;
-use super::uniforms;
+use super::uniforms::{self, Uniform};
 use super::{GpuBackend, GpuBuf, GpuIdx, USAGE};
 use crate::engine::checks;
-use crate::engine::error::{check_len, EngineError, Result};
+use crate::engine::error::{EngineError, Result};
 use crate::engine::shapes::{
     Act, AdamStep, CrossSpec, GatherDims, LinearDims, PairwiseSpec, ParamAt, PolicyDims,
     PolicyDraw, LOG_VAR_CLAMP,
@@ -304,6 +304,26 @@ fn loss_kernel(
     reduce(g, models, per_model, &partials, 1.0 / n as f64, out, at)
 }
 
+/// One dispatch of a kernel with `N` buffer bindings, the first `n_in` read-only and the
+/// rest read-write: `ins` and `outs` bound in order at the start of each, the rest to dummies.
+fn padded<P: Uniform, const N: usize>(
+    g: &GpuBackend,
+    kernel: Kernel,
+    p: &P,
+    n_in: usize,
+    ins: &[&wgpu::Buffer],
+    outs: &[&wgpu::Buffer],
+    groups: [u32; 3],
+) -> Result<()> {
+    debug_assert!(ins.len() <= n_in && !outs.is_empty() && outs.len() <= N - n_in);
+    let (ro, rw) = g.dummies();
+    let mut bufs = [rw; N];
+    bufs[..n_in].fill(ro);
+    bufs[..ins.len()].copy_from_slice(ins);
+    bufs[n_in..n_in + outs.len()].copy_from_slice(outs);
+    g.dispatch(kernel, p, &bufs, groups)
+}
+
 /// One dispatch of `baselines.wgsl` with `threads` threads: `ins` at the read-only bindings
 /// 1–4 and `outs` at the read-write bindings 5–6, in order; the rest bound to dummies.
 fn baseline(
@@ -314,12 +334,7 @@ fn baseline(
     outs: &[&wgpu::Buffer],
     threads: usize,
 ) -> Result<()> {
-    debug_assert!(ins.len() <= 4 && !outs.is_empty() && outs.len() <= 2);
-    let (ro, rw) = g.dummies();
-    let mut bufs = [ro, ro, ro, ro, rw, rw];
-    bufs[..ins.len()].copy_from_slice(ins);
-    bufs[4..4 + outs.len()].copy_from_slice(outs);
-    g.dispatch(kernel, &p, &bufs, g.grid(threads, 256))
+    padded::<_, 6>(g, kernel, &p, 4, ins, outs, g.grid(threads, 256))
 }
 
 /// One `sac.wgsl` dispatch: up to five inputs and three outputs (the rest bound to dummies),
@@ -332,12 +347,55 @@ fn sac_pass(
     outs: &[&wgpu::Buffer],
     groups: [u32; 3],
 ) -> Result<()> {
-    debug_assert!(ins.len() <= 5 && !outs.is_empty() && outs.len() <= 3);
-    let (ro, rw) = g.dummies();
-    let mut bufs = [ro, ro, ro, ro, ro, rw, rw, rw];
-    bufs[..ins.len()].copy_from_slice(ins);
-    bufs[5..5 + outs.len()].copy_from_slice(outs);
-    g.dispatch(kernel, &p, &bufs, groups)
+    padded::<_, 8>(g, kernel, &p, 5, ins, outs, groups)
+}
+
+/// One dispatch of `norm_backward.wgsl` (the uniform of `rows × dim`), a thread per row.
+fn norm_backward_pass(
+    g: &GpuBackend,
+    kernel: Kernel,
+    rows: usize,
+    dim: usize,
+    bufs: [&wgpu::Buffer; 4],
+) -> Result<()> {
+    let p = uniforms::NormB {
+        rows: u(rows, "rows")?,
+        dim: u(dim, "dim")?,
+        ..Default::default()
+    };
+    g.dispatch(kernel, &p, &bufs, g.grid(rows, 256))
+}
+
+/// One dispatch of `layout.wgsl` over `rows × (da + db)`, a thread per joined element.
+fn layout_pass(
+    g: &GpuBackend,
+    kernel: Kernel,
+    (rows, da, db): (usize, usize, usize),
+    bufs: [&wgpu::Buffer; 4],
+) -> Result<()> {
+    let p = uniforms::Layout {
+        rows: u(rows, "rows")?,
+        da: u(da, "da")?,
+        db: u(db, "db")?,
+        ..Default::default()
+    };
+    g.dispatch(kernel, &p, &bufs, g.grid(rows * (da + db), 256))
+}
+
+/// One dispatch of an `elementwise.wgsl` entry with scalar `tau` over `n` elements.
+fn scaled_pass(
+    g: &GpuBackend,
+    kernel: Kernel,
+    n: usize,
+    tau: f32,
+    bufs: [&wgpu::Buffer; 2],
+) -> Result<()> {
+    let p = uniforms::Elem {
+        n: u(n, "n")?,
+        tau,
+        ..Default::default()
+    };
+    g.dispatch(kernel, &p, &bufs, g.grid(n, 256))
 }
 
 /// A `sac.wgsl` elementwise entry over `n` outputs: one thread each, input `x`.
@@ -387,18 +445,6 @@ fn base_rows(rows: usize, dim: usize, scale: f32, bound: f32) -> Result<uniforms
     })
 }
 
-fn loss_checks(
-    kernel: &'static str,
-    models: usize,
-    n: usize,
-    bufs: &[(&'static str, usize)],
-    out: usize,
-    at: usize,
-) -> Result<()> {
-    checks::same_len(kernel, models * n, bufs)?;
-    checks::loss_slot(kernel, out, at + models - 1)
-}
-
 impl Backend for GpuBackend {
     type Buf = GpuBuf;
     type Idx = GpuIdx;
@@ -430,9 +476,7 @@ impl Backend for GpuBackend {
         })
     }
     fn write(&self, buf: &mut GpuBuf, data: &[f32]) -> Result<()> {
-        check_len("write", "data", data.len(), buf.len, || {
-            "buffer length".into()
-        })?;
+        checks::write(buf.len, data.len())?;
         // Work recorded so far must see the old contents: submit it before the write.
         self.submit()?;
         self.count(|t| {
@@ -474,12 +518,7 @@ impl Backend for GpuBackend {
         dst_at: usize,
         len: usize,
     ) -> Result<()> {
-        crate::engine::error::check_min_len("copy", "src", src.len, src_at + len, || {
-            format!("{len} from {src_at}")
-        })?;
-        crate::engine::error::check_min_len("copy", "dst", dst.len, dst_at + len, || {
-            format!("{len} at {dst_at}")
-        })?;
+        checks::copy(src.len, src_at, dst.len, dst_at, len)?;
         if len > 0 {
             self.with_encoder(|e| {
                 e.copy_buffer_to_buffer(
@@ -592,14 +631,7 @@ impl Backend for GpuBackend {
         table: &GpuBuf,
         y: &mut GpuBuf,
     ) -> Result<()> {
-        checks::gather(
-            "gather_linear_forward",
-            &d,
-            x.len,
-            groups.len,
-            table.len,
-            y.len,
-        )?;
+        checks::gather_linear_forward(&d, x.len, groups.len, table.len, y.len, None)?;
         let p = gather_params(&d, act)?;
         self.dispatch(
             Kernel::GatherForward,
@@ -621,13 +653,17 @@ impl Backend for GpuBackend {
         dtable: &mut GpuBuf,
         dx: Option<&mut GpuBuf>,
     ) -> Result<()> {
-        let k = "gather_linear_backward";
-        checks::gather(k, &d, x.len, groups.len, table.len, y.len)?;
-        check_len(k, "dy (N, out)", dy.len, y.len, || d.describe())?;
-        check_len(k, "dtable", dtable.len, table.len, || d.describe())?;
-        if let Some(dx) = dx.as_ref() {
-            check_len(k, "dx (N, in)", dx.len, x.len, || d.describe())?;
-        }
+        checks::gather_linear_backward(
+            &d,
+            x.len,
+            groups.len,
+            table.len,
+            y.len,
+            dy.len,
+            dtable.len,
+            dx.as_ref().map(|b| b.len),
+            None,
+        )?;
         if act != Act::Identity {
             act_backward(self, act, y, dy)?;
         }
@@ -657,16 +693,7 @@ impl Backend for GpuBackend {
         un: &mut GpuBuf,
         norms: &mut GpuBuf,
     ) -> Result<()> {
-        checks::rows(
-            "l2_normalize",
-            rows,
-            dim,
-            &[
-                ("z", z.len, dim),
-                ("u", un.len, dim),
-                ("norms", norms.len, 1),
-            ],
-        )?;
+        checks::l2_normalize(rows, dim, z.len, un.len, norms.len)?;
         let p = uniforms::Norm {
             rows: u(rows, "rows")?,
             dim: u(dim, "dim")?,
@@ -689,28 +716,9 @@ impl Backend for GpuBackend {
         du: &GpuBuf,
         dz: &mut GpuBuf,
     ) -> Result<()> {
-        checks::rows(
-            "l2_normalize_backward",
-            rows,
-            dim,
-            &[
-                ("u", un.len, dim),
-                ("norms", norms.len, 1),
-                ("du", du.len, dim),
-                ("dz", dz.len, dim),
-            ],
-        )?;
-        let p = uniforms::NormB {
-            rows: u(rows, "rows")?,
-            dim: u(dim, "dim")?,
-            ..Default::default()
-        };
-        self.dispatch(
-            Kernel::L2NormalizeBackward,
-            &p,
-            &[&un.buffer, &norms.buffer, &du.buffer, &dz.buffer],
-            self.grid(rows, 256),
-        )
+        checks::l2_normalize_backward(rows, dim, un.len, norms.len, du.len, dz.len)?;
+        let bufs = [&un.buffer, &norms.buffer, &du.buffer, &dz.buffer];
+        norm_backward_pass(self, Kernel::L2NormalizeBackward, rows, dim, bufs)
     }
 
     fn rowwise_dot(
@@ -721,24 +729,10 @@ impl Backend for GpuBackend {
         b: &GpuBuf,
         out: &mut GpuBuf,
     ) -> Result<()> {
-        checks::rows(
-            "rowwise_dot",
-            rows,
-            dim,
-            &[("a", a.len, dim), ("b", b.len, dim), ("out", out.len, 1)],
-        )?;
-        let p = uniforms::NormB {
-            rows: u(rows, "rows")?,
-            dim: u(dim, "dim")?,
-            ..Default::default()
-        };
+        checks::rowwise_dot(rows, dim, a.len, b.len, out.len)?;
         let (ro, _) = self.dummies();
-        self.dispatch(
-            Kernel::RowwiseDot,
-            &p,
-            &[&a.buffer, &b.buffer, ro, &out.buffer],
-            self.grid(rows, 256),
-        )
+        let bufs = [&a.buffer, &b.buffer, ro, &out.buffer];
+        norm_backward_pass(self, Kernel::RowwiseDot, rows, dim, bufs)
     }
 
     fn pairwise_margin(
@@ -751,8 +745,9 @@ impl Backend for GpuBackend {
         loss: &mut GpuBuf,
         loss_at: usize,
     ) -> Result<()> {
-        checks::pairwise(spec, un.len, factor.len, phase.len, du.len)?;
-        checks::loss_slot("pairwise_margin", loss.len, loss_at)?;
+        checks::pairwise_margin(
+            spec, un.len, factor.len, phase.len, du.len, loss.len, loss_at,
+        )?;
         let pairs = spec.pairs() as f64;
         let bufs = PairBufs {
             rows_u: &un.buffer,
@@ -789,8 +784,7 @@ impl Backend for GpuBackend {
         loss: &mut GpuBuf,
         loss_at: usize,
     ) -> Result<()> {
-        checks::cross(spec, ua.len, ub.len, dua.len, dub.len)?;
-        checks::loss_slot("cross_margin", loss.len, loss_at)?;
+        checks::cross_margin(spec, ua.len, ub.len, dua.len, dub.len, loss.len, loss_at)?;
         let inv = 1.0 / spec.pairs() as f64;
         let (ro, _) = self.dummies();
         fn side<'a>(
@@ -847,18 +841,7 @@ impl Backend for GpuBackend {
         loss: &mut GpuBuf,
         at: usize,
     ) -> Result<()> {
-        loss_checks(
-            "mse",
-            models,
-            n,
-            &[
-                ("pred", pred.len),
-                ("target", target.len),
-                ("dpred", dpred.len),
-            ],
-            loss.len,
-            at,
-        )?;
+        checks::mse(models, n, pred.len, target.len, dpred.len, loss.len, at)?;
         loss_kernel(
             self,
             Kernel::MsePartial,
@@ -882,18 +865,7 @@ impl Backend for GpuBackend {
         loss: &mut GpuBuf,
         at: usize,
     ) -> Result<()> {
-        loss_checks(
-            "bce_logits",
-            models,
-            n,
-            &[
-                ("logits", logits.len),
-                ("labels", labels.len),
-                ("dlogits", dlogits.len),
-            ],
-            loss.len,
-            at,
-        )?;
+        checks::bce_logits(models, n, logits.len, labels.len, dlogits.len, loss.len, at)?;
         loss_kernel(
             self,
             Kernel::BcePartial,
@@ -908,7 +880,7 @@ impl Backend for GpuBackend {
     }
 
     fn mean(&self, models: usize, n: usize, x: &GpuBuf, out: &mut GpuBuf, at: usize) -> Result<()> {
-        loss_checks("mean", models, n, &[("x", x.len)], out.len, at)?;
+        checks::mean(models, n, x.len, out.len, at)?;
         let (ro, rw) = self.dummies();
         loss_kernel(
             self,
@@ -931,11 +903,7 @@ impl Backend for GpuBackend {
         m: &mut GpuBuf,
         v: &mut GpuBuf,
     ) -> Result<()> {
-        checks::same_len(
-            "adam",
-            params.len,
-            &[("grads", grads.len), ("m", m.len), ("v", v.len)],
-        )?;
+        checks::adam(params.len, grads.len, m.len, v.len)?;
         let (c1, c2) = s.corrections();
         let p = uniforms::Adam {
             n: u(params.len, "n")?,
@@ -957,28 +925,14 @@ impl Backend for GpuBackend {
     }
 
     fn polyak(&self, tau: f32, source: &GpuBuf, target: &mut GpuBuf) -> Result<()> {
-        checks::same_len("polyak", target.len, &[("source", source.len)])?;
-        let p = uniforms::Elem {
-            n: u(target.len, "n")?,
-            tau,
-            ..Default::default()
-        };
-        self.dispatch(
-            Kernel::Polyak,
-            &p,
-            &[&source.buffer, &target.buffer],
-            self.grid(target.len, 256),
-        )
+        checks::polyak(source.len, target.len)?;
+        let bufs = [&source.buffer, &target.buffer];
+        scaled_pass(self, Kernel::Polyak, target.len, tau, bufs)
     }
 
     fn axpy(&self, n: usize, alpha: f32, x: &GpuBuf, y: &mut GpuBuf) -> Result<()> {
-        checks::prefix("axpy", n, &[("x", x.len), ("y", y.len)])?;
-        let p = uniforms::Elem {
-            n: u(n, "n")?,
-            tau: alpha,
-            ..Default::default()
-        };
-        self.dispatch(Kernel::Axpy, &p, &[&x.buffer, &y.buffer], self.grid(n, 256))
+        checks::axpy(n, x.len, y.len)?;
+        scaled_pass(self, Kernel::Axpy, n, alpha, [&x.buffer, &y.buffer])
     }
 
     fn policy_sample(
@@ -991,16 +945,13 @@ impl Backend for GpuBackend {
         noise: &mut GpuBuf,
         log_prob: &mut GpuBuf,
     ) -> Result<()> {
-        checks::same_len("policy_sample", d.models, &[("seeds (M,)", seeds.len)])?;
-        checks::policy(
-            "policy_sample",
+        checks::policy_sample(
             &d,
+            seeds.len,
             head.len,
-            &[
-                ("actions (M, B, A)", actions.len),
-                ("noise (M, B, A)", noise.len),
-            ],
-            &[("log_prob (M, B)", log_prob.len)],
+            actions.len,
+            noise.len,
+            log_prob.len,
         )?;
         let p = uniforms::Policy {
             rows: u(d.rows(), "rows")?,
@@ -1034,23 +985,14 @@ impl Backend for GpuBackend {
         dlog_prob: &GpuBuf,
         dhead: &mut GpuBuf,
     ) -> Result<()> {
-        checks::policy(
-            "policy_backward",
+        checks::policy_backward(
             &d,
             head.len,
-            &[
-                ("actions", actions.len),
-                ("noise", noise.len),
-                ("dactions", dactions.len),
-            ],
-            &[("dlog_prob", dlog_prob.len)],
-        )?;
-        check_len(
-            "policy_backward",
-            "dhead (M, B, 2A)",
+            actions.len,
+            noise.len,
+            dactions.len,
+            dlog_prob.len,
             dhead.len,
-            head.len,
-            || d.describe(),
         )?;
         let p = uniforms::PolicyB {
             rows: u(d.rows(), "rows")?,
@@ -1081,20 +1023,10 @@ impl Backend for GpuBackend {
         b: &GpuBuf,
         out: &mut GpuBuf,
     ) -> Result<()> {
-        checks::concat("concat_cols", rows, da, db, a.len, b.len, out.len)?;
+        checks::concat_cols(rows, da, db, a.len, b.len, out.len)?;
         let (_, rw) = self.dummies();
-        let p = uniforms::Layout {
-            rows: u(rows, "rows")?,
-            da: u(da, "da")?,
-            db: u(db, "db")?,
-            ..Default::default()
-        };
-        self.dispatch(
-            Kernel::ConcatCols,
-            &p,
-            &[&a.buffer, &b.buffer, &out.buffer, rw],
-            self.grid(rows * (da + db), 256),
-        )
+        let bufs = [&a.buffer, &b.buffer, &out.buffer, rw];
+        layout_pass(self, Kernel::ConcatCols, (rows, da, db), bufs)
     }
 
     fn split_cols(
@@ -1106,20 +1038,10 @@ impl Backend for GpuBackend {
         grad_a: &mut GpuBuf,
         grad_b: &mut GpuBuf,
     ) -> Result<()> {
-        checks::concat("split_cols", rows, da, db, grad_a.len, grad_b.len, dout.len)?;
+        checks::split_cols(rows, da, db, dout.len, grad_a.len, grad_b.len)?;
         let (ro, _) = self.dummies();
-        let p = uniforms::Layout {
-            rows: u(rows, "rows")?,
-            da: u(da, "da")?,
-            db: u(db, "db")?,
-            ..Default::default()
-        };
-        self.dispatch(
-            Kernel::SplitCols,
-            &p,
-            &[&dout.buffer, ro, &grad_a.buffer, &grad_b.buffer],
-            self.grid(rows * (da + db), 256),
-        )
+        let bufs = [&dout.buffer, ro, &grad_a.buffer, &grad_b.buffer];
+        layout_pass(self, Kernel::SplitCols, (rows, da, db), bufs)
     }
 
     fn rowwise_dot_backward(
@@ -1132,37 +1054,14 @@ impl Backend for GpuBackend {
         da: &mut GpuBuf,
         db: &mut GpuBuf,
     ) -> Result<()> {
-        checks::rows(
-            "rowwise_dot_backward",
-            rows,
-            dim,
-            &[
-                ("a", a.len, dim),
-                ("b", b.len, dim),
-                ("dout", dout.len, 1),
-                ("da", da.len, dim),
-                ("db", db.len, dim),
-            ],
-        )?;
-        let p = uniforms::NormB {
-            rows: u(rows, "rows")?,
-            dim: u(dim, "dim")?,
-            ..Default::default()
-        };
+        checks::rowwise_dot_backward(rows, dim, a.len, b.len, dout.len, da.len, db.len)?;
         let (ro, _) = self.dummies();
-        let grid = self.grid(rows, 256);
-        self.dispatch(
-            Kernel::RowwiseScale,
-            &p,
-            &[&b.buffer, &dout.buffer, ro, &da.buffer],
-            grid,
-        )?;
-        self.dispatch(
-            Kernel::RowwiseScale,
-            &p,
-            &[&a.buffer, &dout.buffer, ro, &db.buffer],
-            grid,
-        )
+        // da = dout · b, then db = dout · a
+        for (other, grad) in [(b, da), (a, db)] {
+            let bufs = [&other.buffer, &dout.buffer, ro, &grad.buffer];
+            norm_backward_pass(self, Kernel::RowwiseScale, rows, dim, bufs)?;
+        }
+        Ok(())
     }
 
     fn vae_sample_kl(
@@ -1175,18 +1074,7 @@ impl Backend for GpuBackend {
         z: &mut GpuBuf,
         kl: &mut GpuBuf,
     ) -> Result<()> {
-        checks::rows(
-            "vae_sample_kl",
-            rows,
-            dim,
-            &[
-                ("mu", mu.len, dim),
-                ("log_var", log_var.len, dim),
-                ("eps", eps.len, dim),
-                ("z", z.len, dim),
-                ("kl", kl.len, 1),
-            ],
-        )?;
+        checks::vae_sample_kl(rows, dim, mu.len, log_var.len, eps.len, z.len, kl.len)?;
         baseline(
             self,
             Kernel::VaeSampleKl,
@@ -1209,18 +1097,15 @@ impl Backend for GpuBackend {
         dmu: &mut GpuBuf,
         dlog_var: &mut GpuBuf,
     ) -> Result<()> {
-        checks::rows(
-            "vae_sample_kl_backward",
+        checks::vae_sample_kl_backward(
             rows,
             dim,
-            &[
-                ("mu", mu.len, dim),
-                ("log_var", log_var.len, dim),
-                ("eps", eps.len, dim),
-                ("dz", dz.len, dim),
-                ("dmu", dmu.len, dim),
-                ("dlog_var", dlog_var.len, dim),
-            ],
+            mu.len,
+            log_var.len,
+            eps.len,
+            dz.len,
+            dmu.len,
+            dlog_var.len,
         )?;
         baseline(
             self,
@@ -1239,7 +1124,7 @@ impl Backend for GpuBackend {
         x: &mut GpuBuf,
         mask: &mut GpuBuf,
     ) -> Result<()> {
-        checks::same_len("clamp_with_mask", n, &[("x", x.len), ("mask", mask.len)])?;
+        checks::clamp_with_mask(n, x.len, mask.len)?;
         baseline(
             self,
             Kernel::ClampWithMask,
@@ -1251,7 +1136,7 @@ impl Backend for GpuBackend {
     }
 
     fn tanh_slope(&self, n: usize, h: &GpuBuf, s: &mut GpuBuf) -> Result<()> {
-        checks::same_len("tanh_slope", n, &[("h", h.len), ("s", s.len)])?;
+        checks::tanh_slope(n, h.len, s.len)?;
         baseline(
             self,
             Kernel::TanhSlope,
@@ -1269,11 +1154,7 @@ impl Backend for GpuBackend {
         s_bar: &GpuBuf,
         a_bar: &mut GpuBuf,
     ) -> Result<()> {
-        checks::same_len(
-            "tanh_slope_backward",
-            n,
-            &[("h", h.len), ("s_bar", s_bar.len), ("a_bar", a_bar.len)],
-        )?;
+        checks::tanh_slope_backward(n, h.len, s_bar.len, a_bar.len)?;
         baseline(
             self,
             Kernel::TanhSlopeBackward,
@@ -1285,7 +1166,7 @@ impl Backend for GpuBackend {
     }
 
     fn mul(&self, n: usize, a: &GpuBuf, b: &GpuBuf, out: &mut GpuBuf) -> Result<()> {
-        checks::same_len("mul", n, &[("a", a.len), ("b", b.len), ("out", out.len)])?;
+        checks::mul(n, a.len, b.len, out.len)?;
         baseline(
             self,
             Kernel::Mul,
@@ -1297,7 +1178,7 @@ impl Backend for GpuBackend {
     }
 
     fn add_mul(&self, n: usize, alpha: f32, a: &GpuBuf, b: &GpuBuf, y: &mut GpuBuf) -> Result<()> {
-        checks::same_len("add_mul", n, &[("a", a.len), ("b", b.len), ("y", y.len)])?;
+        checks::add_mul(n, a.len, b.len, y.len)?;
         baseline(
             self,
             Kernel::AddMul,
@@ -1309,7 +1190,7 @@ impl Backend for GpuBackend {
     }
 
     fn scale(&self, n: usize, alpha: f32, x: &mut GpuBuf) -> Result<()> {
-        checks::same_len("scale", n, &[("x", x.len)])?;
+        checks::scale(n, x.len)?;
         baseline(
             self,
             Kernel::Scale,
@@ -1330,13 +1211,7 @@ impl Backend for GpuBackend {
         loss: &mut GpuBuf,
         loss_at: usize,
     ) -> Result<()> {
-        checks::rows(
-            "penalty_outer",
-            rows,
-            dim,
-            &[("g", g.len, dim), ("gbar", gbar.len, dim)],
-        )?;
-        checks::loss_slot("penalty_outer", loss.len, loss_at)?;
+        checks::penalty_outer(rows, dim, g.len, gbar.len, loss.len, loss_at)?;
         // (‖g_i‖ − 1)² per row into the partials, then their mean into the loss slot
         let partials = self.scratch(0, rows);
         baseline(
@@ -1367,17 +1242,7 @@ impl Backend for GpuBackend {
         b: &GpuBuf,
         out: &mut GpuBuf,
     ) -> Result<()> {
-        checks::rows(
-            "lerp_rows",
-            rows,
-            dim,
-            &[
-                ("alpha", alpha.len, 1),
-                ("a", a.len, dim),
-                ("b", b.len, dim),
-                ("out", out.len, dim),
-            ],
-        )?;
+        checks::lerp_rows(rows, dim, alpha.len, a.len, b.len, out.len)?;
         baseline(
             self,
             Kernel::LerpRows,
@@ -1397,15 +1262,7 @@ impl Backend for GpuBackend {
         noise: &GpuBuf,
         out: &mut GpuBuf,
     ) -> Result<()> {
-        checks::same_len(
-            "smooth_target_actions",
-            n,
-            &[
-                ("actions", actions.len),
-                ("noise", noise.len),
-                ("out", out.len),
-            ],
-        )?;
+        checks::smooth_target_actions(n, actions.len, noise.len, out.len)?;
         baseline(
             self,
             Kernel::SmoothTargetActions,
@@ -1426,17 +1283,14 @@ impl Backend for GpuBackend {
         discount: &GpuBuf,
         y: &mut GpuBuf,
     ) -> Result<()> {
-        checks::rows(
-            "sf_td_target",
+        checks::sf_td_target(
             rows,
             dim,
-            &[
-                ("phi", phi.len, dim),
-                ("next1", next1.len, dim),
-                ("next2", next2.len, dim),
-                ("discount", discount.len, 1),
-                ("y", y.len, dim),
-            ],
+            phi.len,
+            next1.len,
+            next2.len,
+            discount.len,
+            y.len,
         )?;
         baseline(
             self,
@@ -1449,7 +1303,7 @@ impl Backend for GpuBackend {
     }
 
     fn exp(&self, n: usize, x: &GpuBuf, out: &mut GpuBuf) -> Result<()> {
-        checks::same_len("exp", n, &[("x", x.len), ("out", out.len)])?;
+        checks::exp(n, x.len, out.len)?;
         sac_elementwise(self, Kernel::ExpElems, n, x, out)
     }
 
@@ -1576,8 +1430,7 @@ impl Backend for GpuBackend {
     }
 
     fn add_halves(&self, n: usize, x: &GpuBuf, out: &mut GpuBuf) -> Result<()> {
-        checks::same_len("add_halves", n, &[("out (n,)", out.len)])?;
-        checks::same_len("add_halves", 2 * n, &[("x (2n,)", x.len)])?;
+        checks::add_halves(n, x.len, out.len)?;
         sac_elementwise(self, Kernel::AddHalves, n, x, out)
     }
 }
