@@ -51,17 +51,7 @@ pub fn check_len(
     expected: usize,
     shape: impl FnOnce() -> String,
 ) -> Result<()> {
-    if given == expected {
-        Ok(())
-    } else {
-        Err(EngineError::Shape {
-            kernel,
-            what,
-            given,
-            expected,
-            shape: shape(),
-        })
-    }
+    shape_error_unless(given == expected, kernel, what, given, expected, shape)
 }
 
 /// Checks that `given >= expected` (a buffer at least this long), else a shape error.
@@ -72,7 +62,19 @@ pub fn check_min_len(
     expected: usize,
     shape: impl FnOnce() -> String,
 ) -> Result<()> {
-    if given >= expected {
+    shape_error_unless(given >= expected, kernel, what, given, expected, shape)
+}
+
+/// `Ok` when `ok`, else the [`EngineError::Shape`] of these values.
+fn shape_error_unless(
+    ok: bool,
+    kernel: &'static str,
+    what: &'static str,
+    given: usize,
+    expected: usize,
+    shape: impl FnOnce() -> String,
+) -> Result<()> {
+    if ok {
         Ok(())
     } else {
         Err(EngineError::Shape {

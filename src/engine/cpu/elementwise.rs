@@ -53,24 +53,37 @@ pub fn rowwise_dot(dim: usize, a: &[f32], b: &[f32], out: &mut [f32]) {
     }
 }
 
-/// Mean squared error; writes `dpred = 2 (pred − target) / n`, returns the mean.
-pub fn mse(pred: &[f32], target: &[f32], dpred: &mut [f32]) -> f32 {
-    let scale = 2.0 / pred.len() as f32;
-    let per_chunk = dpred
+/// The mean over `x` of a per-element loss `term(x, target, grad)`, which also writes the
+/// element's gradient: f64 sums per chunk, added in order.
+fn mean_loss(
+    x: &[f32],
+    target: &[f32],
+    grad: &mut [f32],
+    term: impl Fn(f32, f32, &mut f32) -> f32 + Sync,
+) -> f32 {
+    let per_chunk = grad
         .par_chunks_mut(CHUNK)
-        .zip(pred.par_chunks(CHUNK).zip(target.par_chunks(CHUNK)))
-        .map(|(g, (p, t))| {
+        .zip(x.par_chunks(CHUNK).zip(target.par_chunks(CHUNK)))
+        .map(|(g, (x, t))| {
             let mut s = 0.0f64;
-            for ((g, &p), &t) in g.iter_mut().zip(p).zip(t) {
-                let e = p - t;
-                s += (e * e) as f64;
-                *g = scale * e;
+            for ((g, &x), &t) in g.iter_mut().zip(x).zip(t) {
+                s += term(x, t, g) as f64;
             }
             s
         })
         .collect::<Vec<f64>>();
     let sum = reduce::sum_in_order(&per_chunk);
-    (sum / pred.len() as f64) as f32
+    (sum / x.len() as f64) as f32
+}
+
+/// Mean squared error; writes `dpred = 2 (pred − target) / n`, returns the mean.
+pub fn mse(pred: &[f32], target: &[f32], dpred: &mut [f32]) -> f32 {
+    let scale = 2.0 / pred.len() as f32;
+    mean_loss(pred, target, dpred, |p, t, g| {
+        let e = p - t;
+        *g = scale * e;
+        e * e
+    })
 }
 
 /// `softplus(x) = ln(1 + e^x)`, stable for large |x|.
@@ -92,20 +105,10 @@ pub fn sigmoid(x: f32) -> f32 {
 /// BCE on logits, mean over n: `softplus(x) − y x`; writes `dlogits = (σ(x) − y)/n`.
 pub fn bce_logits(logits: &[f32], labels: &[f32], dlogits: &mut [f32]) -> f32 {
     let inv_n = 1.0 / logits.len() as f32;
-    let per_chunk = dlogits
-        .par_chunks_mut(CHUNK)
-        .zip(logits.par_chunks(CHUNK).zip(labels.par_chunks(CHUNK)))
-        .map(|(g, (x, y))| {
-            let mut s = 0.0f64;
-            for ((g, &x), &y) in g.iter_mut().zip(x).zip(y) {
-                s += (softplus(x) - y * x) as f64;
-                *g = (sigmoid(x) - y) * inv_n;
-            }
-            s
-        })
-        .collect::<Vec<f64>>();
-    let sum = reduce::sum_in_order(&per_chunk);
-    (sum / logits.len() as f64) as f32
+    mean_loss(logits, labels, dlogits, |x, y, g| {
+        *g = (sigmoid(x) - y) * inv_n;
+        softplus(x) - y * x
+    })
 }
 
 /// Mean of `x`, accumulated in f64.

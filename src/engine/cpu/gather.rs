@@ -24,25 +24,37 @@ fn transposed_weights(d: &GatherDims, table: &[f32]) -> Vec<f32> {
     wt
 }
 
+/// `f(out row n, input row n, g(n))` for every sample `n`, samples in parallel; rows of
+/// `out_len` and `in_len` values.
+fn per_sample(
+    out: &mut [f32],
+    out_len: usize,
+    input: &[f32],
+    in_len: usize,
+    groups: &[u32],
+    f: impl Fn(&mut [f32], &[f32], usize) + Sync + Send,
+) {
+    out.par_chunks_mut(out_len)
+        .zip(input.par_chunks(in_len))
+        .zip(groups.par_iter())
+        .with_min_len(64)
+        .for_each(|((or, ir), &g)| f(or, ir, g as usize));
+}
+
 /// `y[n] = act(W[g(n)] x[n] + b[g(n)])`. `x: (N, in)`, `table: (G, out*in + out)`, `y: (N, out)`.
 pub fn forward(d: GatherDims, act: Act, x: &[f32], groups: &[u32], table: &[f32], y: &mut [f32]) {
     let (ni, no, row) = (d.inp, d.out, d.row_len());
     let wt = transposed_weights(&d, table);
-    y.par_chunks_mut(no)
-        .zip(x.par_chunks(ni))
-        .zip(groups.par_iter())
-        .with_min_len(64)
-        .for_each(|((yr, xr), &g)| {
-            let g = g as usize;
-            yr.copy_from_slice(&table[g * row + no * ni..(g + 1) * row]);
-            for (k, &xv) in xr.iter().enumerate() {
-                let w = &wt[(g * ni + k) * no..(g * ni + k + 1) * no];
-                for (yo, &wv) in yr.iter_mut().zip(w) {
-                    *yo += wv * xv;
-                }
+    per_sample(y, no, x, ni, groups, |yr, xr, g| {
+        yr.copy_from_slice(&table[g * row + no * ni..(g + 1) * row]);
+        for (k, &xv) in xr.iter().enumerate() {
+            let w = &wt[(g * ni + k) * no..(g * ni + k + 1) * no];
+            for (yo, &wv) in yr.iter_mut().zip(w) {
+                *yo += wv * xv;
             }
-            act.apply_in_place(yr);
-        });
+        }
+        act.apply_in_place(yr);
+    });
 }
 
 /// Backward: `dy` becomes dL/dz; `dtable: (G, out*in + out)` replaced by the group sums of
@@ -100,15 +112,10 @@ pub fn backward(
     }
     if let Some(dx) = dx {
         let wt = transposed_weights(&d, table);
-        dx.par_chunks_mut(ni)
-            .zip(dz.par_chunks(no))
-            .zip(groups.par_iter())
-            .with_min_len(64)
-            .for_each(|((xr, zr), &g)| {
-                let g = g as usize;
-                for (k, xv) in xr.iter_mut().enumerate() {
-                    *xv = super::dot(zr, &wt[(g * ni + k) * no..(g * ni + k + 1) * no]);
-                }
-            });
+        per_sample(dx, ni, dz, no, groups, |xr, zr, g| {
+            for (k, xv) in xr.iter_mut().enumerate() {
+                *xv = super::dot(zr, &wt[(g * ni + k) * no..(g * ni + k + 1) * no]);
+            }
+        });
     }
 }

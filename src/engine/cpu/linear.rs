@@ -14,6 +14,23 @@ fn parallel_gemm(models: usize) -> bool {
     models == 1
 }
 
+/// Model `m`'s block of `len` values of an `(M, ..)` buffer.
+fn block(buf: &[f32], m: usize, len: usize) -> &[f32] {
+    &buf[m * len..(m + 1) * len]
+}
+
+/// `f(m, block m of out)` for each model's block of `len` values: on the calling thread for
+/// one model, one model per thread for several (see [`parallel_gemm`]).
+fn per_model(models: usize, out: &mut [f32], len: usize, f: impl Fn(usize, &mut [f32]) + Sync) {
+    if models == 1 {
+        f(0, out);
+    } else {
+        out.par_chunks_mut(len)
+            .enumerate()
+            .for_each(|(m, om)| f(m, om));
+    }
+}
+
 /// `y = act(x W^T + b)`. `x: (M, B, in)`, `w: (M, out, in)`, `b: (M, out)`, `y: (M, B, out)`.
 #[allow(clippy::too_many_arguments)]
 pub fn forward(
@@ -33,9 +50,9 @@ pub fn forward(
     // and the activation of a block happen while it is in cache.
     let rows_per_block = if d.models == 1 { nb } else { 128 };
     let one = |m: usize, ym: &mut [f32]| {
-        let xm = &x[m * nb * ni..(m + 1) * nb * ni]; // (B, in)
-        let wm = &w_all[m * no * ni..(m + 1) * no * ni]; // (out, in)
-        let bm = &b_all[m * no..(m + 1) * no]; // (out,)
+        let xm = block(x, m, nb * ni); // (B, in)
+        let wm = block(w_all, m, no * ni); // (out, in)
+        let bm = block(b_all, m, no); // (out,)
         for (yb, xb) in ym
             .chunks_mut(rows_per_block * no)
             .zip(xm.chunks(rows_per_block * ni))
@@ -51,13 +68,7 @@ pub fn forward(
             act.apply_in_place(yb);
         }
     };
-    if d.models == 1 {
-        one(0, y);
-    } else {
-        y.par_chunks_mut(nb * no)
-            .enumerate()
-            .for_each(|(m, ym)| one(m, ym));
-    }
+    per_model(d.models, y, nb * no, one);
 }
 
 /// Every row of `y: (rows, no)` set to `row: (no,)`, in a few long copies: the first row, then
@@ -134,8 +145,8 @@ pub fn backward(
     let w_all = &params[at.w..at.w + d.w_len()];
     let par = parallel_gemm(d.models);
     let grads = |m: usize, dzm: &mut [f32], dwm: &mut [f32], dbm: &mut [f32]| {
-        let xm = &x[m * nb * ni..(m + 1) * nb * ni]; // (B, in)
-        let ym = &y[m * nb * no..(m + 1) * nb * no]; // (B, out)
+        let xm = block(x, m, nb * ni); // (B, in)
+        let ym = block(y, m, nb * no); // (B, out)
         dbm.fill(0.0);
         if fused && act != Act::Identity {
             for (row, yr) in dzm.chunks_exact_mut(no).zip(ym.chunks_exact(no)) {
@@ -184,8 +195,8 @@ pub fn backward(
     let dz: &[f32] = dy;
     if let Some(dx) = dx {
         let one = |m: usize, dxm: &mut [f32]| {
-            let dzm = &dz[m * nb * no..(m + 1) * nb * no];
-            let wm = &w_all[m * no * ni..(m + 1) * no * ni];
+            let dzm = block(dz, m, nb * no);
+            let wm = block(w_all, m, no * ni);
             if no <= SKINNY_OUT {
                 dxm.par_chunks_mut(ni * 64)
                     .zip(dzm.par_chunks(no * 64))
@@ -204,13 +215,7 @@ pub fn backward(
                 gemm(lib, dxm, (nb, ni, no), false, dzm, false, wm, false, par);
             }
         };
-        if d.models == 1 {
-            one(0, dx);
-        } else {
-            dx.par_chunks_mut(nb * ni)
-                .enumerate()
-                .for_each(|(m, dxm)| one(m, dxm));
-        }
+        per_model(d.models, dx, nb * ni, one);
     }
 }
 

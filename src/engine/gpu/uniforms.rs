@@ -155,8 +155,8 @@ mod tests {
     use super::*;
 
     /// `P`'s fields and size equal those of the WGSL struct bound at binding 0 of its shader,
-    /// as naga lays it out.
-    fn check<P: Uniform>() {
+    /// as naga lays it out. Returns that shader.
+    fn check<P: Uniform>() -> Shader {
         let shader = P::SHADER;
         let src = shader.source();
         let module = naga::front::wgsl::parse_str(&src).unwrap();
@@ -184,45 +184,38 @@ mod tests {
             P::WGSL
         );
         assert!(std::mem::size_of::<P>() <= super::super::recorder::SLOT as usize);
+        shader
+    }
+
+    /// [`check`] of every uniform; the shaders they belong to.
+    fn check_every_uniform() -> [Shader; 14] {
+        [
+            check::<Gemm>(),
+            check::<Elem>(),
+            check::<Adam>(),
+            check::<Red>(),
+            check::<Loss>(),
+            check::<Norm>(),
+            check::<NormB>(),
+            check::<Pair>(),
+            check::<Gather>(),
+            check::<Policy>(),
+            check::<PolicyB>(),
+            check::<Layout>(),
+            check::<Base>(),
+            check::<Sac>(),
+        ]
     }
 
     #[test]
     fn every_uniform_matches_its_wgsl_struct() {
-        check::<Gemm>();
-        check::<Elem>();
-        check::<Adam>();
-        check::<Red>();
-        check::<Loss>();
-        check::<Norm>();
-        check::<NormB>();
-        check::<Pair>();
-        check::<Gather>();
-        check::<Policy>();
-        check::<PolicyB>();
-        check::<Layout>();
-        check::<Base>();
-        check::<Sac>();
+        check_every_uniform();
     }
 
-    /// Every shader has one uniform struct, and the test above covers each.
+    /// Every shader has one uniform struct, and [`check_every_uniform`] covers each.
     #[test]
     fn every_shader_has_a_checked_uniform() {
-        let covered = [
-            Gemm::SHADER,
-            Elem::SHADER,
-            Adam::SHADER,
-            Red::SHADER,
-            Loss::SHADER,
-            Norm::SHADER,
-            NormB::SHADER,
-            Pair::SHADER,
-            Gather::SHADER,
-            Policy::SHADER,
-            PolicyB::SHADER,
-            Layout::SHADER,
-            Base::SHADER,
-            Sac::SHADER,
-        ];
+        let covered = check_every_uniform();
         for shader in Shader::ALL {
             assert!(covered.contains(&shader), "{}: no uniform", shader.file());
         }
