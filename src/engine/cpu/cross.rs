@@ -330,15 +330,9 @@ mod tests {
     /// pairs active.
     #[test]
     fn every_instruction_set_gives_the_scalar_loops_bits() {
-        let mut kernels = vec![Simd::Baseline];
-        #[cfg(target_arch = "x86_64")]
-        {
-            if std::arch::is_x86_feature_detected!("avx2") {
-                kernels.push(Simd::Avx2);
-            }
-            if std::arch::is_x86_feature_detected!("avx512f") {
-                kernels.push(Simd::Avx512);
-            }
+        let kernels = Simd::available();
+        if !kernels.contains(&Simd::Avx512) {
+            crate::engine::testing::skip("no AVX-512 on this CPU: its cross kernel is not run");
         }
         for (na, nb, d) in [
             (1, 1, 2),

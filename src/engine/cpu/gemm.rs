@@ -8,6 +8,13 @@
 //! ([`TILE_ROWS`] × [`TILE_COLS`]) spread over rayon's pool when the GEMM is parallel, and
 //! as one call when it is not (the M-batched layers: one model per thread). MKL runs in its
 //! conditional-numerical-reproducibility mode.
+//!
+//! faer's results do not depend on the SIMD level either, on x86-64 CPUs with AVX2 and FMA:
+//! it picks AVX-512 or AVX2 kernels at run time, but both compute each element as the same
+//! fused multiply-add chain over k in blocks of 512 (a test holds faer to that chain), and
+//! its AVX-512 paths for small and matrix × vector products are cargo features this build
+//! leaves off. OpenBLAS and MKL pick their kernels by CPU model: other bits on other CPUs
+//! (MKL's reproducible mode here is `MKL_CBWR_AUTO`, which holds only on one CPU).
 
 #[cfg(all(feature = "openblas", feature = "mkl"))]
 compile_error!("features `openblas` and `mkl` both provide cblas_sgemm: enable one");
@@ -363,6 +370,105 @@ mod tests {
                     assert!(
                         in_pool(1) == in_pool(3),
                         "{lib:?} {m}x{n}x{k}: a parallel GEMM's bits depend on the thread count"
+                    );
+                }
+            }
+        }
+    }
+
+    /// What faer's x86 GEMM kernels compute for each element of `c` at every SIMD level
+    /// (AVX2 and AVX-512 run the microkernels of one generator, `private-gemm-x86`): per block
+    /// of 512 along k, a fused multiply-add chain in index order from zero, then added to `c`
+    /// (the first block overwrites `c` unless accumulating).
+    fn fma_chain(
+        (m, n, k): (usize, usize, usize),
+        c: &mut [f32],
+        accumulate: bool,
+        a: &[f32],
+        ta: bool,
+        b: &[f32],
+        tb: bool,
+    ) {
+        let at = |i: usize, p: usize| if ta { a[p * m + i] } else { a[i * k + p] };
+        let bt = |p: usize, j: usize| if tb { b[j * k + p] } else { b[p * n + j] };
+        for i in 0..m {
+            for j in 0..n {
+                for (block, k0) in (0..k).step_by(512).enumerate() {
+                    let acc =
+                        (k0..k.min(k0 + 512)).fold(0.0f32, |s, p| at(i, p).mul_add(bt(p, j), s));
+                    let cij = &mut c[i * n + j];
+                    *cij = if block == 0 && !accumulate {
+                        acc
+                    } else {
+                        acc + *cij
+                    };
+                }
+            }
+        }
+    }
+
+    /// faer's GEMM on an x86-64 CPU with AVX2 and FMA gives the bits of [`fma_chain`] — on a
+    /// CPU with AVX-512 too, whose wider kernels faer picks at run time — for shapes that reach
+    /// its tiled kernels (m, n, k ≥ 2, m·n·k > 16³; smaller products and matrix × vector run
+    /// pulp's and nano-gemm's AVX2 code on every such CPU, their AVX-512 paths being cargo
+    /// features this build leaves off), every transpose, k beyond one 512-deep block,
+    /// sequential and parallel. So the CPU backend's GEMM does not depend on the SIMD level.
+    #[test]
+    fn faer_is_the_same_fma_chain_at_every_simd_level() {
+        #[cfg(target_arch = "x86_64")]
+        let fma = std::arch::is_x86_feature_detected!("avx2")
+            && std::arch::is_x86_feature_detected!("fma");
+        #[cfg(not(target_arch = "x86_64"))]
+        let fma = false;
+        if !fma {
+            crate::engine::testing::skip("faer's GEMM without x86 AVX2 + FMA runs other kernels");
+            return;
+        }
+        #[cfg(target_arch = "x86_64")]
+        if !std::arch::is_x86_feature_detected!("avx512f") {
+            crate::engine::testing::skip(
+                "no AVX-512 on this CPU: faer's AVX2 kernels checked, not its AVX-512 ones",
+            );
+        }
+        let mut case = 0u64;
+        for (m, n, k) in [
+            (130, 33, 257),
+            (64, 256, 23),
+            (1030, 260, 9),
+            (37, 70, 1100),
+            (2, 97, 600),
+            (256, 256, 256),
+        ] {
+            for (ta, tb) in [(false, false), (false, true), (true, false), (true, true)] {
+                for (accumulate, parallel) in [(false, false), (true, true)] {
+                    case += 3;
+                    let a = crate::engine::testing::uniform(case, m * k, -1.0, 1.0);
+                    let b = crate::engine::testing::uniform(case + 1, k * n, -1.0, 1.0);
+                    let c0 = crate::engine::testing::uniform(case + 2, m * n, -1.0, 1.0);
+                    let mut want = c0.clone();
+                    fma_chain((m, n, k), &mut want, accumulate, &a, ta, &b, tb);
+                    let mut got = if accumulate {
+                        c0
+                    } else {
+                        vec![f32::NAN; m * n]
+                    };
+                    let shape = (m, n, k);
+                    gemm(
+                        GemmLib::Faer,
+                        &mut got,
+                        shape,
+                        accumulate,
+                        &a,
+                        ta,
+                        &b,
+                        tb,
+                        parallel,
+                    );
+                    assert!(
+                        got.iter()
+                            .zip(&want)
+                            .all(|(x, y)| x.to_bits() == y.to_bits()),
+                        "{m}x{n}x{k} ta={ta} tb={tb} accumulate={accumulate}: not the fma chain"
                     );
                 }
             }

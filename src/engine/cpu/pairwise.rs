@@ -1,5 +1,7 @@
 //! CPU fused pairwise margin loss (Eq. 7–8): a blocked, vectorised loop over the upper
-//! triangle of pairs with 16 independent lanes, rows in parallel, never materialising N×N.
+//! triangle of pairs with 8 independent lanes, rows in parallel, never materialising N×N. One
+//! kernel source, compiled for AVX2 + FMA (the kernel of every CPU with them, AVX-512 ones
+//! included) and for the baseline: the same bits on any x86-64 CPU.
 //!
 //! Layout: the unit vectors are transposed to structure-of-arrays columns (`d` columns of
 //! length N) so the inner loop over `j` reads contiguous memory. Each row `i` visits
@@ -27,9 +29,21 @@ pub fn pairwise(
     phase: &[f32],
     du: &mut [f32],
 ) -> f32 {
+    pairwise_with(Simd::detect(), spec, u, factor, phase, du)
+}
+
+/// [`pairwise`] with the row kernel compiled for `simd` (which the CPU must support).
+fn pairwise_with(
+    simd: Simd,
+    spec: &PairwiseSpec,
+    u: &[f32],
+    factor: &[u32],
+    phase: &[f32],
+    du: &mut [f32],
+) -> f32 {
     match spec.dim {
-        1..=4 => pairwise_d::<4>(spec, u, factor, phase, du),
-        _ => pairwise_d::<8>(spec, u, factor, phase, du),
+        1..=4 => pairwise_d::<4>(simd, spec, u, factor, phase, du),
+        _ => pairwise_d::<8>(simd, spec, u, factor, phase, du),
     }
 }
 
@@ -45,6 +59,7 @@ pub(super) fn to_columns<const D: usize>(u: &[f32], n: usize, d: usize) -> Vec<f
 }
 
 fn pairwise_d<const D: usize>(
+    simd: Simd,
     spec: &PairwiseSpec,
     u: &[f32],
     factor: &[u32],
@@ -54,7 +69,6 @@ fn pairwise_d<const D: usize>(
     let n = spec.n;
     let d = spec.dim;
     let cols = to_columns::<D>(u, n, d);
-    let simd = Simd::detect();
     // Rows come in blocks of R = 2 (sharing every load of the j sweep); block t and block
     // nb-1-t together cost about the same as any other pair of blocks: balanced tasks. With N
     // odd the last row starts no pairs of its own (all of its pairs have smaller rows).
@@ -92,11 +106,15 @@ fn pairwise_d<const D: usize>(
     (acc.loss * inv_p) as f32
 }
 
-/// The widest vector instruction set of this CPU that the row kernel is compiled for.
-#[derive(Clone, Copy, PartialEq, Eq)]
+/// The widest vector instruction set of this CPU: which compiled row kernel of the margin
+/// losses runs (pairwise: [`RowKernel`]; the cross form: `cross_row_dispatch`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub(super) enum Simd {
+    /// AVX-512F, with AVX2 and FMA.
     Avx512,
+    /// AVX2 and FMA.
     Avx2,
+    /// The build's baseline (SSE2 on x86-64), or another architecture.
     Baseline,
 }
 
@@ -104,21 +122,53 @@ impl Simd {
     pub(super) fn detect() -> Simd {
         #[cfg(target_arch = "x86_64")]
         {
-            if std::arch::is_x86_feature_detected!("avx512f") {
+            let avx2 = std::arch::is_x86_feature_detected!("avx2")
+                && std::arch::is_x86_feature_detected!("fma");
+            if avx2 && std::arch::is_x86_feature_detected!("avx512f") {
                 return Simd::Avx512;
             }
-            if std::arch::is_x86_feature_detected!("avx2")
-                && std::arch::is_x86_feature_detected!("fma")
-            {
+            if avx2 {
                 return Simd::Avx2;
             }
         }
         Simd::Baseline
     }
+
+    /// Every instruction set this CPU runs, the baseline first.
+    #[cfg(test)]
+    pub(super) fn available() -> Vec<Simd> {
+        let mut all = vec![Simd::Baseline];
+        if matches!(Simd::detect(), Simd::Avx2 | Simd::Avx512) {
+            all.push(Simd::Avx2);
+        }
+        if Simd::detect() == Simd::Avx512 {
+            all.push(Simd::Avx512);
+        }
+        all
+    }
 }
 
-/// Runs [`block`] compiled for the detected instruction set, with as many lanes as fit the
-/// vector registers (16 with AVX-512's 32 registers, 8 otherwise) so nothing spills.
+/// The compiled versions of the pairwise row kernel [`block`]: one source, the same
+/// arithmetic in the same order, so the same bits from each.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum RowKernel {
+    /// Compiled for AVX2 + FMA: the kernel of every CPU that has them, AVX-512 ones included
+    /// (a 16-lane AVX-512 sweep would sum the lanes in another order: other bits).
+    Avx2,
+    /// Compiled for the build's baseline.
+    Portable,
+}
+
+impl RowKernel {
+    fn of(simd: Simd) -> RowKernel {
+        match simd {
+            Simd::Avx512 | Simd::Avx2 => RowKernel::Avx2,
+            Simd::Baseline => RowKernel::Portable,
+        }
+    }
+}
+
+/// Runs [`block`] compiled for the kernel of `simd`.
 #[allow(clippy::too_many_arguments)]
 fn block_dispatch<const D: usize>(
     simd: Simd,
@@ -129,29 +179,12 @@ fn block_dispatch<const D: usize>(
     phase: &[f32],
     g: &mut [f32],
 ) -> f32 {
-    #[cfg(target_arch = "x86_64")]
-    match simd {
-        // SAFETY: `Simd::detect` checked at run time that the CPU supports these features.
-        Simd::Avx512 => return unsafe { block_avx512::<D>(spec, i, cols, factor, phase, g) },
-        // SAFETY: as above.
-        Simd::Avx2 => return unsafe { block_avx2::<D>(spec, i, cols, factor, phase, g) },
-        Simd::Baseline => {}
+    match RowKernel::of(simd) {
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: `Simd::detect` checked at run time that the CPU has AVX2 and FMA.
+        RowKernel::Avx2 => unsafe { block_avx2::<D>(spec, i, cols, factor, phase, g) },
+        _ => block::<D>(spec, i, cols, factor, phase, g),
     }
-    let _ = simd;
-    block::<D, 8>(spec, i, cols, factor, phase, g)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f,avx2,fma")]
-unsafe fn block_avx512<const D: usize>(
-    spec: &PairwiseSpec,
-    i: usize,
-    cols: &[f32],
-    factor: &[u32],
-    phase: &[f32],
-    g: &mut [f32],
-) -> f32 {
-    block::<D, 16>(spec, i, cols, factor, phase, g)
 }
 
 #[cfg(target_arch = "x86_64")]
@@ -164,17 +197,42 @@ unsafe fn block_avx2<const D: usize>(
     phase: &[f32],
     g: &mut [f32],
 ) -> f32 {
-    block::<D, 8>(spec, i, cols, factor, phase, g)
+    block::<D>(spec, i, cols, factor, phase, g)
 }
 
 /// Rows per block of the sweep.
 const R: usize = 2;
 
+/// Columns per step of the sweep, and its accumulator lanes: lane `l` sums the pairs with the
+/// columns `j ≡ i0 + 2 + l (mod 8)` in index order (row `i0` before row `i0 + 1` at each
+/// column). Eight floats fill an AVX2 register; the 17 accumulators of d = 8 fit its 16
+/// registers with little spilling.
+const L: usize = 8;
+
+/// The two rows of a block and the loss's constants, shared by every step of the sweep.
+struct Rows<const D: usize> {
+    u: [[f32; D]; R],
+    factor: [u32; R],
+    phase: [f32; R],
+    delta: f32,
+    inv_span: f32,
+    hi: f32,
+    drop: f32,
+    diff: f32,
+}
+
+/// The sweep's running sums: the loss and `dl/du` of both rows, per lane.
+struct Sums<const D: usize> {
+    loss: [f32; L],
+    grad: [[[f32; L]; D]; R],
+}
+
 /// All pairs `(i, j > i)` of the rows `i0, i0+1`: returns the summed loss and adds dl/du to
 /// `g` (columns). The pair inside the block is done first; the sweep over `j >= i0 + 2`
-/// loads each column chunk once for both rows and stores each `dl/du_j` chunk once.
+/// loads each column chunk once for both rows and stores each `dl/du_j` chunk once, `L`
+/// columns per [`step`], then the last columns one at a time.
 #[inline(always)]
-fn block<const D: usize, const L: usize>(
+fn block<const D: usize>(
     spec: &PairwiseSpec,
     i0: usize,
     cols: &[f32],
@@ -183,80 +241,53 @@ fn block<const D: usize, const L: usize>(
     g: &mut [f32],
 ) -> f32 {
     let n = factor.len();
-    let mut ui = [[0.0f32; D]; R];
-    let (mut fi, mut pi) = ([0u32; R], [0.0f32; R]);
+    let mut rows = Rows::<D> {
+        u: [[0.0; D]; R],
+        factor: [0; R],
+        phase: [0.0; R],
+        delta: spec.delta,
+        inv_span: 1.0 / (1.0 - spec.delta),
+        hi: spec.margin_hi,
+        drop: spec.margin_hi - spec.margin_lo,
+        diff: spec.diff_margin,
+    };
     for r in 0..R {
         for k in 0..D {
-            ui[r][k] = cols[k * n + i0 + r];
+            rows.u[r][k] = cols[k * n + i0 + r];
         }
-        fi[r] = factor[i0 + r];
-        pi[r] = phase[i0 + r];
+        rows.factor[r] = factor[i0 + r];
+        rows.phase[r] = phase[i0 + r];
     }
+    let ui = rows.u;
     let mut gi = [[0.0f32; D]; R];
     // the pair (i0, i0 + 1)
     let mut loss = {
         let sim: f32 = (0..D).map(|k| ui[0][k] * ui[1][k]).sum();
-        let (l, gs) = spec.pair_loss(sim, fi[0] == fi[1], (pi[0] - pi[1]).abs());
+        let (l, gs) = spec.pair_loss(
+            sim,
+            rows.factor[0] == rows.factor[1],
+            (rows.phase[0] - rows.phase[1]).abs(),
+        );
         for k in 0..D {
             gi[0][k] += gs * ui[1][k];
             gi[1][k] += gs * ui[0][k];
         }
         l
     };
-    let delta = spec.delta;
-    let inv_span = 1.0 / (1.0 - delta);
-    let (hi, drop, diff) = (
-        spec.margin_hi,
-        spec.margin_hi - spec.margin_lo,
-        spec.diff_margin,
-    );
-    let mut acc_l = [0.0f32; L];
-    let mut acc_g = [[[0.0f32; L]; D]; R];
+    let mut sums = Sums::<D> {
+        loss: [0.0; L],
+        grad: [[[0.0; L]; D]; R],
+    };
     let mut j = i0 + R;
     while j + L <= n {
-        let f: &[u32; L] = factor[j..j + L].try_into().unwrap();
-        let p: &[f32; L] = phase[j..j + L].try_into().unwrap();
-        let mut c = [[0.0f32; L]; D];
-        for k in 0..D {
-            c[k].copy_from_slice(&cols[k * n + j..k * n + j + L]);
-        }
-        let mut gg = [[0.0f32; L]; R];
-        for r in 0..R {
-            let mut sim = [0.0f32; L];
-            for k in 0..D {
-                for l in 0..L {
-                    sim[l] += ui[r][k] * c[k][l];
-                }
-            }
-            for l in 0..L {
-                let same = f[l] == fi[r];
-                let dp = (p[l] - pi[r]).abs();
-                let pos = same & (dp < delta);
-                let t = ((dp - delta) * inv_span).clamp(0.0, 1.0);
-                let eps = if same { hi - drop * t } else { diff };
-                let neg = (sim[l] - eps).max(0.0);
-                let neg_g = if sim[l] > eps { 1.0 } else { 0.0 };
-                acc_l[l] += if pos { 1.0 - sim[l] } else { neg };
-                gg[r][l] = if pos { -1.0 } else { neg_g };
-            }
-        }
-        for k in 0..D {
-            let gk: &mut [f32] = &mut g[k * n + j..k * n + j + L];
-            for l in 0..L {
-                let mut add = gk[l];
-                for r in 0..R {
-                    acc_g[r][k][l] += gg[r][l] * c[k][l];
-                    add += gg[r][l] * ui[r][k];
-                }
-                gk[l] = add;
-            }
-        }
+        step::<D>(&rows, j, cols, factor, phase, g, &mut sums);
         j += L;
     }
-    loss += acc_l.iter().sum::<f32>();
+    loss += sums.loss.iter().sum::<f32>();
+    let grad = &sums.grad;
     for r in 0..R {
         for k in 0..D {
-            gi[r][k] += acc_g[r][k].iter().sum::<f32>();
+            gi[r][k] += grad[r][k].iter().sum::<f32>();
         }
     }
     while j < n {
@@ -265,7 +296,11 @@ fn block<const D: usize, const L: usize>(
             for k in 0..D {
                 sim += ui[r][k] * cols[k * n + j];
             }
-            let (l, gs) = spec.pair_loss(sim, factor[j] == fi[r], (phase[j] - pi[r]).abs());
+            let (l, gs) = spec.pair_loss(
+                sim,
+                factor[j] == rows.factor[r],
+                (phase[j] - rows.phase[r]).abs(),
+            );
             loss += l;
             for k in 0..D {
                 gi[r][k] += gs * cols[k * n + j];
@@ -280,4 +315,123 @@ fn block<const D: usize, const L: usize>(
         }
     }
     loss
+}
+
+/// The pairs of both rows with the `L` columns from `j`: adds their losses and `dl/du_i` to
+/// `sums` (column `j + l` into lane `l`) and their `dl/du_j` to `g`. Kept apart from
+/// [`block`], it vectorises whole: every lane operation of a step is one AVX2 instruction.
+#[inline(always)]
+fn step<const D: usize>(
+    rows: &Rows<D>,
+    j: usize,
+    cols: &[f32],
+    factor: &[u32],
+    phase: &[f32],
+    g: &mut [f32],
+    sums: &mut Sums<D>,
+) {
+    let n = factor.len();
+    let f: &[u32; L] = factor[j..j + L].try_into().unwrap();
+    let p: &[f32; L] = phase[j..j + L].try_into().unwrap();
+    let mut c = [[0.0f32; L]; D];
+    for k in 0..D {
+        c[k].copy_from_slice(&cols[k * n + j..k * n + j + L]);
+    }
+    let (u, fr, pr) = (&rows.u, &rows.factor, &rows.phase);
+    let mut gg = [[0.0f32; L]; R];
+    for r in 0..R {
+        let mut sim = [0.0f32; L];
+        for k in 0..D {
+            for l in 0..L {
+                sim[l] += u[r][k] * c[k][l];
+            }
+        }
+        for l in 0..L {
+            let same = f[l] == fr[r];
+            let dp = (p[l] - pr[r]).abs();
+            let pos = same & (dp < rows.delta);
+            let t = ((dp - rows.delta) * rows.inv_span).clamp(0.0, 1.0);
+            let eps = if same {
+                rows.hi - rows.drop * t
+            } else {
+                rows.diff
+            };
+            let neg = (sim[l] - eps).max(0.0);
+            let neg_g = if sim[l] > eps { 1.0 } else { 0.0 };
+            sums.loss[l] += if pos { 1.0 - sim[l] } else { neg };
+            gg[r][l] = if pos { -1.0 } else { neg_g };
+        }
+    }
+    let grad = &mut sums.grad;
+    for k in 0..D {
+        let gk: &mut [f32] = &mut g[k * n + j..k * n + j + L];
+        for l in 0..L {
+            let mut add = gk[l];
+            for r in 0..R {
+                grad[r][k][l] += gg[r][l] * c[k][l];
+                add += gg[r][l] * u[r][k];
+            }
+            gk[l] = add;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::engine::testing::{ints, skip, uniform, unit_rows};
+
+    /// A problem with positives, margin-active and inactive negatives in every block: few
+    /// factors and phases close enough that many same-factor pairs fall within δ.
+    fn problem(n: usize, d: usize, seed: u64) -> (PairwiseSpec, Vec<f32>, Vec<u32>, Vec<f32>) {
+        let spec = PairwiseSpec::paper(n, d);
+        let u = unit_rows(seed, n, d);
+        let factor = ints(seed + 1, n, 2);
+        let phase = uniform(seed + 2, n, 0.0, 0.25);
+        (spec, u, factor, phase)
+    }
+
+    fn same_bits(a: &[f32], b: &[f32]) -> bool {
+        a.len() == b.len() && a.iter().zip(b).all(|(x, y)| x.to_bits() == y.to_bits())
+    }
+
+    /// Every CPU with AVX2 and FMA runs the one AVX2 kernel, AVX-512 ones too: no kernel of
+    /// the default dispatch sums in an order of its own instruction set.
+    #[test]
+    fn every_avx2_cpu_runs_the_same_kernel() {
+        assert_eq!(RowKernel::of(Simd::Avx512), RowKernel::Avx2);
+        assert_eq!(RowKernel::of(Simd::Avx2), RowKernel::Avx2);
+        assert_eq!(RowKernel::of(Simd::Baseline), RowKernel::Portable);
+    }
+
+    /// The kernel the default dispatch picks on this CPU, and every other one it can run
+    /// (AVX2 and the baseline compilation of the same source), give the same bits for the
+    /// whole loss — the loss and `du` — at sizes around the step and the reduction's chunks.
+    #[test]
+    fn every_instruction_set_gives_the_baselines_bits() {
+        let kernels = Simd::available();
+        if kernels.len() == 1 {
+            skip("no AVX2 + FMA on this CPU: only the portable kernel runs");
+        }
+        assert_eq!(kernels.last(), Some(&Simd::detect()));
+        for (n, d) in [
+            (2, 1),
+            (3, 2),
+            (19, 4),
+            (64, 3),
+            (101, 8),
+            (257, 5),
+            (1000, 4),
+        ] {
+            let (spec, u, factor, phase) = problem(n, d, 7 + n as u64);
+            let mut want = vec![0.0; n * d];
+            let loss = pairwise_with(Simd::Baseline, &spec, &u, &factor, &phase, &mut want);
+            for &simd in &kernels {
+                let mut du = vec![0.0; n * d];
+                let l = pairwise_with(simd, &spec, &u, &factor, &phase, &mut du);
+                assert_eq!(l.to_bits(), loss.to_bits(), "{simd:?} n={n} d={d}: loss");
+                assert!(same_bits(&du, &want), "{simd:?} n={n} d={d}: du");
+            }
+        }
+    }
 }
