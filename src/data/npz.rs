@@ -1,4 +1,4 @@
-//! Small typed reader/writer over `npyz` for the project's `.npz` files (reference rollouts,
+//! Small typed reader/writer over `zip` and `npyz` for the project's `.npz` files (reference rollouts,
 //! demo sets), with errors that name the file and the array.
 
 use std::path::Path;
@@ -24,18 +24,30 @@ pub enum NpzError {
     },
 }
 
+/// The zip entry of array `key` (NumPy's naming).
+fn entry_name(key: &str) -> String {
+    format!("{key}.npy")
+}
+
 /// An `.npz` archive opened for reading.
 pub struct NpzIn {
-    archive: npyz::npz::NpzArchive<std::io::BufReader<std::fs::File>>,
+    archive: zip::ZipArchive<std::io::BufReader<std::fs::File>>,
     path: String,
 }
 
 impl NpzIn {
     pub fn open(path: &Path) -> Result<Self, NpzError> {
         let p = path.display().to_string();
-        let archive = npyz::npz::NpzArchive::open(path).map_err(|err| NpzError::Open {
+        let open = |err| NpzError::Open {
             path: p.clone(),
             err,
+        };
+        let file = std::fs::File::open(path).map_err(open)?;
+        let archive = zip::ZipArchive::new(std::io::BufReader::new(file)).map_err(|e| {
+            open(std::io::Error::new(
+                std::io::ErrorKind::InvalidData,
+                e.to_string(),
+            ))
         })?;
         Ok(NpzIn { archive, path: p })
     }
@@ -54,7 +66,8 @@ impl NpzIn {
     }
 
     pub fn has(&self, key: &str) -> bool {
-        self.archive.array_names().any(|n| n == key)
+        let name = entry_name(key);
+        self.archive.file_names().any(|n| n == name)
     }
 
     /// Array `key` with its shape, read as `T` (the stored dtype must match `T`).
@@ -62,25 +75,28 @@ impl NpzIn {
         &mut self,
         key: &str,
     ) -> Result<(Vec<u64>, Vec<T>), NpzError> {
-        let npy = self
-            .archive
-            .by_name(key)
-            .map_err(|e| NpzError::Malformed {
-                path: self.path.clone(),
-                key: key.into(),
-                message: e.to_string(),
-            })?
-            .ok_or_else(|| NpzError::Missing {
-                path: self.path.clone(),
-                key: key.into(),
-            })?;
+        let path = self.path.clone();
+        let malformed = |message: String| NpzError::Malformed {
+            path: path.clone(),
+            key: key.into(),
+            message,
+        };
+        let entry = match self.archive.by_name(&entry_name(key)) {
+            Ok(entry) => entry,
+            Err(zip::result::ZipError::FileNotFound) => {
+                return Err(NpzError::Missing {
+                    path: path.clone(),
+                    key: key.into(),
+                })
+            }
+            Err(e) => return Err(malformed(e.to_string())),
+        };
+        let npy = npyz::NpyFile::new(entry).map_err(|e| malformed(e.to_string()))?;
         let shape = npy.shape().to_vec();
         let dtype = npy.dtype().descr();
-        let data = npy.into_vec::<T>().map_err(|e| NpzError::Malformed {
-            path: self.path.clone(),
-            key: key.into(),
-            message: format!("{e} (dtype {dtype})"),
-        })?;
+        let data = npy
+            .into_vec::<T>()
+            .map_err(|e| malformed(format!("{e} (dtype {dtype})")))?;
         Ok((shape, data))
     }
 
@@ -129,7 +145,7 @@ impl NpzIn {
 /// It is written to `<path>.partial` and renamed into place by `finish`, so an interrupted
 /// write never leaves a truncated file under the real name.
 pub struct NpzOut {
-    writer: npyz::npz::NpzWriter<std::io::BufWriter<std::fs::File>>,
+    writer: zip::ZipWriter<std::io::BufWriter<std::fs::File>>,
     path: std::path::PathBuf,
     partial: std::path::PathBuf,
 }
@@ -139,10 +155,11 @@ impl NpzOut {
         let mut partial = path.as_os_str().to_owned();
         partial.push(".partial");
         let partial = std::path::PathBuf::from(partial);
-        let writer = npyz::npz::NpzWriter::create(&partial).map_err(|err| NpzError::Open {
+        let file = std::fs::File::create(&partial).map_err(|err| NpzError::Open {
             path: partial.display().to_string(),
             err,
         })?;
+        let writer = zip::ZipWriter::new(std::io::BufWriter::new(file));
         Ok(NpzOut {
             writer,
             path: path.to_path_buf(),
@@ -158,7 +175,6 @@ impl NpzOut {
             err: e,
         };
         self.writer
-            .zip_writer()
             .finish()
             .map_err(|e| err(std::io::Error::other(e)))?;
         std::fs::rename(&self.partial, &self.path).map_err(err)
@@ -191,10 +207,11 @@ impl NpzOut {
             "npz array `{key}`: shape {shape:?} vs {} values",
             data.len()
         );
-        let mut w = self
-            .writer
-            .array::<T>(key, Self::options())
-            .map_err(err)?
+        self.writer
+            .start_file(entry_name(key), Self::options())
+            .map_err(|e| err(e.into()))?;
+        let mut w = npyz::WriteOptions::<T>::new()
+            .writer(&mut self.writer)
             .default_dtype()
             .shape(shape)
             .begin_nd()
@@ -213,10 +230,11 @@ impl NpzOut {
         };
         let n = value.chars().count().max(1);
         let dtype = npyz::DType::Plain(format!("<U{n}").parse().expect("valid type string"));
-        let mut w = self
-            .writer
-            .array::<str>(key, Self::options())
-            .map_err(err)?
+        self.writer
+            .start_file(entry_name(key), Self::options())
+            .map_err(|e| err(e.into()))?;
+        let mut w = npyz::WriteOptions::<str>::new()
+            .writer(&mut self.writer)
             .dtype(dtype)
             .shape(&[])
             .begin_nd()
