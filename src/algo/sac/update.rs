@@ -192,11 +192,7 @@ impl<B: Backend> Sac<B> {
         // SB3 starts the target critics as copies of the critics.
         let critic_target =
             Mlp::with_params(b, critic_spec.clone(), bs, b.upload(&critic_params)?)?;
-        let adam = AdamConfig {
-            lr: config.lr,
-            weight_decay: config.weight_decay,
-            ..AdamConfig::default()
-        };
+        let adam = AdamConfig::adamw(config.lr, config.weight_decay);
         let (o, a) = (obs_dim, act_dim);
         let bufs = Bufs {
             obs: b.zeros(m * bs * o)?,

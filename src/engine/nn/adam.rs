@@ -27,6 +27,18 @@ impl Default for AdamConfig {
     }
 }
 
+impl AdamConfig {
+    /// AdamW at learning rate `lr` with decoupled weight decay `weight_decay`, the default
+    /// moments (β = 0.9, 0.999; ε = 1e-8).
+    pub fn adamw(lr: f32, weight_decay: f32) -> Self {
+        AdamConfig {
+            lr,
+            weight_decay,
+            ..AdamConfig::default()
+        }
+    }
+}
+
 /// Optimiser state (moments on the device) for one flat parameter buffer.
 pub struct Adam<B: Backend> {
     pub config: AdamConfig,

@@ -30,6 +30,29 @@ pub struct EncoderSpec {
 }
 
 impl EncoderSpec {
+    /// A tanh network (input layer and trunk), its output activation `output`: the
+    /// baselines' conditioned nets (C-AIRL's g, TraIRL's VAE encoder, SFM's base features).
+    pub fn tanh(
+        state_dim: usize,
+        groups: usize,
+        descriptor_dim: usize,
+        hyper_hidden: &[usize],
+        hidden: &[usize],
+        latent: usize,
+        output: Act,
+    ) -> Self {
+        EncoderSpec {
+            state_dim,
+            groups,
+            descriptor_dim,
+            hyper_hidden: hyper_hidden.to_vec(),
+            hidden: hidden.to_vec(),
+            latent,
+            act: Act::Tanh,
+            output,
+        }
+    }
+
     /// The paper's dynamics encoder: hidden [32, 32, 32, 32], latent 4 (appendix table).
     pub fn paper_dynamics(state_dim: usize, groups: usize) -> Self {
         EncoderSpec {

@@ -108,11 +108,7 @@ impl<B: Backend> Space<B> {
             InferPass::new(b, spec.clone(), infer_rows, seed)?,
             InferPass::new(b, spec, small_pass_rows(infer_rows), seed)?,
         ];
-        let adam = AdamConfig {
-            lr: train.lr,
-            weight_decay: train.weight_decay,
-            ..AdamConfig::default()
-        };
+        let adam = AdamConfig::adamw(train.lr, train.weight_decay);
         let z = |len: usize| b.zeros(len);
         Ok(Space {
             opt_ctx: Adam::new(b, adam, b.len(&encoder.input.ctx.params))?,

@@ -68,16 +68,15 @@ impl<B: Backend> Features<B> {
         seed: u64,
     ) -> anyhow::Result<Self> {
         let d = config.features;
-        let spec = EncoderSpec {
-            state_dim: obs_dim,
+        let spec = EncoderSpec::tanh(
+            obs_dim,
             groups,
-            descriptor_dim: c_dim,
-            hyper_hidden: config.hyper_hidden.clone(),
-            hidden: config.feature_hidden.clone(),
-            latent: d,
-            act: Act::Tanh,
-            output: Act::Tanh,
-        };
+            c_dim,
+            &config.hyper_hidden,
+            &config.feature_hidden,
+            d,
+            Act::Tanh,
+        );
         let net = Encoder::new(b, spec, rows, seed)?;
         let head = Mlp::new(
             b,
@@ -222,11 +221,7 @@ pub struct FeatureOpt<B: Backend> {
 
 impl<B: Backend> FeatureOpt<B> {
     pub fn new(b: &B, config: &SfmConfig, f: &Features<B>) -> anyhow::Result<Self> {
-        let c = AdamConfig {
-            lr: config.feature_lr,
-            weight_decay: config.weight_decay,
-            ..AdamConfig::default()
-        };
+        let c = AdamConfig::adamw(config.feature_lr, config.weight_decay);
         Ok(FeatureOpt {
             opts: FeaturePart::ALL
                 .iter()

@@ -161,17 +161,7 @@ impl<B: Backend> SfLearner<B> {
             Mlp::with_params(b, psi_spec.clone(), batch, b.upload(&p1)?)?,
             Mlp::with_params(b, psi_spec.clone(), batch, b.upload(&p2)?)?,
         ];
-        let adam = |lr: f32, n: usize| {
-            Adam::new(
-                b,
-                AdamConfig {
-                    lr,
-                    weight_decay: config.weight_decay,
-                    ..AdamConfig::default()
-                },
-                n,
-            )
-        };
+        let adam = |lr: f32, n: usize| Adam::new(b, AdamConfig::adamw(lr, config.weight_decay), n);
         let n_psi = psi_spec.param_count();
         let rows = m * batch;
         let er = eval_rows.max(1);

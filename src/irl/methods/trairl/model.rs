@@ -227,11 +227,7 @@ impl<B: Backend> Nets<B> {
             infer_rows,
             seed ^ 0x4E3A,
         )?;
-        let vae = AdamConfig {
-            lr: config.vae_lr,
-            weight_decay: config.weight_decay,
-            ..AdamConfig::default()
-        };
+        let vae = AdamConfig::adamw(config.vae_lr, config.weight_decay);
         let critic_adam = AdamConfig {
             lr: config.critic_lr,
             beta1: config.critic_beta1,
@@ -239,11 +235,7 @@ impl<B: Backend> Nets<B> {
             weight_decay: config.critic_weight_decay,
             ..AdamConfig::default()
         };
-        let reward_adam = AdamConfig {
-            lr: config.reward_lr,
-            weight_decay: config.weight_decay,
-            ..AdamConfig::default()
-        };
+        let reward_adam = AdamConfig::adamw(config.reward_lr, config.weight_decay);
         let ids: Vec<u32> = (0..rows).map(|i| ((i % rm) / per_context) as u32).collect();
         let z = |n: usize| b.zeros(n);
         Ok(Nets {

@@ -17,15 +17,14 @@ pub(super) fn vae_encoder<B: Backend>(
     rows: usize,
     seed: u64,
 ) -> anyhow::Result<Encoder<B>> {
-    let spec = EncoderSpec {
-        state_dim: obs_dim,
-        groups: contexts,
-        descriptor_dim: c_dim,
-        hyper_hidden: config.hyper_hidden.clone(),
-        hidden: config.encoder_hidden.clone(),
-        latent: 2 * config.latent,
-        act: Act::Tanh,
-        output: Act::Identity,
-    };
+    let spec = EncoderSpec::tanh(
+        obs_dim,
+        contexts,
+        c_dim,
+        &config.hyper_hidden,
+        &config.encoder_hidden,
+        2 * config.latent,
+        Act::Identity,
+    );
     Ok(Encoder::new(b, spec, rows, seed)?)
 }
