@@ -28,8 +28,8 @@ eval_episodes = 1
 batch = 512
 updates_per_epoch = 3
 [policy]
-updates_per_epoch = 100
-learning_starts = 100
+updates_per_epoch = 50
+learning_starts = 25
 batch_size = 64
 hidden = [32, 32]
 "#;

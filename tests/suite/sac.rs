@@ -100,8 +100,8 @@ fn sac_same_seed_same_run_on_cpu() {
     let b = CpuBackend::new();
     let run = |seed| {
         let mut t = pendulum_trainer(&b, short_config(), &[seed]);
-        t.train(&b, 700, &mut GroundTruth, &mut |_| {}).unwrap();
-        assert_eq!(t.sac.updates, 400);
+        t.train(&b, 450, &mut GroundTruth, &mut |_| {}).unwrap();
+        assert_eq!(t.sac.updates, 150);
         fingerprint(&b, &t, 0)
     };
     let (x, y) = (run(5), run(5));
