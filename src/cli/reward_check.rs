@@ -15,7 +15,7 @@ use crate::data::checkpoint::write_durably;
 use crate::engine::CpuBackend;
 use crate::envs::MAX_EPISODE_STEPS;
 use crate::irl::inspect::reward_check::{check, CheckOptions};
-use crate::irl::inspect::slope;
+use crate::irl::inspect::{replay_fit, slope};
 use crate::irl::method::Method;
 use crate::report::scatter;
 
@@ -50,6 +50,10 @@ pub struct Args {
     /// without abstractions have none).
     #[arg(long, default_value_t = 300)]
     pub latent_states: usize,
+    /// Most recent replay transitions per context whose learned reward is set against the
+    /// true reward (0 skips it).
+    #[arg(long, default_value_t = replay_fit::DEFAULT_TRANSITIONS)]
+    pub replay_transitions: usize,
     /// Where the inspection files go (default: RUN/inspect).
     #[arg(long)]
     pub out: Option<PathBuf>,
@@ -65,6 +69,7 @@ pub fn run(args: &Args) -> Result<()> {
         slope_episodes: args.slope_episodes,
         slope_levels: args.slope_levels.clone(),
         latent_states: args.latent_states,
+        replay_transitions: args.replay_transitions,
     };
     let c = check(&CpuBackend::new(), &args.run, &opts)?;
     let out = args.out.clone().unwrap_or_else(|| args.run.join("inspect"));
@@ -89,6 +94,11 @@ pub fn run(args: &Args) -> Result<()> {
             c.epoch
         );
         scatter::write_png(&path, &title, l)?;
+        written.push(path);
+    }
+    if let Some(f) = &c.replay_fit {
+        let path = out.join("replay_fit.csv");
+        write_durably(&path, f.csv().as_bytes())?;
         written.push(path);
     }
     if let Some(h) = &c.curve {

@@ -130,7 +130,9 @@ pub fn ensure_method(ck: &Checkpoint, path: &Path, expected: Method) -> anyhow::
 }
 
 /// A method's losses of one reward-learning phase (means over its updates): the total and
-/// the parts, each under its metric name (`loss_…`, a metrics column).
+/// the parts, each under its metric name (a metrics column): the loss terms (`loss_…`) and
+/// the readings that show whether the reward learner learns (C-AIRL's
+/// `disc_accuracy_…`, SFM's `sf_gap`).
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct Losses {
     pub total: f32,
@@ -301,4 +303,6 @@ pub trait PolicyAgent<B: Backend> {
     fn reseed(&mut self, seed: u64);
     /// σ of the Gaussian exploration noise on its actions while it collects experience.
     fn action_noise(&self) -> f32;
+    /// Rows per agent of each update's replay batch.
+    fn batch_size(&self) -> usize;
 }

@@ -73,7 +73,7 @@ fn tiny_c_airl_run_writes_resumes_and_inspects() {
     let csv = std::fs::read_to_string(full.join("metrics.csv")).unwrap();
     let header = csv.lines().next().unwrap();
     assert!(
-        header.contains(",loss_total,loss_disc_expert,loss_disc_learner,pearson_r_epoch"),
+        header.contains(",loss_total,loss_disc_expert,loss_disc_learner,disc_accuracy_expert,disc_accuracy_learner,pearson_r_epoch"),
         "{header}"
     );
     assert_eq!(csv.lines().count(), 1 + 12);

@@ -164,6 +164,8 @@ fn reward_check_writes_the_inspection() {
         "slope.csv",
         "Learning curve under the final reward (epochs 1–3)",
         "hindsight.csv",
+        "The learned reward on the learner's replay",
+        "replay_fit.csv",
         "What each abstraction encodes",
         "| Φ_d |",
         "| Φ_g |",
@@ -179,6 +181,20 @@ fn reward_check_writes_the_inspection() {
         assert_eq!(r.len(), 5, "{r:?}");
         assert!(r[3].parse::<f64>().unwrap().is_finite(), "{r:?}");
         assert!(r[4].parse::<f64>().unwrap().is_finite(), "{r:?}");
+    }
+    // the last checkpoint's replay of every context, scored against its env rewards
+    let fit = csv(&ins.join("replay_fit.csv"));
+    assert_eq!(fit.len(), 1 + M, "a row per context");
+    for r in &fit[1..] {
+        assert_eq!(r.len(), 6, "{r:?}");
+        let n: usize = r[2].parse().unwrap();
+        assert!(n > 0 && n <= 5000, "{r:?}");
+        assert!(r[3].parse::<f64>().unwrap().is_finite(), "{r:?}");
+        assert!(r[4].parse::<f64>().unwrap().is_finite(), "{r:?}");
+        assert!(
+            r[5].is_empty() || r[5].parse::<f64>().unwrap().abs() <= 1.0,
+            "{r:?}"
+        );
     }
     // every epoch's policies replayed: the recorded ground-truth returns exactly, and at the
     // last epoch (whose reward is the final one) the recorded learned returns

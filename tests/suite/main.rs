@@ -22,6 +22,7 @@ mod engine_nn;
 mod envs;
 mod inspect;
 mod layers;
+mod learning;
 mod links;
 mod no_work_talk;
 mod reference_replay;

@@ -142,12 +142,52 @@ impl ReplayBuffer {
         )
     }
 
+    /// Phase ψ of stored transition `i`'s next observation.
+    pub fn next_phase(&self, i: usize) -> f32 {
+        self.next_phase[i]
+    }
+
+    /// The slot of the `k`-th most recent transition (`k = 0`: the last one pushed); it sits
+    /// just before `pos` in the ring.
+    fn recent_slot(&self, k: usize) -> usize {
+        debug_assert!(k < self.len);
+        (self.pos + self.capacity - 1 - k) % self.capacity
+    }
+
+    /// The slots of the most recent `n` transitions (all when fewer are stored), newest first.
+    pub fn most_recent(&self, n: usize) -> Vec<usize> {
+        (0..n.min(self.len)).map(|k| self.recent_slot(k)).collect()
+    }
+
+    /// A slot drawn uniformly from the most recent `window` transitions (`0`, or a window
+    /// past the stored ones: from the whole buffer).
+    fn draw_slot(&self, rng: &mut impl Rng, window: usize) -> usize {
+        if window == 0 || window >= self.len {
+            rng.gen_range(0..self.len)
+        } else {
+            self.recent_slot(rng.gen_range(0..window))
+        }
+    }
+
     /// Appends `n` uniformly drawn transitions (with replacement, as SB3) to the rows of `out`.
     pub fn sample_into(&self, rng: &mut impl Rng, n: usize, out: &mut SampledBatch) {
+        self.sample_recent_into(rng, n, 0, out);
+    }
+
+    /// [`ReplayBuffer::sample_into`] from the most recent `window` transitions only (`0`:
+    /// the whole buffer): a reward learner's learner rows from the current policy's
+    /// neighbourhood instead of the whole history (warm-up included).
+    pub fn sample_recent_into(
+        &self,
+        rng: &mut impl Rng,
+        n: usize,
+        window: usize,
+        out: &mut SampledBatch,
+    ) {
         assert!(self.len > 0, "sampling from an empty replay buffer");
         let (o, a) = (self.obs_dim, self.act_dim);
         for _ in 0..n {
-            let i = rng.gen_range(0..self.len);
+            let i = self.draw_slot(rng, window);
             out.obs.extend_from_slice(&self.obs[i * o..(i + 1) * o]);
             out.next_obs
                 .extend_from_slice(&self.next_obs[i * o..(i + 1) * o]);
@@ -175,13 +215,7 @@ impl ReplayBuffer {
         assert!(self.len > 0, "sampling from an empty replay buffer");
         let o = self.obs_dim;
         for _ in 0..n {
-            let i = if window == 0 || window >= self.len {
-                rng.gen_range(0..self.len)
-            } else {
-                // the k-th most recent transition sits just before `pos` in the ring
-                let k = rng.gen_range(0..window);
-                (self.pos + self.capacity - 1 - k) % self.capacity
-            };
+            let i = self.draw_slot(rng, window);
             obs.extend_from_slice(&self.next_obs[i * o..(i + 1) * o]);
             phase.push(self.next_phase[i]);
         }
@@ -466,5 +500,44 @@ mod tests {
                 }
             }
         }
+    }
+
+    /// The slots of the most recent transitions, newest first, and whole transitions drawn
+    /// from a window of them, across the ring's wrap-around.
+    #[test]
+    fn most_recent_and_windowed_draws_follow_the_push_order() {
+        let mut rb = ReplayBuffer::new(1, 1, 4);
+        for i in 0..10 {
+            let x = [i as f64];
+            rb.push(&Transition {
+                obs: &x,
+                action: &[0.0],
+                reward: i as f64,
+                next_obs: &x,
+                terminated: false,
+                truncated: false,
+                next_phase: i as f32,
+            });
+        }
+        let pushed = |slots: &[usize]| -> Vec<f32> { slots.iter().map(|&i| rb.get(i).2).collect() };
+        assert_eq!(pushed(&rb.most_recent(3)), vec![9.0, 8.0, 7.0]);
+        assert_eq!(pushed(&rb.most_recent(99)), vec![9.0, 8.0, 7.0, 6.0]);
+        assert_eq!(rb.next_phase(rb.most_recent(1)[0]), 9.0);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let mut out = SampledBatch::default();
+        out.clear(1, 100, 1, 1);
+        rb.sample_recent_into(&mut rng, 100, 2, &mut out);
+        assert!(out.env_reward.iter().all(|&r| r == 8.0 || r == 9.0));
+        assert!(out.env_reward.contains(&8.0) && out.env_reward.contains(&9.0));
+        // a window of 0 is the whole buffer, the same draws as `sample_into`
+        let (mut a, mut b) = (SampledBatch::default(), SampledBatch::default());
+        rb.sample_recent_into(
+            &mut rand_chacha::ChaCha8Rng::seed_from_u64(4),
+            50,
+            0,
+            &mut a,
+        );
+        rb.sample_into(&mut rand_chacha::ChaCha8Rng::seed_from_u64(4), 50, &mut b);
+        assert_eq!(a.ordinals, b.ordinals);
     }
 }

@@ -18,10 +18,12 @@
 //! - [`slope`]: the reward along a degraded expert policy.
 //! - [`final_reward_curve`]: every epoch's policies scored by the final reward.
 //! - [`latent`]: latent maps of the abstractions (PCA) and what factor each space carries.
+//! - [`replay_fit`]: the learned against the true reward on the learner's replay.
 //! - [`reward_check`]: all of the above for one trained run (`reward-check`).
 
 pub mod final_reward_curve;
 pub mod latent;
+pub mod replay_fit;
 pub mod reward_check;
 pub mod slope;
 

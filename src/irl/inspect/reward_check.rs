@@ -20,6 +20,7 @@ use crate::irl::run::{load_reward, policy_path, read_run, HISTORY};
 
 use super::final_reward_curve::{self, FinalRewardCurve};
 use super::latent::{self, LatentMaps};
+use super::replay_fit::{self, ReplayFit};
 use super::slope::{self, Slope};
 use super::{inspect, Inspection};
 
@@ -42,6 +43,8 @@ pub struct CheckOptions {
     pub slope_levels: Vec<f64>,
     /// Expert states per context embedded for the latent maps (0 skips them).
     pub latent_states: usize,
+    /// Most recent replay transitions per context scored against the true reward (0 skips it).
+    pub replay_transitions: usize,
 }
 
 /// The measurements of one trained run.
@@ -54,6 +57,8 @@ pub struct RewardCheck {
     pub slope: Option<Slope>,
     pub latent: Option<LatentMaps>,
     pub curve: Option<FinalRewardCurve>,
+    /// `None` when skipped or the run has no state checkpoint.
+    pub replay_fit: Option<ReplayFit>,
     /// The markdown before the inspection's own: the probe, slope, curve and latent maps.
     pub header: String,
 }
@@ -181,6 +186,15 @@ pub fn check<B: Backend + 'static>(
         eval_seed(config.run.seed),
         config.run.reward_shift,
     )?;
+    let replay_fit = replay_fit::measure(
+        b,
+        reward.model.as_mut(),
+        &reward.norm,
+        &table,
+        run,
+        config.policy.buffer_size,
+        opts.replay_transitions,
+    )?;
     let curve_md = match &curve {
         Some(h) => h.markdown(),
         None => format!(
@@ -189,11 +203,15 @@ pub fn check<B: Backend + 'static>(
         ),
     };
     let header = format!(
-        "# Reward of {} ({}) at epoch {}\n{}{}{}{}",
+        "# Reward of {} ({}) at epoch {}\n{}{}{}{}{}",
         run.display(),
         reward.spec.method.title(),
         reward.epoch,
         markdown(&episodes, &table, config.run.reward_shift),
+        replay_fit
+            .as_ref()
+            .map(|f| f.markdown())
+            .unwrap_or_default(),
         slope.as_ref().map(|s| s.markdown()).unwrap_or_default(),
         curve_md,
         latent.as_ref().map(|l| l.markdown()).unwrap_or_default()
@@ -206,6 +224,7 @@ pub fn check<B: Backend + 'static>(
         slope,
         latent,
         curve,
+        replay_fit,
         header,
     })
 }

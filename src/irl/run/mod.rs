@@ -41,7 +41,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use crate::algo::phase_times::PhaseTimes;
-use crate::algo::sac::{GroundTruth, RewardSource, SacPolicy, SacTrainer};
+use crate::algo::sac::{GroundTruth, RewardSource, SacConfig, SacPolicy, SacTrainer};
 use crate::data::checkpoint::Checkpoint;
 use crate::data::demos::{demo_path, load_dir};
 use crate::data::write_atomic;
@@ -257,8 +257,13 @@ impl<'a, B: Backend> State<'a, B> {
                 config.run.reward_shift,
                 method.title()
             );
+            // the agent's own batch (`sfm.batch`), the rest of SAC's schedule as every method's
+            let sac = SacConfig {
+                batch_size: agent.batch_size(),
+                ..config.sac()
+            };
             Learner::Td3(Box::new(Td3Trainer::new(
-                config.sac(),
+                sac,
                 agent.action_noise(),
                 envs,
                 &agent_seeds,

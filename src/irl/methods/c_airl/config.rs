@@ -6,7 +6,11 @@ use serde::{Deserialize, Serialize};
 
 pub use crate::irl::protocol::contexts::Descriptor;
 
-/// C-AIRL hyperparameters; every key may be left out (the defaults are the paper's table).
+/// C-AIRL hyperparameters; every key may be left out. The sizes, batch and weight decay are
+/// the paper's table; the budget (`updates_per_epoch`, `lr`) and the policy's reward are the
+/// setting the in-distribution gate selected (`docs/experiments/baseline-tuning.md`): the table's
+/// 10 steps at 3e-4 per epoch learn nothing in distribution
+/// (`experiments/baseline-tuning/c-airl-untuned.toml`).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct CAirlConfig {
@@ -19,20 +23,27 @@ pub struct CAirlConfig {
     /// Hidden sizes of every context's shaping net h_{φ_k}(s) (table: [64, 64, 64], tanh),
     /// then a linear output of 1; one net per context, batched over the M contexts.
     pub shaping_hidden: Vec<usize>,
-    /// Discriminator gradient steps per epoch (table: 10).
+    /// Discriminator gradient steps per epoch (table: 10; the default 250 is ConTraIRL's
+    /// encoder budget).
     pub updates_per_epoch: usize,
     /// Expert transitions per step (table: 2048), stratified: ⌈batch / M⌉ from every context;
     /// as many learner transitions beside them (imitation's `demo_batch_size` reading).
     pub batch: usize,
-    /// AdamW learning rate (table: 3e-4).
+    /// AdamW learning rate (table: 3e-4; default 1e-3).
     pub lr: f32,
     /// AdamW decoupled weight decay (table: 1e-3), the only regulariser (no gradient penalty
     /// in any AIRL reference).
     pub weight_decay: f32,
-    /// How a context is described to the input layer (see [`Descriptor`]).
+    /// How a context is described to the input layer (see [`Descriptor`]); the paper's
+    /// reading, the default, is `factors` (C-AIRL "conditions on contextual factors" and every
+    /// baseline gets "the same factor labels"), `joint` the monolithic variant.
     pub descriptor: Descriptor,
     /// What SAC is trained on (see [`PolicyReward`]).
     pub reward: PolicyReward,
+    /// Learner rows come from each context's most recent `learner_window` transitions
+    /// (AIRL-ME's queue of recent rollouts); 0 draws from the whole replay, the random
+    /// warm-up included.
+    pub learner_window: usize,
 }
 
 impl Default for CAirlConfig {
@@ -41,29 +52,29 @@ impl Default for CAirlConfig {
             reward_hidden: vec![64, 64, 64],
             hyper_hidden: vec![32],
             shaping_hidden: vec![64, 64, 64],
-            updates_per_epoch: 10,
+            updates_per_epoch: 250,
             batch: 2048,
-            lr: 3e-4,
+            lr: 1e-3,
             weight_decay: 1e-3,
-            descriptor: Descriptor::default(),
-            reward: PolicyReward::default(),
+            descriptor: Descriptor::Factors,
+            reward: PolicyReward::Shaped,
+            learner_window: 0,
         }
     }
 }
 
 /// The reward SAC optimises (`docs/methods.md`). All are relabelled per batch.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum PolicyReward {
     /// `RunningNorm(g(s; c))`, the unshaped reward on the current state s (AIRL-ME's
     /// `custom_rewards.py`); the statistics follow every SAC batch and are frozen for
     /// evaluation.
-    #[default]
     NormalizedG,
     /// `g(s; c)` without normalisation (the "disentangled" reward as such).
     G,
     /// The shaped logit `f = g(s; c) + γ(1 − term) h_c(s′) − h_c(s)` (imitation's
-    /// `reward_train`). Fu et al.'s `f − log π` is not offered: with SAC it double-counts
+    /// `reward_train`), the default: the gate's best setting. Fu et al.'s `f − log π` is not offered: with SAC it double-counts
     /// the entropy bonus, and the demos have no actions.
     Shaped,
 }

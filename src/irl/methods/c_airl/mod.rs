@@ -43,8 +43,15 @@ pub use norm::RunningNorm;
 /// Checkpoint prefix of every C-AIRL tensor.
 const NAME: &str = "c_airl";
 
-/// Metric names of [`DiscLosses`], in the metrics columns' order.
-const LOSS_NAMES: [&str; 2] = ["loss_disc_expert", "loss_disc_learner"];
+/// Metric names of [`DiscLosses`], in the metrics columns' order: the two BCE halves, then
+/// the shares of expert and learner rows the discriminator classifies right (before each
+/// step, so a share near 0.5 on both is a discriminator that has not learned).
+const LOSS_NAMES: [&str; 4] = [
+    "loss_disc_expert",
+    "loss_disc_learner",
+    "disc_accuracy_expert",
+    "disc_accuracy_learner",
+];
 
 /// C-AIRL as a [`RewardModel`]: the discriminator, the reward normaliser, the switches.
 pub struct CAirl<B: Backend> {
@@ -69,11 +76,13 @@ fn expert_pairs(pool: &ExpertPool) -> Vec<Vec<usize>> {
 
 /// One stratified discriminator batch ([`model`]'s row layout): for every context, `r`
 /// expert transitions drawn uniformly from its pool pairs, then `r` learner transitions from
-/// its replay (raw there, normalised with the pool's statistics here).
+/// the most recent `window` of its replay (0: all of it; raw there, normalised with the
+/// pool's statistics here).
 pub fn sample_batch(
     data: &EpochData<'_>,
     pairs: &[Vec<usize>],
     r: usize,
+    window: usize,
     rng: &mut ChaCha8Rng,
 ) -> DiscBatch {
     let pool = data.pool;
@@ -93,7 +102,7 @@ pub fn sample_batch(
             batch.terminated.push(false); // an expert trajectory end is not a termination
         }
         learner.clear(1, r, o, 0);
-        data.buffers[k].sample_into(rng, r, &mut learner);
+        data.buffers[k].sample_recent_into(rng, r, window, &mut learner);
         pool.norm.apply(&mut learner.obs);
         pool.norm.apply(&mut learner.next_obs);
         batch.states.extend_from_slice(&learner.obs);
@@ -156,18 +165,31 @@ impl<B: Backend> RewardModel<B> for CAirl<B> {
         let k = self.config.updates_per_epoch;
         let mut mean = DiscLosses::default();
         for _ in 0..k {
-            let batch = sample_batch(data, &pairs, self.disc.per_context, &mut rng);
+            let batch = sample_batch(
+                data,
+                &pairs,
+                self.disc.per_context,
+                self.config.learner_window,
+                &mut rng,
+            );
             let l = self.disc.update(b, &batch)?;
             let w = 1.0 / k as f32;
             mean.expert += w * l.expert;
             mean.learner += w * l.learner;
+            mean.accuracy_expert += w * l.accuracy_expert;
+            mean.accuracy_learner += w * l.accuracy_learner;
         }
         Ok(Losses {
             total: mean.total(),
             parts: LOSS_NAMES
                 .iter()
                 .copied()
-                .zip([mean.expert, mean.learner])
+                .zip([
+                    mean.expert,
+                    mean.learner,
+                    mean.accuracy_expert,
+                    mean.accuracy_learner,
+                ])
                 .collect(),
         })
     }

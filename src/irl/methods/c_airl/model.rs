@@ -36,13 +36,18 @@ pub struct DiscBatch {
     pub terminated: Vec<bool>,
 }
 
-/// Losses of one update: the total and its expert / learner halves (means over contexts).
+/// Losses of one update: the total and its expert / learner halves (means over contexts),
+/// and how well the logit tells the two apart.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct DiscLosses {
     /// `1/M Σ_k BCE(f_E,k, 1)`.
     pub expert: f32,
     /// `1/M Σ_k BCE(f_L,k, 0)`.
     pub learner: f32,
+    /// Share of expert rows with f > 0 (classified expert), before the step.
+    pub accuracy_expert: f32,
+    /// Share of learner rows with f < 0 (classified learner), before the step.
+    pub accuracy_learner: f32,
 }
 
 impl DiscLosses {
@@ -50,6 +55,18 @@ impl DiscLosses {
     pub fn total(&self) -> f32 {
         0.5 * (self.expert + self.learner)
     }
+}
+
+/// Shares of rows the logit `f: (R,)` classifies right, `(expert, learner)`, the rows in
+/// blocks of `r` expert then `r` learner rows per context; a logit of 0 counts as wrong.
+fn classified(logit: &[f32], r: usize) -> (f32, f32) {
+    let (mut expert, mut learner) = (0usize, 0usize);
+    for block in logit.chunks(2 * r) {
+        expert += block[..r].iter().filter(|&&f| f > 0.0).count();
+        learner += block[r..].iter().filter(|&&f| f < 0.0).count();
+    }
+    let half = (logit.len() / 2).max(1) as f32;
+    (expert as f32 / half, learner as f32 / half)
 }
 
 /// The shared g: the gathered input layer then a tanh trunk to one output.
@@ -62,16 +79,15 @@ fn reward_net<B: Backend>(
     rows: usize,
     seed: u64,
 ) -> anyhow::Result<Encoder<B>> {
-    let spec = EncoderSpec {
-        state_dim: obs_dim,
-        groups: contexts,
+    let spec = EncoderSpec::tanh(
+        obs_dim,
+        contexts,
         descriptor_dim,
-        hyper_hidden: config.hyper_hidden.clone(),
-        hidden: config.reward_hidden.clone(),
-        latent: 1,
-        act: Act::Tanh,
-        output: Act::Identity,
-    };
+        &config.hyper_hidden,
+        &config.reward_hidden,
+        1,
+        Act::Identity,
+    );
     Ok(Encoder::new(b, spec, rows, seed)?)
 }
 
@@ -150,11 +166,7 @@ impl<B: Backend> Discriminator<B> {
         let h = Mlp::new(b, hs.clone(), 2 * per_context, h_seed)?;
         let h_next = Mlp::new(b, hs.clone(), 2 * per_context, h_seed)?;
         let h_infer = Mlp::new(b, hs, infer_per_context, h_seed)?;
-        let adam = AdamConfig {
-            lr: config.lr,
-            weight_decay: config.weight_decay,
-            ..AdamConfig::default()
-        };
+        let adam = AdamConfig::adamw(config.lr, config.weight_decay);
         let ids: Vec<u32> = (0..rows).map(|i| (i / (2 * per_context)) as u32).collect();
         let labels: Vec<f32> = (0..rows)
             .map(|i| f32::from(u8::from(i % (2 * per_context) < per_context)))
@@ -256,9 +268,12 @@ impl<B: Backend> Discriminator<B> {
         b.axpy(n, 1.0, &self.h_next.grads, &mut self.h.grads)?;
         let loss = b.read(&self.loss)?;
         let mean = |k: usize| loss.iter().skip(k).step_by(2).sum::<f32>() / m as f32;
+        let (expert_right, learner_right) = classified(&b.read(&self.logit)?, r);
         Ok(DiscLosses {
             expert: mean(0),
             learner: mean(1),
+            accuracy_expert: expert_right,
+            accuracy_learner: learner_right,
         })
     }
 

@@ -4,6 +4,8 @@
 
 use serde::{Deserialize, Serialize};
 
+pub use crate::irl::protocol::contexts::Descriptor;
+
 /// SFM hyperparameters; the defaults are the paper's table where it has a value and
 /// the reading `docs/methods.md` recommends where it does not.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -45,6 +47,14 @@ pub struct SfmConfig {
     /// Expert states per discriminator step (table: 2048), stratified ⌈batch / M⌉ per context,
     /// as many learner states beside them.
     pub feature_batch: usize,
+    /// Rows per context of every SF / actor update (the paper's table: 2048 in all; the
+    /// SFM code 1024); absent: `policy.batch_size`, every other method's SAC batch. The
+    /// oracle's protocol does not see it.
+    pub batch: Option<usize>,
+    /// How a context is described to the features' input layer (see [`Descriptor`]); the
+    /// paper's reading, the default, is `factors` (SFM "conditions on contextual factors"),
+    /// `joint` the monolithic variant.
+    pub descriptor: Descriptor,
 }
 
 impl Default for SfmConfig {
@@ -68,6 +78,8 @@ impl Default for SfmConfig {
             ema: 0.98,
             feature_updates: 10,
             feature_batch: 2048,
+            batch: None,
+            descriptor: Descriptor::Factors,
         }
     }
 }
@@ -127,6 +139,7 @@ impl SfmConfig {
             self.ema
         );
         anyhow::ensure!(self.feature_batch > 0, "sfm.feature_batch must be positive");
+        anyhow::ensure!(self.batch != Some(0), "sfm.batch must be positive");
         Ok(())
     }
 }

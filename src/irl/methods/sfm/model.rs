@@ -20,7 +20,7 @@ use crate::engine::Backend;
 use crate::irl::method::{
     EpochData, Losses, Method, MethodContext, PolicyAgent, RewardModel, RewardRows, RewardUse,
 };
-use crate::irl::protocol::contexts::{descriptors, Descriptor};
+use crate::irl::protocol::contexts::descriptors;
 use crate::irl::protocol::expert_pool::{ExpertPool, StateNorm};
 use crate::irl::protocol::seeds::{epoch_rng, EpochStream};
 
@@ -57,7 +57,7 @@ pub struct Sfm<B: Backend> {
     infer: Features<B>,
     opt: FeatureOpt<B>,
     pub learner: SfLearner<B>,
-    /// Descriptor rows `(M, M)` of the joint contexts, on the backend.
+    /// Descriptor rows `(M, c_dim)` of the contexts (`sfm.descriptor`), on the backend.
     desc: B::Buf,
     /// ψ^E of every context `(M, d)`.
     pub expert_sf: Vec<f64>,
@@ -114,16 +114,26 @@ impl<B: Backend> Sfm<B> {
                 );
             }
         }
-        let desc = b.upload(&descriptors(table, Descriptor::Joint))?;
+        let desc_rows = descriptors(table, c.descriptor);
+        let c_dim = desc_rows.len() / m;
+        let desc = b.upload(&desc_rows)?;
         let seed = ctx.seed;
         let per = c.feature_batch.div_ceil(m);
-        let features = Features::new(b, &c, o, m, m, 2 * per * m, seed ^ 0x5F3)?;
-        let mut infer = Features::new(b, &c, o, m, m, INFER_ROWS, seed ^ 0x5F3)?;
+        let features = Features::new(b, &c, o, m, c_dim, 2 * per * m, seed ^ 0x5F3)?;
+        let mut infer = Features::new(b, &c, o, m, c_dim, INFER_ROWS, seed ^ 0x5F3)?;
         infer.copy_from(b, &features)?;
         let opt = FeatureOpt::new(b, &c, &features)?;
         let boot = wins.iter().map(Vec::len).max().unwrap_or(1).max(1);
         let seeds: Vec<u64> = (0..m as u64).map(|k| seed ^ 0x5F4 ^ (k << 20)).collect();
-        let learner = SfLearner::new(b, &c, o, a, ctx.policy_batch, boot, &seeds)?;
+        let learner = SfLearner::new(
+            b,
+            &c,
+            o,
+            a,
+            c.batch.unwrap_or(ctx.policy_batch),
+            boot,
+            &seeds,
+        )?;
         Ok(Sfm {
             expert_sf: vec![0.0; m * c.features],
             norm: pool.map(|p| p.norm.clone()),
@@ -389,5 +399,9 @@ impl<B: Backend> PolicyAgent<B> for Sfm<B> {
 
     fn action_noise(&self) -> f32 {
         self.config.action_noise
+    }
+
+    fn batch_size(&self) -> usize {
+        self.learner.batch
     }
 }
