@@ -9,8 +9,8 @@ pub use crate::irl::protocol::contexts::Descriptor;
 /// C-AIRL hyperparameters; every key may be left out. The sizes, batch and weight decay are
 /// the paper's table; the budget (`updates_per_epoch`, `lr`) and the policy's reward are the
 /// setting the in-distribution gate selected (`docs/experiments/baseline-tuning.md`): the table's
-/// 10 steps at 3e-4 per epoch learn nothing in distribution
-/// (`experiments/baseline-tuning/c-airl-untuned.toml`).
+/// 10 steps at 3e-4 per epoch reach 0.43 of the oracle in distribution, these 0.74 (C-AIRL as
+/// first run: `experiments/baseline-tuning/c-airl-untuned.toml`).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct CAirlConfig {
