@@ -132,11 +132,12 @@ fn c_airl_learns_to_separate_in_one_epoch() {
     assert_separates(Method::CAirl, 0.5, 0.8);
 }
 
-/// Measured with today's defaults (10 critic, VAE and reward steps at 3e-4): mean AUC 0.58,
-/// two contexts below chance; the gate that selects TraIRL's budget has not run yet
+/// Measured: the paper table's budget (10 critic, VAE and reward steps at 3e-4) mean AUC
+/// 0.58; the defaults the gate selected (50 of each at 1e-3, 0.67 of the oracle in
+/// distribution) 0.70, one context at 0.25: the check does not hold for TraIRL yet
 /// (`docs/experiments/baseline-tuning.md`). `cargo test -- --ignored` runs it.
 #[test]
-#[ignore = "TraIRL's defaults under-fit (mean AUC 0.58): see docs/experiments/baseline-tuning.md"]
+#[ignore = "TraIRL's gated defaults reach mean AUC 0.70 in one epoch, one context 0.25: see docs/experiments/baseline-tuning.md"]
 fn trairl_learns_to_separate_in_one_epoch() {
     assert_separates(Method::Trairl, 0.5, 0.8);
 }

@@ -4,7 +4,11 @@
 
 use serde::{Deserialize, Serialize};
 
-/// TraIRL hyperparameters; every key may be left out (the defaults are the paper's table).
+/// TraIRL hyperparameters; every key may be left out. The defaults are the paper's table but
+/// for the budget (steps per epoch and learning rates), the setting the in-distribution gate
+/// selected (`docs/experiments/baseline-tuning.md`): 50 steps of each part at 1e-3 reach 0.67
+/// of the oracle in distribution where the table's 10 at 3e-4 stay far below
+/// (`experiments/baseline-tuning/trairl-untuned.toml`).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct TrairlConfig {
@@ -37,11 +41,11 @@ pub struct TrairlConfig {
     pub lambda_f: f32,
     /// Weight of the WGAN-GP gradient penalty E(‖∇_ẑ D(ẑ)‖ − 1)² (f-IRL: 10).
     pub lambda_gp: f32,
-    /// Critic steps per epoch (table: 10).
+    /// Critic steps per epoch (table: 10; default 50).
     pub critic_updates: usize,
-    /// VAE (encoder + decoders) steps per epoch (table: 10).
+    /// VAE (encoder + decoders) steps per epoch (table: 10; default 50).
     pub vae_updates: usize,
-    /// Reward steps per epoch (table: 10).
+    /// Reward steps per epoch (table: 10; default 50).
     pub reward_updates: usize,
     /// Expert states per critic / VAE step (table: 2048), stratified: ⌈batch / M⌉ from every
     /// context, as many learner states beside them.
@@ -50,11 +54,11 @@ pub struct TrairlConfig {
     /// the critic and VAE: the most recent episode segments of each context's replay (f-IRL
     /// keeps the latest 32).
     pub trajectories: usize,
-    /// AdamW learning rate of the reward (table: 3e-4).
+    /// AdamW learning rate of the reward (table: 3e-4; default 1e-3).
     pub reward_lr: f32,
-    /// AdamW learning rate of the encoder and decoders (table: 3e-4).
+    /// AdamW learning rate of the encoder and decoders (table: 3e-4; default 1e-3).
     pub vae_lr: f32,
-    /// Adam learning rate of the critic (3e-4, as the table's other nets).
+    /// Adam learning rate of the critic (the table's other nets: 3e-4; default 1e-3).
     pub critic_lr: f32,
     /// Decoupled weight decay of the reward and the VAE (table: 1e-3); torch's L2 in the
     /// references (a small difference).
@@ -89,14 +93,14 @@ impl Default for TrairlConfig {
             lambda_wgan: 1.0,
             lambda_f: 1.0,
             lambda_gp: 10.0,
-            critic_updates: 10,
-            vae_updates: 10,
-            reward_updates: 10,
+            critic_updates: 50,
+            vae_updates: 50,
+            reward_updates: 50,
             batch: 2048,
             trajectories: 32,
-            reward_lr: 3e-4,
-            vae_lr: 3e-4,
-            critic_lr: 3e-4,
+            reward_lr: 1e-3,
+            vae_lr: 1e-3,
+            critic_lr: 1e-3,
             weight_decay: 1e-3,
             critic_weight_decay: 0.0,
             critic_beta1: 0.0,
