@@ -7,6 +7,7 @@
 
 use rand::Rng;
 
+use crate::algo::params::take;
 use crate::data::checkpoint::{Borrowed, Checkpoint, Tensor, View};
 
 /// One transition of one agent.
@@ -292,6 +293,25 @@ impl ReplayBuffer {
             views.extend(rb.save_into(ck, &format!("{prefix}replay.{k}.")));
         }
         views
+    }
+
+    /// Restores `models` buffers written by [`ReplayBuffer::save_all`] under `prefix` in
+    /// `ck` (read from `path`), each of `capacity` transitions of `obs_dim` / `act_dim`.
+    pub fn load_all(
+        ck: &Checkpoint,
+        path: &std::path::Path,
+        prefix: &str,
+        models: usize,
+        (obs_dim, act_dim, capacity): (usize, usize, usize),
+    ) -> anyhow::Result<Vec<Self>> {
+        (0..models)
+            .map(|k| {
+                let mut get = |name: &str, len: usize| {
+                    take(ck, path, &format!("{prefix}replay.{k}.{name}"), len)
+                };
+                Self::from_arrays(obs_dim, act_dim, capacity, &mut get)
+            })
+            .collect()
     }
 
     /// Restores a buffer written by [`ReplayBuffer::save_into`] (flags stored as `BOOL`, or

@@ -118,10 +118,8 @@ impl<B: Backend> SacTrainer<B> {
             self.sac.act_dim,
             self.sac.config.buffer_size,
         );
+        self.buffers = ReplayBuffer::load_all(ck, path, prefix, self.models(), (o, a, cap))?;
         for k in 0..self.models() {
-            let mut get =
-                |name: &str, len: usize| take(ck, path, &format!("{prefix}replay.{k}.{name}"), len);
-            self.buffers[k] = ReplayBuffer::from_arrays(o, a, cap, &mut get)?;
             let v = ck.tensor(path, &format!("{prefix}obs_norm.{k}"), &[2 * o + 1])?;
             let old = &self.obs_norm[k];
             self.obs_norm[k] = ObsNorm {

@@ -7,7 +7,6 @@
 
 use std::path::Path;
 
-use crate::algo::params::take;
 use crate::algo::sac::replay::ReplayBuffer;
 use crate::data::checkpoint::Checkpoint;
 use crate::engine::Backend;
@@ -71,13 +70,11 @@ pub fn measure<B: Backend>(
             path.display()
         )
     })?;
-    let (o, a) = (table.env.obs_dim(), table.env.action_dim());
+    let dims = (table.env.obs_dim(), table.env.action_dim(), capacity);
+    let buffers = ReplayBuffer::load_all(&ck, &path, prefix, table.contexts.len(), dims)?;
     let mut contexts = Vec::with_capacity(table.contexts.len());
-    for c in &table.contexts {
+    for (c, buffer) in table.contexts.iter().zip(&buffers) {
         let k = c.id;
-        let mut get =
-            |name: &str, len: usize| take(&ck, &path, &format!("{prefix}replay.{k}.{name}"), len);
-        let buffer = ReplayBuffer::from_arrays(o, a, capacity, &mut get)?;
         let slots = buffer.most_recent(transitions);
         let n = slots.len();
         let mut rows = RewardRows {
@@ -149,16 +146,18 @@ impl ReplayFit {
         let mut s = String::from(
             "\n### The learned reward on the learner's replay\n\nPer context, the most recent replay transitions of the run's last checkpoint: mean true and learned reward per transition, and Pearson r of learned vs true reward across them (near 0: the reward does not rank the learner's behaviour as the task does).\n\n| context | split | transitions | true | learned | r |\n|---|---|---:|---:|---:|---:|\n",
         );
+        let fmt = |r: Option<f64>| r.map_or("n/a".to_string(), |r| format!("{r:+.2}"));
         for c in &self.contexts {
-            let r = c
-                .pearson_r
-                .map_or("n/a".to_string(), |r| format!("{r:+.2}"));
             s.push_str(&format!(
-                "| {} | {} | {} | {:.3} | {:+.3} | {r} |\n",
-                c.context, c.split, c.transitions, c.true_mean, c.learned_mean
+                "| {} | {} | {} | {:.3} | {:+.3} | {} |\n",
+                c.context,
+                c.split,
+                c.transitions,
+                c.true_mean,
+                c.learned_mean,
+                fmt(c.pearson_r)
             ));
         }
-        let fmt = |r: Option<f64>| r.map_or("n/a".to_string(), |r| format!("{r:+.2}"));
         s.push_str(&format!(
             "\nMean r: sources {}, targets {}.\n",
             fmt(self.mean_r(Split::Source)),

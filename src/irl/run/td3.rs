@@ -10,7 +10,6 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
 
-use crate::algo::params::take;
 use crate::algo::sac::policy::unscale;
 use crate::algo::sac::replay::{ReplayBuffer, SampledBatch};
 use crate::algo::sac::trainer::{EpisodeLog, RewardLog, RunningEpisode};
@@ -232,11 +231,7 @@ impl Td3Trainer {
             self.envs.act_dim(),
             self.config.buffer_size,
         );
-        for k in 0..self.models() {
-            let mut get =
-                |name: &str, len: usize| take(ck, path, &format!("{prefix}replay.{k}.{name}"), len);
-            self.buffers[k] = ReplayBuffer::from_arrays(o, a, cap, &mut get)?;
-        }
+        self.buffers = ReplayBuffer::load_all(ck, path, prefix, self.models(), (o, a, cap))?;
         self.timesteps = ck.get_meta(path, &format!("{prefix}timesteps"))?.parse()?;
         Ok(())
     }

@@ -74,8 +74,8 @@ pub enum PolicyReward {
     /// `g(s; c)` without normalisation (the "disentangled" reward as such).
     G,
     /// The shaped logit `f = g(s; c) + γ(1 − term) h_c(s′) − h_c(s)` (imitation's
-    /// `reward_train`), the default: the gate's best setting. Fu et al.'s `f − log π` is not offered: with SAC it double-counts
-    /// the entropy bonus, and the demos have no actions.
+    /// `reward_train`), the default: the gate's best setting. Fu et al.'s `f − log π` is not
+    /// offered: with SAC it double-counts the entropy bonus (`docs/methods.md`).
     Shaped,
 }
 
