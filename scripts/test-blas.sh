@@ -1,7 +1,9 @@
 #!/usr/bin/env bash
 # The CPU backend on its other GEMM paths, each a rebuild of the library and the tests, and so
-# outside scripts/test.sh (which tests the default build, faer's GEMM): for `--features
-# openblas` (Debian's libopenblas) and then `--features mkl` (Intel MKL from its PyPI wheel),
+# outside scripts/test.sh (which tests the default build, faer's GEMM): first the lints of
+# the CBLAS GEMM code (`cargo clippy --lib --features mkl`, the only code a feature
+# switches); then for `--features openblas` (Debian's libopenblas) and `--features mkl`
+# (Intel MKL from its PyPI wheel),
 #   - the GEMM unit tests (every library against a triple loop) and the rest of the CPU
 #     backend's unit tests (`--lib engine::cpu`);
 #   - every kernel against the f64 references, every backward against finite differences,
@@ -23,6 +25,11 @@ took() {
   local s=$((SECONDS - $1))
   printf '%dm %02ds' $((s / 60)) $((s % 60))
 }
+
+t=$SECONDS
+echo "== cargo clippy --lib --features mkl -- -D warnings"
+cargo clippy --lib --quiet --features mkl -- -D warnings
+echo "== cargo clippy --features mkl ($(took $t))"
 
 t=$SECONDS
 echo "== cargo test --features openblas (GEMM, engine)"

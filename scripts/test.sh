@@ -9,6 +9,9 @@ export CARGO_TERM_COLOR="${CARGO_TERM_COLOR:-never}"
 # Mesa's Vulkan loader complains on headless machines without it; harmless for compute.
 export XDG_RUNTIME_DIR="${XDG_RUNTIME_DIR:-/tmp}"
 target="${CARGO_TARGET_DIR:-target}"
+# A first build (a fresh clone, CI) gains nothing from incremental caches and pays for
+# writing them; a rebuild after an edit keeps them.
+[ -d "$target/debug" ] || export CARGO_INCREMENTAL="${CARGO_INCREMENTAL:-0}"
 
 start=$SECONDS
 stage_name=""
@@ -51,12 +54,10 @@ stage "set-up (scripts/setup.sh)"
 scripts/setup.sh
 stage "cargo fmt --check"
 cargo fmt --all --check
-# every target on the default build; then the library again with `--features mkl`, which
-# compiles in the CBLAS GEMM (src/engine/cpu/gemm.rs, the only code a feature switches; the
-# tests and benches are the same under every feature)
-stage "cargo clippy --all-targets, --lib --features mkl -- -D warnings"
+# every target on the default build (the BLAS features' GEMM code is linted by
+# scripts/test-blas.sh, which builds it)
+stage "cargo clippy --all-targets -- -D warnings"
 cargo clippy --all-targets --quiet -- -D warnings
-cargo clippy --lib --quiet --features mkl -- -D warnings
 # the docs right after the lints: a broken intra-doc link fails in seconds, not after the tests
 stage "cargo doc"
 RUSTDOCFLAGS="-D warnings" cargo doc --no-deps --quiet

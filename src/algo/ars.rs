@@ -15,7 +15,6 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 use rayon::prelude::*;
-use std::path::Path;
 
 /// ARS hyperparameters (defaults per env from the ARS paper's Table 9, V2-t, except Swimmer:
 /// its ν = 0.01 with N = 1 stalled near return 37 here within 1M steps, while N = 8, b = 4,
@@ -129,18 +128,14 @@ impl LinearPolicy {
         ck
     }
 
-    pub fn from_checkpoint(
-        ck: &Checkpoint,
-        path: &Path,
-        kind: EnvKind,
-    ) -> Result<Self, CheckpointError> {
+    pub fn from_checkpoint(ck: &Checkpoint, kind: EnvKind) -> Result<Self, CheckpointError> {
         let (o, a) = (kind.obs_dim(), kind.action_dim());
         Ok(LinearPolicy {
             obs_dim: o,
             act_dim: a,
-            weights: ck.tensor(path, "weights", &[a, o])?.to_vec(),
-            obs_mean: ck.tensor(path, "obs_mean", &[o])?.to_vec(),
-            obs_std: ck.tensor(path, "obs_std", &[o])?.to_vec(),
+            weights: ck.tensor("weights", &[a, o])?.to_vec(),
+            obs_mean: ck.tensor("obs_mean", &[o])?.to_vec(),
+            obs_std: ck.tensor("obs_std", &[o])?.to_vec(),
         })
     }
 }
@@ -342,45 +337,35 @@ impl Ars {
     }
 
     /// Restores a state written by `to_checkpoint`.
-    pub fn from_checkpoint(
-        ck: &Checkpoint,
-        path: &Path,
-        kind: EnvKind,
-    ) -> Result<Self, CheckpointError> {
+    pub fn from_checkpoint(ck: &Checkpoint, kind: EnvKind) -> Result<Self, CheckpointError> {
         let o = kind.obs_dim();
-        fn num<T: std::str::FromStr>(
-            ck: &Checkpoint,
-            path: &Path,
-            key: &str,
-        ) -> Result<T, CheckpointError>
+        fn num<T: std::str::FromStr>(ck: &Checkpoint, key: &str) -> Result<T, CheckpointError>
         where
             T::Err: std::fmt::Display,
         {
-            ck.get_meta(path, key)?
+            ck.get_meta(key)?
                 .parse::<T>()
                 .map_err(|e| CheckpointError::Format {
-                    path: path.display().to_string(),
+                    path: ck.source.display().to_string(),
                     message: format!("metadata `{key}`: {e}"),
                 })
         }
         let config: ArsConfig =
-            serde_json::from_str(ck.get_meta(path, "config")?).map_err(|e| {
-                CheckpointError::Format {
-                    path: path.display().to_string(),
-                    message: format!("metadata `config`: {e}"),
-                }
+            serde_json::from_str(ck.get_meta("config")?).map_err(|e| CheckpointError::Format {
+                path: ck.source.display().to_string(),
+                message: format!("metadata `config`: {e}"),
             })?;
         Ok(Ars {
             config,
-            policy: LinearPolicy::from_checkpoint(ck, path, kind)?,
+            policy: LinearPolicy::from_checkpoint(ck, kind)?,
             stats: RunningStats {
-                count: num(ck, path, "stats_count")?,
-                mean: ck.tensor(path, "stats_mean", &[o])?.to_vec(),
-                m2: ck.tensor(path, "stats_m2", &[o])?.to_vec(),
+                count: num(ck, "stats_count")?,
+                mean: ck.tensor("stats_mean", &[o])?.to_vec(),
+                m2: ck.tensor("stats_m2", &[o])?.to_vec(),
             },
-            iteration: num(ck, path, "iteration")?,
-            env_steps: num(ck, path, "env_steps")?,
-            seed: num(ck, path, "seed")?,
+            iteration: num(ck, "iteration")?,
+            env_steps: num(ck, "env_steps")?,
+            seed: num(ck, "seed")?,
         })
     }
 }

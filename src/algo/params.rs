@@ -2,8 +2,6 @@
 //! them (SAC's agents and each method's networks): flat f32 tensors checked on reading, and
 //! Adam's moments and step count beside their parameters.
 
-use std::path::Path;
-
 use crate::data::checkpoint::{Checkpoint, Tensor};
 use crate::engine::nn::Adam;
 use crate::engine::Backend;
@@ -14,16 +12,16 @@ pub fn put(ck: &mut Checkpoint, name: String, data: &[f32]) {
 }
 
 /// The flat f32 array `name`, checked to hold `len` values (`usize::MAX`: any length).
-pub fn take(ck: &Checkpoint, path: &Path, name: &str, len: usize) -> anyhow::Result<Vec<f32>> {
+pub fn take(ck: &Checkpoint, name: &str, len: usize) -> anyhow::Result<Vec<f32>> {
     let t = ck
         .tensors
         .get(name)
-        .ok_or_else(|| anyhow::anyhow!("{}: missing tensor `{name}`", path.display()))?;
+        .ok_or_else(|| anyhow::anyhow!("{}: missing tensor `{name}`", ck.source.display()))?;
     let n: usize = t.shape.iter().product();
     anyhow::ensure!(
         len == usize::MAX || n == len,
         "{}: tensor `{name}` has {n} values, expected {len} (was the checkpoint written with another config?)",
-        path.display()
+        ck.source.display()
     );
     Ok(t.to_f32().into_owned())
 }
@@ -46,14 +44,13 @@ pub fn save_adam<B: Backend>(
 pub fn load_adam<B: Backend>(
     b: &B,
     ck: &Checkpoint,
-    path: &Path,
     name: &str,
     len: usize,
     opt: &mut Adam<B>,
 ) -> anyhow::Result<()> {
-    let m = take(ck, path, &format!("{name}.m"), len)?;
-    let v = take(ck, path, &format!("{name}.v"), len)?;
-    let t: u32 = ck.get_meta(path, &format!("{name}.t"))?.parse()?;
+    let m = take(ck, &format!("{name}.m"), len)?;
+    let v = take(ck, &format!("{name}.v"), len)?;
+    let t: u32 = ck.get_meta(&format!("{name}.t"))?.parse()?;
     opt.import(b, &m, &v, t)?;
     Ok(())
 }
@@ -78,19 +75,18 @@ pub fn save_trained<B: Backend>(
 pub fn load_trained<B: Backend>(
     b: &B,
     ck: &Checkpoint,
-    path: &Path,
     name: &str,
     parts: &mut [(&str, &mut B::Buf, &mut Adam<B>)],
 ) -> anyhow::Result<()> {
     let mut values = Vec::with_capacity(parts.len());
     for (part, params, _) in parts.iter() {
-        values.push(take(ck, path, &format!("{name}.{part}"), b.len(params))?);
+        values.push(take(ck, &format!("{name}.{part}"), b.len(params))?);
     }
     for ((_, params, _), v) in parts.iter_mut().zip(&values) {
         b.write(params, v)?;
     }
     for ((part, _, opt), v) in parts.iter_mut().zip(&values) {
-        load_adam(b, ck, path, &format!("{name}.{part}.adam"), v.len(), opt)?;
+        load_adam(b, ck, &format!("{name}.{part}.adam"), v.len(), opt)?;
     }
     Ok(())
 }

@@ -15,7 +15,7 @@ use safetensors::tensor::{Dtype, SafeTensors};
 use std::borrow::Cow;
 use std::collections::BTreeMap;
 use std::io::Write;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 /// The values of a stored tensor, in the precision they are stored in (a replay buffer
 /// of f32 stays f32 in memory: saving it makes no widened copy).
@@ -190,6 +190,9 @@ pub struct Checkpoint {
     pub metadata: BTreeMap<String, String>,
     /// Loaded from a file whose checksum matched (always `false` for one built in memory).
     pub verified: bool,
+    /// The file it was loaded from, named in every error of [`Checkpoint::tensor`],
+    /// [`Checkpoint::checked`] and [`Checkpoint::get_meta`] (empty for one built in memory).
+    pub source: PathBuf,
 }
 
 /// Metadata key of the CRC-32 (hex) over every tensor's bytes, in name order.
@@ -411,7 +414,10 @@ impl Checkpoint {
         };
         let st = SafeTensors::deserialize(&bytes).map_err(|e| format(e.to_string()))?;
         let (_, header) = SafeTensors::read_metadata(&bytes).map_err(|e| format(e.to_string()))?;
-        let mut ck = Checkpoint::default();
+        let mut ck = Checkpoint {
+            source: path.to_path_buf(),
+            ..Checkpoint::default()
+        };
         if let Some(m) = header.metadata() {
             ck.metadata = m.clone().into_iter().collect();
         }
@@ -471,23 +477,13 @@ impl Checkpoint {
     }
 
     /// Tensor `name` as float64, checked to have `shape`.
-    pub fn tensor(
-        &self,
-        path: &Path,
-        name: &str,
-        shape: &[usize],
-    ) -> Result<Cow<'_, [f64]>, CheckpointError> {
-        Ok(self.checked(path, name, shape)?.to_f64())
+    pub fn tensor(&self, name: &str, shape: &[usize]) -> Result<Cow<'_, [f64]>, CheckpointError> {
+        Ok(self.checked(name, shape)?.to_f64())
     }
 
     /// Tensor `name`, checked to have `shape`.
-    pub fn checked(
-        &self,
-        path: &Path,
-        name: &str,
-        shape: &[usize],
-    ) -> Result<&Tensor, CheckpointError> {
-        let p = path.display().to_string();
+    pub fn checked(&self, name: &str, shape: &[usize]) -> Result<&Tensor, CheckpointError> {
+        let p = self.source_name();
         let t = self
             .tensors
             .get(name)
@@ -507,14 +503,23 @@ impl Checkpoint {
     }
 
     /// Metadata `key`.
-    pub fn get_meta(&self, path: &Path, key: &str) -> Result<&str, CheckpointError> {
+    pub fn get_meta(&self, key: &str) -> Result<&str, CheckpointError> {
         self.metadata
             .get(key)
             .map(String::as_str)
             .ok_or_else(|| CheckpointError::MissingMeta {
-                path: path.display().to_string(),
+                path: self.source_name(),
                 key: key.into(),
             })
+    }
+
+    /// [`Checkpoint::source`] as errors name it.
+    fn source_name(&self) -> String {
+        if self.source.as_os_str().is_empty() {
+            "(checkpoint in memory)".to_string()
+        } else {
+            self.source.display().to_string()
+        }
     }
 }
 

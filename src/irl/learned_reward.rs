@@ -182,7 +182,6 @@ impl<B: Backend> LearnedReward<'_, '_, B> {
 
 #[cfg(test)]
 mod tests {
-    use std::path::Path;
 
     use rand::SeedableRng;
 
@@ -225,7 +224,7 @@ mod tests {
         fn save(&self, _: &CpuBackend, _: &mut Checkpoint) -> anyhow::Result<()> {
             Ok(())
         }
-        fn load(&mut self, _: &CpuBackend, _: &Checkpoint, _: &Path) -> anyhow::Result<()> {
+        fn load(&mut self, _: &CpuBackend, _: &Checkpoint) -> anyhow::Result<()> {
             Ok(())
         }
     }

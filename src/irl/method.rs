@@ -3,8 +3,6 @@
 //! a batch of rows, save/load for a bit-exact resume, a name and its losses by metric name.
 //! The run loop, evaluation, probe, inspection, metrics and summary know only this trait.
 
-use std::path::Path;
-
 use serde::{Deserialize, Serialize};
 
 use crate::algo::sac::obs_norm::ObsNorm;
@@ -119,12 +117,12 @@ pub fn checkpoint_method(ck: &Checkpoint) -> anyhow::Result<Method> {
 }
 
 /// Refuses a checkpoint at `path` written by another method than `expected`.
-pub fn ensure_method(ck: &Checkpoint, path: &Path, expected: Method) -> anyhow::Result<()> {
+pub fn ensure_method(ck: &Checkpoint, expected: Method) -> anyhow::Result<()> {
     let found = checkpoint_method(ck)?;
     anyhow::ensure!(
         found == expected,
         "{}: written by method {found}, but the run is {expected}",
-        path.display()
+        ck.source.display()
     );
     Ok(())
 }
@@ -264,7 +262,7 @@ pub trait RewardModel<B: Backend> {
     fn save(&self, b: &B, ck: &mut Checkpoint) -> anyhow::Result<()>;
 
     /// Restores what [`RewardModel::save`] wrote.
-    fn load(&mut self, b: &B, ck: &Checkpoint, path: &Path) -> anyhow::Result<()>;
+    fn load(&mut self, b: &B, ck: &Checkpoint) -> anyhow::Result<()>;
 
     /// The policy-owning agent of a method whose policies train on its own objective
     /// instead of SAC on a reward (SFM); `None` for every reward-for-SAC method.

@@ -120,10 +120,10 @@ fn checkpoints_round_trip_and_reject_garbage() {
     let ars = Ars::new(EnvKind::Swimmer, ArsConfig::for_env(EnvKind::Swimmer), 42);
     let p = dir.path().join("a.safetensors");
     ars.to_checkpoint().save(&p).unwrap();
-    let back = Ars::from_checkpoint(&Checkpoint::load(&p).unwrap(), &p, EnvKind::Swimmer).unwrap();
+    let back = Ars::from_checkpoint(&Checkpoint::load(&p).unwrap(), EnvKind::Swimmer).unwrap();
     assert_eq!(back.policy, ars.policy);
     assert_eq!(back.config, ars.config);
-    let e = Ars::from_checkpoint(&Checkpoint::load(&p).unwrap(), &p, EnvKind::HalfCheetah)
+    let e = Ars::from_checkpoint(&Checkpoint::load(&p).unwrap(), EnvKind::HalfCheetah)
         .unwrap_err()
         .to_string();
     assert!(e.contains("shape"), "{e}");
@@ -159,8 +159,7 @@ fn ars_resume_and_thread_count_do_not_change_the_run() {
                 let dir = tempfile::tempdir().unwrap();
                 let p = dir.path().join("s.safetensors");
                 a.to_checkpoint().save(&p).unwrap();
-                a = Ars::from_checkpoint(&Checkpoint::load(&p).unwrap(), &p, EnvKind::Swimmer)
-                    .unwrap();
+                a = Ars::from_checkpoint(&Checkpoint::load(&p).unwrap(), EnvKind::Swimmer).unwrap();
             }
             a.iterate(&make_env).unwrap();
             a
@@ -195,14 +194,11 @@ fn ars_rollouts_average_more_episodes_per_direction() {
     assert_ne!(one.policy.weights, two.policy.weights);
 
     let mut ck = two.to_checkpoint();
-    let json = ck
-        .get_meta(std::path::Path::new("mem"), "config")
-        .unwrap()
-        .to_string();
+    let json = ck.get_meta("config").unwrap().to_string();
     let mut cfg: serde_json::Value = serde_json::from_str(&json).unwrap();
     cfg.as_object_mut().unwrap().remove("rollouts").unwrap();
     ck.meta("config", cfg.to_string());
-    let back = Ars::from_checkpoint(&ck, std::path::Path::new("mem"), EnvKind::Swimmer).unwrap();
+    let back = Ars::from_checkpoint(&ck, EnvKind::Swimmer).unwrap();
     assert_eq!(back.config.rollouts, 1);
 }
 
@@ -226,19 +222,11 @@ fn shipped_demo_sets_cover_every_context_and_load() {
             let policy = contrairl_gpu::data::demos::demo_path(&dir, &table, &s.context)
                 .with_extension("policy.safetensors");
             let ck = Checkpoint::load(&policy).unwrap();
-            let mean: f64 = ck
-                .get_meta(&policy, "eval_return_mean")
-                .unwrap()
-                .parse()
-                .unwrap();
+            let mean: f64 = ck.get_meta("eval_return_mean").unwrap().parse().unwrap();
             assert!(mean.is_finite());
             // Consistent experts: evaluation spread at most 25% of the
             // mean. The one known exception is listed in the Swimmer MANIFEST.
-            let std: f64 = ck
-                .get_meta(&policy, "eval_return_std")
-                .unwrap()
-                .parse()
-                .unwrap();
+            let std: f64 = ck.get_meta("eval_return_std").unwrap().parse().unwrap();
             if s.context.name != "swimmer/joint-2/forward" {
                 assert!(
                     std <= 0.25 * mean.abs(),

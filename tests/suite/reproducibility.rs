@@ -197,7 +197,7 @@ type KillPoint = dyn Fn(&Path) -> bool;
 fn epochs_done(out: &Path) -> Option<usize> {
     let path = out.join("checkpoints/state.safetensors");
     let ck = Checkpoint::load(&path).ok()?;
-    ck.get_meta(&path, "epoch").ok()?.parse().ok()
+    ck.get_meta("epoch").ok()?.parse().ok()
 }
 
 #[test]

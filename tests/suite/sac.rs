@@ -45,7 +45,7 @@ fn sac_solves_inverted_pendulum_on_cpu() {
     t.train(&b, steps, &mut GroundTruth, &mut |_| {}).unwrap();
     let returns = eval(&t);
     let (mean, std) = mean_std(&returns);
-    let train: Vec<f64> = t.episodes[0]
+    let train: Vec<f64> = t.env_loop.episodes[0]
         .iter()
         .map(|e| e.ground_truth_return)
         .collect();
@@ -71,7 +71,7 @@ fn fingerprint<B: Backend>(b: &B, t: &SacTrainer<B>, m: usize) -> Fingerprint {
     let mut critic = unstack_params(&critic1, 2 * k, &critics, m);
     critic.extend(unstack_params(&critic1, 2 * k, &critics, k + m));
     let bits = |v: Vec<f32>| v.into_iter().map(f32::to_bits).collect::<Vec<_>>();
-    let eps = t.episodes[m]
+    let eps = t.env_loop.episodes[m]
         .iter()
         .map(|e| (e.length, e.ground_truth_return.to_bits()))
         .collect();
@@ -273,7 +273,7 @@ fn sac_replay_keeps_truncation_apart_from_termination() {
     };
     let mut t = pendulum_trainer(&b, config.clone(), &[1]);
     t.train(&b, 200, &mut GroundTruth, &mut |_| {}).unwrap();
-    let rb = &t.buffers[0];
+    let rb = &t.env_loop.buffers[0];
     let ends: Vec<usize> = (0..rb.len() - 1).filter(|&i| rb.get(i).4).collect();
     assert!(!ends.is_empty(), "random actions should drop the pendulum");
     for &i in &ends {
@@ -288,7 +288,7 @@ fn sac_replay_keeps_truncation_apart_from_termination() {
     let env = Env::gymnasium(EnvKind::Swimmer, 2).unwrap();
     let mut t = SacTrainer::new(&b, config, vec![env], &[2], 1).unwrap();
     t.train(&b, 1001, &mut GroundTruth, &mut |_| {}).unwrap();
-    let rb = &t.buffers[0];
+    let rb = &t.env_loop.buffers[0];
     assert!(
         (0..rb.len()).all(|i| !rb.get(i).4),
         "Swimmer never terminates"
@@ -301,8 +301,8 @@ fn sac_replay_keeps_truncation_apart_from_termination() {
         next, reset_obs,
         "a truncation bootstraps from the final obs, not the reset one"
     );
-    assert_eq!(t.episodes[0].len(), 1);
-    assert!(t.episodes[0][0].truncated && t.episodes[0][0].length == 1000);
+    assert_eq!(t.env_loop.episodes[0].len(), 1);
+    assert!(t.env_loop.episodes[0][0].truncated && t.env_loop.episodes[0][0].length == 1000);
 }
 
 /// The GPU backend's transfer counters count what happens (an upload, a write, a readback

@@ -391,8 +391,7 @@ fn learner_updates_and_resumes_bit_for_bit() {
     let mut ck = Checkpoint::default();
     l.save(&cpu, &mut ck, "sfm.").unwrap();
     let mut r = learner(&cpu, &config);
-    r.load(&cpu, &ck, std::path::Path::new("mem"), "sfm.")
-        .unwrap();
+    r.load(&cpu, &ck, "sfm.").unwrap();
     for _ in 0..3 {
         let a = l.update(&cpu, &batch, &expert).unwrap();
         let b = r.update(&cpu, &batch, &expert).unwrap();

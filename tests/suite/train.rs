@@ -443,7 +443,7 @@ fn learned_reward_ranks_expert_states_first_on_targets() {
             table.goal_of(c).name
         ));
         let ck = Checkpoint::load(&path).unwrap();
-        let policy = SacPolicy::from_checkpoint(&ck, &path, EnvKind::Swimmer).unwrap();
+        let policy = SacPolicy::from_checkpoint(&ck, EnvKind::Swimmer).unwrap();
         let act = |x: &[f64], a: &mut [f32]| policy.act(x, a);
         let lt = contrairl_gpu::algo::episodes::record(&make_env, &act, 1, 5).unwrap();
         let l = mean_reward(&c.name, &lt[0].obs);

@@ -30,7 +30,7 @@ pub fn train_ars(
         let seed = context_seed(job.seed, c);
         let mut ars = if o.train_state.is_file() {
             let ck = Checkpoint::load(&o.train_state)?;
-            let ars = Ars::from_checkpoint(&ck, &o.train_state, job.env)?;
+            let ars = Ars::from_checkpoint(&ck, job.env)?;
             progress.line(&format!(
                 "{}: resuming at iteration {} ({} env steps)",
                 c.name, ars.iteration, ars.env_steps

@@ -39,7 +39,7 @@ pub fn write_returns_table(out: &Path, table: &ContextTable) -> anyhow::Result<P
             continue;
         }
         let ck = Checkpoint::load(&o.policy)?;
-        let m = |k: &str| ck.get_meta(&o.policy, k).map(str::to_string);
+        let m = |k: &str| ck.get_meta(k).map(str::to_string);
         csv.push_str(&format!(
             "{},{},{},{},{},{},{},{}\n",
             c.name,

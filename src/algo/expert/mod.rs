@@ -95,10 +95,7 @@ fn trained_steps(job: &ExpertJob, c: &Context) -> anyhow::Result<Option<u64>> {
         return Ok(None);
     }
     let ck = Checkpoint::load(&o.policy)?;
-    let steps = ck
-        .get_meta(&o.policy, "train_env_steps")?
-        .parse()
-        .unwrap_or(0);
+    let steps = ck.get_meta("train_env_steps")?.parse().unwrap_or(0);
     Ok(Some(steps))
 }
 

@@ -29,10 +29,10 @@ impl ExpertPolicy {
 /// `reward-check`): its env, the policy and the checkpoint (with the evaluation metadata).
 pub fn load_policy(path: &Path) -> anyhow::Result<(EnvKind, ExpertPolicy, Checkpoint)> {
     let ck = Checkpoint::load(path)?;
-    let env: EnvKind = ck.get_meta(path, "env")?.parse()?;
-    let policy = match ck.get_meta(path, "policy")? {
-        "linear" => ExpertPolicy::Linear(LinearPolicy::from_checkpoint(&ck, path, env)?),
-        "sac_mlp" => ExpertPolicy::Sac(SacPolicy::from_checkpoint(&ck, path, env)?),
+    let env: EnvKind = ck.get_meta("env")?.parse()?;
+    let policy = match ck.get_meta("policy")? {
+        "linear" => ExpertPolicy::Linear(LinearPolicy::from_checkpoint(&ck, env)?),
+        "sac_mlp" => ExpertPolicy::Sac(SacPolicy::from_checkpoint(&ck, env)?),
         other => bail!("{}: unsupported policy kind `{other}`", path.display()),
     };
     Ok((env, policy, ck))

@@ -51,15 +51,15 @@ impl RunKey {
         }
     }
 
-    fn read(ck: &Checkpoint, path: &Path) -> anyhow::Result<Self> {
+    fn read(ck: &Checkpoint) -> anyhow::Result<Self> {
         Ok(RunKey {
             contexts: ck
-                .get_meta(path, "contexts")?
+                .get_meta("contexts")?
                 .split(',')
                 .map(str::to_string)
                 .collect(),
-            config: ck.get_meta(path, "sac_config")?.to_string(),
-            seed: ck.get_meta(path, "seed")?.to_string(),
+            config: ck.get_meta("sac_config")?.to_string(),
+            seed: ck.get_meta("seed")?.to_string(),
         })
     }
 
@@ -148,7 +148,7 @@ pub fn train_sac<B: Backend>(
     let state = sac_state_path(&job.out, &job.table, &job.contexts);
     let saved = if state.is_file() {
         let ck = Checkpoint::load(&state)?;
-        let key = RunKey::read(&ck, &state)?;
+        let key = RunKey::read(&ck)?;
         key.check(&todo, &config, job.seed, &state)?;
         Some((ck, key))
     } else {
@@ -171,11 +171,11 @@ pub fn train_sac<B: Backend>(
         .collect::<Result<Vec<_>, _>>()?;
     let mut trainer = SacTrainer::new(b, config, envs, &seeds, 0)?;
     if let Some((ck, _)) = &saved {
-        trainer.load_state(b, ck, &state, "sac.")?;
+        trainer.load_state(b, ck, "sac.")?;
         progress.line(&format!(
             "resuming the SAC run of {} context(s) at {} env steps from {}",
             train.len(),
-            trainer.timesteps,
+            trainer.env_loop.timesteps,
             state.display()
         ));
     }
@@ -186,17 +186,20 @@ pub fn train_sac<B: Backend>(
         train.len(),
         job.steps
     ));
-    progress.start(None, job.steps, trainer.timesteps as u64);
-    while trainer.timesteps < total {
-        if trainer.timesteps > 0 {
+    progress.start(None, job.steps, trainer.env_loop.timesteps as u64);
+    while trainer.env_loop.timesteps < total {
+        if trainer.env_loop.timesteps > 0 {
             // every chunk after a checkpoint starts here, resumed or not (as `train`'s epochs)
-            trainer.restart_episodes(restart_seed(job.seed, trainer.timesteps))?;
+            trainer.restart_episodes(restart_seed(job.seed, trainer.env_loop.timesteps))?;
         }
         let every = checkpoint_every as usize;
-        let next = ((trainer.timesteps / every + 1) * every).min(total);
-        trainer.train(b, next - trainer.timesteps, &mut GroundTruth, &mut |t| {
-            report(t, progress)
-        })?;
+        let next = ((trainer.env_loop.timesteps / every + 1) * every).min(total);
+        trainer.train(
+            b,
+            next - trainer.env_loop.timesteps,
+            &mut GroundTruth,
+            &mut |t| report(t, progress),
+        )?;
         let mut ck = Checkpoint::default();
         key.write(&mut ck);
         let replay = trainer.save_state(b, &mut ck, "sac.")?;
@@ -213,7 +216,7 @@ pub fn train_sac<B: Backend>(
             act: &act,
             checkpoint: policy.to_checkpoint(),
             trainer: Trainer::Sac,
-            train_env_steps: trainer.timesteps as u64,
+            train_env_steps: trainer.env_loop.timesteps as u64,
             seed: seeds[m],
         };
         evaluate_and_write(job, c, expert, progress)?;
@@ -224,8 +227,9 @@ pub fn train_sac<B: Backend>(
 /// The progress bar after an env step: every 1000 steps, each context's last episode return
 /// and the batch's mean rewards.
 fn report<B: Backend>(t: &SacTrainer<B>, progress: &mut dyn ExpertProgress) {
-    let status = t.timesteps.is_multiple_of(1000).then(|| {
+    let status = t.env_loop.timesteps.is_multiple_of(1000).then(|| {
         let last: Vec<String> = t
+            .env_loop
             .episodes
             .iter()
             .map(|e| {
@@ -233,7 +237,7 @@ fn report<B: Backend>(t: &SacTrainer<B>, progress: &mut dyn ExpertProgress) {
                     .map_or("-".into(), |e| format!("{:.0}", e.ground_truth_return))
             })
             .collect();
-        let r = &t.last_rewards;
+        let r = &t.env_loop.last_rewards;
         let mean = |v: &[f32]| v.iter().sum::<f32>() / v.len().max(1) as f32;
         format!(
             "last returns {} | batch reward: train {:.3}, ground truth {:.3}",
@@ -242,5 +246,5 @@ fn report<B: Backend>(t: &SacTrainer<B>, progress: &mut dyn ExpertProgress) {
             mean(&r.ground_truth_reward)
         )
     });
-    progress.advance(t.timesteps as u64, status);
+    progress.advance(t.env_loop.timesteps as u64, status);
 }

@@ -2,8 +2,6 @@
 //! evaluation, demos and checkpoints (acting during training draws on the engine,
 //! `Backend::policy_sample`).
 
-use std::path::Path;
-
 use crate::data::checkpoint::{Checkpoint, Tensor};
 use crate::engine::nn::MlpSpec;
 use crate::engine::Act;
@@ -87,14 +85,14 @@ impl SacPolicy {
 
     /// Loads a policy written by [`SacPolicy::to_checkpoint`] for an env of `kind`, checking
     /// every shape against the env's observation and action sizes.
-    pub fn from_checkpoint(ck: &Checkpoint, path: &Path, kind: EnvKind) -> anyhow::Result<Self> {
+    pub fn from_checkpoint(ck: &Checkpoint, kind: EnvKind) -> anyhow::Result<Self> {
         let (o, a) = (kind.obs_dim(), kind.action_dim());
         let hidden: Vec<usize> = ck
-            .get_meta(path, "hidden")?
+            .get_meta("hidden")?
             .split(',')
             .map(|h| h.trim().parse())
             .collect::<Result<_, _>>()
-            .map_err(|e| anyhow::anyhow!("{}: bad `hidden` metadata: {e}", path.display()))?;
+            .map_err(|e| anyhow::anyhow!("{}: bad `hidden` metadata: {e}", ck.source.display()))?;
         let mut sizes = vec![o];
         sizes.extend(&hidden);
         sizes.push(2 * a);
@@ -104,11 +102,11 @@ impl SacPolicy {
             hidden: Act::Relu,
             output: Act::Identity,
         };
-        let parse = |k: &str| -> anyhow::Result<String> { Ok(ck.get_meta(path, k)?.to_string()) };
-        let params = ck.tensor(path, "actor_params", &[spec.param_count()])?;
+        let parse = |k: &str| -> anyhow::Result<String> { Ok(ck.get_meta(k)?.to_string()) };
+        let params = ck.tensor("actor_params", &[spec.param_count()])?;
         let obs_norm = ObsNorm {
-            mean: ck.tensor(path, "obs_mean", &[o])?.to_vec(),
-            var: ck.tensor(path, "obs_var", &[o])?.to_vec(),
+            mean: ck.tensor("obs_mean", &[o])?.to_vec(),
+            var: ck.tensor("obs_var", &[o])?.to_vec(),
             count: parse("obs_count")?.parse()?,
             clip: parse("clip_obs")?.parse()?,
             enabled: parse("normalize_obs")?.parse()?,

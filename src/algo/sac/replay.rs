@@ -299,16 +299,14 @@ impl ReplayBuffer {
     /// `ck` (read from `path`), each of `capacity` transitions of `obs_dim` / `act_dim`.
     pub fn load_all(
         ck: &Checkpoint,
-        path: &std::path::Path,
         prefix: &str,
         models: usize,
         (obs_dim, act_dim, capacity): (usize, usize, usize),
     ) -> anyhow::Result<Vec<Self>> {
         (0..models)
             .map(|k| {
-                let mut get = |name: &str, len: usize| {
-                    take(ck, path, &format!("{prefix}replay.{k}.{name}"), len)
-                };
+                let mut get =
+                    |name: &str, len: usize| take(ck, &format!("{prefix}replay.{k}.{name}"), len);
                 Self::from_arrays(obs_dim, act_dim, capacity, &mut get)
             })
             .collect()

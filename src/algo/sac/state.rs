@@ -2,15 +2,12 @@
 //! moments, entropy coefficients, replay buffers, observation statistics), so an interrupted
 //! run continues exactly where it stopped.
 
-use std::path::Path;
-
 use crate::data::checkpoint::{Borrowed, Checkpoint, Tensor};
 use crate::engine::Backend;
 
 use crate::algo::params::{load_adam, put, save_adam, take};
 
 use super::obs_norm::ObsNorm;
-use super::replay::ReplayBuffer;
 use super::trainer::SacTrainer;
 use super::update::Sac;
 
@@ -36,46 +33,24 @@ impl<B: Backend> Sac<B> {
     }
 
     /// Restores what [`Sac::save_state`] wrote (same config and number of agents).
-    pub fn load_state(
-        &mut self,
-        b: &B,
-        ck: &Checkpoint,
-        path: &Path,
-        prefix: &str,
-    ) -> anyhow::Result<()> {
+    pub fn load_state(&mut self, b: &B, ck: &Checkpoint, prefix: &str) -> anyhow::Result<()> {
         let n = |buf: &B::Buf| b.len(buf);
-        let actor = take(ck, path, &format!("{prefix}actor"), n(&self.actor.params))?;
+        let actor = take(ck, &format!("{prefix}actor"), n(&self.actor.params))?;
         b.write(&mut self.actor.params, &actor)?;
-        let critic = take(ck, path, &format!("{prefix}critic"), n(&self.critic.params))?;
+        let critic = take(ck, &format!("{prefix}critic"), n(&self.critic.params))?;
         b.write(&mut self.critic.params, &critic)?;
         let target = take(
             ck,
-            path,
             &format!("{prefix}critic_target"),
             n(&self.critic_target.params),
         )?;
         b.write(&mut self.critic_target.params, &target)?;
-        let meta_u32 =
-            |key: String| -> anyhow::Result<u32> { Ok(ck.get_meta(path, &key)?.parse()?) };
+        let meta_u32 = |key: String| -> anyhow::Result<u32> { Ok(ck.get_meta(&key)?.parse()?) };
         let p = |name: &str| format!("{prefix}{name}");
-        load_adam(
-            b,
-            ck,
-            path,
-            &p("actor_opt"),
-            actor.len(),
-            &mut self.actor_opt,
-        )?;
-        load_adam(
-            b,
-            ck,
-            path,
-            &p("critic_opt"),
-            critic.len(),
-            &mut self.critic_opt,
-        )?;
-        let log_alpha = take(ck, path, &format!("{prefix}log_alpha"), self.models)?;
-        let alpha = ck.tensor(path, &format!("{prefix}alpha_opt"), &[self.models, 3])?;
+        load_adam(b, ck, &p("actor_opt"), actor.len(), &mut self.actor_opt)?;
+        load_adam(b, ck, &p("critic_opt"), critic.len(), &mut self.critic_opt)?;
+        let log_alpha = take(ck, &format!("{prefix}log_alpha"), self.models)?;
+        let alpha = ck.tensor(&format!("{prefix}alpha_opt"), &[self.models, 3])?;
         self.entropy.restore(b, &log_alpha, &alpha)?;
         self.updates = meta_u32(format!("{prefix}updates"))?;
         Ok(())
@@ -92,35 +67,24 @@ impl<B: Backend> SacTrainer<B> {
         prefix: &str,
     ) -> anyhow::Result<Vec<Borrowed<'a>>> {
         self.sac.save_state(b, ck, prefix)?;
-        let replay = ReplayBuffer::save_all(&self.buffers, ck, prefix);
         for (k, n) in self.obs_norm.iter().enumerate() {
             let mut v = n.mean.clone();
             v.extend(&n.var);
             v.push(n.count);
             ck.insert(&format!("{prefix}obs_norm.{k}"), Tensor::f64(&[v.len()], v));
         }
-        ck.meta(&format!("{prefix}timesteps"), self.timesteps);
-        Ok(replay)
+        Ok(self.env_loop.save_state(ck, prefix))
     }
 
     /// Restores what [`SacTrainer::save_state`] wrote. The envs are not part of the state:
     /// the caller restarts their episodes (see [`SacTrainer::restart_episodes`]).
-    pub fn load_state(
-        &mut self,
-        b: &B,
-        ck: &Checkpoint,
-        path: &Path,
-        prefix: &str,
-    ) -> anyhow::Result<()> {
-        self.sac.load_state(b, ck, path, prefix)?;
-        let (o, a, cap) = (
-            self.sac.obs_dim,
-            self.sac.act_dim,
-            self.sac.config.buffer_size,
-        );
-        self.buffers = ReplayBuffer::load_all(ck, path, prefix, self.models(), (o, a, cap))?;
+    pub fn load_state(&mut self, b: &B, ck: &Checkpoint, prefix: &str) -> anyhow::Result<()> {
+        self.sac.load_state(b, ck, prefix)?;
+        self.env_loop
+            .load_state(ck, prefix, self.sac.config.buffer_size)?;
+        let o = self.sac.obs_dim;
         for k in 0..self.models() {
-            let v = ck.tensor(path, &format!("{prefix}obs_norm.{k}"), &[2 * o + 1])?;
+            let v = ck.tensor(&format!("{prefix}obs_norm.{k}"), &[2 * o + 1])?;
             let old = &self.obs_norm[k];
             self.obs_norm[k] = ObsNorm {
                 mean: v[..o].to_vec(),
@@ -130,7 +94,6 @@ impl<B: Backend> SacTrainer<B> {
                 enabled: old.enabled,
             };
         }
-        self.timesteps = ck.get_meta(path, &format!("{prefix}timesteps"))?.parse()?;
         Ok(())
     }
 }

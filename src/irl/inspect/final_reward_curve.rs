@@ -136,7 +136,7 @@ pub fn measure<B: Backend>(
             .iter()
             .map(|c| {
                 let path = policy_path(&dir, table, c);
-                SacPolicy::from_checkpoint(&Checkpoint::load(&path)?, &path, table.env)
+                SacPolicy::from_checkpoint(&Checkpoint::load(&path)?, table.env)
             })
             .collect::<anyhow::Result<Vec<_>>>()?;
         let evals = evaluate(

@@ -71,7 +71,7 @@ pub fn measure<B: Backend>(
         )
     })?;
     let dims = (table.env.obs_dim(), table.env.action_dim(), capacity);
-    let buffers = ReplayBuffer::load_all(&ck, &path, prefix, table.contexts.len(), dims)?;
+    let buffers = ReplayBuffer::load_all(&ck, prefix, table.contexts.len(), dims)?;
     let mut contexts = Vec::with_capacity(table.contexts.len());
     for (c, buffer) in table.contexts.iter().zip(&buffers) {
         let k = c.id;

@@ -70,7 +70,7 @@ fn policies(run: &Path, table: &ContextTable) -> anyhow::Result<Vec<SacPolicy>> 
         .iter()
         .map(|c| {
             let path = policy_path(&run.join("checkpoints/policies"), table, c);
-            SacPolicy::from_checkpoint(&Checkpoint::load(&path)?, &path, table.env)
+            SacPolicy::from_checkpoint(&Checkpoint::load(&path)?, table.env)
         })
         .collect()
 }

@@ -3,11 +3,7 @@
 //! train on its own successor features; the networks live in the model, this holds the envs
 //! and replay).
 
-use std::path::Path;
-
-use crate::algo::sac::replay::ReplayBuffer;
-use crate::algo::sac::trainer::RewardLog;
-use crate::algo::sac::{SacPolicy, SacTrainer};
+use crate::algo::sac::{EnvLoop, SacPolicy, SacTrainer};
 use crate::data::checkpoint::{Borrowed, Checkpoint};
 use crate::engine::Backend;
 use crate::irl::method::{PolicyAgent, RewardModel};
@@ -31,31 +27,11 @@ pub(super) fn policy_agent<B: Backend>(
 }
 
 impl<B: Backend> Learner<B> {
-    pub(super) fn models(&self) -> usize {
+    /// The envs, replay buffers, step count and episode logs of either learner.
+    pub(super) fn env_loop(&self) -> &EnvLoop {
         match self {
-            Learner::Sac(t) => t.models(),
-            Learner::Td3(t) => t.models(),
-        }
-    }
-
-    pub(super) fn buffers(&self) -> &[ReplayBuffer] {
-        match self {
-            Learner::Sac(t) => &t.buffers,
-            Learner::Td3(t) => &t.buffers,
-        }
-    }
-
-    pub(super) fn timesteps(&self) -> usize {
-        match self {
-            Learner::Sac(t) => t.timesteps,
-            Learner::Td3(t) => t.timesteps,
-        }
-    }
-
-    pub(super) fn last_rewards(&self) -> &RewardLog {
-        match self {
-            Learner::Sac(t) => &t.last_rewards,
-            Learner::Td3(t) => &t.last_rewards,
+            Learner::Sac(t) => &t.env_loop,
+            Learner::Td3(t) => &t.env_loop,
         }
     }
 
@@ -95,10 +71,10 @@ impl<B: Backend> Learner<B> {
         }
     }
 
-    pub(super) fn load_state(&mut self, b: &B, ck: &Checkpoint, path: &Path) -> anyhow::Result<()> {
+    pub(super) fn load_state(&mut self, b: &B, ck: &Checkpoint) -> anyhow::Result<()> {
         match self {
-            Learner::Sac(t) => t.load_state(b, ck, path, "sac."),
-            Learner::Td3(t) => t.load_state(ck, path, "td3."),
+            Learner::Sac(t) => t.load_state(b, ck, "sac."),
+            Learner::Td3(t) => t.load_state(ck, "td3."),
         }
     }
 }

@@ -177,11 +177,11 @@ pub fn resume<B: Backend>(
         return st.run(1, progress);
     }
     let ck = Checkpoint::load_verified(&path)?;
-    ensure_method(&ck, &path, spec.method)?;
-    let done: usize = ck.get_meta(&path, "epoch")?.parse()?;
-    st.model.load(b, &ck, &path)?;
-    st.trainer.load_state(b, &ck, &path)?;
-    st.wall_before = ck.get_meta(&path, "wall_s")?.parse()?;
+    ensure_method(&ck, spec.method)?;
+    let done: usize = ck.get_meta("epoch")?.parse()?;
+    st.model.load(b, &ck)?;
+    st.trainer.load_state(b, &ck)?;
+    st.wall_before = ck.get_meta("wall_s")?.parse()?;
     st.rows = read_rows(&dir.join("metrics.jsonl"))?
         .into_iter()
         .filter(|r| r.epoch <= done)
@@ -328,7 +328,7 @@ impl<'a, B: Backend> State<'a, B> {
                     epoch,
                     seed,
                     pool: &self.pool,
-                    buffers: self.trainer.buffers(),
+                    buffers: &self.trainer.env_loop().buffers,
                     contexts: &self.ctx_ids,
                 };
                 times.time("reward learning", || self.model.learn(b, &data))?
@@ -357,7 +357,7 @@ impl<'a, B: Backend> State<'a, B> {
         let start = Instant::now();
         self.policy_steps(n, ground_truth, progress)?;
         match &mut self.trainer {
-            Learner::Sac(t) => times.merge(std::mem::take(&mut t.times)),
+            Learner::Sac(t) => times.merge(std::mem::take(&mut t.env_loop.times)),
             Learner::Td3(_) => times.add("policy steps", start),
         }
         Ok(())
@@ -405,7 +405,7 @@ impl<'a, B: Backend> State<'a, B> {
     }
 
     fn policies(&mut self) -> anyhow::Result<Vec<SacPolicy>> {
-        (0..self.trainer.models())
+        (0..self.trainer.env_loop().models())
             .map(|m| self.trainer.policy(self.b, self.model.as_mut(), m))
             .collect()
     }

@@ -71,7 +71,7 @@ impl<B: Backend> State<'_, B> {
             })
             .unzip();
         let r_epoch = pearson(&x, &y);
-        let rewards = self.trainer.last_rewards().clone();
+        let rewards = self.trainer.env_loop().last_rewards.clone();
         for (m, e) in evals.iter().enumerate() {
             let (gt, gt_std) = e.ground_truth();
             let (lr, lr_std) = e.learned();
@@ -88,7 +88,7 @@ impl<B: Backend> State<'_, B> {
                 epoch,
                 context: e.context.clone(),
                 split: e.split.clone(),
-                env_steps: self.trainer.timesteps(),
+                env_steps: self.trainer.env_loop().timesteps,
                 wall_s: wall,
                 ground_truth_return: gt,
                 ground_truth_return_std: gt_std,
@@ -149,7 +149,7 @@ impl<B: Backend> State<'_, B> {
             mean("source", &|r| r.normalized_score),
             r_epoch.map(|r| format!("{r:.3}")).unwrap_or_else(|| "n/a".into()),
             losses.total,
-            self.trainer.timesteps(),
+            self.trainer.env_loop().timesteps,
         ))
     }
 }

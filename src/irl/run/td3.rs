@@ -4,19 +4,13 @@
 //! `train_freq` env steps through [`PolicyAgent`]. It shares SAC's env stepping, replay and
 //! schedule settings (`[policy]`), so budgets match the other methods.
 
-use std::path::Path;
-
-use rand::{Rng, SeedableRng};
-use rand_chacha::ChaCha8Rng;
+use rand::Rng;
 use rand_distr::StandardNormal;
 
-use crate::algo::sac::policy::unscale;
-use crate::algo::sac::replay::{ReplayBuffer, SampledBatch};
-use crate::algo::sac::trainer::{EpisodeLog, RewardLog, RunningEpisode};
-use crate::algo::sac::{SacConfig, SacPolicy};
+use crate::algo::sac::{EnvLoop, SacConfig, SacPolicy};
 use crate::data::checkpoint::{Borrowed, Checkpoint};
 use crate::engine::Backend;
-use crate::envs::{Env, VecEnv};
+use crate::envs::Env;
 use crate::irl::learned_reward::batch_rows;
 use crate::irl::protocol::expert_pool::StateNorm;
 
@@ -27,17 +21,8 @@ pub struct Td3Trainer {
     pub config: SacConfig,
     /// σ of the exploration noise (`sfm.action_noise`).
     pub action_noise: f32,
-    pub envs: VecEnv,
-    pub buffers: Vec<ReplayBuffer>,
-    rngs: Vec<ChaCha8Rng>,
-    ctrl_range: Vec<(f64, f64)>,
-    /// Env steps taken by each agent.
-    pub timesteps: usize,
-    running: Vec<RunningEpisode>,
-    /// Finished episodes per agent.
-    pub episodes: Vec<Vec<EpisodeLog>>,
-    pub last_rewards: RewardLog,
-    batch: SampledBatch,
+    /// The envs, replay buffers, host RNGs and episode logs.
+    pub env_loop: EnvLoop,
 }
 
 impl Td3Trainer {
@@ -48,36 +33,16 @@ impl Td3Trainer {
         seeds: &[u64],
         threads: usize,
     ) -> anyhow::Result<Self> {
-        anyhow::ensure!(
-            config.batch_size > 0 && config.train_freq > 0,
-            "batch size and train freq must be positive"
-        );
-        let kind = envs[0].kind();
-        let ctrl_range = Env::load_model(kind)?.ctrl_range();
-        let envs = VecEnv::new(envs, threads)?;
-        let (o, a, m) = (envs.obs_dim(), envs.act_dim(), seeds.len());
+        let rng_seeds: Vec<u64> = seeds.iter().map(|&s| s ^ 0x7D3).collect();
         Ok(Td3Trainer {
-            buffers: (0..m)
-                .map(|_| ReplayBuffer::new(o, a, config.buffer_size))
-                .collect(),
-            rngs: seeds
-                .iter()
-                .map(|&s| ChaCha8Rng::seed_from_u64(s ^ 0x7D3))
-                .collect(),
-            ctrl_range,
-            timesteps: 0,
-            running: vec![RunningEpisode::default(); m],
-            episodes: vec![Vec::new(); m],
-            last_rewards: RewardLog::default(),
-            batch: SampledBatch::default(),
+            env_loop: EnvLoop::new(envs, threads, &config, &rng_seeds)?,
             config,
             action_noise,
-            envs,
         })
     }
 
     pub fn models(&self) -> usize {
-        self.buffers.len()
+        self.env_loop.models()
     }
 
     /// Actions of every agent in `[-1, 1]`, `(M, A)`: uniform before `learning_starts`, else
@@ -88,21 +53,16 @@ impl Td3Trainer {
         agent: &mut dyn PolicyAgent<B>,
         norm: &StateNorm,
     ) -> anyhow::Result<Vec<f32>> {
-        let (m, a) = (self.models(), self.envs.act_dim());
-        if self.timesteps < self.config.learning_starts {
-            let mut out = vec![0.0f32; m * a];
-            for (row, rng) in out.chunks_exact_mut(a).zip(&mut self.rngs) {
-                row.iter_mut()
-                    .for_each(|v| *v = rng.gen_range(-1.0f32..1.0));
-            }
-            return Ok(out);
+        let el = &mut self.env_loop;
+        if el.warming_up(&self.config) {
+            return Ok(el.uniform_actions());
         }
         let mut x = Vec::new();
-        self.envs.observations(&mut x);
+        el.envs.observations(&mut x);
         let mut x: Vec<f32> = x.iter().map(|&v| v as f32).collect();
         norm.apply(&mut x);
         let mut out = agent.act(b, &x)?;
-        for (row, rng) in out.chunks_exact_mut(a).zip(&mut self.rngs) {
+        for (row, rng) in out.chunks_exact_mut(el.envs.act_dim()).zip(&mut el.rngs) {
             for v in row {
                 let n: f32 = rng.sample(StandardNormal);
                 *v = (*v + self.action_noise * n).clamp(-1.0, 1.0);
@@ -120,64 +80,17 @@ impl Td3Trainer {
         norm: &StateNorm,
         contexts: &[(u32, u32)],
     ) -> anyhow::Result<()> {
-        let (m, o, a) = (self.models(), self.envs.obs_dim(), self.envs.act_dim());
-        let mut obs = Vec::new();
-        self.envs.observations(&mut obs);
         let actions = self.actions(b, agent, norm)?;
-        let mut env_actions = actions.clone();
-        for row in env_actions.chunks_exact_mut(a) {
-            unscale(&self.ctrl_range, row);
-        }
-        let out = self.envs.step(&env_actions)?;
-        for k in 0..m {
-            // a finished episode was reset already: its true last observation is `final_obs`
-            // (truncated → bootstrapped from it, terminated → not)
-            let now = self.envs.envs()[k].obs();
-            if let Some(log) = self.running[k].record(
-                &mut self.buffers[k],
-                &obs[k * o..(k + 1) * o],
-                &actions[k * a..(k + 1) * a],
-                &out.outcomes[k],
-                out.final_obs[k].as_deref().unwrap_or(now),
-                self.timesteps + 1,
-            ) {
-                self.episodes[k].push(log);
+        self.env_loop.step(&actions)?;
+        if self.env_loop.update_due(&self.config) {
+            for _ in 0..self.config.gradient_steps {
+                self.env_loop.sample(self.config.batch_size);
+                let batch = &self.env_loop.batch;
+                let rows = batch_rows(batch, norm, contexts);
+                let r = agent.update(b, &rows, &batch.actions)?;
+                self.env_loop.log_rewards(&r);
             }
         }
-        self.timesteps += 1;
-        let c = &self.config;
-        if self.timesteps > c.learning_starts && self.timesteps.is_multiple_of(c.train_freq) {
-            for _ in 0..c.gradient_steps {
-                self.train_once(b, agent, norm, contexts)?;
-            }
-        }
-        Ok(())
-    }
-
-    fn train_once<B: Backend>(
-        &mut self,
-        b: &B,
-        agent: &mut dyn PolicyAgent<B>,
-        norm: &StateNorm,
-        contexts: &[(u32, u32)],
-    ) -> anyhow::Result<()> {
-        let (m, o, a, bs) = (
-            self.models(),
-            self.envs.obs_dim(),
-            self.envs.act_dim(),
-            self.config.batch_size,
-        );
-        self.batch.clear(m, bs, o, a);
-        for k in 0..m {
-            self.buffers[k].sample_into(&mut self.rngs[k], bs, &mut self.batch);
-        }
-        let rows = batch_rows(&self.batch, norm, contexts);
-        let r = agent.update(b, &rows, &self.batch.actions)?;
-        let mean = |v: &[f32], k: usize| v[k * bs..(k + 1) * bs].iter().sum::<f32>() / bs as f32;
-        self.last_rewards = RewardLog {
-            train_reward: (0..m).map(|k| mean(&r, k)).collect(),
-            ground_truth_reward: (0..m).map(|k| mean(&self.batch.env_reward, k)).collect(),
-        };
         Ok(())
     }
 
@@ -188,17 +101,8 @@ impl Td3Trainer {
         agent: &mut dyn PolicyAgent<B>,
         seed: u64,
     ) -> anyhow::Result<()> {
-        for k in 0..self.models() {
-            let s = seed
-                .wrapping_mul(0x9E37_79B9_7F4A_7C15)
-                .wrapping_add(k as u64);
-            self.envs.env_mut(k).seed(s);
-            self.rngs[k] = ChaCha8Rng::seed_from_u64(s ^ 0x7D3);
-            self.running[k] = RunningEpisode::default();
-        }
         agent.reseed(seed);
-        self.envs.reset_all()?;
-        Ok(())
+        self.env_loop.restart_episodes(seed, 0x7D3)
     }
 
     /// Agent `m`'s deterministic policy.
@@ -213,26 +117,18 @@ impl Td3Trainer {
             spec,
             params,
             obs_norm,
-            ctrl_range: self.ctrl_range.clone(),
+            ctrl_range: self.env_loop.ctrl_range().to_vec(),
         })
     }
 
     /// The step count under `prefix` into `ck`, and the replay buffers borrowed, for
     /// [`Checkpoint::save_with`] (the networks are the model's).
     pub fn save_state<'a>(&'a self, ck: &mut Checkpoint, prefix: &str) -> Vec<Borrowed<'a>> {
-        let replay = ReplayBuffer::save_all(&self.buffers, ck, prefix);
-        ck.meta(&format!("{prefix}timesteps"), self.timesteps);
-        replay
+        self.env_loop.save_state(ck, prefix)
     }
 
-    pub fn load_state(&mut self, ck: &Checkpoint, path: &Path, prefix: &str) -> anyhow::Result<()> {
-        let (o, a, cap) = (
-            self.envs.obs_dim(),
-            self.envs.act_dim(),
-            self.config.buffer_size,
-        );
-        self.buffers = ReplayBuffer::load_all(ck, path, prefix, self.models(), (o, a, cap))?;
-        self.timesteps = ck.get_meta(path, &format!("{prefix}timesteps"))?.parse()?;
-        Ok(())
+    pub fn load_state(&mut self, ck: &Checkpoint, prefix: &str) -> anyhow::Result<()> {
+        self.env_loop
+            .load_state(ck, prefix, self.config.buffer_size)
     }
 }

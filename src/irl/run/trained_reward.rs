@@ -72,19 +72,19 @@ pub fn load_reward<B: Backend + 'static>(b: &B, dir: &Path) -> anyhow::Result<Tr
         dir.display()
     );
     let ck = Checkpoint::load_verified(&path)?;
-    ensure_method(&ck, &path, spec.method)?;
+    ensure_method(&ck, spec.method)?;
     let mut model = registry::build(spec.method, b, &config, &table, None)?;
-    model.load(b, &ck, &path)?;
+    model.load(b, &ck)?;
     let o = kind.obs_dim();
     let norm = StateNorm {
-        mean: ck.tensor(&path, "state_norm.mean", &[o])?.to_vec(),
-        std: ck.tensor(&path, "state_norm.std", &[o])?.to_vec(),
+        mean: ck.tensor("state_norm.mean", &[o])?.to_vec(),
+        std: ck.tensor("state_norm.std", &[o])?.to_vec(),
     };
     Ok(TrainedReward {
         model,
         norm,
         table,
         spec,
-        epoch: ck.get_meta(&path, "epoch")?.parse()?,
+        epoch: ck.get_meta("epoch")?.parse()?,
     })
 }

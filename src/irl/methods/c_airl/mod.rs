@@ -21,8 +21,6 @@ pub mod config;
 pub mod model;
 pub mod norm;
 
-use std::path::Path;
-
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 
@@ -235,10 +233,9 @@ impl<B: Backend> RewardModel<B> for CAirl<B> {
         Ok(())
     }
 
-    fn load(&mut self, b: &B, ck: &Checkpoint, path: &Path) -> anyhow::Result<()> {
-        self.disc.load(b, ck, path, NAME)?;
-        self.norm =
-            RunningNorm::from_array(&ck.tensor(path, &format!("{NAME}.reward_norm"), &[3])?);
+    fn load(&mut self, b: &B, ck: &Checkpoint) -> anyhow::Result<()> {
+        self.disc.load(b, ck, NAME)?;
+        self.norm = RunningNorm::from_array(&ck.tensor(&format!("{NAME}.reward_norm"), &[3])?);
         Ok(())
     }
 }

@@ -375,20 +375,14 @@ impl<B: Backend> Discriminator<B> {
         Ok(())
     }
 
-    pub fn load(
-        &mut self,
-        b: &B,
-        ck: &Checkpoint,
-        path: &std::path::Path,
-        name: &str,
-    ) -> anyhow::Result<()> {
+    pub fn load(&mut self, b: &B, ck: &Checkpoint, name: &str) -> anyhow::Result<()> {
         let mut parts = [
             ("g.hyper", &mut self.g.input.ctx.params, &mut self.opt_hyper),
             ("g.trunk", &mut self.g.trunk.params, &mut self.opt_trunk),
             ("h", &mut self.h.params, &mut self.opt_h),
         ];
-        load_trained(b, ck, path, name, &mut parts)?;
-        self.updates = ck.get_meta(path, &format!("{name}.updates"))?.parse()?;
+        load_trained(b, ck, name, &mut parts)?;
+        self.updates = ck.get_meta(&format!("{name}.updates"))?.parse()?;
         self.sync(b)
     }
 }

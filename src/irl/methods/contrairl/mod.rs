@@ -27,8 +27,6 @@ pub mod config;
 pub mod model;
 pub mod space;
 
-use std::path::Path;
-
 use crate::data::checkpoint::Checkpoint;
 use crate::engine::Backend;
 use crate::irl::method::{
@@ -165,13 +163,13 @@ impl<B: Backend> RewardModel<B> for ContraModel<B> {
         Ok(())
     }
 
-    fn load(&mut self, b: &B, ck: &Checkpoint, path: &Path) -> anyhow::Result<()> {
-        self.dynamics.load(b, ck, path, "dynamics")?;
-        self.goal.load(b, ck, path, "goal")?;
+    fn load(&mut self, b: &B, ck: &Checkpoint) -> anyhow::Result<()> {
+        self.dynamics.load(b, ck, "dynamics")?;
+        self.goal.load(b, ck, "goal")?;
         if let Some(j) = &mut self.joint {
-            j.space.load(b, ck, path, "joint")?;
+            j.space.load(b, ck, "joint")?;
         }
-        self.updates = ck.get_meta(path, "encoder_updates")?.parse()?;
+        self.updates = ck.get_meta("encoder_updates")?.parse()?;
         Ok(())
     }
 

@@ -373,13 +373,7 @@ impl<B: Backend> Space<B> {
         Ok(())
     }
 
-    pub(super) fn load(
-        &mut self,
-        b: &B,
-        ck: &Checkpoint,
-        path: &std::path::Path,
-        name: &str,
-    ) -> anyhow::Result<()> {
+    pub(super) fn load(&mut self, b: &B, ck: &Checkpoint, name: &str) -> anyhow::Result<()> {
         let mut parts = [
             (
                 "hyper",
@@ -388,20 +382,12 @@ impl<B: Backend> Space<B> {
             ),
             ("trunk", &mut self.encoder.trunk.params, &mut self.opt_trunk),
         ];
-        load_trained(b, ck, path, name, &mut parts)?;
+        load_trained(b, ck, name, &mut parts)?;
         self.sync_infer(b)?;
         let c = &mut self.centroids;
-        let data = ck.tensor(
-            path,
-            &format!("{name}.centroids"),
-            &[c.groups, c.bins, c.dim],
-        )?;
+        let data = ck.tensor(&format!("{name}.centroids"), &[c.groups, c.bins, c.dim])?;
         c.data = data.iter().map(|&x| x as f32).collect();
-        let counts = ck.tensor(
-            path,
-            &format!("{name}.centroid_counts"),
-            &[c.groups, c.bins],
-        )?;
+        let counts = ck.tensor(&format!("{name}.centroid_counts"), &[c.groups, c.bins])?;
         c.counts = counts.iter().map(|&x| x as u32).collect();
         Ok(())
     }

@@ -261,7 +261,6 @@ impl<B: Backend> FeatureOpt<B> {
         b: &B,
         f: &mut Features<B>,
         ck: &Checkpoint,
-        path: &std::path::Path,
         name: &str,
     ) -> anyhow::Result<()> {
         let Features { net, head, .. } = f;
@@ -274,6 +273,6 @@ impl<B: Backend> FeatureOpt<B> {
             .zip(&mut self.opts)
             .map(|((p, params), opt)| (p.key(), params, opt))
             .collect();
-        load_trained(b, ck, path, name, &mut parts)
+        load_trained(b, ck, name, &mut parts)
     }
 }

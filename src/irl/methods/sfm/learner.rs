@@ -557,22 +557,15 @@ impl<B: Backend> SfLearner<B> {
         Ok(())
     }
 
-    pub fn load(
-        &mut self,
-        b: &B,
-        ck: &Checkpoint,
-        path: &std::path::Path,
-        prefix: &str,
-    ) -> anyhow::Result<()> {
+    pub fn load(&mut self, b: &B, ck: &Checkpoint, prefix: &str) -> anyhow::Result<()> {
         let n = b.len(&self.actor.params);
         b.write(
             &mut self.actor.params,
-            &take(ck, path, &format!("{prefix}actor"), n)?,
+            &take(ck, &format!("{prefix}actor"), n)?,
         )?;
         load_adam(
             b,
             ck,
-            path,
             &format!("{prefix}actor.adam"),
             n,
             &mut self.actor_opt,
@@ -581,16 +574,15 @@ impl<B: Backend> SfLearner<B> {
             let n = b.len(&self.psi[k].params);
             b.write(
                 &mut self.psi[k].params,
-                &take(ck, path, &format!("{prefix}psi{k}"), n)?,
+                &take(ck, &format!("{prefix}psi{k}"), n)?,
             )?;
             b.write(
                 &mut self.psi_target[k].params,
-                &take(ck, path, &format!("{prefix}psi{k}.target"), n)?,
+                &take(ck, &format!("{prefix}psi{k}.target"), n)?,
             )?;
             load_adam(
                 b,
                 ck,
-                path,
                 &format!("{prefix}psi{k}.adam"),
                 n,
                 &mut self.psi_opt[k],
@@ -598,14 +590,14 @@ impl<B: Backend> SfLearner<B> {
         }
         let d = self.config.features;
         let sums = ck
-            .tensor(path, &format!("{prefix}ema"), &[self.models * d])?
+            .tensor(&format!("{prefix}ema"), &[self.models * d])?
             .to_vec();
-        let n_ema: u32 = ck.get_meta(path, &format!("{prefix}ema.n"))?.parse()?;
+        let n_ema: u32 = ck.get_meta(&format!("{prefix}ema.n"))?.parse()?;
         for (k, e) in self.ema.iter_mut().enumerate() {
             e.sum = sums[k * d..(k + 1) * d].to_vec();
             e.n = n_ema;
         }
-        self.updates = ck.get_meta(path, &format!("{prefix}updates"))?.parse()?;
+        self.updates = ck.get_meta(&format!("{prefix}updates"))?.parse()?;
         Ok(())
     }
 }

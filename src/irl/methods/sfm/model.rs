@@ -8,8 +8,6 @@
 //! (the learner does not keep its own running statistics), so the expert states bootstrap ψ
 //! directly and the exported policy folds that normalisation into its [`ObsNorm`].
 
-use std::path::Path;
-
 use rand::Rng;
 
 use crate::algo::sac::obs_norm::ObsNorm;
@@ -313,15 +311,15 @@ impl<B: Backend> RewardModel<B> for Sfm<B> {
         Ok(())
     }
 
-    fn load(&mut self, b: &B, ck: &Checkpoint, path: &Path) -> anyhow::Result<()> {
+    fn load(&mut self, b: &B, ck: &Checkpoint) -> anyhow::Result<()> {
         self.opt
-            .load(b, &mut self.features, ck, path, &format!("{NAME}.features"))?;
+            .load(b, &mut self.features, ck, &format!("{NAME}.features"))?;
         self.infer.copy_from(b, &self.features)?;
-        self.learner.load(b, ck, path, &format!("{NAME}."))?;
+        self.learner.load(b, ck, &format!("{NAME}."))?;
         self.expert_sf = ck
-            .tensor(path, &format!("{NAME}.expert_sf"), &[self.expert_sf.len()])?
+            .tensor(&format!("{NAME}.expert_sf"), &[self.expert_sf.len()])?
             .to_vec();
-        let s = ck.tensor(path, &format!("{NAME}.phase_stats"), &[4])?;
+        let s = ck.tensor(&format!("{NAME}.phase_stats"), &[4])?;
         self.stats = PhaseStats {
             sf: s[0],
             actor: s[1],

@@ -32,8 +32,6 @@ pub mod ops;
 pub mod penalty;
 pub mod vae;
 
-use std::path::Path;
-
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 
@@ -264,7 +262,7 @@ impl<B: Backend> RewardModel<B> for Trairl<B> {
         self.nets.save(b, ck, NAME)
     }
 
-    fn load(&mut self, b: &B, ck: &Checkpoint, path: &Path) -> anyhow::Result<()> {
-        self.nets.load(b, ck, path, NAME)
+    fn load(&mut self, b: &B, ck: &Checkpoint) -> anyhow::Result<()> {
+        self.nets.load(b, ck, NAME)
     }
 }

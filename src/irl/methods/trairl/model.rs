@@ -783,13 +783,7 @@ impl<B: Backend> Nets<B> {
         Ok(())
     }
 
-    pub fn load(
-        &mut self,
-        b: &B,
-        ck: &Checkpoint,
-        path: &std::path::Path,
-        name: &str,
-    ) -> anyhow::Result<()> {
+    pub fn load(&mut self, b: &B, ck: &Checkpoint, name: &str) -> anyhow::Result<()> {
         let mut parts = [
             (
                 "encoder.hyper",
@@ -805,9 +799,9 @@ impl<B: Backend> Nets<B> {
             ("critic", &mut self.critic.params, &mut self.opt_critic),
             ("reward", &mut self.reward.params, &mut self.opt_reward),
         ];
-        load_trained(b, ck, path, name, &mut parts)?;
+        load_trained(b, ck, name, &mut parts)?;
         for (i, k) in ["critic", "vae", "reward"].iter().enumerate() {
-            self.updates[i] = ck.get_meta(path, &format!("{name}.updates.{k}"))?.parse()?;
+            self.updates[i] = ck.get_meta(&format!("{name}.updates.{k}"))?.parse()?;
         }
         self.sync(b)
     }
