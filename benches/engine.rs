@@ -7,7 +7,7 @@
 
 use criterion::{criterion_group, criterion_main, Criterion};
 
-use contrairl_gpu::engine::nn::{Encoder, EncoderSpec, Mlp, MlpSpec};
+use contrairl_gpu::engine::nn::{Encoder, EncoderSpec, InContext, Mlp, MlpSpec};
 use contrairl_gpu::engine::testing::{ints, scalar_cross, uniform, unit_rows};
 use contrairl_gpu::engine::{Act, Backend, CpuBackend, CrossSpec, PairwiseSpec};
 
@@ -82,8 +82,9 @@ fn encoder(c: &mut Criterion) {
         let mut enc = Encoder::new(&b, spec, n, 1).unwrap();
         c.bench_function(&format!("{name} encoder fwd+bwd N=4800"), |bench| {
             bench.iter(|| {
-                enc.forward(&b, &desc, &s, &ids).unwrap();
-                enc.backward(&b, &desc, &s, &ids, &dz).unwrap();
+                enc.forward(&b, InContext::new(&desc, &s, &ids)).unwrap();
+                enc.backward(&b, InContext::new(&desc, &s, &ids), &dz)
+                    .unwrap();
             })
         });
     }

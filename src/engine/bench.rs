@@ -7,7 +7,7 @@ use std::time::{Duration, Instant};
 use super::cpu::gemm::{gemm, GemmLib};
 use super::devices::DeviceRequest;
 use super::error::Result;
-use super::nn::{Encoder, EncoderSpec, Mlp, MlpSpec};
+use super::nn::{Encoder, EncoderSpec, InContext, Mlp, MlpSpec};
 use super::shapes::{Act, PairwiseSpec};
 use super::testing::{ints, uniform, unit_rows};
 use super::{Backend, CpuBackend, GpuBackend};
@@ -211,8 +211,8 @@ fn encoder_case<B: Backend>(
     );
     let mut enc = Encoder::new(b, spec, n, 1)?;
     let (calls, secs, best) = time(min_time, || {
-        enc.forward(b, &d, &s, &ids)?;
-        enc.backward(b, &d, &s, &ids, &dz)?;
+        enc.forward(b, InContext::new(&d, &s, &ids))?;
+        enc.backward(b, InContext::new(&d, &s, &ids), &dz)?;
         b.read(&enc.input.ctx.grads).map(|_| ())
     })?;
     Ok(Timed {

@@ -234,15 +234,7 @@ mod tests {
     fn push(buffers: &mut [ReplayBuffer], ordinal: usize) {
         for (k, rb) in buffers.iter_mut().enumerate() {
             let x = [k as f64 + ordinal as f64 / 100.0, 0.0];
-            rb.push(&Transition {
-                obs: &x,
-                action: &[0.0],
-                reward: 0.0,
-                next_obs: &x,
-                terminated: false,
-                truncated: false,
-                next_phase: 0.0,
-            });
+            rb.push(&Transition::standing(&x, 0.0, 0.0));
         }
     }
 

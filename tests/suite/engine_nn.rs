@@ -2,7 +2,7 @@
 //! the same seed ends with matching parameters; the ConTraIRL encoder's forward and backward
 //! agree between the CPU backend and the WGSL kernels on the software adapter.
 
-use contrairl_gpu::engine::nn::{Adam, AdamConfig, Encoder, EncoderSpec, Mlp, MlpSpec};
+use contrairl_gpu::engine::nn::{Adam, AdamConfig, Encoder, EncoderSpec, InContext, Mlp, MlpSpec};
 use contrairl_gpu::engine::testing::*;
 use contrairl_gpu::engine::{Act, Backend, CpuBackend};
 
@@ -88,9 +88,9 @@ fn encoder_outputs<B: Backend>(b: &B) -> Vec<Vec<f32>> {
     let s = b.upload(&uniform(3, n * 17, -1.0, 1.0)).unwrap();
     let g = b.upload_u32(&ints(4, n, 5)).unwrap();
     let mut enc = Encoder::new(b, spec, n, 9).unwrap();
-    enc.forward(b, &d, &s, &g).unwrap();
+    enc.forward(b, InContext::new(&d, &s, &g)).unwrap();
     let dz = b.upload(&uniform(5, n * 4, -1.0, 1.0)).unwrap();
-    enc.backward(b, &d, &s, &g, &dz).unwrap();
+    enc.backward(b, InContext::new(&d, &s, &g), &dz).unwrap();
     vec![
         b.read(enc.output()).unwrap(),
         b.read(&enc.trunk.grads).unwrap(),

@@ -11,6 +11,7 @@
 use rand::{Rng, SeedableRng};
 
 use contrairl_gpu::data::checkpoint::Checkpoint;
+use contrairl_gpu::engine::nn::InContext;
 use contrairl_gpu::engine::testing::{assert_close, software_or_skip, Tol};
 use contrairl_gpu::engine::{Backend, CpuBackend};
 use contrairl_gpu::irl::config::TrainConfig;
@@ -252,7 +253,7 @@ fn feature_discriminator_loss_gradient_matches_finite_differences() {
     let (states, groups, labels) = feature_batch();
     let desc = descriptors();
     let loss = f
-        .loss_and_grads(&cpu, &desc, &states, &groups, &labels)
+        .loss_and_grads(&cpu, InContext::new(&desc, &states, &groups), &labels)
         .unwrap();
     assert!(loss > 0.0);
     // φ has norm √d on every row
@@ -271,7 +272,7 @@ fn feature_discriminator_loss_gradient_matches_finite_differences() {
             &mut |j, dv| f.borrow_mut().params_mut(part)[j] += dv,
             &mut || {
                 f.borrow_mut()
-                    .loss_and_grads(&cpu, &desc, &states, &groups, &labels)
+                    .loss_and_grads(&cpu, InContext::new(&desc, &states, &groups), &labels)
                     .unwrap() as f64
             },
         );
@@ -460,9 +461,11 @@ fn features_and_learner_match_between_backends() {
         gpu.upload_u32(&groups).unwrap(),
     );
     let lc = fc
-        .loss_and_grads(&cpu, &desc, &states, &groups, &labels)
+        .loss_and_grads(&cpu, InContext::new(&desc, &states, &groups), &labels)
         .unwrap();
-    let lg = fg.loss_and_grads(&gpu, &dg, &sg, &gg, &labels).unwrap();
+    let lg = fg
+        .loss_and_grads(&gpu, InContext::new(&dg, &sg, &gg), &labels)
+        .unwrap();
     assert_close("feature loss", &[lg], &[lc as f64], TOL_LOSS);
     let close = |what: &str, g: Vec<f32>, c: &[f32], tol: Tol| {
         assert_close(

@@ -29,6 +29,23 @@ pub struct Transition<'a> {
     pub next_phase: f32,
 }
 
+#[cfg(test)]
+impl<'a> Transition<'a> {
+    /// A step that stays at `x` (s′ = s) under a zero one-dimensional action, neither
+    /// terminated nor truncated: the filler transition of a test.
+    pub(crate) fn standing(x: &'a [f64], reward: f64, next_phase: f32) -> Self {
+        Transition {
+            obs: x,
+            action: &[0.0],
+            reward,
+            next_obs: x,
+            terminated: false,
+            truncated: false,
+            next_phase,
+        }
+    }
+}
+
 /// A ring buffer of one agent's transitions.
 pub struct ReplayBuffer {
     obs_dim: usize,
@@ -494,15 +511,7 @@ mod tests {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
         for i in 0..8 {
             let x = [i as f64];
-            rb.push(&Transition {
-                obs: &x,
-                action: &[0.0],
-                reward: 0.0,
-                next_obs: &x,
-                terminated: false,
-                truncated: false,
-                next_phase: i as f32,
-            });
+            rb.push(&Transition::standing(&x, 0.0, i as f32));
             // the 3 most recent of the i + 1 pushed so far
             let (mut obs, mut phase) = (Vec::new(), Vec::new());
             rb.sample_states(&mut rng, 200, 3, &mut obs, &mut phase);
@@ -527,15 +536,7 @@ mod tests {
         let mut rb = ReplayBuffer::new(1, 1, 4);
         for i in 0..10 {
             let x = [i as f64];
-            rb.push(&Transition {
-                obs: &x,
-                action: &[0.0],
-                reward: i as f64,
-                next_obs: &x,
-                terminated: false,
-                truncated: false,
-                next_phase: i as f32,
-            });
+            rb.push(&Transition::standing(&x, i as f64, i as f32));
         }
         let pushed = |slots: &[usize]| -> Vec<f32> { slots.iter().map(|&i| rb.get(i).2).collect() };
         assert_eq!(pushed(&rb.most_recent(3)), vec![9.0, 8.0, 7.0]);

@@ -7,7 +7,7 @@ use crate::engine::error::Result;
 use crate::engine::shapes::Act;
 use crate::engine::Backend;
 
-use super::hyper::HyperLayer;
+use super::hyper::{HyperLayer, InContext};
 use super::mlp::{Mlp, MlpSpec};
 
 /// Sizes of one encoder.
@@ -124,15 +124,9 @@ impl<B: Backend> Encoder<B> {
         })
     }
 
-    /// `descriptors: (G, c_dim)`, `states: (N, state_dim)`, `groups: (N,)` → `z: (N, latent)`.
-    pub fn forward(
-        &mut self,
-        b: &B,
-        descriptors: &B::Buf,
-        states: &B::Buf,
-        groups: &B::Idx,
-    ) -> Result<()> {
-        self.input.forward(b, descriptors, states, groups)?;
+    /// States `rows.x: (N, state_dim)` in their contexts → `z: (N, latent)`.
+    pub fn forward(&mut self, b: &B, rows: InContext<'_, B>) -> Result<()> {
+        self.input.forward(b, rows)?;
         self.trunk.forward(b, self.input.output())
     }
 
@@ -141,18 +135,10 @@ impl<B: Backend> Encoder<B> {
     }
 
     /// From dL/dz `(N, latent)`: writes `input.ctx.grads` and `trunk.grads`.
-    pub fn backward(
-        &mut self,
-        b: &B,
-        descriptors: &B::Buf,
-        states: &B::Buf,
-        groups: &B::Idx,
-        dz: &B::Buf,
-    ) -> Result<()> {
+    pub fn backward(&mut self, b: &B, rows: InContext<'_, B>, dz: &B::Buf) -> Result<()> {
         self.trunk
             .backward(b, self.input.output(), dz, Some(&mut self.dh))?;
-        self.input
-            .backward(b, descriptors, states, groups, &self.dh, None)
+        self.input.backward(b, rows, &self.dh, None)
     }
 
     /// Copies `other`'s parameters (an inference copy follows the trained one).

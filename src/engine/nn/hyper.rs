@@ -9,6 +9,32 @@ use crate::engine::Backend;
 
 use super::mlp::{Mlp, MlpSpec};
 
+/// Samples in their contexts, what a context-conditioned layer reads: the descriptor table
+/// `(G, c_dim)`, the samples `x: (N, in)` and each sample's row of the table `groups: (N,)`.
+pub struct InContext<'a, B: Backend> {
+    pub descriptors: &'a B::Buf,
+    pub x: &'a B::Buf,
+    pub groups: &'a B::Idx,
+}
+
+impl<'a, B: Backend> InContext<'a, B> {
+    pub fn new(descriptors: &'a B::Buf, x: &'a B::Buf, groups: &'a B::Idx) -> Self {
+        InContext {
+            descriptors,
+            x,
+            groups,
+        }
+    }
+}
+
+impl<B: Backend> Clone for InContext<'_, B> {
+    fn clone(&self) -> Self {
+        *self
+    }
+}
+
+impl<B: Backend> Copy for InContext<'_, B> {}
+
 pub struct HyperLayer<B: Backend> {
     pub dims: GatherDims,
     pub act: Act,
@@ -59,20 +85,14 @@ impl<B: Backend> HyperLayer<B> {
         })
     }
 
-    /// `descriptors: (G, c_dim)`, `x: (N, in)`, `groups: (N,)` → [`HyperLayer::output`] `(N, out)`.
-    pub fn forward(
-        &mut self,
-        b: &B,
-        descriptors: &B::Buf,
-        x: &B::Buf,
-        groups: &B::Idx,
-    ) -> Result<()> {
-        self.ctx.forward(b, descriptors)?;
+    /// `rows.x: (N, in)` in their contexts → [`HyperLayer::output`] `(N, out)`.
+    pub fn forward(&mut self, b: &B, rows: InContext<'_, B>) -> Result<()> {
+        self.ctx.forward(b, rows.descriptors)?;
         b.gather_linear_forward(
             self.dims,
             self.act,
-            x,
-            groups,
+            rows.x,
+            rows.groups,
             self.ctx.output(),
             &mut self.y,
         )
@@ -86,9 +106,7 @@ impl<B: Backend> HyperLayer<B> {
     pub fn backward(
         &mut self,
         b: &B,
-        descriptors: &B::Buf,
-        x: &B::Buf,
-        groups: &B::Idx,
+        rows: InContext<'_, B>,
         dout: &B::Buf,
         dx: Option<&mut B::Buf>,
     ) -> Result<()> {
@@ -96,14 +114,14 @@ impl<B: Backend> HyperLayer<B> {
         b.gather_linear_backward(
             self.dims,
             self.act,
-            x,
-            groups,
+            rows.x,
+            rows.groups,
             self.ctx.output(),
             &self.y,
             &mut self.dy,
             &mut self.dtable,
             dx,
         )?;
-        self.ctx.backward(b, descriptors, &self.dtable, None)
+        self.ctx.backward(b, rows.descriptors, &self.dtable, None)
     }
 }

@@ -8,5 +8,5 @@ pub mod mlp;
 
 pub use adam::{Adam, AdamConfig};
 pub use encoder::{Encoder, EncoderSpec};
-pub use hyper::HyperLayer;
+pub use hyper::{HyperLayer, InContext};
 pub use mlp::{Mlp, MlpSpec};

@@ -12,6 +12,7 @@
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
+use std::sync::Mutex;
 
 use serde::{Deserialize, Serialize};
 
@@ -28,9 +29,16 @@ pub const RANDOM_EPISODES: usize = 10;
 
 /// Mean ground-truth return of a uniform-random policy (actions ~ U[−1, 1]) per context, in
 /// table order, over [`RANDOM_EPISODES`] episodes from fixed seeds (the same for every run).
+/// They depend on the table alone, so a process computes them once per table (every run
+/// of a test binary or of one process shares them).
 pub fn random_returns(table: &ContextTable) -> anyhow::Result<Vec<f64>> {
+    static KNOWN: Mutex<BTreeMap<String, Vec<f64>>> = Mutex::new(BTreeMap::new());
+    let key = format!("{table:?}");
+    if let Some(r) = KNOWN.lock().expect("not poisoned").get(&key) {
+        return Ok(r.clone());
+    }
     let env_model = Env::load_model(table.env)?;
-    table
+    let returns = table
         .contexts
         .iter()
         .map(|c| {
@@ -43,7 +51,12 @@ pub fn random_returns(table: &ContextTable) -> anyhow::Result<Vec<f64>> {
             let returns: Vec<f64> = episodes.iter().map(|t| t.ret()).collect();
             Ok(mean_std(&returns).0)
         })
-        .collect()
+        .collect::<anyhow::Result<Vec<f64>>>()?;
+    KNOWN
+        .lock()
+        .expect("not poisoned")
+        .insert(key, returns.clone());
+    Ok(returns)
 }
 
 /// The oracle of a protocol: per context, the mean ground-truth return of its last

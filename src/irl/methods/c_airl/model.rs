@@ -20,7 +20,7 @@
 
 use crate::algo::params::{load_trained, save_trained};
 use crate::data::checkpoint::Checkpoint;
-use crate::engine::nn::{Adam, AdamConfig, Encoder, EncoderSpec, Mlp, MlpSpec};
+use crate::engine::nn::{Adam, AdamConfig, Encoder, EncoderSpec, InContext, Mlp, MlpSpec};
 use crate::engine::shapes::Act;
 use crate::engine::Backend;
 
@@ -130,7 +130,6 @@ pub struct Discriminator<B: Backend> {
     dg: B::Buf,
     dh: B::Buf,
     dh_next: B::Buf,
-    d_input: B::Buf,
     loss: B::Buf,
     /// Inference: g over `infer_rows` rows, h over `infer_per_context` rows of each context.
     g_infer: Encoder<B>,
@@ -189,7 +188,6 @@ impl<B: Backend> Discriminator<B> {
             dg: z(rows)?,
             dh: z(rows)?,
             dh_next: z(rows)?,
-            d_input: z(rows * config.reward_hidden[0])?,
             loss: z(2 * contexts)?,
             g,
             h,
@@ -225,7 +223,7 @@ impl<B: Backend> Discriminator<B> {
         b.write(&mut self.mask, &mask)?;
         // f = g + γ (1 − term) ⊙ h′ − h
         self.g
-            .forward(b, &self.descriptors, &s, &self.row_contexts)?;
+            .forward(b, InContext::new(&self.descriptors, &s, &self.row_contexts))?;
         self.h.forward(b, &s)?;
         self.h_next.forward(b, &s_next)?;
         b.rowwise_dot(rows, 1, self.h_next.output(), &self.mask, &mut self.masked)?;
@@ -246,17 +244,8 @@ impl<B: Backend> Discriminator<B> {
         let w = 1.0 / (2 * m) as f32;
         b.fill_zero(&mut self.dg)?;
         b.axpy(rows, w, &self.dlogit, &mut self.dg)?;
-        self.g
-            .trunk
-            .backward(b, self.g.input.output(), &self.dg, Some(&mut self.d_input))?;
-        self.g.input.backward(
-            b,
-            &self.descriptors,
-            &s,
-            &self.row_contexts,
-            &self.d_input,
-            None,
-        )?;
+        let rows_in = InContext::new(&self.descriptors, &s, &self.row_contexts);
+        self.g.backward(b, rows_in, &self.dg)?;
         b.fill_zero(&mut self.dh)?;
         b.axpy(rows, -w, &self.dlogit, &mut self.dh)?;
         self.h.backward(b, &s, &self.dh, None)?;
@@ -322,7 +311,8 @@ impl<B: Backend> Discriminator<B> {
             let mut ids = c.to_vec();
             ids.resize(n, 0);
             let (xb, ib) = (b.upload(&x)?, b.upload_u32(&ids)?);
-            self.g_infer.forward(b, &self.descriptors, &xb, &ib)?;
+            self.g_infer
+                .forward(b, InContext::new(&self.descriptors, &xb, &ib))?;
             out.extend_from_slice(&b.read(self.g_infer.trunk.output())?[..c.len()]);
         }
         Ok(out)

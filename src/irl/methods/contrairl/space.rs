@@ -4,7 +4,7 @@
 
 use crate::algo::params::{load_trained, save_trained};
 use crate::data::checkpoint::{Checkpoint, Tensor};
-use crate::engine::nn::{Adam, AdamConfig, Encoder, EncoderSpec};
+use crate::engine::nn::{Adam, AdamConfig, Encoder, EncoderSpec, InContext};
 use crate::engine::shapes::Act;
 use crate::engine::Backend;
 
@@ -159,7 +159,8 @@ impl<B: Backend> Space<B> {
         centroid_rows: &B::Buf,
     ) -> anyhow::Result<()> {
         let (n, k) = (self.n, self.config.latent);
-        self.encoder.forward(b, &self.descriptors, states, groups)?;
+        self.encoder
+            .forward(b, InContext::new(&self.descriptors, states, groups))?;
         b.l2_normalize(
             2 * n,
             k,
@@ -225,8 +226,11 @@ impl<B: Backend> Space<B> {
         b.copy(&self.du_cal, 0, &mut self.du, 0, 2 * n * k)?;
         b.axpy(2 * n * k, 1.0, &self.du_marg, &mut self.du)?;
         b.l2_normalize_backward(2 * n, k, &self.u, &self.norms, &self.du, &mut self.dz)?;
-        self.encoder
-            .backward(b, &self.descriptors, states, groups, &self.dz)?;
+        self.encoder.backward(
+            b,
+            InContext::new(&self.descriptors, states, groups),
+            &self.dz,
+        )?;
         Ok(())
     }
 
@@ -292,7 +296,8 @@ impl<B: Backend> Space<B> {
             let (x, ids) = pad(&states[at * o..(at + len) * o], g, o, pass.rows);
             let xb = b.upload(&x)?;
             let gb = b.upload_u32(&ids)?;
-            pass.encoder.forward(b, &self.descriptors, &xb, &gb)?;
+            pass.encoder
+                .forward(b, InContext::new(&self.descriptors, &xb, &gb))?;
             let z = b.read(pass.encoder.output())?;
             out.extend_from_slice(&z[..len * k]);
         }
@@ -337,7 +342,8 @@ impl<B: Backend> Space<B> {
             let xb = b.upload(&x)?;
             let gb = b.upload_u32(&ids)?;
             b.write(&mut pass.c, &c)?;
-            pass.encoder.forward(b, &self.descriptors, &xb, &gb)?;
+            pass.encoder
+                .forward(b, InContext::new(&self.descriptors, &xb, &gb))?;
             b.l2_normalize(
                 pass.rows,
                 k,

@@ -12,7 +12,7 @@
 
 use crate::algo::params::{load_trained, save_trained};
 use crate::data::checkpoint::Checkpoint;
-use crate::engine::nn::{Adam, AdamConfig, Encoder, EncoderSpec, Mlp, MlpSpec};
+use crate::engine::nn::{Adam, AdamConfig, Encoder, EncoderSpec, InContext, Mlp, MlpSpec};
 use crate::engine::shapes::Act;
 use crate::engine::Backend;
 
@@ -128,16 +128,10 @@ impl<B: Backend> Features<B> {
         }
     }
 
-    /// φ `(rows, d)` of `states: (rows, obs)` in contexts `groups: (rows,)`; then
+    /// φ `(rows, d)` of states `x.x: (rows, obs)` in their contexts; then
     /// [`Features::phi`] holds it.
-    pub fn forward(
-        &mut self,
-        b: &B,
-        descriptors: &B::Buf,
-        states: &B::Buf,
-        groups: &B::Idx,
-    ) -> anyhow::Result<()> {
-        self.net.forward(b, descriptors, states, groups)?;
+    pub fn forward(&mut self, b: &B, x: InContext<'_, B>) -> anyhow::Result<()> {
+        self.net.forward(b, x)?;
         b.l2_normalize(
             self.rows,
             self.d,
@@ -165,12 +159,10 @@ impl<B: Backend> Features<B> {
     pub fn loss_and_grads(
         &mut self,
         b: &B,
-        descriptors: &B::Buf,
-        states: &B::Buf,
-        groups: &B::Idx,
+        x: InContext<'_, B>,
         labels: &[f32],
     ) -> anyhow::Result<f32> {
-        self.forward(b, descriptors, states, groups)?;
+        self.forward(b, x)?;
         self.head.forward(b, &self.phi)?;
         b.write(&mut self.labels, labels)?;
         b.bce_logits(
@@ -199,8 +191,7 @@ impl<B: Backend> Features<B> {
             &self.du,
             &mut self.dz,
         )?;
-        self.net
-            .backward(b, descriptors, states, groups, &self.dz)?;
+        self.net.backward(b, x, &self.dz)?;
         Ok(b.read(&self.loss)?[0])
     }
 

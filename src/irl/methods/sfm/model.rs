@@ -13,7 +13,7 @@ use rand::Rng;
 use crate::algo::sac::obs_norm::ObsNorm;
 use crate::algo::sac::SampledBatch;
 use crate::data::checkpoint::{Checkpoint, Tensor};
-use crate::engine::nn::MlpSpec;
+use crate::engine::nn::{InContext, MlpSpec};
 use crate::engine::Backend;
 use crate::irl::method::{
     EpochData, Losses, Method, MethodContext, PolicyAgent, RewardModel, RewardRows, RewardUse,
@@ -163,7 +163,8 @@ impl<B: Backend> Sfm<B> {
             x[..len * o].copy_from_slice(&states[start * o..(start + len) * o]);
             g[..len].copy_from_slice(&context[start..start + len]);
             let (xs, gs) = (b.upload(&x)?, b.upload_u32(&g)?);
-            self.infer.forward(b, &self.desc, &xs, &gs)?;
+            self.infer
+                .forward(b, InContext::new(&self.desc, &xs, &gs))?;
             out.extend_from_slice(&b.read(self.infer.phi())?[..len * d]);
         }
         Ok(out)
@@ -258,9 +259,9 @@ impl<B: Backend> RewardModel<B> for Sfm<B> {
                 groups.extend(std::iter::repeat_n(k as u32, per));
             }
             let (xs, gs) = (b.upload(&states)?, b.upload_u32(&groups)?);
-            let l = self
-                .features
-                .loss_and_grads(b, &self.desc, &xs, &gs, &labels)?;
+            let l =
+                self.features
+                    .loss_and_grads(b, InContext::new(&self.desc, &xs, &gs), &labels)?;
             self.opt.step(b, &mut self.features)?;
             feature_loss += l as f64 / k_steps.max(1) as f64;
         }

@@ -29,7 +29,7 @@ use rand_distr::StandardNormal;
 
 use crate::algo::params::{load_trained, save_trained};
 use crate::data::checkpoint::Checkpoint;
-use crate::engine::nn::{Adam, AdamConfig, Encoder, Mlp, MlpSpec};
+use crate::engine::nn::{Adam, AdamConfig, Encoder, InContext, Mlp, MlpSpec};
 use crate::engine::shapes::Act;
 use crate::engine::Backend;
 
@@ -311,8 +311,10 @@ impl<B: Backend> Nets<B> {
     /// Encoder forward on the batch's rows; μ and log σ² into their buffers.
     fn encode(&mut self, b: &B, states: &B::Buf) -> anyhow::Result<()> {
         let (rows, l) = (self.rows(), self.config.latent);
-        self.encoder
-            .forward(b, &self.descriptors, states, &self.row_contexts)?;
+        self.encoder.forward(
+            b,
+            InContext::new(&self.descriptors, states, &self.row_contexts),
+        )?;
         b.split_cols(
             rows,
             l,
@@ -469,8 +471,11 @@ impl<B: Backend> Nets<B> {
         b.fill_zero(&mut self.d_lv)?;
         b.copy(&self.dlv_e, 0, &mut self.d_lv, 0, rm * l)?;
         b.concat_cols(2 * rm, l, l, &self.d_critic_in, &self.d_lv, &mut self.d_enc)?;
-        self.encoder
-            .backward(b, &self.descriptors, &s, &self.row_contexts, &self.d_enc)?;
+        self.encoder.backward(
+            b,
+            InContext::new(&self.descriptors, &s, &self.row_contexts),
+            &self.d_enc,
+        )?;
         Ok(VaeLosses { recon, kl, gap })
     }
 
@@ -540,7 +545,8 @@ impl<B: Backend> Nets<B> {
         let mut ids = contexts.to_vec();
         ids.resize(n, 0);
         let (xb, ib) = (b.upload(&x)?, b.upload_u32(&ids)?);
-        self.encoder_infer.forward(b, &self.descriptors, &xb, &ib)?;
+        self.encoder_infer
+            .forward(b, InContext::new(&self.descriptors, &xb, &ib))?;
         b.split_cols(
             n,
             l,
@@ -695,8 +701,11 @@ impl<B: Backend> Nets<B> {
                         .backward(b, &self.mu_infer, &self.d_reward, Some(&mut dz))?;
                     b.fill_zero(&mut self.lv_infer)?;
                     b.concat_cols(n, l, l, &dz, &self.lv_infer, &mut self.d_infer)?;
-                    self.encoder_infer
-                        .backward(b, &self.descriptors, &xb, &ib, &self.d_infer)?;
+                    self.encoder_infer.backward(
+                        b,
+                        InContext::new(&self.descriptors, &xb, &ib),
+                        &self.d_infer,
+                    )?;
                     let k = b.len(&self.hyper_grads);
                     b.axpy(
                         k,
