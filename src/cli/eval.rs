@@ -1,19 +1,15 @@
 //! `contrairl-gpu eval`: ground-truth return of a policy checkpoint in one context.
 
+use super::PolicyInContext;
 use crate::algo::episodes::record;
 use crate::envs::{ContextTable, Env};
 use crate::stats::mean_std;
 use anyhow::{bail, Result};
-use std::path::PathBuf;
 
 #[derive(clap::Args, Debug)]
 pub struct Args {
-    /// Policy checkpoint (`*.policy.safetensors` written by `expert`).
-    #[arg(long)]
-    pub policy: PathBuf,
-    /// Context to evaluate in (may differ from the one it was trained in).
-    #[arg(long)]
-    pub context: String,
+    #[command(flatten)]
+    pub target: PolicyInContext,
     #[arg(long, default_value_t = 10)]
     pub episodes: usize,
     #[arg(long, default_value_t = 12345)]
@@ -24,9 +20,9 @@ pub fn run(args: &Args) -> Result<()> {
     if args.episodes == 0 {
         bail!("--episodes must be at least 1");
     }
-    let (kind, policy, ck) = crate::algo::expert::load_policy(&args.policy)?;
+    let (kind, policy, ck) = crate::algo::expert::load_policy(&args.target.policy)?;
     let table = ContextTable::builtin(kind)?;
-    let c = table.find(&args.context)?;
+    let c = table.find(&args.target.context)?;
     let model = Env::load_model(kind)?;
     let make_env = |seed: u64| Env::for_context(&table, c, model.clone(), seed);
     let act = |obs: &[f64], a: &mut [f32]| policy.act(obs, a);
@@ -42,7 +38,7 @@ pub fn run(args: &Args) -> Result<()> {
         .unwrap_or("?");
     println!(
         "policy {} (trained on {trained}) in {}: return {mean:.2} ± {std:.2} over {} episodes of {steps:.1} ± {steps_std:.1} steps",
-        args.policy.display(),
+        args.target.policy.display(),
         c.name,
         returns.len()
     );

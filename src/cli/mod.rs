@@ -14,7 +14,20 @@ mod sweep;
 mod train;
 
 use clap::{Parser, Subcommand};
+use std::path::PathBuf;
 use std::process::ExitCode;
+
+/// A policy checkpoint and the context to run it in (`eval`, `render`).
+#[derive(clap::Args, Debug)]
+pub struct PolicyInContext {
+    /// Policy checkpoint (`*.policy.safetensors` of `expert` or of a run's checkpoints/).
+    #[arg(long)]
+    pub policy: PathBuf,
+    /// Context to run it in, e.g. `halfcheetah/front-leg/walk-forward` (it may differ from
+    /// the one the policy was trained in).
+    #[arg(long)]
+    pub context: String,
+}
 
 /// ConTraIRL on MuJoCo: environments, contexts, training and benchmarks.
 #[derive(Parser, Debug)]

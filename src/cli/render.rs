@@ -14,14 +14,12 @@ use crate::mujoco::render::{CameraSpec, Renderer};
 use crate::mujoco::Data;
 use crate::report::video::{compose, Strip, VideoWriter, STRIP_H};
 
+use super::PolicyInContext;
+
 #[derive(clap::Args, Debug)]
 pub struct Args {
-    /// Policy checkpoint (`*.policy.safetensors` of `expert` or of a run's checkpoints/).
-    #[arg(long)]
-    pub policy: PathBuf,
-    /// Context to run it in.
-    #[arg(long)]
-    pub context: String,
+    #[command(flatten)]
+    pub target: PolicyInContext,
     /// Video file: `.gif`, or `.mp4` (needs ffmpeg). `<out>.csv` gets the per-step values.
     #[arg(long)]
     pub out: PathBuf,
@@ -65,7 +63,7 @@ pub fn run(a: &Args) -> Result<()> {
         bail!("--steps and --every must be at least 1");
     }
     VideoWriter::check_format(&a.out)?;
-    let (kind, policy, _) = crate::algo::expert::load_policy(&a.policy)?;
+    let (kind, policy, _) = crate::algo::expert::load_policy(&a.target.policy)?;
     let b = CpuBackend::new();
     let mut reward = match &a.run {
         Some(dir) => {
@@ -75,7 +73,7 @@ pub fn run(a: &Args) -> Result<()> {
                 "{} is a {} run; the policy {} is for {kind}",
                 dir.display(),
                 r.spec.env,
-                a.policy.display()
+                a.target.policy.display()
             );
             Some((r, dir))
         }
@@ -85,7 +83,7 @@ pub fn run(a: &Args) -> Result<()> {
         Some((r, _)) => r.table.clone(),
         None => ContextTable::builtin(kind)?,
     };
-    let c = table.find(&a.context)?.clone();
+    let c = table.find(&a.target.context)?.clone();
     let model = Env::load_model(kind)?;
     let mut env = Env::for_context(&table, &c, model, a.seed)?;
     env.reset()?;
@@ -175,7 +173,7 @@ pub fn run(a: &Args) -> Result<()> {
     let ret: f64 = true_reward.iter().sum();
     println!(
         "{} in {}: {steps} steps, ground-truth return {ret:.1}{}; {frames} frames {w}×{out_h} at {fps:.0} fps → {} (per step: {})",
-        a.policy.display(),
+        a.target.policy.display(),
         c.name,
         learned
             .map(|l| format!(", learned return {:.2}", l.iter().sum::<f64>()))
