@@ -10,7 +10,7 @@ use contrairl_gpu::algo::sac::replay::{ReplayBuffer, Transition};
 use contrairl_gpu::data::demos::{load_dir, Trajectory};
 use contrairl_gpu::engine::CpuBackend;
 use contrairl_gpu::envs::{phase_of_step, ContextTable, Env};
-use contrairl_gpu::irl::eval::learned_rewards;
+use contrairl_gpu::irl::eval::LearnedScorer;
 use contrairl_gpu::irl::method::{EpochData, Method};
 use contrairl_gpu::irl::registry;
 
@@ -91,8 +91,13 @@ fn aucs_after_one_epoch(method: Method) -> Vec<f64> {
         .iter()
         .map(|c| {
             let expert_trajectory = &sets[c.id].trajectories[0];
-            let mut rewards =
-                |obs: &[f32]| learned_rewards(&b, model.as_mut(), &pool.norm, obs, o, c).unwrap();
+            let mut scorer = LearnedScorer {
+                b: &b,
+                model: model.as_mut(),
+                norm: &pool.norm,
+                table: &table,
+            };
+            let mut rewards = |obs: &[f32]| scorer.rewards(obs, c).unwrap();
             let expert = rewards(&expert_trajectory.obs);
             let random: Vec<f32> = uniform(&table, c.id, 900 + c.id as u64)
                 .iter()

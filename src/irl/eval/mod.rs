@@ -61,45 +61,43 @@ pub fn step_phases(steps: usize) -> Vec<f32> {
     (1..=steps).map(phase_of_step).collect()
 }
 
-/// Per-step learned rewards of a trajectory `obs: (T+1, o)` in context `c`: `(T,)`, r_t the
-/// reward of the transition s_{t−1} → s_t at ψ_t from [`step_phases`], the same labelling
-/// SAC trains on (ConTraIRL: R(s_t, d, g) of Eq. 3). An episode shorter than the time limit
-/// ended by termination.
-pub fn learned_rewards<B: Backend>(
-    b: &B,
-    model: &mut dyn RewardModel<B>,
-    norm: &StateNorm,
-    obs: &[f32],
-    obs_dim: usize,
-    c: &Context,
-) -> anyhow::Result<Vec<f32>> {
-    let steps = obs.len() / obs_dim - 1;
-    if steps == 0 {
-        return Ok(Vec::new());
-    }
-    let rows = RewardRows::trajectory(
-        obs,
-        obs_dim,
-        norm,
-        (c.id as u32, c.dynamics as u32, c.goal as u32),
-        step_phases(steps),
-        steps < MAX_EPISODE_STEPS,
-    );
-    model.reward(b, &rows, RewardUse::Evaluate)
+/// A run's learned reward as evaluation reads it: the method's model on a backend, the
+/// state normalisation training used, the contexts of `table`.
+pub struct LearnedScorer<'a, B: Backend> {
+    pub b: &'a B,
+    pub model: &'a mut dyn RewardModel<B>,
+    pub norm: &'a StateNorm,
+    pub table: &'a ContextTable,
 }
 
-/// Learned return of a trajectory `obs: (T+1, o)` in context `c`: the sum of
-/// [`learned_rewards`].
-pub fn learned_return<B: Backend>(
-    b: &B,
-    model: &mut dyn RewardModel<B>,
-    norm: &StateNorm,
-    obs: &[f32],
-    obs_dim: usize,
-    c: &Context,
-) -> anyhow::Result<f64> {
-    let r = learned_rewards(b, model, norm, obs, obs_dim, c)?;
-    Ok(r.iter().map(|&x| x as f64).sum())
+impl<B: Backend> LearnedScorer<'_, B> {
+    /// Per-step learned rewards of a trajectory `obs: (T+1, o)` in context `c`: `(T,)`, r_t
+    /// the reward of the transition s_{t−1} → s_t at ψ_t from [`step_phases`], the same
+    /// labelling SAC trains on (ConTraIRL: R(s_t, d, g) of Eq. 3). An episode shorter than
+    /// the time limit ended by termination.
+    pub fn rewards(&mut self, obs: &[f32], c: &Context) -> anyhow::Result<Vec<f32>> {
+        let obs_dim = self.table.env.obs_dim();
+        let steps = obs.len() / obs_dim - 1;
+        if steps == 0 {
+            return Ok(Vec::new());
+        }
+        let rows = RewardRows::trajectory(
+            obs,
+            obs_dim,
+            self.norm,
+            (c.id as u32, c.dynamics as u32, c.goal as u32),
+            step_phases(steps),
+            steps < MAX_EPISODE_STEPS,
+        );
+        self.model.reward(self.b, &rows, RewardUse::Evaluate)
+    }
+
+    /// Learned return of a trajectory `obs: (T+1, o)` in context `c`: the sum of
+    /// [`LearnedScorer::rewards`].
+    pub fn ret(&mut self, obs: &[f32], c: &Context) -> anyhow::Result<f64> {
+        let r = self.rewards(obs, c)?;
+        Ok(r.iter().map(|&x| x as f64).sum())
+    }
 }
 
 /// Learned return with `run.reward_shift` `shift`: [`learned_return`] + shift per step, the
@@ -115,12 +113,8 @@ pub fn shifted_return(learned: f64, steps: usize, shift: f32) -> f64 {
 
 /// Evaluates `policies[m]` in `contexts[m]` for `episodes` episodes (reset seeds from `seed`);
 /// the learned returns are [`shifted_return`]s with `shift` (`run.reward_shift`).
-#[allow(clippy::too_many_arguments)]
 pub fn evaluate<B: Backend>(
-    b: &B,
-    model: &mut dyn RewardModel<B>,
-    norm: &StateNorm,
-    table: &ContextTable,
+    scorer: &mut LearnedScorer<'_, B>,
     contexts: &[Context],
     policies: &[SacPolicy],
     expert_returns: &[f64],
@@ -128,8 +122,8 @@ pub fn evaluate<B: Backend>(
     seed: u64,
     shift: f32,
 ) -> anyhow::Result<Vec<ContextEval>> {
+    let table = scorer.table;
     let env_model = Env::load_model(table.env)?;
-    let o = table.env.obs_dim();
     let mut out = Vec::with_capacity(contexts.len());
     for (m, c) in contexts.iter().enumerate() {
         let make_env = |s: u64| Env::for_context(table, c, env_model.clone(), s);
@@ -138,7 +132,7 @@ pub fn evaluate<B: Backend>(
         let trajectories = record(&make_env, &act, episodes, seed)?;
         let mut learned = Vec::with_capacity(episodes);
         for tr in &trajectories {
-            let r = learned_return(b, model, norm, &tr.obs, o, c)?;
+            let r = scorer.ret(&tr.obs, c)?;
             learned.push(shifted_return(r, tr.len(), shift));
         }
         out.push(ContextEval {

@@ -12,9 +12,7 @@ use crate::engine::Backend;
 use crate::envs::{ContextTable, Env, Split};
 use crate::stats::mean_std;
 
-use crate::irl::eval::{learned_return, shifted_return};
-use crate::irl::method::RewardModel;
-use crate::irl::protocol::expert_pool::StateNorm;
+use crate::irl::eval::{shifted_return, LearnedScorer};
 use crate::stats::pearson;
 
 /// Which kind of behaviour produced an episode.
@@ -114,12 +112,10 @@ pub fn collect(
 /// Scores recorded episodes: ground-truth return and learned return (the learned reward
 /// summed, under the episode's own context).
 pub fn score<B: Backend>(
-    b: &B,
-    model: &mut dyn RewardModel<B>,
-    norm: &StateNorm,
-    table: &ContextTable,
+    scorer: &mut LearnedScorer<'_, B>,
     trajectories: &[ProbeTrajectory],
 ) -> anyhow::Result<Vec<ProbeEpisode>> {
+    let table = scorer.table;
     let o = table.env.obs_dim();
     trajectories
         .iter()
@@ -131,27 +127,24 @@ pub fn score<B: Backend>(
                 behaviour: tr.behaviour,
                 steps: tr.obs.len() / o - 1,
                 ground_truth_return: tr.ground_truth_return,
-                learned_return: learned_return(b, model, norm, &tr.obs, o, c)?,
+                learned_return: scorer.ret(&tr.obs, c)?,
             })
         })
         .collect()
 }
 
 /// Probes every context: [`collect`] then [`score`].
-#[allow(clippy::too_many_arguments)]
 pub fn probe<B: Backend>(
-    b: &B,
-    model: &mut dyn RewardModel<B>,
-    norm: &StateNorm,
-    table: &ContextTable,
+    scorer: &mut LearnedScorer<'_, B>,
     demos: &[DemoSet],
     policies: &[SacPolicy],
     expert_episodes: usize,
     episodes: usize,
     seed: u64,
 ) -> anyhow::Result<Vec<ProbeEpisode>> {
+    let table = scorer.table;
     let trajectories = collect(table, demos, policies, expert_episodes, episodes, seed)?;
-    score(b, model, norm, table, &trajectories)
+    score(scorer, &trajectories)
 }
 
 /// Markdown: mean per-step learned reward per context and behaviour (the model's own), then

@@ -17,9 +17,7 @@ use crate::data::checkpoint::Checkpoint;
 use crate::engine::Backend;
 use crate::envs::ContextTable;
 
-use crate::irl::eval::evaluate;
-use crate::irl::method::RewardModel;
-use crate::irl::protocol::expert_pool::StateNorm;
+use crate::irl::eval::{evaluate, LearnedScorer};
 use crate::irl::run::{epoch_dir, policy_path};
 use crate::stats::pearson;
 
@@ -111,12 +109,8 @@ impl FinalRewardCurve {
 /// episodes each, reset seeds from `seed` (the run's [`crate::irl::protocol::seeds::eval_seed`]), and scores
 /// them with `model` (learned returns shifted by `shift`, `run.reward_shift`, as in training's
 /// evaluation). `None` when fewer than one epoch is kept.
-#[allow(clippy::too_many_arguments)]
 pub fn measure<B: Backend>(
-    b: &B,
-    model: &mut dyn RewardModel<B>,
-    norm: &StateNorm,
-    table: &ContextTable,
+    scorer: &mut LearnedScorer<'_, B>,
     run: &Path,
     epochs: &[usize],
     episodes: usize,
@@ -126,6 +120,7 @@ pub fn measure<B: Backend>(
     if epochs.is_empty() {
         return Ok(None);
     }
+    let table = scorer.table;
     let m = table.contexts.len();
     let mut ground_truth = vec![Vec::with_capacity(epochs.len()); m];
     let mut learned = vec![Vec::with_capacity(epochs.len()); m];
@@ -140,10 +135,7 @@ pub fn measure<B: Backend>(
             })
             .collect::<anyhow::Result<Vec<_>>>()?;
         let evals = evaluate(
-            b,
-            model,
-            norm,
-            table,
+            scorer,
             &table.contexts,
             &policies,
             &vec![0.0; m],

@@ -16,8 +16,7 @@ use crate::engine::Backend;
 use crate::envs::{phase_of_step, ContextTable};
 
 use crate::irl::eval::probe::{Behaviour, ProbeTrajectory};
-use crate::irl::method::RewardModel;
-use crate::irl::protocol::expert_pool::StateNorm;
+use crate::irl::eval::LearnedScorer;
 
 /// Neighbours of the k-NN readout.
 pub const NEIGHBOURS: usize = 5;
@@ -224,23 +223,23 @@ pub fn majority_share(labels: &[usize]) -> f64 {
 /// The maps of `model`'s abstractions on up to `per_context` expert states per context;
 /// `None` for a method without abstractions.
 pub fn measure<B: Backend>(
-    b: &B,
-    model: &mut dyn RewardModel<B>,
-    norm: &StateNorm,
-    table: &ContextTable,
+    scorer: &mut LearnedScorer<'_, B>,
     trajectories: &[ProbeTrajectory],
     per_context: usize,
 ) -> anyhow::Result<Option<LatentMaps>> {
+    let table = scorer.table;
     let (mut states, points) = expert_points(table, trajectories, per_context);
     anyhow::ensure!(
         points.len() >= 2,
         "no expert states to embed: the probe collected {} expert states",
         points.len()
     );
-    norm.apply(&mut states);
+    scorer.norm.apply(&mut states);
     let dynamics: Vec<u32> = points.iter().map(|p| p.dynamics as u32).collect();
     let goal: Vec<u32> = points.iter().map(|p| p.goal as u32).collect();
-    let spaces = model.abstractions(b, &states, &dynamics, &goal)?;
+    let spaces = scorer
+        .model
+        .abstractions(scorer.b, &states, &dynamics, &goal)?;
     if spaces.is_empty() {
         return Ok(None);
     }

@@ -30,13 +30,11 @@ pub mod slope;
 use std::path::{Path, PathBuf};
 
 use crate::engine::Backend;
-use crate::envs::{ContextTable, Split};
+use crate::envs::Split;
 
 use crate::data::write_atomic;
 use crate::irl::eval::probe::{Behaviour, ProbeTrajectory};
-use crate::irl::eval::{learned_rewards, step_phases};
-use crate::irl::method::RewardModel;
-use crate::irl::protocol::expert_pool::StateNorm;
+use crate::irl::eval::{step_phases, LearnedScorer};
 
 /// ψ is an f32 (t / T), so t / T on a bin edge may land a hair below it; within this many
 /// bin widths of an edge a step counts in the upper bin. Smaller than the 1 / T spacing of
@@ -173,39 +171,34 @@ fn behaviour_index(b: Behaviour) -> usize {
 
 /// Measures both views on the probe's `trajectories` with `bins` phase bins.
 pub fn inspect<B: Backend>(
-    b: &B,
-    model: &mut dyn RewardModel<B>,
-    norm: &StateNorm,
-    table: &ContextTable,
+    scorer: &mut LearnedScorer<'_, B>,
     trajectories: &[ProbeTrajectory],
     bins: usize,
 ) -> anyhow::Result<Inspection> {
     anyhow::ensure!(bins >= 1, "the phase needs at least one bin");
+    let table = scorer.table;
     Ok(Inspection {
         env: table.env.to_string(),
         contexts: table.contexts.iter().map(|c| c.name.clone()).collect(),
         splits: table.contexts.iter().map(|c| c.split).collect(),
         bins,
-        by_phase: by_phase(b, model, norm, table, trajectories, bins)?,
-        preference: preference(b, model, norm, table, trajectories)?,
+        by_phase: by_phase(scorer, trajectories, bins)?,
+        preference: preference(scorer, trajectories)?,
     })
 }
 
 /// `(M, 3)` phase profiles: every episode under its own context's reward.
 fn by_phase<B: Backend>(
-    b: &B,
-    model: &mut dyn RewardModel<B>,
-    norm: &StateNorm,
-    table: &ContextTable,
+    scorer: &mut LearnedScorer<'_, B>,
     trajectories: &[ProbeTrajectory],
     bins: usize,
 ) -> anyhow::Result<Vec<PhaseProfile>> {
-    let o = table.env.obs_dim();
+    let table = scorer.table;
     let k = Behaviour::ALL.len();
     let mut out = vec![PhaseProfile::new(bins); table.contexts.len() * k];
     for tr in trajectories {
         let c = &table.contexts[tr.context];
-        let r = learned_rewards(b, model, norm, &tr.obs, o, c)?;
+        let r = scorer.rewards(&tr.obs, c)?;
         out[tr.context * k + behaviour_index(tr.behaviour)].add(&r, &step_phases(r.len()));
     }
     Ok(out)
@@ -213,13 +206,10 @@ fn by_phase<B: Backend>(
 
 /// The preference matrix: every context's reward on every context's expert episodes.
 fn preference<B: Backend>(
-    b: &B,
-    model: &mut dyn RewardModel<B>,
-    norm: &StateNorm,
-    table: &ContextTable,
+    scorer: &mut LearnedScorer<'_, B>,
     trajectories: &[ProbeTrajectory],
 ) -> anyhow::Result<Preference> {
-    let o = table.env.obs_dim();
+    let table = scorer.table;
     let m = table.contexts.len();
     let mut means = vec![Mean::default(); m * m];
     let experts: Vec<&ProbeTrajectory> = trajectories
@@ -228,7 +218,7 @@ fn preference<B: Backend>(
         .collect();
     for row in &table.contexts {
         for tr in &experts {
-            let r = learned_rewards(b, model, norm, &tr.obs, o, row)?;
+            let r = scorer.rewards(&tr.obs, row)?;
             means[row.id * m + tr.context].add(&r);
         }
     }

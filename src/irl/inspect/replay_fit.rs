@@ -10,9 +10,9 @@ use std::path::Path;
 use crate::algo::sac::replay::ReplayBuffer;
 use crate::data::checkpoint::Checkpoint;
 use crate::engine::Backend;
-use crate::envs::{ContextTable, Split};
-use crate::irl::method::{RewardModel, RewardRows, RewardUse};
-use crate::irl::protocol::expert_pool::StateNorm;
+use crate::envs::Split;
+use crate::irl::eval::LearnedScorer;
+use crate::irl::method::{RewardRows, RewardUse};
 use crate::irl::run::STATE;
 use crate::stats::pearson;
 
@@ -51,14 +51,12 @@ fn learner_prefix(ck: &Checkpoint) -> Option<&'static str> {
 /// (`capacity`: the run's `policy.buffer_size`) with `model` (states normalised with `norm`,
 /// as training does). `None` when the run has no state checkpoint yet.
 pub fn measure<B: Backend>(
-    b: &B,
-    model: &mut dyn RewardModel<B>,
-    norm: &StateNorm,
-    table: &ContextTable,
+    scorer: &mut LearnedScorer<'_, B>,
     run: &Path,
     capacity: usize,
     transitions: usize,
 ) -> anyhow::Result<Option<ReplayFit>> {
+    let table = scorer.table;
     let path = run.join(STATE);
     if transitions == 0 || !path.exists() {
         return Ok(None);
@@ -92,13 +90,14 @@ pub fn measure<B: Backend>(
             rows.terminated.push(terminated);
             truth.push(f64::from(reward));
         }
-        norm.apply(&mut rows.states);
-        norm.apply(&mut rows.next_states);
+        scorer.norm.apply(&mut rows.states);
+        scorer.norm.apply(&mut rows.next_states);
         let learned: Vec<f64> = if n == 0 {
             Vec::new()
         } else {
-            model
-                .reward(b, &rows, RewardUse::Evaluate)?
+            scorer
+                .model
+                .reward(scorer.b, &rows, RewardUse::Evaluate)?
                 .into_iter()
                 .map(f64::from)
                 .collect()

@@ -12,8 +12,8 @@ use crate::data::demos::load_dir;
 use crate::engine::Backend;
 use crate::envs::ContextTable;
 use crate::irl::config::apply_demo_outliers;
-use crate::irl::eval::learned_return;
 use crate::irl::eval::probe::{collect, markdown, score, ProbeEpisode};
+use crate::irl::eval::LearnedScorer;
 use crate::irl::method::Method;
 use crate::irl::protocol::seeds::eval_seed;
 use crate::irl::run::{load_reward, policy_path, read_run, HISTORY};
@@ -129,30 +129,20 @@ pub fn check<B: Backend + 'static>(
         opts.episodes,
         opts.seed,
     )?;
-    let episodes = score(
+    let mut scorer = LearnedScorer {
         b,
-        reward.model.as_mut(),
-        &reward.norm,
-        &table,
-        &trajectories,
-    )?;
-    let inspection = inspect(
-        b,
-        reward.model.as_mut(),
-        &reward.norm,
-        &table,
-        &trajectories,
-        opts.phase_bins,
-    )?;
+        model: reward.model.as_mut(),
+        norm: &reward.norm,
+        table: &table,
+    };
+    let episodes = score(&mut scorer, &trajectories)?;
+    let inspection = inspect(&mut scorer, &trajectories, opts.phase_bins)?;
     let slope = if opts.slope_episodes == 0 {
         None
     } else {
         let experts = expert_policies(&reward.spec.demos, &table)?;
         let act = |c: usize, o: &[f64], a: &mut [f32]| experts[c].act(o, a);
-        let (model, norm, o) = (reward.model.as_mut(), &reward.norm, table.env.obs_dim());
-        let mut ret = |c: usize, obs: &[f32]| {
-            learned_return(b, &mut *model, norm, obs, o, &table.contexts[c])
-        };
+        let mut ret = |c: usize, obs: &[f32]| scorer.ret(obs, &table.contexts[c]);
         Some(slope::measure(
             &table,
             &act,
@@ -165,21 +155,11 @@ pub fn check<B: Backend + 'static>(
     let latent = if opts.latent_states == 0 {
         None
     } else {
-        latent::measure(
-            b,
-            reward.model.as_mut(),
-            &reward.norm,
-            &table,
-            &trajectories,
-            opts.latent_states,
-        )?
+        latent::measure(&mut scorer, &trajectories, opts.latent_states)?
     };
     let kept = final_reward_curve::epochs_kept(run, &table, reward.epoch);
     let curve = final_reward_curve::measure(
-        b,
-        reward.model.as_mut(),
-        &reward.norm,
-        &table,
+        &mut scorer,
         run,
         &kept,
         config.run.eval_episodes,
@@ -187,10 +167,7 @@ pub fn check<B: Backend + 'static>(
         config.run.reward_shift,
     )?;
     let replay_fit = replay_fit::measure(
-        b,
-        reward.model.as_mut(),
-        &reward.norm,
-        &table,
+        &mut scorer,
         run,
         config.policy.buffer_size,
         opts.replay_transitions,

@@ -51,7 +51,7 @@ use crate::irl::config::{apply_demo_outliers, RewardKind, TrainConfig};
 use crate::irl::eval::metrics::{read_rows, write_all, MetricsRow};
 use crate::irl::eval::probe::{markdown as probe_markdown, probe};
 use crate::irl::eval::scores::{find_oracle, oracle_key, random_returns, Oracle};
-use crate::irl::eval::{evaluate, ContextEval};
+use crate::irl::eval::{evaluate, ContextEval, LearnedScorer};
 use crate::irl::learned_reward::LearnedReward;
 use crate::irl::method::{ensure_method, EpochData, Losses, Method, RewardModel, METHOD_META};
 use crate::irl::protocol::contexts::context_ids;
@@ -414,11 +414,14 @@ impl<'a, B: Backend> State<'a, B> {
     /// `probe.jsonl`.
     fn final_summary(&mut self) -> anyhow::Result<String> {
         let policies = self.policies()?;
+        let mut scorer = LearnedScorer {
+            b: self.b,
+            model: self.model.as_mut(),
+            norm: &self.pool.norm,
+            table: &self.table,
+        };
         let episodes = probe(
-            self.b,
-            self.model.as_mut(),
-            &self.pool.norm,
-            &self.table,
+            &mut scorer,
             &self.demos,
             &policies,
             4,
@@ -455,11 +458,14 @@ impl<'a, B: Backend> State<'a, B> {
 
     fn evaluate(&mut self) -> anyhow::Result<Vec<ContextEval>> {
         let policies = self.policies()?;
+        let mut scorer = LearnedScorer {
+            b: self.b,
+            model: self.model.as_mut(),
+            norm: &self.pool.norm,
+            table: &self.table,
+        };
         evaluate(
-            self.b,
-            self.model.as_mut(),
-            &self.pool.norm,
-            &self.table,
+            &mut scorer,
             &self.table.contexts,
             &policies,
             &self.expert_returns,
