@@ -286,14 +286,7 @@ impl<B: Backend> RewardModel<B> for Sfm<B> {
         let d = self.config.features;
         let phi = self.phi(b, &rows.states, &rows.context)?;
         let w = self.learner.direction(&self.expert_sf);
-        Ok(phi
-            .chunks_exact(d)
-            .zip(&rows.context)
-            .map(|(p, &k)| {
-                let k = k as usize;
-                ops::implied_reward(&w[k * d..(k + 1) * d], p, d)[0]
-            })
-            .collect())
+        Ok(ops::implied_rewards(&w, &phi, &rows.context, d))
     }
 
     fn save(&self, b: &B, ck: &mut Checkpoint) -> anyhow::Result<()> {
@@ -363,15 +356,7 @@ impl<B: Backend> PolicyAgent<B> for Sfm<B> {
             self.stats.n_actor += 1;
         }
         let w = self.learner.direction(&self.expert_sf);
-        Ok(batch
-            .phi
-            .chunks_exact(d)
-            .zip(&rows.context)
-            .map(|(p, &k)| {
-                let k = k as usize;
-                ops::implied_reward(&w[k * d..(k + 1) * d], p, d)[0]
-            })
-            .collect())
+        Ok(ops::implied_rewards(&w, &batch.phi, &rows.context, d))
     }
 
     fn policy(&self, b: &B, m: usize) -> anyhow::Result<(MlpSpec, Vec<f32>, ObsNorm)> {

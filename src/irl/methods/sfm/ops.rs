@@ -129,6 +129,18 @@ pub fn implied_reward(w: &[f64], phi: &[f32], d: usize) -> Vec<f32> {
         .collect()
 }
 
+/// [`implied_reward`] of rows in their own contexts: `phi: (n, d)`, `contexts: (n,)`, `w:
+/// (M, d)` the direction ψ^E_k − ψ̃^π_k of every context.
+pub fn implied_rewards(w: &[f64], phi: &[f32], contexts: &[u32], d: usize) -> Vec<f32> {
+    phi.chunks_exact(d)
+        .zip(contexts)
+        .map(|(p, &k)| {
+            let k = k as usize;
+            implied_reward(&w[k * d..(k + 1) * d], p, d)[0]
+        })
+        .collect()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
