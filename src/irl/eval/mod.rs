@@ -100,7 +100,7 @@ impl<B: Backend> LearnedScorer<'_, B> {
     }
 }
 
-/// Learned return with `run.reward_shift` `shift`: [`learned_return`] + shift per step, the
+/// Learned return with `run.reward_shift` `shift`: [`LearnedScorer::ret`] + shift per step, the
 /// return SAC maximises (with 1, the paper's reward with a fall continued at −1 to the time
 /// limit, up to a constant). 0 adds nothing.
 pub fn shifted_return(learned: f64, steps: usize, shift: f32) -> f64 {
