@@ -235,8 +235,13 @@ fn new_job(args: &Args, hardware_gpu: bool) -> Result<Job> {
     let method = args.method.unwrap_or_default();
     crate::irl::registry::add_method_section(&mut config, method);
     config.validate()?;
+    let own_policy = method == Method::Sfm
+        && config
+            .sfm
+            .as_ref()
+            .is_some_and(|s| s.actor == crate::irl::methods::sfm::SfmActor::Td3);
     if kind.terminates()
-        && method != Method::Sfm
+        && !own_policy
         && !args.oracle
         && config.run.reward == RewardKind::Learned
         && config.run.reward_shift == 0.0

@@ -6,6 +6,21 @@ use serde::{Deserialize, Serialize};
 
 pub use crate::irl::protocol::contexts::Descriptor;
 
+/// Which policy optimiser follows SFM's objective (`sfm.actor`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum SfmActor {
+    /// SFM's own learner (`sfm_td3.py`): deterministic TD3-style actors on twin successor
+    /// feature critics ψ_k(s, a), batched over the contexts.
+    #[default]
+    Td3,
+    /// The project's SAC, the one every other method trains ("the same SAC implementation
+    /// and hyperparameters for all approaches"), on SFM's implied reward
+    /// r_k(s) = ŵ_kᵀ φ(s; c_k), ŵ_k = w_k/‖w_k‖, w_k = μ^E_k − μ^π_k: the matching direction
+    /// between the expert's and the learner's mean base features (no SF critic).
+    Sac,
+}
+
 /// SFM hyperparameters; the defaults are the paper's table where it has a value and
 /// the reading `docs/methods.md` recommends where it does not.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -19,6 +34,12 @@ pub struct SfmConfig {
     pub hyper_hidden: Vec<usize>,
     /// Dimension d of the base features φ(s; c) (not in the table; the reading of `docs/methods.md` is 64, the SFM code's 128).
     pub features: usize,
+    /// The policy optimiser (see [`SfmActor`]); `td3` trains the SF critics and actors
+    /// below, `sac` trains `[policy]`'s SAC and leaves every TD3 key unused.
+    pub actor: SfmActor,
+    /// Rows per context of the learner's mean features μ^π_k under `actor = "sac"`, drawn
+    /// from its replay after each epoch's feature steps.
+    pub learner_rows: usize,
     /// Hidden sizes of every context's twin SF critics ψ_k(s, a) → ℝ^d (ReLU, as SAC: [256, 256]).
     pub sf_hidden: Vec<usize>,
     /// Hidden sizes of every context's deterministic actor π_k(s) → tanh (ReLU, [256, 256]).
@@ -60,6 +81,8 @@ pub struct SfmConfig {
 impl Default for SfmConfig {
     fn default() -> Self {
         SfmConfig {
+            actor: SfmActor::Td3,
+            learner_rows: 2048,
             feature_hidden: vec![64, 64, 64],
             hyper_hidden: vec![32],
             features: 64,
@@ -140,6 +163,11 @@ impl SfmConfig {
         );
         anyhow::ensure!(self.feature_batch > 0, "sfm.feature_batch must be positive");
         anyhow::ensure!(self.batch != Some(0), "sfm.batch must be positive");
+        anyhow::ensure!(self.learner_rows > 0, "sfm.learner_rows must be positive");
+        anyhow::ensure!(
+            self.actor == SfmActor::Td3 || self.batch.is_none(),
+            "sfm.batch is the TD3 actor's batch; with sfm.actor = \"sac\" SAC draws policy.batch_size rows: remove sfm.batch or set sfm.actor = \"td3\""
+        );
         Ok(())
     }
 }

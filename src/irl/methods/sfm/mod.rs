@@ -19,5 +19,5 @@ pub mod learner;
 pub mod model;
 pub mod ops;
 
-pub use config::SfmConfig;
+pub use config::{SfmActor, SfmConfig};
 pub use model::Sfm;

@@ -1,8 +1,12 @@
 //! SFM as a [`RewardModel`]: the shared features φ(s; c) (trained in the epoch's
-//! reward-learning phase), the per-context expert SFs ψ^E_k, and the TD3-style
-//! [`SfLearner`] the run loop's TD3 learner drives through [`PolicyAgent`]. Its reward is the
-//! implied r̃_k(s) = (ψ^E_k − ψ̃^π_k)ᵀ φ(s; c_k) (`docs/methods.md`), for the learned-vs-true
-//! return curves and `reward-check`; no SAC trains on it.
+//! reward-learning phase) and, by `sfm.actor`:
+//! - `td3`: the per-context expert SFs ψ^E_k and the TD3-style [`SfLearner`] the run loop's
+//!   TD3 learner drives through [`PolicyAgent`]; its reward, the implied
+//!   r̃_k(s) = (ψ^E_k − ψ̃^π_k)ᵀ φ(s; c_k) (`docs/methods.md`), is for the learned-vs-true
+//!   return curves and `reward-check`; no SAC trains on it;
+//! - `sac`: the expert's and the learner's mean features μ^E_k, μ^π_k, refreshed each epoch,
+//!   and the reward r_k(s) = ŵ_kᵀ φ(s; c_k), ŵ_k = (μ^E_k − μ^π_k)/‖μ^E_k − μ^π_k‖, that the
+//!   run loop's SAC trains on (the SF critic's Q = wᵀψ^π, learned by SAC's own critic).
 //!
 //! Every input of φ, ψ and π is a state normalised with the expert pool's [`StateNorm`]
 //! (the learner does not keep its own running statistics), so the expert states bootstrap ψ
@@ -22,7 +26,7 @@ use crate::irl::protocol::contexts::descriptors;
 use crate::irl::protocol::expert_pool::{ExpertPool, StateNorm};
 use crate::irl::protocol::seeds::{epoch_rng, EpochStream};
 
-use super::config::SfmConfig;
+use super::config::{SfmActor, SfmConfig};
 use super::features::{FeatureOpt, Features};
 use super::learner::{SfBatch, SfLearner, SfStats};
 use super::ops;
@@ -54,10 +58,14 @@ pub struct Sfm<B: Backend> {
     pub features: Features<B>,
     infer: Features<B>,
     opt: FeatureOpt<B>,
-    pub learner: SfLearner<B>,
+    /// The TD3-style actors and SF critics (`sfm.actor = "td3"`); `None` when SAC trains on
+    /// the reward.
+    pub learner: Option<SfLearner<B>>,
+    /// μ^π_k `(M, d)`: the learner's mean features over its replay (`sfm.actor = "sac"`).
+    pub learner_mean: Vec<f64>,
     /// Descriptor rows `(M, c_dim)` of the contexts (`sfm.descriptor`), on the backend.
     desc: B::Buf,
-    /// ψ^E of every context `(M, d)`.
+    /// ψ^E of every context `(M, d)` (`td3`); μ^E, its mean features (`sac`).
     pub expert_sf: Vec<f64>,
     /// The pool's state statistics (every input of φ, ψ, π).
     norm: Option<StateNorm>,
@@ -123,17 +131,21 @@ impl<B: Backend> Sfm<B> {
         let opt = FeatureOpt::new(b, &c, &features)?;
         let boot = wins.iter().map(Vec::len).max().unwrap_or(1).max(1);
         let seeds: Vec<u64> = (0..m as u64).map(|k| seed ^ 0x5F4 ^ (k << 20)).collect();
-        let learner = SfLearner::new(
-            b,
-            &c,
-            o,
-            a,
-            c.batch.unwrap_or(ctx.policy_batch),
-            boot,
-            &seeds,
-        )?;
+        let learner = match c.actor {
+            SfmActor::Td3 => Some(SfLearner::new(
+                b,
+                &c,
+                o,
+                a,
+                c.batch.unwrap_or(ctx.policy_batch),
+                boot,
+                &seeds,
+            )?),
+            SfmActor::Sac => None,
+        };
         Ok(Sfm {
             expert_sf: vec![0.0; m * c.features],
+            learner_mean: vec![0.0; m * c.features],
             norm: pool.map(|p| p.norm.clone()),
             config: c,
             features,
@@ -175,7 +187,7 @@ impl<B: Backend> Sfm<B> {
     fn refresh_expert_sf(&mut self, b: &B, pool: &ExpertPool) -> anyhow::Result<()> {
         let (o, d, m) = (self.obs_dim, self.config.features, self.models);
         let gamma = self.config.gamma;
-        let n = self.learner.eval_rows;
+        let n = self.td3()?.eval_rows;
         let mut last = vec![0.0f32; m * n * o];
         for (k, wins) in self.windows.iter().enumerate() {
             for slot in 0..n {
@@ -185,7 +197,7 @@ impl<B: Backend> Sfm<B> {
                     .copy_from_slice(&pool.states[i * o..(i + 1) * o]);
             }
         }
-        let (_, boot) = self.learner.policy_sf(b, &last, n)?;
+        let (_, boot) = self.td3()?.policy_sf(b, &last, n)?;
         let windows = self.windows.clone();
         for (k, wins) in windows.iter().enumerate() {
             let mut sf = vec![0.0f64; d];
@@ -206,13 +218,92 @@ impl<B: Backend> Sfm<B> {
         Ok(())
     }
 
-    /// ‖(1 − γ)(ψ^E − ψ̃^π)‖ averaged over the contexts.
+    /// The TD3 learner, or the error that `sfm.actor = "sac"` has none.
+    fn td3(&mut self) -> anyhow::Result<&mut SfLearner<B>> {
+        self.learner.as_mut().ok_or_else(|| {
+            anyhow::anyhow!("sfm.actor = \"sac\" has no TD3 actor: SAC trains on SFM's reward")
+        })
+    }
+
+    /// μ^E_k, the mean features of context k's expert states, and μ^π_k, the mean features
+    /// of `learner_rows` states of its replay (`sfm.actor = "sac"`), under the current φ.
+    fn refresh_mean_features(
+        &mut self,
+        b: &B,
+        data: &EpochData<'_>,
+        rng: &mut impl Rng,
+    ) -> anyhow::Result<()> {
+        let (o, d) = (self.obs_dim, self.config.features);
+        let pool = data.pool;
+        let mean = |phi: &[f32]| -> Vec<f64> {
+            let n = (phi.len() / d).max(1) as f64;
+            let mut mu = vec![0.0f64; d];
+            for row in phi.chunks_exact(d) {
+                mu.iter_mut()
+                    .zip(row)
+                    .for_each(|(m, &x)| *m += x as f64 / n);
+            }
+            mu
+        };
+        for (k, rows) in pool.rows_of_context.iter().enumerate() {
+            let mut states = Vec::with_capacity(rows.len() * o);
+            for &i in rows {
+                states.extend_from_slice(&pool.states[i * o..(i + 1) * o]);
+            }
+            let phi = self.phi(b, &states, &vec![k as u32; rows.len()])?;
+            self.expert_sf[k * d..(k + 1) * d].copy_from_slice(&mean(&phi));
+            let n = self.config.learner_rows;
+            let mut learner = SampledBatch::default();
+            learner.clear(1, n, o, 0);
+            data.buffers[k].sample_into(rng, n, &mut learner);
+            pool.norm.apply(&mut learner.obs);
+            let phi = self.phi(b, &learner.obs, &vec![k as u32; n])?;
+            self.learner_mean[k * d..(k + 1) * d].copy_from_slice(&mean(&phi));
+        }
+        Ok(())
+    }
+
+    /// w `(M, d)`: ψ^E − ψ̃^π (`td3`), or the unit direction (μ^E − μ^π)/‖μ^E − μ^π‖ (`sac`;
+    /// zero where the two means coincide, as before the first epoch).
+    fn direction(&self) -> Vec<f64> {
+        let d = self.config.features;
+        match &self.learner {
+            Some(l) => l.direction(&self.expert_sf),
+            None => {
+                let mut w: Vec<f64> = self
+                    .expert_sf
+                    .iter()
+                    .zip(&self.learner_mean)
+                    .map(|(e, l)| e - l)
+                    .collect();
+                for r in w.chunks_exact_mut(d) {
+                    let norm = r.iter().map(|x| x * x).sum::<f64>().sqrt();
+                    if norm > 0.0 {
+                        r.iter_mut().for_each(|x| *x /= norm);
+                    }
+                }
+                w
+            }
+        }
+    }
+
+    /// The feature gap averaged over the contexts: ‖(1 − γ)(ψ^E − ψ̃^π)‖ (`td3`), or
+    /// ‖μ^E − μ^π‖ (`sac`), both on the scale of a mean feature.
     fn gap(&self) -> f64 {
         let d = self.config.features;
-        let w = self.learner.direction(&self.expert_sf);
-        let g = 1.0 - self.config.gamma as f64;
+        let (w, scale) = match &self.learner {
+            Some(l) => (l.direction(&self.expert_sf), 1.0 - self.config.gamma as f64),
+            None => (
+                self.expert_sf
+                    .iter()
+                    .zip(&self.learner_mean)
+                    .map(|(e, l)| e - l)
+                    .collect(),
+                1.0,
+            ),
+        };
         w.chunks_exact(d)
-            .map(|r| g * r.iter().map(|x| x * x).sum::<f64>().sqrt())
+            .map(|r| scale * r.iter().map(|x| x * x).sum::<f64>().sqrt())
             .sum::<f64>()
             / self.models as f64
     }
@@ -228,8 +319,9 @@ impl<B: Backend> RewardModel<B> for Sfm<B> {
     }
 
     /// `sfm.feature_updates` BCE steps of φ's discriminator, each on ⌈batch / M⌉ expert and
-    /// as many learner states of every context (`docs/methods.md`), then ψ^E refreshed
-    /// under the new φ. Also reports the previous policy phase's SF statistics.
+    /// as many learner states of every context (`docs/methods.md`), then ψ^E (`td3`) or μ^E
+    /// and μ^π (`sac`) refreshed under the new φ. Also reports the previous policy phase's SF
+    /// statistics (`td3`; 0 under `sac`).
     fn learn(&mut self, b: &B, data: &EpochData<'_>) -> anyhow::Result<Losses> {
         let pool = data.pool;
         self.norm = Some(pool.norm.clone());
@@ -266,7 +358,10 @@ impl<B: Backend> RewardModel<B> for Sfm<B> {
             feature_loss += l as f64 / k_steps.max(1) as f64;
         }
         self.infer.copy_from(b, &self.features)?;
-        self.refresh_expert_sf(b, pool)?;
+        match self.config.actor {
+            SfmActor::Td3 => self.refresh_expert_sf(b, pool)?,
+            SfmActor::Sac => self.refresh_mean_features(b, data, &mut rng)?,
+        }
         let s = std::mem::take(&mut self.stats);
         let mean = |v: f64, n: usize| if n == 0 { 0.0 } else { v / n as f64 };
         let parts = [
@@ -281,18 +376,35 @@ impl<B: Backend> RewardModel<B> for Sfm<B> {
         })
     }
 
-    /// The implied reward r̃_k(s) = (ψ^E_k − ψ̃^π_k)ᵀ φ(s; c_k) of every row.
+    /// The implied reward wᵀ φ(s; c_k) of every row: w = ψ^E_k − ψ̃^π_k (`td3`) or the unit
+    /// ŵ_k (`sac`).
     fn reward(&mut self, b: &B, rows: &RewardRows, _why: RewardUse) -> anyhow::Result<Vec<f32>> {
         let d = self.config.features;
         let phi = self.phi(b, &rows.states, &rows.context)?;
-        let w = self.learner.direction(&self.expert_sf);
-        Ok(ops::implied_rewards(&w, &phi, &rows.context, d))
+        Ok(ops::implied_rewards(
+            &self.direction(),
+            &phi,
+            &rows.context,
+            d,
+        ))
+    }
+
+    /// Under `sac` the reward is fixed between two reward-learning phases (φ and ŵ change only
+    /// there), so SAC's relabelling may cache it; under `td3` no SAC trains on it.
+    fn reward_is_per_row(&self) -> bool {
+        self.learner.is_none()
     }
 
     fn save(&self, b: &B, ck: &mut Checkpoint) -> anyhow::Result<()> {
         self.opt
             .save(b, &self.features, ck, &format!("{NAME}.features"))?;
-        self.learner.save(b, ck, &format!("{NAME}."))?;
+        match &self.learner {
+            Some(l) => l.save(b, ck, &format!("{NAME}."))?,
+            None => ck.insert(
+                &format!("{NAME}.learner_mean"),
+                Tensor::f64(&[self.learner_mean.len()], self.learner_mean.clone()),
+            ),
+        }
         ck.insert(
             &format!("{NAME}.expert_sf"),
             Tensor::f64(&[self.expert_sf.len()], self.expert_sf.clone()),
@@ -309,7 +421,26 @@ impl<B: Backend> RewardModel<B> for Sfm<B> {
         self.opt
             .load(b, &mut self.features, ck, &format!("{NAME}.features"))?;
         self.infer.copy_from(b, &self.features)?;
-        self.learner.load(b, ck, &format!("{NAME}."))?;
+        let mean_key = format!("{NAME}.learner_mean");
+        let written_by = if ck.tensors.contains_key(&mean_key) {
+            SfmActor::Sac
+        } else {
+            SfmActor::Td3
+        };
+        anyhow::ensure!(
+            written_by == self.config.actor,
+            "{}: written by SFM with sfm.actor = {:?}, but the config says {:?}: set sfm.actor = \"{}\" in the run's [sfm] section (runs written before the key existed are td3)",
+            ck.source.display(),
+            written_by,
+            self.config.actor,
+            if written_by == SfmActor::Sac { "sac" } else { "td3" }
+        );
+        match &mut self.learner {
+            Some(l) => l.load(b, ck, &format!("{NAME}."))?,
+            None => {
+                self.learner_mean = ck.tensor(&mean_key, &[self.learner_mean.len()])?.to_vec();
+            }
+        }
         self.expert_sf = ck
             .tensor(&format!("{NAME}.expert_sf"), &[self.expert_sf.len()])?
             .to_vec();
@@ -324,30 +455,37 @@ impl<B: Backend> RewardModel<B> for Sfm<B> {
     }
 
     fn policy_agent(&mut self) -> Option<&mut dyn PolicyAgent<B>> {
-        Some(self)
+        match self.learner {
+            Some(_) => Some(self),
+            None => None,
+        }
     }
 }
 
 impl<B: Backend> PolicyAgent<B> for Sfm<B> {
     fn act(&mut self, b: &B, states: &[f32]) -> anyhow::Result<Vec<f32>> {
-        self.learner.act(b, states, 1)
+        self.td3()?.act(b, states, 1)
     }
 
     fn update(&mut self, b: &B, rows: &RewardRows, actions: &[f32]) -> anyhow::Result<Vec<f32>> {
         let d = self.config.features;
         let phi = self.phi(b, &rows.states, &rows.context)?;
+        let expert_sf = std::mem::take(&mut self.expert_sf);
+        let learner = self.td3()?;
         let batch = SfBatch {
             obs: rows.states.clone(),
             next_obs: rows.next_states.clone(),
             actions: actions.to_vec(),
-            noise: self.learner.draw_noise(),
+            noise: learner.draw_noise(),
             terminated: rows.terminated.clone(),
             phi,
         };
+        let stats = learner.update(b, &batch, &expert_sf);
+        self.expert_sf = expert_sf;
         let SfStats {
             sf_loss,
             actor_objective,
-        } = self.learner.update(b, &batch, &self.expert_sf)?;
+        } = stats?;
         let m = self.models as f64;
         self.stats.sf += sf_loss.iter().map(|&x| x as f64).sum::<f64>() / m;
         self.stats.n_sf += 1;
@@ -355,13 +493,20 @@ impl<B: Backend> PolicyAgent<B> for Sfm<B> {
             self.stats.actor += a.iter().sum::<f64>() / m;
             self.stats.n_actor += 1;
         }
-        let w = self.learner.direction(&self.expert_sf);
-        Ok(ops::implied_rewards(&w, &batch.phi, &rows.context, d))
+        Ok(ops::implied_rewards(
+            &self.direction(),
+            &batch.phi,
+            &rows.context,
+            d,
+        ))
     }
 
     fn policy(&self, b: &B, m: usize) -> anyhow::Result<(MlpSpec, Vec<f32>, ObsNorm)> {
-        let o = self.learner.obs_dim;
-        let (spec, out) = self.learner.sac_head(b, m)?;
+        let learner = self.learner.as_ref().ok_or_else(|| {
+            anyhow::anyhow!("sfm.actor = \"sac\" has no TD3 actor: SAC trains on SFM's reward")
+        })?;
+        let o = learner.obs_dim;
+        let (spec, out) = learner.sac_head(b, m)?;
         let norm = self.norm.as_ref().ok_or_else(|| {
             anyhow::anyhow!("sfm: no state statistics (the model was not trained here)")
         })?;
@@ -378,7 +523,9 @@ impl<B: Backend> PolicyAgent<B> for Sfm<B> {
     }
 
     fn reseed(&mut self, seed: u64) {
-        self.learner.reseed(seed);
+        if let Some(l) = &mut self.learner {
+            l.reseed(seed);
+        }
     }
 
     fn action_noise(&self) -> f32 {
@@ -386,6 +533,6 @@ impl<B: Backend> PolicyAgent<B> for Sfm<B> {
     }
 
     fn batch_size(&self) -> usize {
-        self.learner.batch
+        self.learner.as_ref().map_or(0, |l| l.batch)
     }
 }
