@@ -105,6 +105,51 @@ fn tiny_sfm_run_writes_resumes_and_inspects() {
     assert_other_methods_refused(&full, dir.path(), Method::Sfm);
 }
 
+/// `sfm.actor = "sac"`: SAC trains on SFM's implied reward. The feature gap is measured, the
+/// TD3 statistics stay 0, the checkpoint holds the learner's mean features and no TD3
+/// networks, a resume is bit for bit, and a config that says `td3` is refused on resume.
+#[test]
+fn tiny_sfm_run_with_the_sac_actor_trains_sac_and_resumes() {
+    let cpu = CpuBackend::new();
+    let dir = tempfile::tempdir().unwrap();
+    let (full, split) = (dir.path().join("full"), dir.path().join("split"));
+    let text = format!("{TINY}actor = \"sac\"\nlearner_rows = 64\n");
+    let sac = config(&text);
+    let md = train_new(&cpu, &full, &spec(Method::Sfm), &sac, &mut Quiet).unwrap();
+    assert!(md.contains("# SFM on swimmer"), "{md}");
+    let rows = read_rows(&full.join("metrics.jsonl")).unwrap();
+    assert_eq!(rows.len(), 2 * 6);
+    for r in &rows {
+        assert!(r.losses["loss_features"] > 0.0, "{r:?}");
+        assert!(r.losses["sf_gap"] > 0.0, "{r:?}");
+        assert_eq!((r.losses["loss_sf"], r.losses["loss_actor"]), (0.0, 0.0));
+        assert!(r.train_reward.is_finite() && r.learned_return.is_finite());
+    }
+    // the reward SAC trained on in epoch 2 is the unit direction's: |r| ≤ √d (d = 8)
+    assert!(rows
+        .iter()
+        .filter(|r| r.epoch == 2)
+        .all(|r| r.train_reward != 0.0 && r.train_reward.abs() <= 8f64.sqrt() + 1e-4));
+    let ck = Checkpoint::load(&full.join("checkpoints/reward.safetensors")).unwrap();
+    assert!(ck.tensors.contains_key("sfm.learner_mean"));
+    assert!(!ck.tensors.keys().any(|k| k.starts_with("sfm.actor")));
+    assert_resume_matches(&cpu, &full, &split, &spec(Method::Sfm), &sac);
+
+    // the same checkpoint under a td3 config is refused, naming the key
+    let path = full.join("config.toml");
+    let recorded = std::fs::read_to_string(&path).unwrap();
+    std::fs::write(
+        &path,
+        recorded.replace("actor = \"sac\"", "actor = \"td3\""),
+    )
+    .unwrap();
+    let err = contrairl_gpu::irl::run::resume(&cpu, &full, Some(3), &mut Quiet)
+        .err()
+        .expect("a td3 config over a sac checkpoint must be refused")
+        .to_string();
+    assert!(err.contains("sfm.actor") && err.contains("sac"), "{err}");
+}
+
 /// The same run on the software adapter, one short epoch.
 #[test]
 fn tiny_sfm_run_on_the_software_adapter() {
@@ -129,6 +174,9 @@ fn config_errors_name_the_key() {
         ("[sfm]\nactor_hidden = []\n", "sfm.actor_hidden"),
         ("[sfm]\nema = 1.0\n", "sfm.ema"),
         ("[sfm]\ntarget_noize = 0.2\n", "target_noize"),
+        ("[sfm]\nactor = \"sac\"\nbatch = 64\n", "sfm.batch"),
+        ("[sfm]\nactor = \"ppo\"\n", "expected `td3` or `sac`"),
+        ("[sfm]\nlearner_rows = 0\n", "sfm.learner_rows"),
     ] {
         let err = TrainConfig::from_file_over(text, "my.toml", "quick")
             .unwrap_err()
