@@ -2,7 +2,7 @@
 //! tiny CPU run that writes the run directory, resumes bit for bit and whose reward-check
 //! works, and a tiny run on the software adapter; its loss gradient against central finite differences; CPU and software adapter
 //! agreeing; the expert transitions of the protocol; and a mismatched method refused with
-//! one clear error line.
+//! one clear error line; config errors naming the key.
 
 use rand::{Rng, SeedableRng};
 
@@ -282,4 +282,26 @@ fn losses_gradients_and_rewards_match_between_backends() {
         dg.shaping(&gpu, states, &ctx).unwrap(),
     );
     assert_close32("h", &hg, &hc, TOL_GRAD);
+}
+
+#[test]
+fn config_errors_name_the_key() {
+    for (text, key) in [
+        (
+            "[c_airl]\nupdates_per_epoch = 0\n",
+            "c_airl.updates_per_epoch",
+        ),
+        ("[c_airl]\nlr = 2.0\n", "c_airl.lr"),
+        ("[c_airl]\nstate_noise = -0.1\n", "c_airl.state_noise"),
+        ("[c_airl]\nstate_noise = nan\n", "c_airl.state_noise"),
+        ("[c_airl]\nreward_hidden = []\n", "c_airl.reward_hidden"),
+    ] {
+        let err = TrainConfig::from_file_over(text, "my.toml", "quick")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("my.toml") && err.contains(key),
+            "{text}: {err}"
+        );
+    }
 }

@@ -44,6 +44,10 @@ pub struct CAirlConfig {
     /// (AIRL-ME's queue of recent rollouts); 0 draws from the whole replay, the random
     /// warm-up included.
     pub learner_window: usize,
+    /// Instance noise: the std of `N(0, σ²)` added to every normalised s and s′ of a
+    /// discriminator batch (a GAN regulariser; ConTraIRL's `encoder.state_noise`, not in the
+    /// paper); 0 = none.
+    pub state_noise: f32,
 }
 
 impl Default for CAirlConfig {
@@ -59,6 +63,7 @@ impl Default for CAirlConfig {
             descriptor: Descriptor::Factors,
             reward: PolicyReward::Shaped,
             learner_window: 0,
+            state_noise: 0.0,
         }
     }
 }
@@ -109,6 +114,11 @@ impl CAirlConfig {
             self.weight_decay.is_finite() && (0.0..=1.0).contains(&self.weight_decay),
             "c_airl.weight_decay = {} must be a finite number in [0, 1]",
             self.weight_decay
+        );
+        anyhow::ensure!(
+            self.state_noise.is_finite() && self.state_noise >= 0.0,
+            "c_airl.state_noise = {} must be a finite number ≥ 0",
+            self.state_noise
         );
         Ok(())
     }

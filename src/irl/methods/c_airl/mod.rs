@@ -11,7 +11,8 @@
 //! Per epoch: `c_airl.updates_per_epoch` discriminator steps, each on ⌈batch / M⌉ expert
 //! transitions (consecutive pool states of one trajectory; a target context's come from its
 //! prefix) and as many learner transitions (uniform over the context's replay, with their
-//! terminations) from every context; then the run loop's SAC updates on the relabelled reward.
+//! terminations) from every context, with `c_airl.state_noise` on their states (0 by
+//! default); then the run loop's SAC updates on the relabelled reward.
 //!
 //! - [`config`]: the `[c_airl]` section (sizes, optimiser, the switches of the spec).
 //! - [`model`]: g, the shaping nets, the loss and its gradient, on any backend.
@@ -32,6 +33,7 @@ use crate::irl::method::{
 };
 use crate::irl::protocol::contexts::descriptors;
 use crate::irl::protocol::expert_pool::ExpertPool;
+use crate::irl::protocol::instance_noise::add_instance_noise;
 use crate::irl::protocol::seeds::{epoch_rng, EpochStream};
 
 pub use config::{CAirlConfig, Descriptor, PolicyReward};
@@ -163,13 +165,16 @@ impl<B: Backend> RewardModel<B> for CAirl<B> {
         let k = self.config.updates_per_epoch;
         let mut mean = DiscLosses::default();
         for _ in 0..k {
-            let batch = sample_batch(
+            let mut batch = sample_batch(
                 data,
                 &pairs,
                 self.disc.per_context,
                 self.config.learner_window,
                 &mut rng,
             );
+            let sigma = self.config.state_noise;
+            add_instance_noise(&mut batch.states, sigma, &mut rng);
+            add_instance_noise(&mut batch.next_states, sigma, &mut rng);
             let l = self.disc.update(b, &batch)?;
             let w = 1.0 / k as f32;
             mean.expert += w * l.expert;

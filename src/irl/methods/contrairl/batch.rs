@@ -4,6 +4,7 @@
 use rand_chacha::ChaCha8Rng;
 
 use crate::irl::protocol::expert_pool::ExpertPool;
+use crate::irl::protocol::instance_noise::add_instance_noise;
 
 use super::config::Sampling;
 
@@ -63,11 +64,5 @@ pub fn sample_batch(
 /// Adds instance noise `N(0, sigma²)` to every normalised state of `batch` (no draws at
 /// `sigma = 0`, so runs without noise keep their RNG stream).
 pub fn add_state_noise(batch: &mut EncoderBatch, sigma: f32, rng: &mut ChaCha8Rng) {
-    if sigma == 0.0 {
-        return;
-    }
-    let normal = rand_distr::Normal::new(0.0f32, sigma).expect("sigma is validated finite");
-    for x in &mut batch.states {
-        *x += rand_distr::Distribution::sample(&normal, rng);
-    }
+    add_instance_noise(&mut batch.states, sigma, rng);
 }
