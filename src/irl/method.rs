@@ -30,7 +30,8 @@ pub enum Method {
     /// (docs/methods.md).
     Trairl,
     /// SFM, the paper's non-adversarial baseline: successor feature matching with shared
-    /// adversarial base features and TD3-style per-context actors (docs/methods.md).
+    /// adversarial base features, SAC on its implied reward or its own TD3-style actors
+    /// (docs/methods.md).
     Sfm,
 }
 

@@ -65,3 +65,15 @@ pub fn add_method_section(config: &mut TrainConfig, method: Method) {
         Method::Contrairl => {}
     }
 }
+
+/// A run's reading and reward-learning budget in a few words (its method section's, or
+/// ConTraIRL's `[encoder]`), for a report row; every method trains SAC with `[policy]`
+/// unless it says otherwise.
+pub fn reading(method: Method, config: &TrainConfig) -> String {
+    match method {
+        Method::Contrairl => config.encoder.reading(),
+        Method::CAirl => config.c_airl.clone().unwrap_or_default().reading(),
+        Method::Trairl => config.trairl.clone().unwrap_or_default().reading(),
+        Method::Sfm => config.sfm.clone().unwrap_or_default().reading(),
+    }
+}

@@ -164,11 +164,19 @@ pub fn group(runs: &[RunRecord]) -> (Vec<Group>, BTreeMap<String, Vec<String>>) 
         let keys: std::collections::BTreeSet<&String> =
             of_env.iter().flat_map(|(k, _)| k.keys()).collect();
         // among the groups that have the key: the config's keys are in every run (serde
-        // defaults), the optional sections and the demo digest (older runs lack it) are not
+        // defaults), the optional sections and the demo digest (older runs lack it) are not;
+        // an optional key (`sfm.batch`) absent from a group that has its section is unset
+        // there, which differs from a group that sets it
         let varies = |k: &str| {
             let mut present = of_env.iter().filter_map(|(id, _)| id.get(k));
             let first = present.next();
-            present.any(|v| Some(v) != first)
+            let unset_beside = k.split_once('.').is_some_and(|(section, _)| {
+                let prefix = format!("{section}.");
+                of_env
+                    .iter()
+                    .any(|(id, _)| !id.contains_key(k) && id.keys().any(|j| j.starts_with(&prefix)))
+            });
+            present.any(|v| Some(v) != first) || (first.is_some() && unset_beside)
         };
         let preset0 = preset_of(&runs[of_env[0].1[0]]);
         common.insert(
@@ -328,6 +336,43 @@ mod tests {
                 ("C-AIRL".to_string(), 2),
                 ("SFM".to_string(), 1),
             ]
+        );
+    }
+
+    /// An optional key set in one group and unset in another of the same section labels the
+    /// group that sets it; the reading column names each group's actor and budget.
+    #[test]
+    fn an_optional_key_set_in_one_group_labels_it() {
+        let td3 = |c: &mut TrainConfig| {
+            c.sfm.as_mut().unwrap().actor = crate::irl::methods::sfm::SfmActor::Td3;
+        };
+        let td3_batch = |c: &mut TrainConfig| {
+            let s = c.sfm.as_mut().unwrap();
+            s.actor = crate::irl::methods::sfm::SfmActor::Td3;
+            s.batch = Some(1024);
+        };
+        let runs = vec![
+            record(Method::Sfm, 0, None, td3),
+            record(Method::Sfm, 0, None, td3_batch),
+            record(Method::Sfm, 0, None, |_| {}),
+        ];
+        let (groups, _) = group(&runs);
+        let rows: Vec<(String, String)> = groups
+            .iter()
+            .map(|g| (g.title(), super::super::table::reading(&runs, g)))
+            .collect();
+        assert_eq!(rows.len(), 3);
+        assert!(
+            rows[0].0 == "SFM" && rows[0].1.contains("SAC on ŵᵀφ"),
+            "{rows:?}"
+        );
+        assert!(
+            rows[1].0 == "SFM sfm.actor=td3" && rows[1].1.contains("TD3 on SF critics [256, 256];"),
+            "{rows:?}"
+        );
+        assert!(
+            rows[2].0 == "SFM sfm.actor=td3, sfm.batch=1024" && rows[2].1.contains("batch 1024"),
+            "{rows:?}"
         );
     }
 

@@ -122,11 +122,22 @@ pub fn matrix(runs: &[RunRecord], groups: &[Group]) -> String {
     out
 }
 
-/// One env's table: a row per group, both normalisations of targets and sources, r, seeds,
-/// epochs averaged, unfinished runs.
+/// What a group's runs read and how much reward learning they get (its first run's config;
+/// a group's runs share it): the method's own words, or the oracle's.
+pub fn reading(runs: &[RunRecord], g: &Group) -> String {
+    let r = &runs[g.runs[0]];
+    if r.is_oracle() {
+        "SAC on the true reward".into()
+    } else {
+        crate::irl::registry::reading(r.spec.method, &r.config)
+    }
+}
+
+/// One env's table: a row per group, its reading and budget, both normalisations of targets
+/// and sources, r, seeds, epochs averaged, unfinished runs.
 pub fn env_table(runs: &[RunRecord], groups: &[Group], env: &str) -> String {
     let mut out = String::from(
-        "| group | method | variant | targets, oracle-norm. | targets, expert-norm. | sources, oracle-norm. | sources, expert-norm. | r targets | r sources | seeds | epochs averaged | unfinished |\n|---|---|---|---:|---:|---:|---:|---:|---:|---|---|---|\n",
+        "| group | method | variant | reading and reward-learning budget | targets, oracle-norm. | targets, expert-norm. | sources, oracle-norm. | sources, expert-norm. | r targets | r sources | seeds | epochs averaged | unfinished |\n|---|---|---|---|---:|---:|---:|---:|---:|---:|---|---|---|\n",
     );
     for g in groups.iter().filter(|g| g.env == env) {
         let (n, list) = seeds(runs, g);
@@ -143,10 +154,11 @@ pub fn env_table(runs: &[RunRecord], groups: &[Group], env: &str) -> String {
             .collect();
         let _ = writeln!(
             out,
-            "| {} | {} | {} | {} | {n} ({list}) | {} | {} |",
+            "| {} | {} | {} | {} | {} | {n} ({list}) | {} | {} |",
             g.id,
             g.method,
             g.label.replace('|', "\\|"),
+            reading(runs, g).replace('|', "\\|"),
             stats.join(" | "),
             epochs_averaged(runs, g),
             unfinished(runs, g),
@@ -190,6 +202,7 @@ pub fn table_csv(runs: &[RunRecord], groups: &[Group]) -> String {
         "env",
         "method",
         "variant",
+        "reading",
         "seeds",
         "runs",
         "score_epochs",
@@ -213,6 +226,7 @@ pub fn table_csv(runs: &[RunRecord], groups: &[Group]) -> String {
             g.env.clone(),
             g.method.clone(),
             g.label.clone(),
+            reading(runs, g),
             n.to_string(),
             names.join(";"),
             runs[g.runs[0]].config.run.score_epochs.to_string(),

@@ -147,11 +147,10 @@ fn trairl_learns_to_separate_in_one_epoch() {
     assert_separates(Method::Trairl, 0.5, 0.8);
 }
 
-/// Measured with today's defaults (10 feature steps at 5e-4): mean AUC 0.38, the implied
-/// reward below chance in four contexts; the gate that selects SFM's budget has not run yet
-/// (`docs/experiments/baseline-tuning.md`). `cargo test -- --ignored` runs it.
+/// Measured: the paper table's feature budget (10 steps at 5e-4) mean AUC 0.63 with the SAC
+/// actor's reward (one context at 0.16), 0.38 with the TD3 learner's; the gate's selection
+/// (SAC, 250 steps at 1e-3) 0.84, lowest 0.55 (`docs/experiments/baseline-tuning.md`).
 #[test]
-#[ignore = "SFM's defaults under-fit (mean AUC 0.38): see docs/experiments/baseline-tuning.md"]
 fn sfm_learns_to_separate_in_one_epoch() {
     assert_separates(Method::Sfm, 0.5, 0.8);
 }

@@ -19,7 +19,7 @@ use contrairl_gpu::irl::eval::metrics::read_rows;
 use contrairl_gpu::irl::method::Method;
 use contrairl_gpu::irl::methods::sfm::features::{FeaturePart, Features};
 use contrairl_gpu::irl::methods::sfm::learner::{SfBatch, SfLearner};
-use contrairl_gpu::irl::methods::sfm::SfmConfig;
+use contrairl_gpu::irl::methods::sfm::{SfmActor, SfmConfig};
 use contrairl_gpu::irl::run::{train_new, Quiet};
 
 use crate::common::{
@@ -35,17 +35,19 @@ eval_episodes = 1
 updates_per_epoch = 150
 learning_starts = 100
 batch_size = 32
+hidden = [16, 16]
 [sfm]
 feature_batch = 48
 feature_updates = 3
 feature_hidden = [16, 16]
 features = 8
-sf_hidden = [16, 16]
-actor_hidden = [16, 16]
 "#;
 
+/// The tiny run with SFM's own TD3 learner.
 fn tiny() -> TrainConfig {
-    config(TINY)
+    config(&format!(
+        "{TINY}actor = \"td3\"\nsf_hidden = [16, 16]\nactor_hidden = [16, 16]\n"
+    ))
 }
 
 const PARTS: [&str; 4] = ["loss_features", "loss_sf", "loss_actor", "sf_gap"];
@@ -113,8 +115,7 @@ fn tiny_sfm_run_with_the_sac_actor_trains_sac_and_resumes() {
     let cpu = CpuBackend::new();
     let dir = tempfile::tempdir().unwrap();
     let (full, split) = (dir.path().join("full"), dir.path().join("split"));
-    let text = format!("{TINY}actor = \"sac\"\nlearner_rows = 64\n");
-    let sac = config(&text);
+    let sac = config(&format!("{TINY}actor = \"sac\"\nlearner_rows = 64\n"));
     let md = train_new(&cpu, &full, &spec(Method::Sfm), &sac, &mut Quiet).unwrap();
     assert!(md.contains("# SFM on swimmer"), "{md}");
     let rows = read_rows(&full.join("metrics.jsonl")).unwrap();
@@ -144,8 +145,7 @@ fn tiny_sfm_run_with_the_sac_actor_trains_sac_and_resumes() {
     )
     .unwrap();
     let err = contrairl_gpu::irl::run::resume(&cpu, &full, Some(3), &mut Quiet)
-        .err()
-        .expect("a td3 config over a sac checkpoint must be refused")
+        .expect_err("a td3 config over a sac checkpoint must be refused")
         .to_string();
     assert!(err.contains("sfm.actor") && err.contains("sac"), "{err}");
 }
@@ -175,6 +175,11 @@ fn config_errors_name_the_key() {
         ("[sfm]\nema = 1.0\n", "sfm.ema"),
         ("[sfm]\ntarget_noize = 0.2\n", "target_noize"),
         ("[sfm]\nactor = \"sac\"\nbatch = 64\n", "sfm.batch"),
+        ("[sfm]\nsf_hidden = [64, 64]\n", "sfm.sf_hidden"),
+        (
+            "[sfm]\nactor = \"td3\"\nlearner_rows = 64\n",
+            "sfm.learner_rows",
+        ),
         ("[sfm]\nactor = \"ppo\"\n", "expected `td3` or `sac`"),
         ("[sfm]\nlearner_rows = 0\n", "sfm.learner_rows"),
     ] {
@@ -218,6 +223,7 @@ fn small_config() -> SfmConfig {
         actor_hidden: vec![6],
         // a short horizon so that ψ stays O(1) and every term weighs in the checks
         gamma: 0.7,
+        actor: SfmActor::Td3,
         ..SfmConfig::default()
     }
 }

@@ -26,6 +26,16 @@ pub enum Descriptor {
     Factors,
 }
 
+impl Descriptor {
+    /// Its name in configs and report rows (`joint`, `factors`).
+    pub fn key(self) -> &'static str {
+        match self {
+            Descriptor::Joint => "joint",
+            Descriptor::Factors => "factors",
+        }
+    }
+}
+
 /// Descriptor rows `(M, c_dim)` of the contexts of `table` (see [`Descriptor`]).
 pub fn descriptors(table: &ContextTable, kind: Descriptor) -> Vec<f32> {
     let m = table.contexts.len();

@@ -85,6 +85,31 @@ pub enum PolicyReward {
 }
 
 impl CAirlConfig {
+    /// The reading and reward-learning budget in a few words, for a report row (e.g.
+    /// `factors, SAC on shaped f; 250 disc. steps/epoch × 2048+2048 rows, lr 0.001`).
+    pub fn reading(&self) -> String {
+        let reward = match self.reward {
+            PolicyReward::NormalizedG => "RunningNorm(g)",
+            PolicyReward::G => "g",
+            PolicyReward::Shaped => "shaped f",
+        };
+        let mut s = format!(
+            "{}, SAC on {reward}; {} disc. steps/epoch × {}+{} rows, lr {}",
+            self.descriptor.key(),
+            self.updates_per_epoch,
+            self.batch,
+            self.batch,
+            self.lr
+        );
+        if self.learner_window > 0 {
+            s += &format!(", learner window {}", self.learner_window);
+        }
+        if self.state_noise > 0.0 {
+            s += &format!(", state noise {}", self.state_noise);
+        }
+        s
+    }
+
     /// Every value checked before anything is written; each message names the key.
     pub fn validate(&self) -> anyhow::Result<()> {
         for (key, sizes) in [

@@ -181,6 +181,25 @@ pub enum Sampling {
 }
 
 impl EncoderConfig {
+    /// The reading and reward-learning budget in a few words, for a report row (e.g.
+    /// `factors (Φ_d, Φ_g) + joint space w 1, SAC; 250 encoder steps/epoch × 1024 rows, lr 0.001`).
+    pub fn reading(&self) -> String {
+        let spaces = match (self.factorized, self.joint_weight > 0.0) {
+            (true, true) => format!("factors (Φ_d, Φ_g) + joint space w {}", self.joint_weight),
+            (true, false) => "factors (Φ_d, Φ_g)".to_string(),
+            (false, _) => "joint (one space)".to_string(),
+        };
+        let ta = if self.temporal_alignment {
+            ""
+        } else {
+            ", w/o TA"
+        };
+        format!(
+            "{spaces}{ta}, SAC; {} encoder steps/epoch × {} rows, lr {}",
+            self.updates_per_epoch, self.batch, self.lr
+        )
+    }
+
     /// Checks every value of the section; each message names the key.
     pub fn validate(&self) -> anyhow::Result<()> {
         let e = self;

@@ -12,17 +12,20 @@ pub use crate::irl::protocol::contexts::Descriptor;
 pub enum SfmActor {
     /// SFM's own learner (`sfm_td3.py`): deterministic TD3-style actors on twin successor
     /// feature critics ψ_k(s, a), batched over the contexts.
-    #[default]
     Td3,
     /// The project's SAC, the one every other method trains ("the same SAC implementation
     /// and hyperparameters for all approaches"), on SFM's implied reward
     /// r_k(s) = ŵ_kᵀ φ(s; c_k), ŵ_k = w_k/‖w_k‖, w_k = μ^E_k − μ^π_k: the matching direction
     /// between the expert's and the learner's mean base features (no SF critic).
+    #[default]
     Sac,
 }
 
 /// SFM hyperparameters; the defaults are the paper's table where it has a value and
-/// the reading `docs/methods.md` recommends where it does not.
+/// the reading `docs/methods.md` recommends where it does not, except the policy optimiser
+/// and the feature budget (`actor`, `feature_updates`, `feature_lr`), the setting the
+/// in-distribution gate selected (`docs/experiments/baseline-tuning.md`; SFM as first run:
+/// `experiments/baseline-tuning/sfm-untuned.toml`).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct SfmConfig {
@@ -44,9 +47,10 @@ pub struct SfmConfig {
     pub sf_hidden: Vec<usize>,
     /// Hidden sizes of every context's deterministic actor π_k(s) → tanh (ReLU, [256, 256]).
     pub actor_hidden: Vec<usize>,
-    /// SF discount γ (table: 0.99).
+    /// SF discount γ (table: 0.99; TD3 only: under `sac` the feature means are undiscounted
+    /// and SAC discounts with `policy.gamma`).
     pub gamma: f32,
-    /// AdamW learning rates (table: 5e-4 each).
+    /// AdamW learning rates (table: 5e-4 each; `feature_lr` 1e-3, the gate's selection).
     pub sf_lr: f32,
     pub actor_lr: f32,
     pub feature_lr: f32,
@@ -63,7 +67,8 @@ pub struct SfmConfig {
     pub policy_delay: usize,
     /// EMA rate β of the learner's SF estimate ψ̃^π (the repo: 0.98), read debiased.
     pub ema: f64,
-    /// Discriminator (feature) steps per epoch (a few per epoch, e.g. 10 as C-AIRL).
+    /// Discriminator (feature) steps per epoch (the paper table's budget 10; the gate's
+    /// selection 250, ConTraIRL's encoder budget).
     pub feature_updates: usize,
     /// Expert states per discriminator step (table: 2048), stratified ⌈batch / M⌉ per context,
     /// as many learner states beside them.
@@ -81,7 +86,7 @@ pub struct SfmConfig {
 impl Default for SfmConfig {
     fn default() -> Self {
         SfmConfig {
-            actor: SfmActor::Td3,
+            actor: SfmActor::Sac,
             learner_rows: 2048,
             feature_hidden: vec![64, 64, 64],
             hyper_hidden: vec![32],
@@ -91,7 +96,7 @@ impl Default for SfmConfig {
             gamma: 0.99,
             sf_lr: 5e-4,
             actor_lr: 5e-4,
-            feature_lr: 5e-4,
+            feature_lr: 1e-3,
             weight_decay: 1e-3,
             target_noise: 0.2,
             noise_clip: 0.5,
@@ -99,7 +104,7 @@ impl Default for SfmConfig {
             tau: 0.005,
             policy_delay: 2,
             ema: 0.98,
-            feature_updates: 10,
+            feature_updates: 250,
             feature_batch: 2048,
             batch: None,
             descriptor: Descriptor::Factors,
@@ -108,6 +113,27 @@ impl Default for SfmConfig {
 }
 
 impl SfmConfig {
+    /// The reading and reward-learning budget in a few words, for a report row (e.g.
+    /// `factors, SAC on ŵᵀφ; 250 feature steps/epoch × 2048+2048 rows, lr 0.001`).
+    pub fn reading(&self) -> String {
+        let actor = match self.actor {
+            SfmActor::Sac => "SAC on ŵᵀφ".to_string(),
+            SfmActor::Td3 => format!(
+                "TD3 on SF critics {:?}{}",
+                self.sf_hidden,
+                self.batch.map_or(String::new(), |b| format!(", batch {b}"))
+            ),
+        };
+        format!(
+            "{}, {actor}; {} feature steps/epoch × {}+{} rows, lr {}",
+            self.descriptor.key(),
+            self.feature_updates,
+            self.feature_batch,
+            self.feature_batch,
+            self.feature_lr
+        )
+    }
+
     /// Checks every key, naming it (`sfm.<key>`) in the error.
     pub fn validate(&self) -> anyhow::Result<()> {
         let sizes = [
@@ -164,11 +190,45 @@ impl SfmConfig {
         anyhow::ensure!(self.feature_batch > 0, "sfm.feature_batch must be positive");
         anyhow::ensure!(self.batch != Some(0), "sfm.batch must be positive");
         anyhow::ensure!(self.learner_rows > 0, "sfm.learner_rows must be positive");
-        anyhow::ensure!(
-            self.actor == SfmActor::Td3 || self.batch.is_none(),
-            "sfm.batch is the TD3 actor's batch; with sfm.actor = \"sac\" SAC draws policy.batch_size rows: remove sfm.batch or set sfm.actor = \"td3\""
-        );
-        Ok(())
+        self.ensure_keys_of_its_actor()
+    }
+
+    /// Refuses a key the chosen actor never reads set away from its default (a silent no-op
+    /// otherwise): the TD3 learner's keys under `sac`, `learner_rows` under `td3`.
+    fn ensure_keys_of_its_actor(&self) -> anyhow::Result<()> {
+        let d = SfmConfig::default();
+        let unused: Vec<&str> = match self.actor {
+            SfmActor::Sac => [
+                ("batch", self.batch != d.batch),
+                ("sf_hidden", self.sf_hidden != d.sf_hidden),
+                ("actor_hidden", self.actor_hidden != d.actor_hidden),
+                ("gamma", self.gamma != d.gamma),
+                ("sf_lr", self.sf_lr != d.sf_lr),
+                ("actor_lr", self.actor_lr != d.actor_lr),
+                ("target_noise", self.target_noise != d.target_noise),
+                ("noise_clip", self.noise_clip != d.noise_clip),
+                ("action_noise", self.action_noise != d.action_noise),
+                ("tau", self.tau != d.tau),
+                ("policy_delay", self.policy_delay != d.policy_delay),
+                ("ema", self.ema != d.ema),
+            ]
+            .into_iter()
+            .filter_map(|(k, set)| set.then_some(k))
+            .collect(),
+            SfmActor::Td3 => (self.learner_rows != d.learner_rows)
+                .then_some("learner_rows")
+                .into_iter()
+                .collect(),
+        };
+        match (unused.first(), self.actor) {
+            (None, _) => Ok(()),
+            (Some(k), SfmActor::Sac) => anyhow::bail!(
+                "sfm.{k} is a key of SFM's TD3 learner, unused with sfm.actor = \"sac\" (SAC trains with [policy]'s settings): remove it or set sfm.actor = \"td3\""
+            ),
+            (Some(k), SfmActor::Td3) => anyhow::bail!(
+                "sfm.{k} is a key of sfm.actor = \"sac\", unused by the TD3 learner: remove it or set sfm.actor = \"sac\""
+            ),
+        }
     }
 }
 

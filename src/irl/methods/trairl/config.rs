@@ -128,6 +128,28 @@ pub enum Conditioning {
 }
 
 impl TrairlConfig {
+    /// The reading and reward-learning budget in a few words, for a report row (e.g.
+    /// `joint, SAC; 50 critic + 50 VAE + 50 reward steps/epoch, lr 0.001`).
+    pub fn reading(&self) -> String {
+        let conditioning = match self.conditioning {
+            Conditioning::Joint => "joint",
+            Conditioning::Factors => "factors",
+            Conditioning::None => "unconditioned",
+        };
+        let lr = if self.critic_lr == self.vae_lr && self.vae_lr == self.reward_lr {
+            format!("lr {}", self.reward_lr)
+        } else {
+            format!(
+                "lr {} / {} / {}",
+                self.critic_lr, self.vae_lr, self.reward_lr
+            )
+        };
+        format!(
+            "{conditioning}, SAC; {} critic + {} VAE + {} reward steps/epoch, {lr}",
+            self.critic_updates, self.vae_updates, self.reward_updates
+        )
+    }
+
     /// Every value checked before anything is written; each message names the key.
     pub fn validate(&self) -> anyhow::Result<()> {
         for (key, sizes) in [
