@@ -182,6 +182,7 @@ fn config_errors_name_the_key() {
         ),
         ("[sfm]\nactor = \"ppo\"\n", "expected `td3` or `sac`"),
         ("[sfm]\nlearner_rows = 0\n", "sfm.learner_rows"),
+        ("[sfm]\nstate_noise = -0.3\n", "sfm.state_noise"),
     ] {
         let err = TrainConfig::from_file_over(text, "my.toml", "quick")
             .unwrap_err()

@@ -73,6 +73,10 @@ pub struct SfmConfig {
     /// Expert states per discriminator step (table: 2048), stratified ⌈batch / M⌉ per context,
     /// as many learner states beside them.
     pub feature_batch: usize,
+    /// Instance noise: the std of `N(0, σ²)` added to every normalised state of a feature
+    /// (discriminator) step (a GAN regulariser; ConTraIRL's `encoder.state_noise`, not in the
+    /// paper); 0 = none. The mean features μ^E, μ^π and ψ^E see clean states.
+    pub state_noise: f32,
     /// Rows per context of every SF / actor update (the paper's table: 2048 in all; the
     /// SFM code 1024); absent: `policy.batch_size`, every other method's SAC batch. The
     /// oracle's protocol does not see it.
@@ -106,6 +110,7 @@ impl Default for SfmConfig {
             ema: 0.98,
             feature_updates: 250,
             feature_batch: 2048,
+            state_noise: 0.0,
             batch: None,
             descriptor: Descriptor::Factors,
         }
@@ -124,8 +129,13 @@ impl SfmConfig {
                 self.batch.map_or(String::new(), |b| format!(", batch {b}"))
             ),
         };
+        let noise = if self.state_noise > 0.0 {
+            format!(", state noise {}", self.state_noise)
+        } else {
+            String::new()
+        };
         format!(
-            "{}, {actor}; {} feature steps/epoch × {}+{} rows, lr {}",
+            "{}, {actor}; {} feature steps/epoch × {}+{} rows, lr {}{noise}",
             self.descriptor.key(),
             self.feature_updates,
             self.feature_batch,
@@ -173,6 +183,7 @@ impl SfmConfig {
             ("target_noise", self.target_noise),
             ("noise_clip", self.noise_clip),
             ("action_noise", self.action_noise),
+            ("state_noise", self.state_noise),
         ] {
             anyhow::ensure!(v >= 0.0 && v.is_finite(), "sfm.{k} must be ≥ 0 (got {v})");
         }

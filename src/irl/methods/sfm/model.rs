@@ -24,6 +24,7 @@ use crate::irl::method::{
 };
 use crate::irl::protocol::contexts::descriptors;
 use crate::irl::protocol::expert_pool::{ExpertPool, StateNorm};
+use crate::irl::protocol::instance_noise::add_instance_noise;
 use crate::irl::protocol::seeds::{epoch_rng, EpochStream};
 
 use super::config::{SfmActor, SfmConfig};
@@ -350,6 +351,7 @@ impl<B: Backend> RewardModel<B> for Sfm<B> {
                 states.extend_from_slice(&learner.obs);
                 groups.extend(std::iter::repeat_n(k as u32, per));
             }
+            add_instance_noise(&mut states, self.config.state_noise, &mut rng);
             let (xs, gs) = (b.upload(&states)?, b.upload_u32(&groups)?);
             let l =
                 self.features
