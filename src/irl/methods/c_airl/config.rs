@@ -7,10 +7,12 @@ use serde::{Deserialize, Serialize};
 pub use crate::irl::protocol::contexts::Descriptor;
 
 /// C-AIRL hyperparameters; every key may be left out. The sizes, batch and weight decay are
-/// the paper's table; the budget (`updates_per_epoch`, `lr`) and the policy's reward are the
-/// setting the in-distribution gate selected (`docs/experiments/baseline-tuning.md`): the table's
-/// 10 steps at 3e-4 per epoch reach 0.43 of the oracle in distribution, these 0.74 (C-AIRL as
-/// first run: `experiments/baseline-tuning/c-airl-untuned.toml`).
+/// the paper's table; the budget (`updates_per_epoch`, `lr`), the policy's reward and the
+/// instance noise are the setting the in-distribution gate selected
+/// (`docs/experiments/baseline-tuning.md`): the table's 10 steps at 3e-4 per epoch reach 0.43
+/// of the oracle in distribution, 250 at 1e-3 with the shaped reward 0.74, and with instance
+/// noise 0.3 on the discriminator's states 0.84 (C-AIRL as first run:
+/// `experiments/baseline-tuning/c-airl-untuned.toml`).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct CAirlConfig {
@@ -46,7 +48,7 @@ pub struct CAirlConfig {
     pub learner_window: usize,
     /// Instance noise: the std of `N(0, σ²)` added to every normalised s and s′ of a
     /// discriminator batch (a GAN regulariser; ConTraIRL's `encoder.state_noise`, not in the
-    /// paper); 0 = none.
+    /// paper; default 0.3, the gate's selection); 0 = none.
     pub state_noise: f32,
 }
 
@@ -63,7 +65,7 @@ impl Default for CAirlConfig {
             descriptor: Descriptor::Factors,
             reward: PolicyReward::Shaped,
             learner_window: 0,
-            state_noise: 0.0,
+            state_noise: 0.3,
         }
     }
 }
