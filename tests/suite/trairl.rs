@@ -141,6 +141,7 @@ fn config_errors_name_the_key() {
         ),
         ("[trairl]\nlambda_gp = nan\n", "trairl.lambda_gp"),
         ("[trairl]\nreward_lr = 0.0\n", "trairl.reward_lr"),
+        ("[trairl]\nstate_noise = -0.3\n", "trairl.state_noise"),
         ("[trairl]\ntrajectories = 0\n", "trairl.trajectories"),
         ("[trairl]\nreward_clamp = -1.0\n", "trairl.reward_clamp"),
         ("[trairl]\nencoder_hidden = []\n", "trairl.encoder_hidden"),

@@ -1,6 +1,7 @@
 //! Instance noise: `N(0, σ²)` added to the normalised states of a reward learner's batch, a
 //! regulariser of discriminators (ConTraIRL's `encoder.state_noise`, C-AIRL's
-//! `c_airl.state_noise`, SFM's `sfm.state_noise`); not in the paper.
+//! `c_airl.state_noise`, SFM's `sfm.state_noise`, TraIRL's critic's `trairl.state_noise`); not
+//! in the paper.
 
 use rand::Rng;
 

@@ -22,9 +22,9 @@ pub enum SfmActor {
 }
 
 /// SFM hyperparameters; the defaults are the paper's table where it has a value and
-/// the reading `docs/methods.md` recommends where it does not, except the policy optimiser
-/// and the feature budget (`actor`, `feature_updates`, `feature_lr`), the setting the
-/// in-distribution gate selected (`docs/experiments/baseline-tuning.md`; SFM as first run:
+/// the reading `docs/methods.md` recommends where it does not, except the policy optimiser,
+/// the feature budget and the instance noise (`actor`, `feature_updates`, `feature_lr`,
+/// `state_noise`), the setting the in-distribution gate selected (`docs/experiments/baseline-tuning.md`; SFM as first run:
 /// `experiments/baseline-tuning/sfm-untuned.toml`).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -75,7 +75,8 @@ pub struct SfmConfig {
     pub feature_batch: usize,
     /// Instance noise: the std of `N(0, σ²)` added to every normalised state of a feature
     /// (discriminator) step (a GAN regulariser; ConTraIRL's `encoder.state_noise`, not in the
-    /// paper); 0 = none. The mean features μ^E, μ^π and ψ^E see clean states.
+    /// paper; default 0.3, the gate's selection); 0 = none. The mean features μ^E, μ^π and
+    /// ψ^E see clean states.
     pub state_noise: f32,
     /// Rows per context of every SF / actor update (the paper's table: 2048 in all; the
     /// SFM code 1024); absent: `policy.batch_size`, every other method's SAC batch. The
@@ -110,7 +111,7 @@ impl Default for SfmConfig {
             ema: 0.98,
             feature_updates: 250,
             feature_batch: 2048,
-            state_noise: 0.0,
+            state_noise: 0.3,
             batch: None,
             descriptor: Descriptor::Factors,
         }

@@ -77,6 +77,10 @@ pub struct TrairlConfig {
     pub encoder_reward_grad: bool,
     /// What the encoder's input layer is told about the context (see [`Conditioning`]).
     pub conditioning: Conditioning,
+    /// Instance noise: the std of `N(0, σ²)` added to every normalised state of a critic
+    /// batch (the adversarial part; the VAE and the reward see clean states), as C-AIRL's
+    /// and SFM's `state_noise`; 0 = none.
+    pub state_noise: f32,
 }
 
 impl Default for TrairlConfig {
@@ -109,6 +113,7 @@ impl Default for TrairlConfig {
             reward_clamp: 10.0,
             encoder_reward_grad: false,
             conditioning: Conditioning::default(),
+            state_noise: 0.0,
         }
     }
 }
@@ -144,8 +149,13 @@ impl TrairlConfig {
                 self.critic_lr, self.vae_lr, self.reward_lr
             )
         };
+        let noise = if self.state_noise > 0.0 {
+            format!(", state noise {}", self.state_noise)
+        } else {
+            String::new()
+        };
         format!(
-            "{conditioning}, SAC; {} critic + {} VAE + {} reward steps/epoch, {lr}",
+            "{conditioning}, SAC; {} critic + {} VAE + {} reward steps/epoch, {lr}{noise}",
             self.critic_updates, self.vae_updates, self.reward_updates
         )
     }
@@ -201,6 +211,7 @@ impl TrairlConfig {
             ("trairl.critic_beta1", self.critic_beta1, 0.0, 0.999),
             ("trairl.critic_beta2", self.critic_beta2, 0.0, 0.9999),
             ("trairl.reward_grad_clip", self.reward_grad_clip, 0.0, 1e6),
+            ("trairl.state_noise", self.state_noise, 0.0, 1e3),
         ] {
             anyhow::ensure!(
                 v.is_finite() && (lo..=hi).contains(&v),

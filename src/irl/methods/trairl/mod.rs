@@ -42,6 +42,7 @@ use crate::irl::method::{
     EpochData, Losses, Method, MethodContext, RewardModel, RewardRows, RewardUse,
 };
 use crate::irl::protocol::expert_pool::ExpertPool;
+use crate::irl::protocol::instance_noise::add_instance_noise;
 use crate::irl::protocol::seeds::{epoch_rng, EpochStream};
 
 pub use config::{Conditioning, TrairlConfig};
@@ -200,7 +201,8 @@ impl<B: Backend> RewardModel<B> for Trairl<B> {
         let clock = std::time::Instant::now();
         let mut critic = CriticLosses::default();
         for _ in 0..c.critic_updates {
-            let batch = sample_batch(data.pool, &traj, r, c.latent, &mut rng);
+            let mut batch = sample_batch(data.pool, &traj, r, c.latent, &mut rng);
+            add_instance_noise(&mut batch.states, c.state_noise, &mut rng);
             let l = self.nets.critic_update(b, &batch)?;
             let w = 1.0 / c.critic_updates as f32;
             critic.gap += w * l.gap;
