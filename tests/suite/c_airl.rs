@@ -16,8 +16,8 @@ use contrairl_gpu::irl::methods::c_airl::{CAirlConfig, DiscBatch, Discriminator}
 use contrairl_gpu::irl::run::{train_new, Quiet};
 
 use crate::common::{
-    assert_not_resumed_as, assert_one_short_epoch, assert_other_methods_refused,
-    assert_resume_matches, assert_run_files, cli, config, pool, spec,
+    assert_config_errors_name_the_key, assert_not_resumed_as, assert_one_short_epoch,
+    assert_other_methods_refused, assert_resume_matches, assert_run_files, cli, config, pool, spec,
 };
 
 /// Losses of one update on two backends (f32, different summation orders).
@@ -286,7 +286,7 @@ fn losses_gradients_and_rewards_match_between_backends() {
 
 #[test]
 fn config_errors_name_the_key() {
-    for (text, key) in [
+    assert_config_errors_name_the_key(&[
         (
             "[c_airl]\nupdates_per_epoch = 0\n",
             "c_airl.updates_per_epoch",
@@ -295,13 +295,5 @@ fn config_errors_name_the_key() {
         ("[c_airl]\nstate_noise = -0.1\n", "c_airl.state_noise"),
         ("[c_airl]\nstate_noise = nan\n", "c_airl.state_noise"),
         ("[c_airl]\nreward_hidden = []\n", "c_airl.reward_hidden"),
-    ] {
-        let err = TrainConfig::from_file_over(text, "my.toml", "quick")
-            .unwrap_err()
-            .to_string();
-        assert!(
-            err.contains("my.toml") && err.contains(key),
-            "{text}: {err}"
-        );
-    }
+    ]);
 }

@@ -305,3 +305,17 @@ pub fn alone(test: &str) -> bool {
     );
     false
 }
+
+/// Every `(config text, key)`: loading the text over the quick preset fails with an error
+/// that names the file and the key.
+pub fn assert_config_errors_name_the_key(cases: &[(&str, &str)]) {
+    for (text, key) in cases {
+        let err = TrainConfig::from_file_over(text, "my.toml", "quick")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("my.toml") && err.contains(key),
+            "{text}: {err}"
+        );
+    }
+}

@@ -23,8 +23,8 @@ use contrairl_gpu::irl::methods::sfm::{SfmActor, SfmConfig};
 use contrairl_gpu::irl::run::{train_new, Quiet};
 
 use crate::common::{
-    assert_not_resumed_as, assert_one_short_epoch, assert_other_methods_refused,
-    assert_resume_matches, assert_run_files, cli, config, spec,
+    assert_config_errors_name_the_key, assert_not_resumed_as, assert_one_short_epoch,
+    assert_other_methods_refused, assert_resume_matches, assert_run_files, cli, config, spec,
 };
 
 const TINY: &str = r#"
@@ -165,7 +165,7 @@ fn a_trairl_run_is_not_resumed_as_sfm() {
 
 #[test]
 fn config_errors_name_the_key() {
-    for (text, key) in [
+    assert_config_errors_name_the_key(&[
         ("[sfm]\nfeatures = 0\n", "sfm.features"),
         ("[sfm]\ngamma = 1.0\n", "sfm.gamma"),
         ("[sfm]\nsf_lr = nan\n", "sfm.sf_lr"),
@@ -183,15 +183,7 @@ fn config_errors_name_the_key() {
         ("[sfm]\nactor = \"ppo\"\n", "expected `td3` or `sac`"),
         ("[sfm]\nlearner_rows = 0\n", "sfm.learner_rows"),
         ("[sfm]\nstate_noise = -0.3\n", "sfm.state_noise"),
-    ] {
-        let err = TrainConfig::from_file_over(text, "my.toml", "quick")
-            .unwrap_err()
-            .to_string();
-        assert!(
-            err.contains("my.toml") && err.contains(key),
-            "{text}: {err}"
-        );
-    }
+    ]);
 }
 
 /// Central differences of f32 losses (step given per test).

@@ -19,8 +19,8 @@ use contrairl_gpu::irl::methods::trairl::{ModelBatch, Nets, Part, TrairlConfig, 
 use contrairl_gpu::irl::run::{train_new, Quiet};
 
 use crate::common::{
-    assert_not_resumed_as, assert_one_short_epoch, assert_other_methods_refused,
-    assert_resume_matches, assert_run_files, cli, config, spec,
+    assert_config_errors_name_the_key, assert_not_resumed_as, assert_one_short_epoch,
+    assert_other_methods_refused, assert_resume_matches, assert_run_files, cli, config, spec,
 };
 
 /// Central differences of f32 losses with step 1e-2 (second derivatives of tanh nets in the
@@ -133,7 +133,7 @@ fn a_c_airl_run_is_not_resumed_as_trairl() {
 
 #[test]
 fn config_errors_name_the_key() {
-    for (text, key) in [
+    assert_config_errors_name_the_key(&[
         ("[trairl]\nlatent = 0\n", "trairl.latent"),
         (
             "[trairl]\ncritic_hidden = [8, 8, 8]\n",
@@ -151,15 +151,7 @@ fn config_errors_name_the_key() {
             "`both`, expected one of `joint`",
         ),
         ("[trairl]\nlatnet = 4\n", "latnet"),
-    ] {
-        let err = TrainConfig::from_file_over(text, "my.toml", "quick")
-            .unwrap_err()
-            .to_string();
-        assert!(
-            err.contains("my.toml") && err.contains(key),
-            "{text}: {err}"
-        );
-    }
+    ]);
     let c = TrainConfig::from_file_over("[trairl]\nconditioning = \"none\"\n", "my.toml", "quick")
         .unwrap();
     assert_eq!(

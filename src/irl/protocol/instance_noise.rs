@@ -17,6 +17,15 @@ pub fn add_instance_noise(states: &mut [f32], sigma: f32, rng: &mut impl Rng) {
     }
 }
 
+/// The noise in a report row's reading: `, state noise σ`, or nothing at `sigma = 0`.
+pub fn noise_reading(sigma: f32) -> String {
+    if sigma > 0.0 {
+        format!(", state noise {sigma}")
+    } else {
+        String::new()
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use rand::SeedableRng;

@@ -5,6 +5,7 @@
 use serde::{Deserialize, Serialize};
 
 pub use crate::irl::protocol::contexts::Descriptor;
+use crate::irl::protocol::instance_noise::noise_reading;
 
 /// C-AIRL hyperparameters; every key may be left out. The sizes, batch and weight decay are
 /// the paper's table; the budget (`updates_per_epoch`, `lr`), the policy's reward and the
@@ -106,10 +107,7 @@ impl CAirlConfig {
         if self.learner_window > 0 {
             s += &format!(", learner window {}", self.learner_window);
         }
-        if self.state_noise > 0.0 {
-            s += &format!(", state noise {}", self.state_noise);
-        }
-        s
+        s + &noise_reading(self.state_noise)
     }
 
     /// Every value checked before anything is written; each message names the key.

@@ -5,6 +5,7 @@
 use serde::{Deserialize, Serialize};
 
 pub use crate::irl::protocol::contexts::Descriptor;
+use crate::irl::protocol::instance_noise::noise_reading;
 
 /// Which policy optimiser follows SFM's objective (`sfm.actor`).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
@@ -19,6 +20,16 @@ pub enum SfmActor {
     /// between the expert's and the learner's mean base features (no SF critic).
     #[default]
     Sac,
+}
+
+impl SfmActor {
+    /// Its name in configs (`td3`, `sac`).
+    pub fn key(self) -> &'static str {
+        match self {
+            SfmActor::Td3 => "td3",
+            SfmActor::Sac => "sac",
+        }
+    }
 }
 
 /// SFM hyperparameters; the defaults are the paper's table where it has a value and
@@ -130,18 +141,14 @@ impl SfmConfig {
                 self.batch.map_or(String::new(), |b| format!(", batch {b}"))
             ),
         };
-        let noise = if self.state_noise > 0.0 {
-            format!(", state noise {}", self.state_noise)
-        } else {
-            String::new()
-        };
         format!(
-            "{}, {actor}; {} feature steps/epoch × {}+{} rows, lr {}{noise}",
+            "{}, {actor}; {} feature steps/epoch × {}+{} rows, lr {}{}",
             self.descriptor.key(),
             self.feature_updates,
             self.feature_batch,
             self.feature_batch,
-            self.feature_lr
+            self.feature_lr,
+            noise_reading(self.state_noise)
         )
     }
 
@@ -232,12 +239,14 @@ impl SfmConfig {
                 .into_iter()
                 .collect(),
         };
-        match (unused.first(), self.actor) {
-            (None, _) => Ok(()),
-            (Some(k), SfmActor::Sac) => anyhow::bail!(
+        let Some(k) = unused.first() else {
+            return Ok(());
+        };
+        match self.actor {
+            SfmActor::Sac => anyhow::bail!(
                 "sfm.{k} is a key of SFM's TD3 learner, unused with sfm.actor = \"sac\" (SAC trains with [policy]'s settings): remove it or set sfm.actor = \"td3\""
             ),
-            (Some(k), SfmActor::Td3) => anyhow::bail!(
+            SfmActor::Td3 => anyhow::bail!(
                 "sfm.{k} is a key of sfm.actor = \"sac\", unused by the TD3 learner: remove it or set sfm.actor = \"sac\""
             ),
         }

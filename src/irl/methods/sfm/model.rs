@@ -78,6 +78,11 @@ pub struct Sfm<B: Backend> {
     windows: Vec<Vec<Vec<usize>>>,
 }
 
+/// The error of asking `sfm.actor = "sac"` for its TD3 learner.
+fn no_td3() -> anyhow::Error {
+    anyhow::anyhow!("sfm.actor = \"sac\" has no TD3 actor: SAC trains on SFM's reward")
+}
+
 /// The expert windows of every context: chains of pool rows linked by `next`, each from a
 /// row no other row leads to.
 fn windows(pool: &ExpertPool) -> Vec<Vec<Vec<usize>>> {
@@ -221,9 +226,7 @@ impl<B: Backend> Sfm<B> {
 
     /// The TD3 learner, or the error that `sfm.actor = "sac"` has none.
     fn td3(&mut self) -> anyhow::Result<&mut SfLearner<B>> {
-        self.learner.as_mut().ok_or_else(|| {
-            anyhow::anyhow!("sfm.actor = \"sac\" has no TD3 actor: SAC trains on SFM's reward")
-        })
+        self.learner.as_mut().ok_or_else(no_td3)
     }
 
     /// μ^E_k, the mean features of context k's expert states, and μ^π_k, the mean features
@@ -271,12 +274,7 @@ impl<B: Backend> Sfm<B> {
         match &self.learner {
             Some(l) => l.direction(&self.expert_sf),
             None => {
-                let mut w: Vec<f64> = self
-                    .expert_sf
-                    .iter()
-                    .zip(&self.learner_mean)
-                    .map(|(e, l)| e - l)
-                    .collect();
+                let mut w = self.mean_gap();
                 for r in w.chunks_exact_mut(d) {
                     let norm = r.iter().map(|x| x * x).sum::<f64>().sqrt();
                     if norm > 0.0 {
@@ -288,20 +286,22 @@ impl<B: Backend> Sfm<B> {
         }
     }
 
+    /// μ^E − μ^π `(M, d)` (`sac`).
+    fn mean_gap(&self) -> Vec<f64> {
+        self.expert_sf
+            .iter()
+            .zip(&self.learner_mean)
+            .map(|(e, l)| e - l)
+            .collect()
+    }
+
     /// The feature gap averaged over the contexts: ‖(1 − γ)(ψ^E − ψ̃^π)‖ (`td3`), or
     /// ‖μ^E − μ^π‖ (`sac`), both on the scale of a mean feature.
     fn gap(&self) -> f64 {
         let d = self.config.features;
         let (w, scale) = match &self.learner {
             Some(l) => (l.direction(&self.expert_sf), 1.0 - self.config.gamma as f64),
-            None => (
-                self.expert_sf
-                    .iter()
-                    .zip(&self.learner_mean)
-                    .map(|(e, l)| e - l)
-                    .collect(),
-                1.0,
-            ),
+            None => (self.mean_gap(), 1.0),
         };
         w.chunks_exact(d)
             .map(|r| scale * r.iter().map(|x| x * x).sum::<f64>().sqrt())
@@ -435,7 +435,7 @@ impl<B: Backend> RewardModel<B> for Sfm<B> {
             ck.source.display(),
             written_by,
             self.config.actor,
-            if written_by == SfmActor::Sac { "sac" } else { "td3" }
+            written_by.key()
         );
         match &mut self.learner {
             Some(l) => l.load(b, ck, &format!("{NAME}."))?,
@@ -504,9 +504,7 @@ impl<B: Backend> PolicyAgent<B> for Sfm<B> {
     }
 
     fn policy(&self, b: &B, m: usize) -> anyhow::Result<(MlpSpec, Vec<f32>, ObsNorm)> {
-        let learner = self.learner.as_ref().ok_or_else(|| {
-            anyhow::anyhow!("sfm.actor = \"sac\" has no TD3 actor: SAC trains on SFM's reward")
-        })?;
+        let learner = self.learner.as_ref().ok_or_else(no_td3)?;
         let o = learner.obs_dim;
         let (spec, out) = learner.sac_head(b, m)?;
         let norm = self.norm.as_ref().ok_or_else(|| {

@@ -4,6 +4,8 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::irl::protocol::instance_noise::noise_reading;
+
 /// TraIRL hyperparameters; every key may be left out. The defaults are the paper's table but
 /// for the budget (steps per epoch and learning rates), the setting the in-distribution gate
 /// selected (`docs/experiments/baseline-tuning.md`): 50 steps of each part at 1e-3 reach 0.67
@@ -149,14 +151,12 @@ impl TrairlConfig {
                 self.critic_lr, self.vae_lr, self.reward_lr
             )
         };
-        let noise = if self.state_noise > 0.0 {
-            format!(", state noise {}", self.state_noise)
-        } else {
-            String::new()
-        };
         format!(
-            "{conditioning}, SAC; {} critic + {} VAE + {} reward steps/epoch, {lr}{noise}",
-            self.critic_updates, self.vae_updates, self.reward_updates
+            "{conditioning}, SAC; {} critic + {} VAE + {} reward steps/epoch, {lr}{}",
+            self.critic_updates,
+            self.vae_updates,
+            self.reward_updates,
+            noise_reading(self.state_noise)
         )
     }
 
