@@ -175,6 +175,9 @@ fn link_mujoco(install: &MujocoInstall, out_dir: &Path) {
         .to_path_buf();
     // rpath so the binary, tests and benches run without LD_LIBRARY_PATH.
     println!("cargo:rustc-link-arg=-Wl,-rpath,{}", real_dir.display());
+    // `links = "mujoco"`: crates that link this library (the Python bindings) read the
+    // folder as DEP_MUJOCO_LIB_DIR and set their own rpath, which does not propagate.
+    println!("cargo:lib_dir={}", real_dir.display());
 }
 
 /// Links `libmkl_rt` (MKL_DIR, else the `mkl` wheel of `$PYTHON`), or stops the build

@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # The whole test suite, as CI runs it: installs what is missing (scripts/setup.sh), then
-# formatting, lints, the docs, the tests and a Slurm sweep (scripts/slurm-test.sh), printing
+# formatting, lints, the docs, the tests, the Python package's tests (scripts/test-python.sh)
+# and a Slurm sweep (scripts/slurm-test.sh), printing
 # each stage's wall time and the total. Run from anywhere; exits non-zero on any failure.
 # The CPU backend's other GEMM libraries (OpenBLAS, MKL) are a rebuild each: scripts/test-blas.sh.
 set -euo pipefail
@@ -56,14 +57,17 @@ stage "cargo fmt --check"
 cargo fmt --all --check
 # every target on the default build (the BLAS features' GEMM code is linted by
 # scripts/test-blas.sh, which builds it)
-stage "cargo clippy --all-targets -- -D warnings"
-cargo clippy --all-targets --quiet -- -D warnings
+stage "cargo clippy --workspace --all-targets -- -D warnings"
+cargo clippy --workspace --all-targets --quiet -- -D warnings
 # the docs right after the lints: a broken intra-doc link fails in seconds, not after the tests
 stage "cargo doc"
 RUSTDOCFLAGS="-D warnings" cargo doc --no-deps --quiet
 # the library's unit tests, the one integration-test binary (tests/suite) and the doc tests
 stage "cargo test"
 cargo test --quiet
+# the Python package over the library (bindings/python): built in place, then pytest
+stage "python package (scripts/test-python.sh)"
+scripts/test-python.sh "$target/debug/contrairl-gpu"
 stage "sweep --slurm on a real single-node Slurm (scripts/slurm-test.sh)"
 scripts/slurm-test.sh "$target/debug/contrairl-gpu"
 end_stage

@@ -4,6 +4,7 @@
 
 use crate::data::checkpoint::{Checkpoint, Tensor};
 use crate::engine::nn::MlpSpec;
+use crate::engine::shapes::{LOG_STD_MAX, LOG_STD_MIN};
 use crate::engine::Act;
 use crate::envs::{Env, EnvKind};
 
@@ -48,6 +49,20 @@ impl SacPolicy {
         let head = mlp_forward(&self.spec, &self.params, &x); // [mean | log_std]
         for (o, m) in out.iter_mut().zip(&head) {
             *o = m.tanh();
+        }
+        unscale(&self.ctrl_range, out);
+    }
+
+    /// `obs` (raw) → env action drawn from the squashed Gaussian with standard-normal
+    /// draws `eps` (one per action dim): `tanh(mean + exp(clamp(log_std)) · eps)`, rescaled
+    /// to the control range — SAC's acting distribution.
+    pub fn sample(&self, obs: &[f64], eps: &[f32], out: &mut [f32]) {
+        let x = self.obs_norm.normalize(obs);
+        let head = mlp_forward(&self.spec, &self.params, &x); // [mean | log_std]
+        let a = out.len();
+        for (k, o) in out.iter_mut().enumerate() {
+            let log_std = head[a + k].clamp(LOG_STD_MIN, LOG_STD_MAX);
+            *o = (head[k] + log_std.exp() * eps[k]).tanh();
         }
         unscale(&self.ctrl_range, out);
     }
@@ -117,5 +132,64 @@ impl SacPolicy {
             obs_norm,
             ctrl_range: Env::load_model(kind)?.ctrl_range(),
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A 3 → 4 → 2·2 actor with a known head, control range [−2, 2] and [0, 1].
+    fn policy(log_std: f32) -> SacPolicy {
+        let spec = MlpSpec {
+            models: 1,
+            sizes: vec![3, 4, 4],
+            hidden: Act::Relu,
+            output: Act::Identity,
+        };
+        let mut params: Vec<f32> = (0..spec.param_count())
+            .map(|i| ((i * 7 % 11) as f32 - 5.0) / 10.0)
+            .collect();
+        // the output layer's bias sets log_std through a zero weight row
+        let layers = spec.layers(1);
+        let (d, at, _) = layers[1];
+        for k in 2..4 {
+            params[at.w + k * d.inp..at.w + (k + 1) * d.inp].fill(0.0);
+            params[at.b + k] = log_std;
+        }
+        SacPolicy {
+            spec,
+            params,
+            obs_norm: ObsNorm::new(3, 10.0, false),
+            ctrl_range: vec![(-2.0, 2.0), (0.0, 1.0)],
+        }
+    }
+
+    #[test]
+    fn a_zero_draw_samples_the_deterministic_action() {
+        let p = policy(0.3);
+        let obs = [0.5, -1.0, 2.0];
+        let (mut a, mut s) = ([0f32; 2], [0f32; 2]);
+        p.act(&obs, &mut a);
+        p.sample(&obs, &[0.0, 0.0], &mut s);
+        assert_eq!(a, s);
+    }
+
+    #[test]
+    fn a_draw_moves_the_pre_tanh_action_by_std_times_eps_with_log_std_clamped() {
+        let obs = [0.5, -1.0, 2.0];
+        for (log_std, used) in [(0.3f32, 0.3f32), (5.0, LOG_STD_MAX), (-30.0, LOG_STD_MIN)] {
+            let p = policy(log_std);
+            let head = mlp_forward(&p.spec, &p.params, &p.obs_norm.normalize(&obs));
+            let eps = [0.7f32, -1.3];
+            let mut s = [0f32; 2];
+            p.sample(&obs, &eps, &mut s);
+            let mut want = [0f32; 2];
+            for k in 0..2 {
+                want[k] = (head[k] + used.exp() * eps[k]).tanh();
+            }
+            unscale(&p.ctrl_range, &mut want);
+            assert_eq!(s, want, "log_std {log_std}");
+        }
     }
 }

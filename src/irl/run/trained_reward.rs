@@ -31,6 +31,8 @@ pub struct TrainedReward<B: Backend + 'static> {
     /// What the run trained on (method, env, demo directory, contexts file).
     pub spec: RunSpec,
     pub epoch: usize,
+    /// `run.reward_shift`: what SAC got on top of the model's reward.
+    pub shift: f32,
 }
 
 impl<B: Backend + 'static> TrainedReward<B> {
@@ -43,18 +45,44 @@ impl<B: Backend + 'static> TrainedReward<B> {
         raw_states: &[f32],
         phase: &[f32],
     ) -> anyhow::Result<Vec<f32>> {
-        let c = self.table.find(context)?.clone();
-        let mut x = raw_states.to_vec();
-        self.norm.apply(&mut x);
         let n = phase.len();
+        self.reward_of_transitions(b, context, raw_states, raw_states, phase, &vec![false; n])
+    }
+
+    /// The reward of raw transitions `(s, s′)` (`(n, obs)` each) of `context`, with the phase
+    /// ψ′ of s′ and whether the episode terminated at s′ (`(n,)` each): the rows SAC's
+    /// batches are relabelled with, seen as evaluation sees them (statistics frozen), without
+    /// `run.reward_shift`.
+    pub fn reward_of_transitions(
+        &mut self,
+        b: &B,
+        context: &str,
+        raw_states: &[f32],
+        raw_next_states: &[f32],
+        next_phase: &[f32],
+        terminated: &[bool],
+    ) -> anyhow::Result<Vec<f32>> {
+        let c = self.table.find(context)?.clone();
+        let n = next_phase.len();
+        let o = self.norm.mean.len();
+        anyhow::ensure!(
+            raw_states.len() == n * o && raw_next_states.len() == n * o && terminated.len() == n,
+            "transitions of {n} rows need states and next states of {n} × {o} values and {n} termination flags (got {}, {} and {})",
+            raw_states.len(),
+            raw_next_states.len(),
+            terminated.len()
+        );
+        let (mut x, mut x2) = (raw_states.to_vec(), raw_next_states.to_vec());
+        self.norm.apply(&mut x);
+        self.norm.apply(&mut x2);
         let rows = RewardRows {
-            states: x.clone(),
-            next_states: x,
+            states: x,
+            next_states: x2,
             context: vec![c.id as u32; n],
             dynamics: vec![c.dynamics as u32; n],
             goal: vec![c.goal as u32; n],
-            next_phase: phase.to_vec(),
-            terminated: vec![false; n],
+            next_phase: next_phase.to_vec(),
+            terminated: terminated.to_vec(),
         };
         self.model.reward(b, &rows, RewardUse::Evaluate)
     }
@@ -86,5 +114,6 @@ pub fn load_reward<B: Backend + 'static>(b: &B, dir: &Path) -> anyhow::Result<Tr
         table,
         spec,
         epoch: ck.get_meta("epoch")?.parse()?,
+        shift: config.run.reward_shift,
     })
 }
