@@ -3,8 +3,9 @@
 
 use std::path::PathBuf;
 
-use numpy::{AllowTypeChange, PyArray2, PyArrayLike2};
+use numpy::{AllowTypeChange, PyArray1, PyArray2, PyArrayLike2};
 use pyo3::prelude::*;
+use pyo3::types::{PyDict, PyList};
 
 use contrairl_gpu::algo::expert::{load_policy, ExpertPolicy};
 use contrairl_gpu::envs::EnvKind;
@@ -71,6 +72,42 @@ impl Policy {
     #[getter]
     fn action_dim(&self) -> usize {
         self.env.action_dim()
+    }
+
+    /// Everything the policy computes with, as arrays (for an export such as ONNX): `kind`;
+    /// SAC: `layers` (a list of `(W (out, in), b (out,))` float32, ReLU between, the last
+    /// layer's output `[mean | log_std]`), `obs_mean`, `obs_var` (float64), `obs_clip`,
+    /// `normalize_obs` (x ↦ clip((x − mean)/sqrt(var + 1e-8), ±clip) when true), `ctrl_low`,
+    /// `ctrl_high` (the action is low + (tanh(mean) + 1)/2 · (high − low)); linear:
+    /// `weights` `(action_dim, obs_dim)`, `obs_mean`, `obs_std` (float64; the action is
+    /// clip(W (x − mean)/std, −1, 1)).
+    fn parameters<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let d = PyDict::new(py);
+        d.set_item("kind", self.kind())?;
+        match &self.inner {
+            ExpertPolicy::Sac(p) => {
+                let layers = PyList::empty(py);
+                for (dims, at, _) in p.spec.layers(1) {
+                    let w = p.params[at.w..at.w + dims.w_len()].to_vec();
+                    let b = p.params[at.b..at.b + dims.b_len()].to_vec();
+                    layers.append((to_2d(py, w, dims.inp)?, PyArray1::from_vec(py, b)))?;
+                }
+                d.set_item("layers", layers)?;
+                d.set_item("obs_mean", PyArray1::from_slice(py, &p.obs_norm.mean))?;
+                d.set_item("obs_var", PyArray1::from_slice(py, &p.obs_norm.var))?;
+                d.set_item("obs_clip", p.obs_norm.clip)?;
+                d.set_item("normalize_obs", p.obs_norm.enabled)?;
+                let (low, high): (Vec<f64>, Vec<f64>) = p.ctrl_range.iter().copied().unzip();
+                d.set_item("ctrl_low", PyArray1::from_vec(py, low))?;
+                d.set_item("ctrl_high", PyArray1::from_vec(py, high))?;
+            }
+            ExpertPolicy::Linear(p) => {
+                d.set_item("weights", to_2d(py, p.weights.clone(), p.obs_dim)?)?;
+                d.set_item("obs_mean", PyArray1::from_slice(py, &p.obs_mean))?;
+                d.set_item("obs_std", PyArray1::from_slice(py, &p.obs_std))?;
+            }
+        }
+        Ok(d)
     }
 
     /// Deterministic actions of raw observations `(n, obs_dim)`: `(n, action_dim)` float32

@@ -67,3 +67,19 @@ def test_bad_input_is_refused(tmp_path):
     bad.write_bytes(b"not a checkpoint")
     with pytest.raises(ValueError):
         contrairl.Policy(bad)
+
+
+@pytest.mark.parametrize("which", ["sac", "linear"])
+def test_onnx_export_matches_the_policy(which, tmp_path):
+    """The exported graph, run by onnxruntime, gives the policy's own actions (≤ 1e-5) on a
+    few hundred observations spread well beyond the normaliser's clip."""
+    import onnxruntime
+
+    p = contrairl.Policy(SAC_EXPERT if which == "sac" else linear_expert())
+    path = p.to_onnx(tmp_path / "policy.onnx")
+    session = onnxruntime.InferenceSession(path, providers=["CPUExecutionProvider"])
+    obs = np.random.default_rng(2).normal(scale=3.0, size=(300, p.obs_dim))
+    (got,) = session.run(["action"], {"obs": obs})
+    want = p.act(obs)
+    assert got.shape == want.shape and got.dtype == np.float32
+    assert np.abs(got - want).max() <= 1e-5

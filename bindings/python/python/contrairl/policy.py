@@ -56,6 +56,19 @@ class Policy:
 
     __call__ = act
 
+    def to_onnx(self, path):
+        """Writes the deterministic policy as an ONNX model (see ``contrairl.onnx_export``):
+        input ``obs`` ``(n, obs_dim)`` float64, output ``action`` ``(n, action_dim)`` float32."""
+        from .onnx_export import export_policy
+
+        return export_policy(self, path)
+
+    def parameters(self) -> dict:
+        """The arrays the policy computes with (``kind``; SAC: ``layers``, ``obs_mean``,
+        ``obs_var``, ``obs_clip``, ``normalize_obs``, ``ctrl_low``, ``ctrl_high``; linear:
+        ``weights``, ``obs_mean``, ``obs_std``)."""
+        return self._native.parameters()
+
     def __repr__(self) -> str:
         trained = f", trained in {self.context}" if self.context else ""
         return f"Policy({self.path!r}: {self.kind} on {self.env}{trained})"
