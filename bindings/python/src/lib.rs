@@ -3,6 +3,7 @@
 //! in and out. The Python package `contrairl` wraps it; users import that.
 
 mod arrays;
+mod demos;
 mod env;
 mod errors;
 mod policy;
@@ -17,6 +18,8 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<env::RustEnv>()?;
     m.add_function(wrap_pyfunction!(env::envs, m)?)?;
     m.add_function(wrap_pyfunction!(env::contexts, m)?)?;
+    m.add_function(wrap_pyfunction!(demos::write_demos, m)?)?;
+    m.add_function(wrap_pyfunction!(demos::read_demos, m)?)?;
     m.add("MAX_EPISODE_STEPS", contrairl_gpu::envs::MAX_EPISODE_STEPS)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
