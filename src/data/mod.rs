@@ -6,6 +6,7 @@ pub mod demos;
 pub mod npz;
 pub mod peak_memory;
 pub mod reference;
+pub mod tfevents;
 
 pub use checkpoint::write_durably;
 

@@ -1,5 +1,6 @@
 //! Per-epoch, per-context metrics of a run: one row per (epoch, context), appended to
-//! `metrics.jsonl` and `metrics.csv`; on resume the files are rewritten up to the checkpoint.
+//! `metrics.jsonl` and `metrics.csv`, and the same numbers as a TensorBoard log; on resume the
+//! files are rewritten up to the checkpoint.
 
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -126,5 +127,38 @@ pub fn write_all(dir: &Path, rows: &[MetricsRow], loss_names: &[&str]) -> anyhow
         csv.push('\n');
     }
     crate::data::write_atomic(&dir.join("metrics.jsonl"), jsonl.as_bytes())?;
-    crate::data::write_atomic(&dir.join("metrics.csv"), csv.as_bytes())
+    crate::data::write_atomic(&dir.join("metrics.csv"), csv.as_bytes())?;
+    write_tensorboard(dir, rows)
+}
+
+/// The run's TensorBoard log, beside the metrics (`tensorboard --logdir <run>`).
+pub const TENSORBOARD_FILE: &str = "tensorboard/events.out.tfevents.contrairl-gpu";
+
+/// Every numeric column of every row as the scalar `<column>/<context>` at step = epoch and
+/// wall time = the row's `wall_s`, in `<dir>/`[`TENSORBOARD_FILE`]: rewritten whole with the
+/// metrics (atomically), so a resumed run holds each step once.
+fn write_tensorboard(dir: &Path, rows: &[MetricsRow]) -> anyhow::Result<()> {
+    use crate::data::tfevents::{encode, Scalar};
+    let mut scalars = Vec::new();
+    for r in rows {
+        let serde_json::Value::Object(fields) = serde_json::to_value(r)? else {
+            unreachable!("a metrics row serialises to an object")
+        };
+        for (column, v) in fields {
+            if matches!(column.as_str(), "epoch" | "context" | "split") {
+                continue;
+            }
+            if let Some(x) = v.as_f64() {
+                scalars.push(Scalar {
+                    tag: format!("{column}/{}", r.context),
+                    step: r.epoch as i64,
+                    wall_time: r.wall_s,
+                    value: x as f32,
+                });
+            }
+        }
+    }
+    let path = dir.join(TENSORBOARD_FILE);
+    std::fs::create_dir_all(path.parent().expect("the file has a folder"))?;
+    crate::data::write_atomic(&path, &encode(&scalars))
 }

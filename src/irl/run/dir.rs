@@ -128,9 +128,11 @@ pub(super) fn remove_unfinished(dir: &Path, created: bool) -> std::io::Result<()
             _ => {}
         }
     }
-    match std::fs::remove_dir_all(dir.join("checkpoints")) {
-        Err(e) if e.kind() != std::io::ErrorKind::NotFound => return Err(e),
-        _ => {}
+    for d in ["checkpoints", "tensorboard"] {
+        match std::fs::remove_dir_all(dir.join(d)) {
+            Err(e) if e.kind() != std::io::ErrorKind::NotFound => return Err(e),
+            _ => {}
+        }
     }
     if created && std::fs::read_dir(dir)?.next().is_none() {
         std::fs::remove_dir(dir)?;

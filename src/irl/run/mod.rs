@@ -6,6 +6,7 @@
 //! <run>/config.toml        the resolved TrainConfig
 //! <run>/run.toml           method, env, demo directory and its digest, contexts file
 //! <run>/metrics.jsonl|csv  one row per (epoch, context)
+//! <run>/tensorboard/       the same rows as TensorBoard scalars
 //! <run>/summary.md         target-context table of the last epoch (paper Table 1 style)
 //! <run>/lock               held by the process writing the run ([`crate::irl::run::lock`])
 //! <run>/checkpoints/state.safetensors   everything needed to resume (after each epoch)
