@@ -20,7 +20,7 @@ pub struct Scalar {
 /// CRC-32C as TFRecords mask it.
 fn masked_crc(bytes: &[u8]) -> u32 {
     let crc = crc32c::crc32c(bytes);
-    (crc.rotate_right(15)).wrapping_add(0xa282_ead8)
+    crc.rotate_right(15).wrapping_add(0xa282_ead8)
 }
 
 fn varint(mut v: u64, out: &mut Vec<u8>) {
@@ -90,11 +90,8 @@ mod tests {
     fn the_crc_is_castagnolis_masked_as_tfrecords_do() {
         // CRC-32C("123456789") = 0xE3069283, the catalogue's check value
         assert_eq!(crc32c::crc32c(b"123456789"), 0xe306_9283);
-        let crc: u32 = 0xe306_9283;
-        assert_eq!(
-            masked_crc(b"123456789"),
-            ((crc >> 15) | (crc << 17)).wrapping_add(0xa282_ead8)
-        );
+        // masked: ((crc >> 15) | (crc << 17)) + 0xa282ead8, worked out by hand
+        assert_eq!(masked_crc(b"123456789"), 0xc78a_b0e5);
     }
 
     #[test]
