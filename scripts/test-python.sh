@@ -15,7 +15,7 @@ if [ ! -x "$venv/bin/python" ]; then
 fi
 "$venv/bin/python" -m pip install -q --disable-pip-version-check \
   "maturin>=1.7,<2" "pytest>=7" "numpy>=1.24" "mujoco==3.17.0" "gymnasium[mujoco]>=1.0" \
-  "onnx>=1.14" "onnxruntime>=1.16" "minari[hdf5]>=0.5" "tensorboard>=2.14"
+  "onnx>=1.14" "onnxruntime>=1.16" "minari[hdf5]>=0.5" "tensorboard>=2.14" "datasets>=2.14"
 (
   cd bindings/python
   VIRTUAL_ENV="$(realpath "../../$venv")" PATH="$(realpath "../../$venv")/bin:$PATH" \

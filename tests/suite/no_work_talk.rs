@@ -11,7 +11,8 @@ use std::path::{Path, PathBuf};
 const TEXT: [&str; 7] = ["md", "toml", "rs", "sh", "wgsl", "py", "txt"];
 
 /// The folders scanned (when present) and the single files.
-const FOLDERS: [&str; 7] = [
+const FOLDERS: [&str; 8] = [
+    "bindings",
     "docs",
     "src",
     "tests",

@@ -7,13 +7,15 @@
   after ``import contrairl`` (``contrairl.env_ids()`` lists them).
 - ``LearnedRewardWrapper``: a Gymnasium wrapper that gives an agent the learned reward and
   keeps the true one in ``info["original_env_rew"]``.
-- ``import_minari`` / ``export_minari``: demos to and from Minari datasets.
+- ``import_minari`` / ``export_minari``, ``import_imitation`` / ``export_imitation``: demos to
+  and from Minari datasets and imitation's trajectory datasets.
 
 The compiled core is ``contrairl._native``; everything runs on the CPU.
 """
 
 from ._native import MAX_EPISODE_STEPS, RustEnv, __version__, contexts, envs
 from .gymnasium_envs import context_of_env_id, env_id, env_ids, make_context_env, register_envs
+from .imitation_io import export_imitation, import_imitation
 from .minari_io import export_minari, import_minari, read_demos
 from .policy import Policy
 from .reward import LearnedReward, phase_of_step
@@ -33,7 +35,9 @@ __all__ = [
     "env_id",
     "env_ids",
     "envs",
+    "export_imitation",
     "export_minari",
+    "import_imitation",
     "import_minari",
     "make_context_env",
     "phase_of_step",
