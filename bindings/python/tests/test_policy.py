@@ -83,3 +83,16 @@ def test_onnx_export_matches_the_policy(which, tmp_path):
     want = p.act(obs)
     assert got.shape == want.shape and got.dtype == np.float32
     assert np.abs(got - want).max() <= 1e-5
+
+
+def test_a_runs_learner_policies_load_act_and_export(tiny_runs, tmp_path):
+    """The learner of each context is a policy file in the run's checkpoints."""
+    import onnxruntime
+
+    path = tiny_runs["sfm"] / "checkpoints/policies/joint-1/forward.policy.safetensors"
+    p = contrairl.Policy(path)
+    assert (p.kind, p.env, p.context) == ("sac", "swimmer", "swimmer/joint-1/forward")
+    obs = np.random.default_rng(3).normal(size=(50, p.obs_dim))
+    session = onnxruntime.InferenceSession(p.to_onnx(tmp_path / "l.onnx"), providers=["CPUExecutionProvider"])
+    (got,) = session.run(["action"], {"obs": obs})
+    assert np.abs(got - p.act(obs)).max() <= 1e-5

@@ -6,7 +6,8 @@
 - The paper's contexts as Gymnasium envs: ``gymnasium.make("contrairl/HalfCheetah-back-leg-run-forward-v0")``
   after ``import contrairl`` (``contrairl.env_ids()`` lists them).
 - ``LearnedRewardWrapper``: a Gymnasium wrapper that gives an agent the learned reward and
-  keeps the true one in ``info["original_env_rew"]``.
+  keeps the true one in ``info["original_env_rew"]`` (``contrairl.sb3`` has its SB3 ``VecEnv``
+  form).
 - ``import_minari`` / ``export_minari``, ``import_imitation`` / ``export_imitation``: demos to
   and from Minari datasets and imitation's trajectory datasets.
 
