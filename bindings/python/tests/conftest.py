@@ -30,7 +30,7 @@ hidden = [16, 16]
 
 def binary() -> pathlib.Path:
     """`CONTRAIRL_GPU_BIN`, else the debug build the Rust tests use."""
-    path = pathlib.Path(os.environ.get("CONTRAIRL_GPU_BIN", REPO / "target/debug/contrairl-gpu"))
+    path = pathlib.Path(os.environ.get("CONTRAIRL_GPU_BIN", REPO / "target/debug/contrairl-gpu")).resolve()
     if not path.is_file():
         raise FileNotFoundError(
             f"{path}: no contrairl-gpu binary; build it with `cargo build --bin contrairl-gpu` "
@@ -41,28 +41,31 @@ def binary() -> pathlib.Path:
 
 @pytest.fixture(scope="session")
 def tiny_runs(tmp_path_factory) -> dict[str, pathlib.Path]:
-    """A finished tiny Swimmer run of every method: method -> run directory."""
+    """A finished tiny Swimmer run of every method (trained side by side, one thread each):
+    method -> run directory."""
     root = tmp_path_factory.mktemp("runs")
     config = root / "tiny.toml"
     config.write_text(TINY)
-    runs = {}
+    started = {}
     for method in METHODS:
         out = root / method
-        subprocess.run(
-            [
-                str(binary()),
-                "train",
-                "--env", "swimmer",
-                "--demos", str(REPO / "assets/demos/swimmer"),
-                "--method", method,
-                "--config", str(config),
-                "--device", "cpu",
-                "--threads", "1",
-                "--out", str(out),
-            ],
-            check=True,
-            capture_output=True,
-            cwd=root,
-        )
-        runs[method] = out
-    return runs
+        command = [
+            str(binary()), "train",
+            "--env", "swimmer",
+            "--demos", str(REPO / "assets/demos/swimmer"),
+            "--method", method,
+            "--config", str(config),
+            "--device", "cpu",
+            "--threads", "1",
+            "--out", str(out),
+        ]
+        log = open(root / f"{method}.log", "wb")
+        started[method] = (out, log, subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT, cwd=root))
+    for method, (out, log, process) in started.items():
+        code = process.wait()
+        log.close()
+        if code != 0:
+            raise RuntimeError(
+                f"the tiny {method} run failed (exit {code}):\n{(root / f'{method}.log').read_text()}"
+            )
+    return {method: out for method, (out, _, _) in started.items()}

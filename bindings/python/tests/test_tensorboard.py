@@ -2,12 +2,13 @@
 numbers as scalars, and a resumed run holds each step once."""
 
 import json
+import shutil
 import subprocess
 
 import numpy as np
 import pytest
 
-from conftest import REPO, TINY, binary
+from conftest import binary
 
 event_accumulator = pytest.importorskip("tensorboard.backend.event_processing.event_accumulator")
 
@@ -23,21 +24,18 @@ def scalars(run):
     return {tag: [(e.step, e.value) for e in acc.Scalars(tag)] for tag in acc.Tags()["scalars"]}
 
 
-def test_the_log_holds_the_metrics_and_a_resume_adds_no_duplicate(tmp_path):
-    config = tmp_path / "tiny.toml"
-    config.write_text(TINY.replace("epochs = 2", "epochs = 1"))
+def test_the_log_holds_the_metrics_and_a_resume_adds_no_duplicate(tiny_runs, tmp_path):
     run = tmp_path / "run"
-    train("--env", "swimmer", "--demos", str(REPO / "assets/demos/swimmer"), "--method", "c-airl",
-          "--config", str(config), "--out", str(run), cwd=tmp_path)
-    assert [s for s, _ in scalars(run)["ground_truth_return/swimmer/joint-1/forward"]] == [1]
-    train("--resume", str(run), "--epochs", "2", cwd=tmp_path)
+    shutil.copytree(tiny_runs["c-airl"], run)
+    assert [s for s, _ in scalars(run)["ground_truth_return/swimmer/joint-1/forward"]] == [1, 2]
+    train("--resume", str(run), "--epochs", "3", cwd=tmp_path)
     logged = scalars(run)
     rows = [json.loads(l) for l in (run / "metrics.jsonl").read_text().splitlines()]
     contexts = {r["context"] for r in rows}
-    assert len(contexts) == 6
+    assert len(contexts) == 6 and {r["epoch"] for r in rows} == {1, 2, 3}
     for r in rows:
         for column in ("ground_truth_return", "learned_return", "loss_total", "env_steps", "loss_disc_expert"):
             series = logged[f"{column}/{r['context']}"]
-            assert [s for s, _ in series] == [1, 2], (column, r["context"])
+            assert [s for s, _ in series] == [1, 2, 3], (column, r["context"])
             value = dict(series)[r["epoch"]]
             assert value == np.float32(r[column]), (column, r["context"], r["epoch"])

@@ -10,6 +10,8 @@ reward terms, the observation, resets, termination and the 1000-step limit are v
 
 from __future__ import annotations
 
+import functools
+
 import gymnasium
 import numpy as np
 
@@ -19,6 +21,7 @@ from ._native import MAX_EPISODE_STEPS
 NAMESPACE = "contrairl"
 
 
+@functools.lru_cache(maxsize=1)
 def _table():
     return {c["name"]: c for env in _native.envs() for c in _native.contexts(env)}
 
