@@ -12,6 +12,7 @@ use contrairl_gpu::data::demos::{demo_path, DemoSet, Trajectory};
 use contrairl_gpu::envs::{ContextTable, EnvKind, MAX_EPISODE_STEPS};
 
 use crate::arrays::{column, rows, to_2d};
+use crate::env::{env_kind, table_of};
 use crate::errors::{bad_input, ensure_exists, to_py};
 
 type TrajectoryIn<'py> = (
@@ -22,8 +23,7 @@ type TrajectoryIn<'py> = (
 );
 
 fn table(env: &str) -> PyResult<ContextTable> {
-    let kind: EnvKind = env.parse().map_err(|e| to_py(anyhow::Error::new(e)))?;
-    ContextTable::builtin(kind).map_err(|e| to_py(e.into()))
+    table_of(env_kind(env)?)
 }
 
 /// One trajectory checked against the env: `(T+1, obs)` states, `(T, act)` actions, `(T,)`

@@ -11,12 +11,14 @@ use contrairl_gpu::envs::{ContextTable, Env, EnvKind, Task};
 use crate::arrays::column;
 use crate::errors::to_py;
 
-fn env_kind(env: &str) -> PyResult<EnvKind> {
+/// The env named `env` (`KeyError` for another name).
+pub(crate) fn env_kind(env: &str) -> PyResult<EnvKind> {
     env.parse::<EnvKind>()
         .map_err(|e| to_py(anyhow::Error::new(e)))
 }
 
-fn table_of(kind: EnvKind) -> PyResult<ContextTable> {
+/// The built-in context table of `kind`.
+pub(crate) fn table_of(kind: EnvKind) -> PyResult<ContextTable> {
     ContextTable::builtin(kind).map_err(|e| to_py(e.into()))
 }
 

@@ -45,8 +45,7 @@ pub struct SacPolicy {
 impl SacPolicy {
     /// `obs` (raw) → env action (in the control range), deterministic.
     pub fn act(&self, obs: &[f64], out: &mut [f32]) {
-        let x = self.obs_norm.normalize(obs);
-        let head = mlp_forward(&self.spec, &self.params, &x); // [mean | log_std]
+        let head = self.head(obs);
         for (o, m) in out.iter_mut().zip(&head) {
             *o = m.tanh();
         }
@@ -57,14 +56,18 @@ impl SacPolicy {
     /// draws `eps` (one per action dim): `tanh(mean + exp(clamp(log_std)) · eps)`, rescaled
     /// to the control range — SAC's acting distribution.
     pub fn sample(&self, obs: &[f64], eps: &[f32], out: &mut [f32]) {
-        let x = self.obs_norm.normalize(obs);
-        let head = mlp_forward(&self.spec, &self.params, &x); // [mean | log_std]
+        let head = self.head(obs);
         let a = out.len();
         for (k, o) in out.iter_mut().enumerate() {
             let log_std = head[a + k].clamp(LOG_STD_MIN, LOG_STD_MAX);
             *o = (head[k] + log_std.exp() * eps[k]).tanh();
         }
         unscale(&self.ctrl_range, out);
+    }
+
+    /// The actor's output `[mean | log_std]` for a raw observation.
+    fn head(&self, obs: &[f64]) -> Vec<f32> {
+        mlp_forward(&self.spec, &self.params, &self.obs_norm.normalize(obs))
     }
 }
 

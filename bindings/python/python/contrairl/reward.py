@@ -64,6 +64,15 @@ class LearnedReward:
     def target_contexts(self) -> list[str]:
         return self._native.target_contexts
 
+    def ensure_context(self, context: str) -> str:
+        """``context`` when it is in the run's table, else ``KeyError`` listing the table."""
+        if context not in self.contexts:
+            raise KeyError(
+                f"context {context!r} is not in the table of {self.run_dir} ({self.env}); its "
+                f"contexts: {', '.join(self.contexts)}"
+            )
+        return context
+
     def reward(self, context, obs, next_obs, next_phase, terminated=None, add_shift=False):
         """``(n,)`` float32 rewards of the transitions ``obs -> next_obs`` in ``context``;
         one transition may be given as 1-D arrays and scalars (a 1-element array back)."""

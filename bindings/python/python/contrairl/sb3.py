@@ -40,12 +40,7 @@ class LearnedRewardVecEnvWrapper(VecEnvWrapper):
                     f"the envs hold contexts {sorted(found)}: pass context= (one context per VecEnv)"
                 )
             context = found.pop()
-        if context not in self.learned.contexts:
-            raise KeyError(
-                f"context {context!r} is not in the table of {self.learned.run_dir}; its contexts: "
-                f"{', '.join(self.learned.contexts)}"
-            )
-        self.context = context
+        self.context = self.learned.ensure_context(context)
         self.add_shift = add_shift
         self._obs = None
         self._t = np.zeros(self.num_envs, dtype=np.int64)

@@ -33,12 +33,7 @@ class LearnedRewardWrapper(gymnasium.Wrapper):
                     "LearnedReward.contexts)"
                 )
             context = task.context
-        if context not in self.learned.contexts:
-            raise KeyError(
-                f"context {context!r} is not in the table of {self.learned.run_dir} "
-                f"({self.learned.env}); its contexts: {', '.join(self.learned.contexts)}"
-            )
-        self.context = context
+        self.context = self.learned.ensure_context(context)
         self.add_shift = add_shift
         self._obs = None
         self._t = 0
