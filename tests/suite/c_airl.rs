@@ -12,7 +12,7 @@ use contrairl_gpu::envs::Split;
 use contrairl_gpu::irl::config::{TargetSubset, TrainConfig};
 use contrairl_gpu::irl::eval::metrics::read_rows;
 use contrairl_gpu::irl::method::Method;
-use contrairl_gpu::irl::methods::c_airl::{CAirlConfig, DiscBatch, Discriminator};
+use contrairl_gpu::irl::methods::c_airl::{CAirlConfig, DiscBatch, DiscLosses, Discriminator};
 use contrairl_gpu::irl::run::{train_new, Quiet};
 
 use crate::common::{
@@ -45,6 +45,7 @@ batch = 48
 updates_per_epoch = 3
 reward_hidden = [16, 16]
 shaping_hidden = [16, 16]
+lambda_gp = 10.0
 "#;
 
 fn tiny() -> TrainConfig {
@@ -67,13 +68,15 @@ fn tiny_c_airl_run_writes_resumes_and_inspects() {
     for r in &rows {
         assert!(r.loss_total.is_finite() && r.loss_total > 0.0, "{r:?}");
         let (e, l) = (r.losses["loss_disc_expert"], r.losses["loss_disc_learner"]);
-        assert!((r.loss_total - 0.5 * (e + l)).abs() < 1e-5, "{r:?}");
+        let p = r.losses["loss_disc_penalty"];
+        assert!(p > 0.0, "{r:?}");
+        assert!((r.loss_total - 0.5 * (e + l) - p).abs() < 1e-5, "{r:?}");
         assert!(r.learned_return.is_finite());
     }
     let csv = std::fs::read_to_string(full.join("metrics.csv")).unwrap();
     let header = csv.lines().next().unwrap();
     assert!(
-        header.contains(",loss_total,loss_disc_expert,loss_disc_learner,disc_accuracy_expert,disc_accuracy_learner,pearson_r_epoch"),
+        header.contains(",loss_total,loss_disc_expert,loss_disc_learner,disc_accuracy_expert,disc_accuracy_learner,loss_disc_penalty,pearson_r_epoch"),
         "{header}"
     );
     assert_eq!(csv.lines().count(), 1 + 12);
@@ -175,12 +178,35 @@ fn small_config() -> CAirlConfig {
 }
 
 fn disc<B: Backend>(b: &B) -> Discriminator<B> {
+    disc_of(b, &small_config())
+}
+
+/// [`small_config`] with a gradient penalty λ_GP on g, and g sharper than its init so that
+/// ‖∇ₛ g‖ is on both sides of 1.
+fn penalised<B: Backend>(b: &B, lambda_gp: f32) -> Discriminator<B> {
+    let config = CAirlConfig {
+        lambda_gp,
+        ..small_config()
+    };
+    let mut d = disc_of(b, &config);
+    let p: Vec<f32> = b
+        .read(&d.g.trunk.params)
+        .unwrap()
+        .iter()
+        .map(|w| 3.0 * w)
+        .collect();
+    b.write(&mut d.g.trunk.params, &p).unwrap();
+    d.sync(b).unwrap();
+    d
+}
+
+fn disc_of<B: Backend>(b: &B, config: &CAirlConfig) -> Discriminator<B> {
     // joint one-hot descriptors of 3 contexts
     let mut desc = vec![0.0; CONTEXTS * CONTEXTS];
     for k in 0..CONTEXTS {
         desc[k * CONTEXTS + k] = 1.0;
     }
-    Discriminator::new(b, &small_config(), 0.9, OBS, &desc, CONTEXTS, PER, 3, 17).unwrap()
+    Discriminator::new(b, config, 0.9, OBS, &desc, CONTEXTS, PER, 3, 17).unwrap()
 }
 
 /// A batch of `2 · PER · CONTEXTS` rows, every third learner row terminated.
@@ -194,6 +220,9 @@ fn random_batch() -> DiscBatch {
         terminated: (0..rows)
             .map(|i| i % (2 * PER) >= PER && i % 3 == 0)
             .collect(),
+        alpha: (0..PER * CONTEXTS)
+            .map(|_| rng.gen_range(0.0..1.0))
+            .collect(),
     }
 }
 
@@ -202,10 +231,34 @@ fn random_batch() -> DiscBatch {
 #[test]
 fn loss_gradient_matches_finite_differences() {
     let cpu = CpuBackend::new();
+    let l = check_loss_gradient(disc(&cpu));
+    assert_eq!(l.penalty, 0.0);
+}
+
+/// The same with the gradient penalty on g (λ_GP = 10): the penalty's double backprop
+/// through the trunk and, via the gathered layer's table, the hypernetwork.
+#[test]
+fn penalised_loss_gradient_matches_finite_differences() {
+    let cpu = CpuBackend::new();
+    let l = check_loss_gradient(penalised(&cpu, 10.0));
+    assert!(l.penalty > 0.01, "{l:?}");
+    // the same nets without the penalty: the same BCE, the penalty alone is added
+    let lp = penalised(&cpu, 0.0)
+        .loss_and_grads(&cpu, &random_batch())
+        .unwrap();
+    assert_eq!(
+        (lp.expert, lp.learner, lp.penalty),
+        (l.expert, l.learner, 0.0)
+    );
+    assert_eq!(l.total(), lp.total() + l.penalty);
+}
+
+/// dL/dθ of `d` on [`random_batch`] against central differences of every part; the losses.
+fn check_loss_gradient(mut d: Discriminator<CpuBackend>) -> DiscLosses {
+    let cpu = CpuBackend::new();
     let batch = random_batch();
     assert!(batch.terminated.iter().any(|&t| t));
-    let mut d = disc(&cpu);
-    d.loss_and_grads(&cpu, &batch).unwrap();
+    let losses = d.loss_and_grads(&cpu, &batch).unwrap();
     let grads = [
         d.g.input.ctx.grads.clone(),
         d.g.trunk.grads.clone(),
@@ -241,6 +294,7 @@ fn loss_gradient_matches_finite_differences() {
         }
     }
     assert!(checked >= 24, "{checked}");
+    losses
 }
 
 #[test]
@@ -259,6 +313,27 @@ fn losses_gradients_and_rewards_match_between_backends() {
         &[lc.expert, lc.learner],
         TOL_LOSS,
     );
+    // with the gradient penalty on g
+    let (mut pc, mut pg) = (penalised(&cpu, 10.0), penalised(&gpu, 10.0));
+    let (lpc, lpg) = (
+        pc.loss_and_grads(&cpu, &batch).unwrap(),
+        pg.loss_and_grads(&gpu, &batch).unwrap(),
+    );
+    assert_close32("penalty", &[lpg.penalty], &[lpc.penalty], TOL_LOSS);
+    for (what, c, g) in [
+        (
+            "penalised hyper grads",
+            &pc.g.input.ctx.grads,
+            &pg.g.input.ctx.grads,
+        ),
+        (
+            "penalised trunk grads",
+            &pc.g.trunk.grads,
+            &pg.g.trunk.grads,
+        ),
+    ] {
+        assert_close32(what, &gpu.read(g).unwrap(), c, TOL_GRAD);
+    }
     for (what, c, g) in [
         ("hyper grads", &dc.g.input.ctx.grads, &dg.g.input.ctx.grads),
         ("trunk grads", &dc.g.trunk.grads, &dg.g.trunk.grads),
@@ -294,6 +369,7 @@ fn config_errors_name_the_key() {
         ("[c_airl]\nlr = 2.0\n", "c_airl.lr"),
         ("[c_airl]\nstate_noise = -0.1\n", "c_airl.state_noise"),
         ("[c_airl]\nstate_noise = nan\n", "c_airl.state_noise"),
+        ("[c_airl]\nlambda_gp = -1.0\n", "c_airl.lambda_gp"),
         ("[c_airl]\nreward_hidden = []\n", "c_airl.reward_hidden"),
     ]);
 }

@@ -19,6 +19,7 @@ mod engine_devices;
 mod engine_gradcheck;
 mod engine_kernels;
 mod engine_nn;
+mod engine_penalty;
 mod envs;
 mod inspect;
 mod layers;

@@ -7,14 +7,11 @@
 
 use rand::{Rng, SeedableRng};
 
-use contrairl_gpu::engine::nn::MlpSpec;
-use contrairl_gpu::engine::shapes::Act;
 use contrairl_gpu::engine::testing::{assert_close, software_or_skip, uniform, Tol};
 use contrairl_gpu::engine::CpuBackend;
 use contrairl_gpu::irl::config::TrainConfig;
 use contrairl_gpu::irl::eval::metrics::read_rows;
 use contrairl_gpu::irl::method::Method;
-use contrairl_gpu::irl::methods::trairl::penalty::GradPenalty;
 use contrairl_gpu::irl::methods::trairl::{ModelBatch, Nets, Part, TrairlConfig, Trajectories};
 use contrairl_gpu::irl::run::{train_new, Quiet};
 
@@ -135,10 +132,7 @@ fn a_c_airl_run_is_not_resumed_as_trairl() {
 fn config_errors_name_the_key() {
     assert_config_errors_name_the_key(&[
         ("[trairl]\nlatent = 0\n", "trairl.latent"),
-        (
-            "[trairl]\ncritic_hidden = [8, 8, 8]\n",
-            "trairl.critic_hidden",
-        ),
+        ("[trairl]\ncritic_hidden = [8, 0]\n", "trairl.critic_hidden"),
         ("[trairl]\nlambda_gp = nan\n", "trairl.lambda_gp"),
         ("[trairl]\nreward_lr = 0.0\n", "trairl.reward_lr"),
         ("[trairl]\nstate_noise = -0.3\n", "trairl.state_noise"),
@@ -243,52 +237,6 @@ fn check_part(
         "{part:?}: every checked derivative is ~0"
     );
     checked
-}
-
-/// The penalty P = mean (‖∇_z D‖ − 1)² of a 3 → 7 → 6 → 1 tanh critic: its exact double
-/// backprop against central differences, every parameter.
-#[test]
-fn gradient_penalty_double_backprop_matches_finite_differences() {
-    let cpu = CpuBackend::new();
-    let spec = MlpSpec {
-        models: 1,
-        sizes: vec![3, 7, 6, 1],
-        hidden: Act::Tanh,
-        output: Act::Identity,
-    };
-    // larger weights than the default init, so that ‖g‖ is on both sides of 1
-    let mut params: Vec<f32> = spec.init_params(3).iter().map(|w| 2.5 * w).collect();
-    let n = 11;
-    let z = uniform(4, n * 3, -1.5, 1.5);
-    let mut gp = GradPenalty::new(&cpu, &spec, n).unwrap();
-    let p = gp.penalty(&cpu, &params, &z, Some(1.0)).unwrap();
-    assert!(p > 0.0);
-    let grads = gp.grads.clone();
-    let h = 1e-2f32;
-    let want: Vec<f64> = (0..params.len())
-        .map(|j| {
-            // restored exactly (x + h − 2h + h need not round back to x)
-            let orig = params[j];
-            params[j] = orig + h;
-            let up = gp.penalty(&cpu, &params, &z, None).unwrap() as f64;
-            params[j] = orig - h;
-            let down = gp.penalty(&cpu, &params, &z, None).unwrap() as f64;
-            params[j] = orig;
-            (up - down) / (2.0 * h as f64)
-        })
-        .collect();
-    assert_close("dP/dparams", &grads, &want, TOL_FD);
-    // the output bias does not enter the input gradient
-    assert_eq!(*grads.last().unwrap(), 0.0);
-    // a weight scales the gradient only
-    let p2 = gp.penalty(&cpu, &params, &z, Some(10.0)).unwrap();
-    assert_eq!(p, p2);
-    assert_close(
-        "weighted",
-        &gp.grads,
-        &grads.iter().map(|&g| 10.0 * g as f64).collect::<Vec<_>>(),
-        contrairl_gpu::engine::testing::TOL_ELEM,
-    );
 }
 
 /// L_D = gap + λ_GP P of a batch against central differences of the critic's parameters.

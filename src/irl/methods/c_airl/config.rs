@@ -34,9 +34,14 @@ pub struct CAirlConfig {
     pub batch: usize,
     /// AdamW learning rate (table: 3e-4; default 1e-3).
     pub lr: f32,
-    /// AdamW decoupled weight decay (table: 1e-3), the only regulariser (no gradient penalty
-    /// in any AIRL reference).
+    /// AdamW decoupled weight decay (table: 1e-3).
     pub weight_decay: f32,
+    /// λ of a WGAN-GP gradient penalty on the reward net, `λ · mean (‖∇ₛ g(ŝ; c)‖ − 1)²` at
+    /// interpolates `ŝ = α s_E + (1 − α) s_L` of each context's expert and learner rows
+    /// (Discriminator-Actor-Critic's regulariser of an off-policy adversarial imitation
+    /// discriminator, λ = 10 there; no AIRL reference penalises, and the paper names none);
+    /// on g alone, not the shaping nets; 0 = none, the default.
+    pub lambda_gp: f32,
     /// How a context is described to the input layer (see [`Descriptor`]); the paper's
     /// reading, the default, is `factors` (C-AIRL "conditions on contextual factors" and every
     /// baseline gets "the same factor labels"), `joint` the monolithic variant.
@@ -63,6 +68,7 @@ impl Default for CAirlConfig {
             batch: 2048,
             lr: 1e-3,
             weight_decay: 1e-3,
+            lambda_gp: 0.0,
             descriptor: Descriptor::Factors,
             reward: PolicyReward::Shaped,
             learner_window: 0,
@@ -107,6 +113,9 @@ impl CAirlConfig {
         if self.learner_window > 0 {
             s += &format!(", learner window {}", self.learner_window);
         }
+        if self.lambda_gp > 0.0 {
+            s += &format!(", gradient penalty λ {}", self.lambda_gp);
+        }
         s + &noise_reading(self.state_noise)
     }
 
@@ -139,6 +148,11 @@ impl CAirlConfig {
             self.weight_decay.is_finite() && (0.0..=1.0).contains(&self.weight_decay),
             "c_airl.weight_decay = {} must be a finite number in [0, 1]",
             self.weight_decay
+        );
+        anyhow::ensure!(
+            self.lambda_gp.is_finite() && self.lambda_gp >= 0.0,
+            "c_airl.lambda_gp = {} must be a finite number ≥ 0",
+            self.lambda_gp
         );
         anyhow::ensure!(
             self.state_noise.is_finite() && self.state_noise >= 0.0,

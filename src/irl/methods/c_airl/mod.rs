@@ -11,8 +11,9 @@
 //! Per epoch: `c_airl.updates_per_epoch` discriminator steps, each on ⌈batch / M⌉ expert
 //! transitions (consecutive pool states of one trajectory; a target context's come from its
 //! prefix) and as many learner transitions (uniform over the context's replay, with their
-//! terminations) from every context, with `c_airl.state_noise` on their states (0 by
-//! default); then the run loop's SAC updates on the relabelled reward.
+//! terminations) from every context, with `c_airl.state_noise` on their states and, with
+//! `c_airl.lambda_gp`, a gradient penalty on g at interpolates of the two; then the run
+//! loop's SAC updates on the relabelled reward.
 //!
 //! - [`config`]: the `[c_airl]` section (sizes, optimiser, the switches of the spec).
 //! - [`model`]: g, the shaping nets, the loss and its gradient, on any backend.
@@ -45,12 +46,13 @@ const NAME: &str = "c_airl";
 
 /// Metric names of [`DiscLosses`], in the metrics columns' order: the two BCE halves, then
 /// the shares of expert and learner rows the discriminator classifies right (before each
-/// step, so a share near 0.5 on both is a discriminator that has not learned).
-const LOSS_NAMES: [&str; 4] = [
+/// step, so a share near 0.5 on both is a discriminator that has not learned), then λ_GP P.
+const LOSS_NAMES: [&str; 5] = [
     "loss_disc_expert",
     "loss_disc_learner",
     "disc_accuracy_expert",
     "disc_accuracy_learner",
+    "loss_disc_penalty",
 ];
 
 /// C-AIRL as a [`RewardModel`]: the discriminator, the reward normaliser, the switches.
@@ -175,12 +177,17 @@ impl<B: Backend> RewardModel<B> for CAirl<B> {
             let sigma = self.config.state_noise;
             add_instance_noise(&mut batch.states, sigma, &mut rng);
             add_instance_noise(&mut batch.next_states, sigma, &mut rng);
+            if self.config.lambda_gp > 0.0 {
+                let rm = self.disc.per_context * self.disc.contexts;
+                batch.alpha = (0..rm).map(|_| rng.gen::<f32>()).collect();
+            }
             let l = self.disc.update(b, &batch)?;
             let w = 1.0 / k as f32;
             mean.expert += w * l.expert;
             mean.learner += w * l.learner;
             mean.accuracy_expert += w * l.accuracy_expert;
             mean.accuracy_learner += w * l.accuracy_learner;
+            mean.penalty += w * l.penalty;
         }
         Ok(Losses {
             total: mean.total(),
@@ -192,6 +199,7 @@ impl<B: Backend> RewardModel<B> for CAirl<B> {
                     mean.learner,
                     mean.accuracy_expert,
                     mean.accuracy_learner,
+                    mean.penalty,
                 ])
                 .collect(),
         })

@@ -11,16 +11,22 @@
 //! h   = h_φ(s),  h′ = h_φ(s′)                       (M, 2r, 1) batched tanh MLPs (shared φ)
 //! f   = g + γ (1 − term) ⊙ h′ − h                   (R,)      AIRL's logit, state-only
 //! L   = 1/(2M) Σ_k [ BCE(f_E,k, 1) + BCE(f_L,k, 0) ] (each a mean over its r rows)
+//!     + λ_GP · mean_ŝ (‖∇ₛ g(ŝ; c)‖ − 1)²,  ŝ = α s_E + (1 − α) s_L   (rM,)  c_airl.lambda_gp
 //! ```
 //!
 //! (AIRL, Fu et al. 2018, with the log π term dropped for state-only demos and AIRL-ME's
 //! per-environment h; `docs/methods.md`.) `(1 − term) ⊙ h′` is `rowwise_dot` with
 //! dim 1. Backward: dL/df = (σ(f) − y)/(2Mr); dL/dg = dL/df, dL/dh = −dL/df,
 //! dL/dh′ = γ (1 − term) ⊙ dL/df; the two h passes' gradients are summed into one step.
+//! The penalty's gradient is the engine's exact double backprop ([`GradPenalty`] with the
+//! gathered first layer): its trunk part is added to g's trunk gradient, its table part sent
+//! through the descriptor MLP and added to the hypernetwork's.
 
 use crate::algo::params::{load_trained, save_trained};
 use crate::data::checkpoint::Checkpoint;
-use crate::engine::nn::{Adam, AdamConfig, Encoder, EncoderSpec, InContext, Mlp, MlpSpec};
+use crate::engine::nn::{
+    Adam, AdamConfig, Encoder, EncoderSpec, GradPenalty, InContext, Mlp, MlpSpec, PenaltyNet,
+};
 use crate::engine::shapes::Act;
 use crate::engine::Backend;
 
@@ -34,6 +40,9 @@ pub struct DiscBatch {
     pub next_states: Vec<f32>,
     /// `(R,)`: the episode terminated at s′ (never for expert rows).
     pub terminated: Vec<bool>,
+    /// `(rM,)`: the penalty's α of context k's i-th expert and learner rows at `rk + i`
+    /// (empty without a penalty).
+    pub alpha: Vec<f32>,
 }
 
 /// Losses of one update: the total and its expert / learner halves (means over contexts),
@@ -48,13 +57,26 @@ pub struct DiscLosses {
     pub accuracy_expert: f32,
     /// Share of learner rows with f < 0 (classified learner), before the step.
     pub accuracy_learner: f32,
+    /// λ_GP P, the weighted gradient penalty (0 without one).
+    pub penalty: f32,
 }
 
 impl DiscLosses {
-    /// L = ½ (expert + learner), the mean BCE over all rows.
+    /// L = ½ (expert + learner) + λ_GP P: the mean BCE over all rows and the penalty.
     pub fn total(&self) -> f32 {
-        0.5 * (self.expert + self.learner)
+        0.5 * (self.expert + self.learner) + self.penalty
     }
+}
+
+/// The gradient penalty on g: its weight, the double backprop and its inputs.
+struct Penalty<B: Backend> {
+    lambda: f32,
+    gp: GradPenalty<B>,
+    /// `(rM, obs)` interpolates and their contexts `(rM,)`.
+    points: B::Buf,
+    groups: B::Idx,
+    /// The hypernetwork's gradient of the BCE, kept while the penalty's goes through it.
+    hyper_grads: B::Buf,
 }
 
 /// Shares of rows the logit `f: (R,)` classifies right, `(expert, learner)`, the rows in
@@ -131,6 +153,7 @@ pub struct Discriminator<B: Backend> {
     dh: B::Buf,
     dh_next: B::Buf,
     loss: B::Buf,
+    penalty: Option<Penalty<B>>,
     /// Inference: g over `infer_rows` rows, h over `infer_per_context` rows of each context.
     g_infer: Encoder<B>,
     h_infer: Mlp<B>,
@@ -171,6 +194,19 @@ impl<B: Backend> Discriminator<B> {
             .map(|i| f32::from(u8::from(i % (2 * per_context) < per_context)))
             .collect();
         let z = |n: usize| b.zeros(n);
+        let rm = per_context * contexts;
+        let penalty = if config.lambda_gp > 0.0 {
+            let groups: Vec<u32> = (0..rm).map(|i| (i / per_context) as u32).collect();
+            Some(Penalty {
+                lambda: config.lambda_gp,
+                gp: GradPenalty::gathered(b, g.input.dims, &g.trunk.spec, rm)?,
+                points: z(rm * obs_dim)?,
+                groups: b.upload_u32(&groups)?,
+                hyper_grads: z(b.len(&g.input.ctx.grads))?,
+            })
+        } else {
+            None
+        };
         Ok(Discriminator {
             gamma,
             contexts,
@@ -189,6 +225,7 @@ impl<B: Backend> Discriminator<B> {
             dh: z(rows)?,
             dh_next: z(rows)?,
             loss: z(2 * contexts)?,
+            penalty,
             g,
             h,
             h_next,
@@ -255,6 +292,7 @@ impl<B: Backend> Discriminator<B> {
         self.h_next.backward(b, &s_next, &self.dh_next, None)?;
         let n = b.len(&self.h.grads);
         b.axpy(n, 1.0, &self.h_next.grads, &mut self.h.grads)?;
+        let penalty = self.add_penalty(b, batch)?;
         let loss = b.read(&self.loss)?;
         let mean = |k: usize| loss.iter().skip(k).step_by(2).sum::<f32>() / m as f32;
         let (expert_right, learner_right) = classified(&b.read(&self.logit)?, r);
@@ -263,7 +301,54 @@ impl<B: Backend> Discriminator<B> {
             learner: mean(1),
             accuracy_expert: expert_right,
             accuracy_learner: learner_right,
+            penalty,
         })
+    }
+
+    /// With a penalty: λ P at the batch's interpolates, its gradient added to g's (after the
+    /// BCE's backward, on the same forward of the descriptor MLP); `Ok(0)` without one.
+    fn add_penalty(&mut self, b: &B, batch: &DiscBatch) -> anyhow::Result<f32> {
+        let (r, m, rows) = (self.per_context, self.contexts, self.rows());
+        let Some(pen) = self.penalty.as_mut() else {
+            return Ok(0.0);
+        };
+        anyhow::ensure!(
+            batch.alpha.len() == r * m,
+            "C-AIRL batch with {} penalty weights α, expected {r} · {m} = {}",
+            batch.alpha.len(),
+            r * m
+        );
+        // ŝ = α s_E + (1 − α) s_L, context k's i-th pair at rows 2rk + i and 2rk + r + i
+        let o = batch.states.len() / rows;
+        let mut points = Vec::with_capacity(r * m * o);
+        for (j, &a) in batch.alpha.iter().enumerate() {
+            let (k, i) = (j / r, j % r);
+            let (e, l) = (2 * r * k + i, 2 * r * k + r + i);
+            let (se, sl) = (
+                &batch.states[e * o..(e + 1) * o],
+                &batch.states[l * o..(l + 1) * o],
+            );
+            points.extend(se.iter().zip(sl).map(|(&x, &y)| a * x + (1.0 - a) * y));
+        }
+        b.write(&mut pen.points, &points)?;
+        let net = PenaltyNet {
+            params: &self.g.trunk.params,
+            gathered: Some((self.g.input.ctx.output(), &pen.groups)),
+        };
+        let p = pen.gp.penalty(b, net, &pen.points, Some(pen.lambda))?;
+        let n = b.len(&self.g.trunk.grads);
+        b.axpy(n, 1.0, &pen.gp.grads, &mut self.g.trunk.grads)?;
+        let dtable = pen
+            .gp
+            .dtable
+            .as_ref()
+            .expect("a gathered penalty has dtable");
+        let ctx = &mut self.g.input.ctx;
+        let n = b.len(&ctx.grads);
+        b.copy(&ctx.grads, 0, &mut pen.hyper_grads, 0, n)?;
+        ctx.backward(b, &self.descriptors, dtable, None)?;
+        b.axpy(n, 1.0, &pen.hyper_grads, &mut ctx.grads)?;
+        Ok(pen.lambda * p)
     }
 
     /// One update: the loss, its gradient and an AdamW step of g (both parameter buffers)

@@ -24,8 +24,7 @@ pub struct TrairlConfig {
     /// linear output of the state size; one head per context, batched over the M contexts.
     pub decoder_hidden: Vec<usize>,
     /// Hidden sizes of the WGAN critic D(z) (table: [32, 32], tanh), then a linear output of
-    /// 1 with no clamp. Its gradient penalty is exact for this shape: exactly two hidden
-    /// layers.
+    /// 1 with no clamp (its gradient penalty's double backprop takes any depth).
     pub critic_hidden: Vec<usize>,
     /// Hidden sizes of the reward r_θ(z) (table: [32, 32, 32], tanh), then linear 1 clamped
     /// at ±`reward_clamp`.
@@ -173,8 +172,8 @@ impl TrairlConfig {
             );
         }
         anyhow::ensure!(
-            self.critic_hidden.len() == 2 && !self.critic_hidden.contains(&0),
-            "trairl.critic_hidden must be two positive sizes (the gradient penalty's double backprop is written for two tanh layers), not {:?}",
+            !self.critic_hidden.is_empty() && !self.critic_hidden.contains(&0),
+            "trairl.critic_hidden must be a non-empty list of positive sizes, not {:?}",
             self.critic_hidden
         );
         anyhow::ensure!(

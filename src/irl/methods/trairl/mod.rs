@@ -21,15 +21,14 @@
 //! with the covariance weights computed once from the frozen encoder and critic.
 //!
 //! - [`config`]: the `[trairl]` section (sizes, weights, optimisers, the spec's switches).
-//! - [`model`]: the networks, the three losses with their gradients, the exact gradient
-//!   penalty, on any backend.
+//! - [`model`]: the networks, the three losses with their gradients (the critic's exact
+//!   gradient penalty is the engine's [`crate::engine::nn::GradPenalty`]), on any backend.
 //! - [`ops`]: the host-side elementwise pieces (VAE sample + KL, penalty pieces, clamp mask,
 //!   covariance weights, gradient-norm clip).
 
 pub mod config;
 pub mod model;
 pub mod ops;
-pub mod penalty;
 pub mod vae;
 
 use rand::Rng;

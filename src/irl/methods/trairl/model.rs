@@ -29,13 +29,14 @@ use rand_distr::StandardNormal;
 
 use crate::algo::params::{load_trained, save_trained};
 use crate::data::checkpoint::Checkpoint;
-use crate::engine::nn::{Adam, AdamConfig, Encoder, InContext, Mlp, MlpSpec};
+use crate::engine::nn::{
+    Adam, AdamConfig, Encoder, GradPenalty, InContext, Mlp, MlpSpec, PenaltyNet,
+};
 use crate::engine::shapes::Act;
 use crate::engine::Backend;
 
 use super::config::TrairlConfig;
 use super::ops;
-use super::penalty::GradPenalty;
 use super::vae::vae_encoder;
 
 pub(super) fn tanh_mlp(inp: usize, hidden: &[usize], out: usize, models: usize) -> MlpSpec {
@@ -364,9 +365,12 @@ impl<B: Backend> Nets<B> {
         b.write(&mut self.alpha, &batch.alpha)?;
         b.lerp_rows(rm, l, &self.alpha, &self.mu_e, &self.mu_l, &mut self.z_hat)?;
         let lam = self.config.lambda_gp;
-        let p = self
-            .penalty
-            .penalty(b, &self.critic.params, &self.z_hat, Some(lam))?;
+        let p = self.penalty.penalty(
+            b,
+            PenaltyNet::plain(&self.critic.params),
+            &self.z_hat,
+            Some(lam),
+        )?;
         let n = b.len(&self.critic.grads);
         b.axpy(n, 1.0, &self.penalty.grads, &mut self.critic.grads)?;
         Ok(CriticLosses {
