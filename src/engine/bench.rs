@@ -4,6 +4,7 @@
 
 use std::time::{Duration, Instant};
 
+use super::clock::{Stamp, BUSY_SHARE};
 use super::cpu::gemm::{gemm, GemmLib};
 use super::devices::DeviceRequest;
 use super::error::Result;
@@ -61,6 +62,9 @@ pub struct BenchCase {
     pub unit: &'static str,
     /// CPU time / this backend's time for the same case (1 for the CPU itself).
     pub speedup_vs_cpu: Option<f64>,
+    /// The process's CPU time over wall time × threads while the case ran (near 1 for a CPU
+    /// case with every thread busy; below 0.8 the machine was busy).
+    pub cpu_share: Option<f64>,
 }
 
 #[derive(Clone, Debug, serde::Serialize)]
@@ -85,12 +89,12 @@ impl BenchReport {
             }
         );
         s += &format!(
-            "{:<34} {:<34} {:<28} {:>10} {:>9} {:>10} {:>10} {:>8}\n",
-            "case", "size", "backend", "ms/call", "best ms", "rate", "unit", "vs cpu"
+            "{:<34} {:<34} {:<28} {:>10} {:>9} {:>10} {:>10} {:>8} {:>6}\n",
+            "case", "size", "backend", "ms/call", "best ms", "rate", "unit", "vs cpu", "cpu%"
         );
         for c in &self.cases {
             s += &format!(
-                "{:<34} {:<34} {:<28} {:>10.3} {:>9.3} {:>10.2} {:>10} {:>8}\n",
+                "{:<34} {:<34} {:<28} {:>10.3} {:>9.3} {:>10.2} {:>10} {:>8} {:>6}\n",
                 c.case,
                 c.size,
                 truncate(&c.backend, 28),
@@ -99,9 +103,22 @@ impl BenchReport {
                 c.rate,
                 c.unit,
                 c.speedup_vs_cpu.map_or("-".into(), |v| format!("{v:.2}x")),
+                c.cpu_share
+                    .map_or("-".into(), |v| format!("{:.0}", 100.0 * v)),
             );
         }
-        s
+        s += "cpu%: the process's CPU time over wall time × cpu threads while the case ran";
+        let busy = self
+            .cases
+            .iter()
+            .filter(|c| c.backend.starts_with("cpu") && c.cpu_share.is_some_and(|v| v < BUSY_SHARE))
+            .count();
+        if busy > 0 {
+            s += &format!(
+                "\n{busy} CPU case(s) got less than 80% of the threads: the machine was busy (or the case leaves threads idle); compare their times with care"
+            );
+        }
+        s + "\n"
     }
 }
 
@@ -113,11 +130,21 @@ fn truncate(s: &str, n: usize) -> String {
     }
 }
 
+/// Calls, median and fastest seconds per call, and the CPU share of the measured span.
+struct Measured {
+    calls: usize,
+    secs: f64,
+    best: f64,
+    cpu_share: Option<f64>,
+}
+
 /// Times `f` (which must finish its device work, e.g. by reading back a loss) call by call
-/// until `min_time` has passed (at least 5 calls, after one warm-up call); returns
-/// `(calls, median seconds, fastest seconds)`. The median resists other load on the machine.
-fn time(min_time: Duration, mut f: impl FnMut() -> Result<()>) -> Result<(usize, f64, f64)> {
+/// until `min_time` has passed (at least 5 calls, after one warm-up call). The median resists
+/// other load on the machine; the CPU share (process CPU time / (wall × the pool's threads))
+/// says how much of it there was.
+fn time(min_time: Duration, mut f: impl FnMut() -> Result<()>) -> Result<Measured> {
     f()?;
+    let stamp = Stamp::now();
     let start = Instant::now();
     let mut samples = Vec::new();
     while samples.len() < 5 || start.elapsed() < min_time {
@@ -128,8 +155,14 @@ fn time(min_time: Duration, mut f: impl FnMut() -> Result<()>) -> Result<(usize,
             break;
         }
     }
+    let cpu_share = stamp.elapsed().share(rayon::current_num_threads());
     samples.sort_by(f64::total_cmp);
-    Ok((samples.len(), samples[samples.len() / 2], samples[0]))
+    Ok(Measured {
+        calls: samples.len(),
+        secs: samples[samples.len() / 2],
+        best: samples[0],
+        cpu_share,
+    })
 }
 
 struct Timed {
@@ -138,6 +171,7 @@ struct Timed {
     calls: usize,
     secs: f64,
     best: f64,
+    cpu_share: Option<f64>,
     work: f64,
     unit: &'static str,
 }
@@ -168,7 +202,12 @@ fn pairwise_case<B: Backend>(b: &B, n: usize, dims: &[usize], min_time: Duration
         })
         .collect::<Result<_>>()?;
     let mut loss = b.zeros(dims.len())?;
-    let (calls, secs, best) = time(min_time, || {
+    let Measured {
+        calls,
+        secs,
+        best,
+        cpu_share,
+    } = time(min_time, || {
         for (i, s) in spaces.iter_mut().enumerate() {
             let d = s.spec.dim;
             b.l2_normalize(n, d, &s.z, &mut s.u, &mut s.norms)?;
@@ -184,6 +223,7 @@ fn pairwise_case<B: Backend>(b: &B, n: usize, dims: &[usize], min_time: Duration
         calls,
         secs,
         best,
+        cpu_share,
         work: (dims.len() * n * (n - 1) / 2) as f64 / 1e6,
         unit: "Mpairs/s",
     })
@@ -210,7 +250,12 @@ fn encoder_case<B: Backend>(
         spec.state_dim, spec.hidden, spec.latent
     );
     let mut enc = Encoder::new(b, spec, n, 1)?;
-    let (calls, secs, best) = time(min_time, || {
+    let Measured {
+        calls,
+        secs,
+        best,
+        cpu_share,
+    } = time(min_time, || {
         enc.forward(b, InContext::new(&d, &s, &ids))?;
         enc.backward(b, InContext::new(&d, &s, &ids), &dz)?;
         b.read(&enc.input.ctx.grads).map(|_| ())
@@ -221,6 +266,7 @@ fn encoder_case<B: Backend>(
         calls,
         secs,
         best,
+        cpu_share,
         work: n as f64 / 1e6,
         unit: "Msamples/s",
     })
@@ -251,7 +297,12 @@ fn mlp_case<B: Backend>(
     let size = format!("M={m}, B={batch}, {:?}", spec.sizes);
     let mut net = Mlp::new(b, spec, batch, 1)?;
     let mut probe = b.zeros(1)?;
-    let (calls, secs, best) = time(min_time, || {
+    let Measured {
+        calls,
+        secs,
+        best,
+        cpu_share,
+    } = time(min_time, || {
         net.forward(b, &x)?;
         net.backward(b, &x, &dout, None)?;
         b.copy(&net.grads, 0, &mut probe, 0, 1)?;
@@ -263,6 +314,7 @@ fn mlp_case<B: Backend>(
         calls,
         secs,
         best,
+        cpu_share,
         work: flops / 1e9,
         unit: "GFLOP/s",
     })
@@ -300,7 +352,12 @@ fn gemm_reference(lib: GemmLib, spec: &MlpSpec, batch: usize, min_time: Duration
             }
         }
     };
-    let (calls, secs, best) = time(min_time, || {
+    let Measured {
+        calls,
+        secs,
+        best,
+        cpu_share,
+    } = time(min_time, || {
         use rayon::prelude::*;
         if spec.models == 1 {
             one(&mut per_model[0]);
@@ -315,6 +372,7 @@ fn gemm_reference(lib: GemmLib, spec: &MlpSpec, batch: usize, min_time: Duration
         calls,
         secs,
         best,
+        cpu_share,
         work: mlp_flops(spec, batch) / 1e9,
         unit: "GFLOP/s",
     })
@@ -403,6 +461,7 @@ fn rows(timed: Vec<Timed>, backend: &str, cpu: Option<&[BenchCase]>) -> Vec<Benc
                 rate: t.work / t.secs,
                 unit: t.unit,
                 speedup_vs_cpu: speedup,
+                cpu_share: t.cpu_share,
             }
         })
         .collect()

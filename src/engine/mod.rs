@@ -36,6 +36,7 @@
 pub mod backend;
 pub mod bench;
 pub mod checks;
+pub mod clock;
 pub mod cpu;
 pub mod devices;
 pub mod error;

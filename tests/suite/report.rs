@@ -216,6 +216,18 @@ fn report_groups_seeds_and_writes_tables_curves_and_maps() {
         (parts - epoch).abs() < 1e-3 * epoch.max(1.0),
         "{parts} vs {epoch}"
     );
+    // beside every phase its CPU seconds and CPU share; the epoch's CPU share is in the
+    // cost table and each group's heading
+    let epoch_row = g1.iter().find(|r| r[3] == "epoch").unwrap();
+    let (cpu, share): (f64, f64) = (
+        col(&times, epoch_row, "cpu_seconds_per_epoch")
+            .parse()
+            .unwrap(),
+        col(&times, epoch_row, "cpu_share").parse().unwrap(),
+    );
+    assert!(cpu > 0.0 && share > 0.0 && share < 4.0, "{cpu} {share}");
+    assert!(md.contains("| CPU share | threads |"), "{md}");
+    assert!(md.contains("; CPU "), "{md}");
     // the cost table: G1 is the env's ConTraIRL reference, so its ratio is 1
     let row = md
         .lines()
@@ -281,6 +293,29 @@ fn report_groups_seeds_and_writes_tables_curves_and_maps() {
     let table = csv(&with.join("table.csv"));
     assert_eq!(table.len(), 4);
     assert_eq!(col(&table, &table[3], "method"), "oracle");
+
+    // a run whose timings.csv has no CPU times (written before the CPU clock) still reports:
+    // its group's times, no CPU share
+    let t = a0.join("timings.csv");
+    let old: String = std::fs::read_to_string(&t)
+        .unwrap()
+        .lines()
+        .map(|l| l.split(',').take(3).collect::<Vec<_>>().join(",") + "\n")
+        .collect();
+    std::fs::write(&t, old).unwrap();
+    let older = tmp.path().join("older");
+    let out = report(&[&runs, Path::new("--out"), &older]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let md = std::fs::read_to_string(older.join("report.md")).unwrap();
+    let row = md
+        .lines()
+        .find(|l| l.starts_with("| G1 | swimmer | ConTraIRL | preset |"))
+        .unwrap();
+    assert!(row.contains(" | n/a | "), "{row}");
 }
 
 #[test]

@@ -124,7 +124,10 @@ fn tiny_run_on_cpu_writes_the_run_directory() {
     assert_eq!(csv.lines().count(), 1 + 12);
     // the profile: every epoch's phases, and they add up to the epoch's wall time
     let timings = std::fs::read_to_string(run.join("timings.csv")).unwrap();
-    assert_eq!(timings.lines().next(), Some("epoch,phase,seconds"));
+    assert_eq!(
+        timings.lines().next(),
+        Some("epoch,phase,seconds,cpu_seconds,threads")
+    );
     for epoch in ["1", "2"] {
         let phases: Vec<(&str, f64)> = timings
             .lines()
@@ -157,6 +160,19 @@ fn tiny_run_on_cpu_writes_the_run_directory() {
         assert!(
             (parts - total).abs() < 1e-3 * total.max(1.0),
             "{parts} vs {total}"
+        );
+        // the CPU seconds beside them, within what the run's threads could spend (the compute
+        // pool and the envs' pool each have `threads`; idle rayon workers spin briefly)
+        let epoch_row: Vec<&str> = timings
+            .lines()
+            .map(|l| l.split(',').collect::<Vec<_>>())
+            .find(|f| f[0] == epoch && f[1] == "epoch")
+            .unwrap();
+        let (cpu, threads): (f64, f64) =
+            (epoch_row[3].parse().unwrap(), epoch_row[4].parse().unwrap());
+        assert!(
+            cpu > 0.0 && cpu <= 2.0 * total * threads + 0.05,
+            "{epoch_row:?}"
         );
     }
     // the written config reloads to the same config

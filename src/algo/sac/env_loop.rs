@@ -4,13 +4,12 @@
 //! the replay and step count in checkpoints. What an agent acts with and learns from is the
 //! caller's.
 
-use std::time::Instant;
-
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use crate::algo::phase_times::PhaseTimes;
 use crate::data::checkpoint::{Borrowed, Checkpoint};
+use crate::engine::clock::Stamp;
 use crate::envs::{Env, StepOutcome, VecEnv};
 
 use super::config::SacConfig;
@@ -174,7 +173,7 @@ impl EnvLoop {
     /// into [`EnvLoop::episodes`]. `(M,)`: whether agent k's episode ended.
     pub fn step(&mut self, actions: &[f32]) -> anyhow::Result<Vec<bool>> {
         let (m, o, a) = (self.models(), self.envs.obs_dim(), self.envs.act_dim());
-        let start = Instant::now();
+        let start = Stamp::now();
         let mut obs = Vec::new();
         self.envs.observations(&mut obs);
         let mut env_actions = actions.to_vec();
@@ -182,10 +181,10 @@ impl EnvLoop {
             unscale(&self.ctrl_range, row);
         }
         self.times.add("act", start);
-        let start = Instant::now();
+        let start = Stamp::now();
         let out = self.envs.step(&env_actions)?;
         self.times.add("env step", start);
-        let start = Instant::now();
+        let start = Stamp::now();
         let mut ended = vec![false; m];
         for k in 0..m {
             // A finished episode was reset already: its true last observation is
@@ -217,7 +216,7 @@ impl EnvLoop {
     /// `B` transitions of every agent from its own buffer and RNG into
     /// [`EnvLoop::batch`].
     pub fn sample(&mut self, batch_size: usize) {
-        let start = Instant::now();
+        let start = Stamp::now();
         let (m, o, a) = (self.models(), self.envs.obs_dim(), self.envs.act_dim());
         self.batch.clear(m, batch_size, o, a);
         for k in 0..m {

@@ -3,12 +3,11 @@
 //! stochastic policy; OU action noise; replay; `gradient_steps` batched updates every
 //! `train_freq` env steps; the ground-truth return logged beside the training reward.
 
-use std::time::Instant;
-
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
 
+use crate::engine::clock::Stamp;
 use crate::engine::nn::Mlp;
 use crate::engine::{Backend, PolicyDims, PolicyDraw};
 use crate::envs::Env;
@@ -170,11 +169,11 @@ impl<B: Backend> SacTrainer<B> {
     /// One env step of every agent, then (past `learning_starts`, every `train_freq` steps)
     /// `gradient_steps` updates on batches labelled by `reward`.
     pub fn step(&mut self, b: &B, reward: &mut dyn RewardSource) -> anyhow::Result<()> {
-        let start = Instant::now();
+        let start = Stamp::now();
         let actions = self.actions(b)?;
         self.env_loop.times.add("act", start);
         let ended = self.env_loop.step(&actions)?;
-        let start = Instant::now();
+        let start = Stamp::now();
         for (k, &ended) in ended.iter().enumerate() {
             if ended {
                 self.noise[k].reset();
@@ -196,11 +195,11 @@ impl<B: Backend> SacTrainer<B> {
         self.env_loop.sample(bs);
         let batch = &self.env_loop.batch;
         let times = &mut self.env_loop.times;
-        let start = Instant::now();
+        let start = Stamp::now();
         let mut r = vec![0.0f32; m * bs];
         reward.relabel(batch, &mut r)?;
         times.add("relabel", start);
-        let start = Instant::now();
+        let start = Stamp::now();
         let mut obs = vec![0.0f32; m * bs * o];
         let mut next = vec![0.0f32; m * bs * o];
         for i in 0..m * bs {
@@ -216,7 +215,7 @@ impl<B: Backend> SacTrainer<B> {
             );
         }
         times.add("replay sample", start);
-        let start = Instant::now();
+        let start = Stamp::now();
         self.sac
             .update(b, &obs, &batch.actions, &next, &r, &batch.terminated)?;
         times.add("sac update", start);

@@ -95,8 +95,11 @@ pub(super) fn checked_demos_digest(spec: &RunSpec, table: &ContextTable) -> anyh
 /// `checkpoints/state.safetensors`: written last in every epoch, so it is the commit point of
 /// the epoch — a run directory holds a finished epoch exactly when its state file says so.
 pub const STATE: &str = "checkpoints/state.safetensors";
-/// Wall time by phase per epoch (`State::write_timings`).
+/// Wall and CPU time by phase per epoch (`State::write_timings`).
 pub const TIMINGS: &str = "timings.csv";
+/// Its header: wall seconds, the process's CPU seconds in them, the run's threads per row
+/// (runs written before the CPU clock have `epoch,phase,seconds` rows).
+pub const TIMINGS_HEADER: &str = "epoch,phase,seconds,cpu_seconds,threads\n";
 
 /// Where a run keeps every epoch's policies (relative to the run directory).
 pub const HISTORY: &str = "checkpoints/history";

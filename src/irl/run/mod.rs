@@ -33,7 +33,7 @@ mod trained_reward;
 
 pub use dir::{
     context_table, epoch_dir, policy_path, read_run, RunSpec, DEFAULT_ORACLE_CACHE, HISTORY, STATE,
-    TIMINGS,
+    TIMINGS, TIMINGS_HEADER,
 };
 pub use oracle::train_oracle;
 pub use trained_reward::{load_reward, TrainedReward};
@@ -46,6 +46,7 @@ use crate::algo::sac::{GroundTruth, RewardSource, SacConfig, SacPolicy, SacTrain
 use crate::data::checkpoint::Checkpoint;
 use crate::data::demos::{demo_path, load_dir};
 use crate::data::write_atomic;
+use crate::engine::clock::{share_words, Stamp};
 use crate::engine::Backend;
 use crate::envs::{ContextTable, Env};
 use crate::irl::config::{apply_demo_outliers, RewardKind, TrainConfig};
@@ -314,7 +315,7 @@ impl<'a, B: Backend> State<'a, B> {
                 0
             };
             progress.epoch_start(epoch, epochs, warmup + k_policy);
-            let epoch_start = Instant::now();
+            let epoch_start = Stamp::now();
             let mut times = PhaseTimes::default();
             self.trainer
                 .restart_episodes(self.model.as_mut(), seeds::epoch_restart_seed(seed, epoch))?;
@@ -340,8 +341,10 @@ impl<'a, B: Backend> State<'a, B> {
             let wall = self.wall_before + start.elapsed().as_secs_f64();
             let line = times.time("record", || self.record(epoch, &evals, &losses, wall))?;
             times.time("checkpoint", || self.checkpoint(epoch, wall))?;
-            self.write_timings(epoch, times, epoch_start)?;
-            progress.epoch_end(&line);
+            let threads = rayon::current_num_threads();
+            let spent = self.write_timings(epoch, times, epoch_start, threads)?;
+            let share = spent.share(threads).unwrap_or(1.0);
+            progress.epoch_end(&format!("{line} · {}", share_words(share, threads)));
         }
         self.final_summary()
     }
@@ -355,7 +358,7 @@ impl<'a, B: Backend> State<'a, B> {
         progress: &mut dyn Progress,
         times: &mut PhaseTimes,
     ) -> anyhow::Result<()> {
-        let start = Instant::now();
+        let start = Stamp::now();
         self.policy_steps(n, ground_truth, progress)?;
         match &mut self.trainer {
             Learner::Sac(t) => times.merge(std::mem::take(&mut t.env_loop.times)),

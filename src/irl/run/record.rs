@@ -1,12 +1,11 @@
 //! What an epoch leaves in the run directory besides its checkpoint: its metrics rows and
 //! the one-line report (`record`), and its wall time by phase (`timings.csv`).
 
-use std::time::Instant;
-
 use anyhow::Context as _;
 
 use crate::algo::phase_times::PhaseTimes;
 use crate::data::write_atomic;
+use crate::engine::clock::{Spent, Stamp};
 use crate::engine::Backend;
 use crate::irl::eval::metrics::{write_all, MetricsRow};
 use crate::irl::eval::scores::normalize;
@@ -14,20 +13,22 @@ use crate::irl::eval::ContextEval;
 use crate::irl::method::Losses;
 use crate::stats::pearson;
 
-use super::dir::TIMINGS;
+use super::dir::{TIMINGS, TIMINGS_HEADER};
 use super::State;
 
 impl<B: Backend> State<'_, B> {
-    /// Appends the epoch's time by phase to `timings.csv` (`epoch,phase,seconds`; `other`
-    /// is the epoch's wall time outside the named phases). Written after the checkpoint, so
-    /// only committed epochs have rows; not part of the run's results (wall times differ from
-    /// run to run).
+    /// Appends the epoch's time by phase to `timings.csv`
+    /// (`epoch,phase,seconds,cpu_seconds,threads`: wall seconds, the process's CPU seconds in
+    /// them, the run's threads; `other` is the epoch's time outside the named phases, `epoch`
+    /// the whole). Written after the checkpoint, so only committed epochs have rows; not part
+    /// of the run's results (times differ from run to run). Returns the whole epoch's time.
     pub(super) fn write_timings(
         &self,
         epoch: usize,
         mut times: PhaseTimes,
-        epoch_start: Instant,
-    ) -> anyhow::Result<()> {
+        epoch_start: Stamp,
+        threads: usize,
+    ) -> anyhow::Result<Spent> {
         use std::io::Write;
         let path = self.dir.join(TIMINGS);
         let new = !path.exists();
@@ -36,21 +37,29 @@ impl<B: Backend> State<'_, B> {
             .append(true)
             .open(&path)
             .with_context(|| format!("writing {}", path.display()))?;
-        let total = epoch_start.elapsed().as_secs_f64();
-        let other = (total - times.total()).max(0.0);
+        let total = epoch_start.elapsed();
+        let named = times.total();
+        let other = Spent {
+            wall: (total.wall - named.wall).max(0.0),
+            cpu: (total.cpu - named.cpu).max(0.0),
+        };
         let mut text = String::new();
         if new {
-            text.push_str("epoch,phase,seconds\n");
+            text.push_str(TIMINGS_HEADER);
         }
-        for (phase, secs) in times.take() {
-            text.push_str(&format!("{epoch},{phase},{secs:.6}\n"));
+        let rows = times
+            .take()
+            .into_iter()
+            .chain([("other", other), ("epoch", total)]);
+        for (phase, s) in rows {
+            text.push_str(&format!(
+                "{epoch},{phase},{:.6},{:.6},{threads}\n",
+                s.wall, s.cpu
+            ));
         }
-        text.push_str(&format!(
-            "{epoch},other,{other:.6}\n{epoch},epoch,{total:.6}\n"
-        ));
         f.write_all(text.as_bytes())
             .with_context(|| format!("writing {}", path.display()))?;
-        Ok(())
+        Ok(total)
     }
 
     /// Appends this epoch's rows, rewrites metrics and summary; returns the one-line report.
