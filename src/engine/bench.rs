@@ -1,6 +1,7 @@
 //! The `bench` subcommand's work: the paper's hot kernels timed on each backend side by side
 //! (pairwise loss at N = 4800, the encoders at 4800, SAC-sized MLPs at batch 1024 for M = 1
-//! and 12), with GFLOP/s or pairs/s and the speed-up over the CPU backend.
+//! and 12), with GFLOP/s or pairs/s, the speed-up over the CPU backend, the CPU share of each
+//! case, and the CPU's measured peak ([`super::peak`]) with each GFLOP/s case's fraction of it.
 
 use std::time::{Duration, Instant};
 
@@ -9,6 +10,7 @@ use super::cpu::gemm::{gemm, GemmLib};
 use super::devices::DeviceRequest;
 use super::error::Result;
 use super::nn::{Encoder, EncoderSpec, InContext, Mlp, MlpSpec};
+use super::peak::{self, Peak};
 use super::shapes::{Act, PairwiseSpec};
 use super::testing::{ints, uniform, unit_rows};
 use super::{Backend, CpuBackend, GpuBackend};
@@ -65,12 +67,16 @@ pub struct BenchCase {
     /// The process's CPU time over wall time × threads while the case ran (near 1 for a CPU
     /// case with every thread busy; below 0.8 the machine was busy).
     pub cpu_share: Option<f64>,
+    /// A CPU case's GFLOP/s over the sustained GEMM peak ([`Peak::sustained`]).
+    pub of_peak: Option<f64>,
 }
 
 #[derive(Clone, Debug, serde::Serialize)]
 pub struct BenchReport {
     pub config: BenchConfig,
     pub cpu_threads: usize,
+    /// The CPU's measured peak (the default GEMM library's).
+    pub peak: Peak,
     pub backends: Vec<String>,
     pub cases: Vec<BenchCase>,
 }
@@ -79,9 +85,10 @@ impl BenchReport {
     /// A plain-text table, one line per case and backend.
     pub fn to_table(&self) -> String {
         let mut s = format!(
-            "backends: {}\ncpu threads: {}{}\nms/call is the median call, rate uses it\n",
+            "backends: {}\ncpu threads: {}\n{}{}\nms/call is the median call, rate uses it\n",
             self.backends.join(" | "),
             self.cpu_threads,
+            self.peak.to_lines(),
             if self.config.quick {
                 "\nQUICK sizes (--quick): not the paper's sizes"
             } else {
@@ -89,12 +96,21 @@ impl BenchReport {
             }
         );
         s += &format!(
-            "{:<34} {:<34} {:<28} {:>10} {:>9} {:>10} {:>10} {:>8} {:>6}\n",
-            "case", "size", "backend", "ms/call", "best ms", "rate", "unit", "vs cpu", "cpu%"
+            "{:<34} {:<34} {:<28} {:>10} {:>9} {:>10} {:>10} {:>8} {:>6} {:>6}\n",
+            "case",
+            "size",
+            "backend",
+            "ms/call",
+            "best ms",
+            "rate",
+            "unit",
+            "vs cpu",
+            "cpu%",
+            "%peak"
         );
         for c in &self.cases {
             s += &format!(
-                "{:<34} {:<34} {:<28} {:>10.3} {:>9.3} {:>10.2} {:>10} {:>8} {:>6}\n",
+                "{:<34} {:<34} {:<28} {:>10.3} {:>9.3} {:>10.2} {:>10} {:>8} {:>6} {:>6}\n",
                 c.case,
                 c.size,
                 truncate(&c.backend, 28),
@@ -104,6 +120,8 @@ impl BenchReport {
                 c.unit,
                 c.speedup_vs_cpu.map_or("-".into(), |v| format!("{v:.2}x")),
                 c.cpu_share
+                    .map_or("-".into(), |v| format!("{:.0}", 100.0 * v)),
+                c.of_peak
                     .map_or("-".into(), |v| format!("{:.0}", 100.0 * v)),
             );
         }
@@ -378,8 +396,10 @@ fn gemm_reference(lib: GemmLib, spec: &MlpSpec, batch: usize, min_time: Duration
     })
 }
 
-/// SAC-sized networks: critic (obs 17 + act 6 → 256 → 256 → 1) and actor (17 → 256 → 256 → 12).
-fn sac_specs() -> Vec<(&'static str, MlpSpec)> {
+/// SAC-sized networks at the paper preset's `batch` (HalfCheetah: critic obs 17 + act 6 →
+/// 256 → 256 → 1, actor 17 → 256 → 256 → 12) and the quick preset's ([64, 64], batch 256, the
+/// 12 agents of a HalfCheetah run): `(name, spec, batch)`.
+fn sac_specs(batch: usize) -> Vec<(&'static str, MlpSpec, usize)> {
     let mk = |m, sizes: Vec<usize>| MlpSpec {
         models: m,
         sizes,
@@ -387,10 +407,12 @@ fn sac_specs() -> Vec<(&'static str, MlpSpec)> {
         output: Act::Identity,
     };
     vec![
-        ("SAC critic", mk(1, vec![23, 256, 256, 1])),
-        ("SAC critic", mk(12, vec![23, 256, 256, 1])),
-        ("SAC actor", mk(1, vec![17, 256, 256, 12])),
-        ("SAC actor", mk(12, vec![17, 256, 256, 12])),
+        ("SAC critic", mk(1, vec![23, 256, 256, 1]), batch),
+        ("SAC critic", mk(12, vec![23, 256, 256, 1]), batch),
+        ("SAC actor", mk(1, vec![17, 256, 256, 12]), batch),
+        ("SAC actor", mk(12, vec![17, 256, 256, 12]), batch),
+        ("SAC critic, quick", mk(12, vec![23, 64, 64, 1]), 256),
+        ("SAC actor, quick", mk(12, vec![17, 64, 64, 12]), 256),
     ]
 }
 
@@ -427,7 +449,7 @@ fn all_cases<B: Backend>(
         )?);
     }
     if cfg.wants("mlp") {
-        for (name, spec) in sac_specs() {
+        for (name, spec, batch) in sac_specs(batch) {
             out.push(mlp_case(b, name, spec.clone(), batch, t)?);
             if with_gemm_reference {
                 for &lib in GemmLib::available() {
@@ -439,10 +461,21 @@ fn all_cases<B: Backend>(
     Ok(out)
 }
 
-fn rows(timed: Vec<Timed>, backend: &str, cpu: Option<&[BenchCase]>) -> Vec<BenchCase> {
+/// The table rows of `timed` on `backend`, each against the CPU backend's row of the same case
+/// (`cpu`; `None` for the CPU backend itself) and, for a CPU case in GFLOP/s, against `peak`.
+fn rows(
+    timed: Vec<Timed>,
+    backend: &str,
+    cpu: Option<&[BenchCase]>,
+    peak: Option<&Peak>,
+) -> Vec<BenchCase> {
     timed
         .into_iter()
         .map(|t| {
+            let rate = t.work / t.secs;
+            let of_peak = peak
+                .filter(|_| t.unit == "GFLOP/s")
+                .map(|p| rate / p.sustained());
             let ms = t.secs * 1e3;
             let speedup = match cpu {
                 None => Some(1.0),
@@ -458,10 +491,11 @@ fn rows(timed: Vec<Timed>, backend: &str, cpu: Option<&[BenchCase]>) -> Vec<Benc
                 calls: t.calls,
                 ms_per_call: ms,
                 ms_best: t.best * 1e3,
-                rate: t.work / t.secs,
+                rate,
                 unit: t.unit,
                 speedup_vs_cpu: speedup,
                 cpu_share: t.cpu_share,
+                of_peak,
             }
         })
         .collect()
@@ -471,8 +505,9 @@ fn rows(timed: Vec<Timed>, backend: &str, cpu: Option<&[BenchCase]>) -> Vec<Benc
 /// given, on `gpu` (the device `cfg.device` selected; the caller opens it once).
 pub fn run_bench(cfg: &BenchConfig, gpu: Option<&GpuBackend>) -> Result<BenchReport> {
     let cpu = CpuBackend::new();
+    let peak = peak::probe(cpu.gemm(), cfg.quick);
     let mut backends = vec![cpu.name()];
-    let mut cases = rows(all_cases(&cpu, cfg, true)?, &cpu.name(), None);
+    let mut cases = rows(all_cases(&cpu, cfg, true)?, &cpu.name(), None, Some(&peak));
     // the MLPs again on the CPU backend with each other GEMM library this build links
     let others = GemmLib::available().iter().filter(|&&l| l != cpu.gemm());
     for &lib in others.filter(|_| cfg.wants("mlp")) {
@@ -487,16 +522,23 @@ pub fn run_bench(cfg: &BenchConfig, gpu: Option<&GpuBackend>) -> Result<BenchRep
             all_cases(&alt, &only_mlp, false)?,
             &alt.name(),
             Some(&cpu_rows),
+            Some(&peak),
         ));
     }
     if let Some(g) = gpu {
         backends.push(g.name());
         let cpu_rows = cases.clone();
-        cases.extend(rows(all_cases(g, cfg, false)?, &g.name(), Some(&cpu_rows)));
+        cases.extend(rows(
+            all_cases(g, cfg, false)?,
+            &g.name(),
+            Some(&cpu_rows),
+            None,
+        ));
     }
     Ok(BenchReport {
         config: cfg.clone(),
         cpu_threads: rayon::current_num_threads(),
+        peak,
         backends,
         cases,
     })

@@ -42,6 +42,7 @@ pub mod devices;
 pub mod error;
 pub mod gpu;
 pub mod nn;
+pub mod peak;
 pub mod rng;
 pub mod shapes;
 pub mod tanh;

@@ -28,6 +28,38 @@ fn envs_lists_contexts_with_splits() {
     assert!(out.contains("9 source, 3 target"), "{out}");
 }
 
+/// `bench` states the CPU's measured peak and each GFLOP/s case's fraction of it and CPU
+/// share (quick sizes, the MLP cases, 1 ms per case: seconds).
+#[test]
+fn bench_prints_the_peak_and_each_case_against_it() {
+    let (code, out, err) = run(&[
+        "bench",
+        "--device",
+        "cpu",
+        "--quick",
+        "--only",
+        "mlp",
+        "--min-time-ms",
+        "1",
+    ]);
+    assert_eq!(code, 0, "{err}");
+    for want in [
+        "fp32 FMA bound: ",
+        "GEMM 1024×1024×1024: ",
+        "SIMD",
+        "%peak",
+        "cpu%",
+    ] {
+        assert!(out.contains(want), "no `{want}` in\n{out}");
+    }
+    let quick = out
+        .lines()
+        .find(|l| l.starts_with("MLP fwd+bwd (SAC critic, quick)"))
+        .unwrap_or_else(|| panic!("no quick critic row in\n{out}"));
+    let peak: f64 = quick.split_whitespace().last().unwrap().parse().unwrap();
+    assert!(peak.is_finite() && peak > 0.0, "{quick}");
+}
+
 #[test]
 fn rollout_prints_returns_and_terms() {
     let (code, out, err) = run(&[
