@@ -149,18 +149,44 @@ fn truncate(s: &str, n: usize) -> String {
 }
 
 /// Calls, median and fastest seconds per call, and the CPU share of the measured span.
-struct Measured {
-    calls: usize,
-    secs: f64,
-    best: f64,
-    cpu_share: Option<f64>,
+pub struct Measured {
+    pub calls: usize,
+    pub secs: f64,
+    pub best: f64,
+    pub cpu_share: Option<f64>,
+}
+
+impl Measured {
+    /// The report row of this measurement: `case` of `size` on `backend`, `work` units (e.g.
+    /// GFLOP) per call; against `peak` when the unit is GFLOP/s and the backend the CPU.
+    pub fn row(
+        self,
+        case: String,
+        size: String,
+        backend: &str,
+        work: f64,
+        unit: &'static str,
+        peak: Option<&Peak>,
+    ) -> BenchCase {
+        let timed = Timed {
+            case,
+            size,
+            calls: self.calls,
+            secs: self.secs,
+            best: self.best,
+            cpu_share: self.cpu_share,
+            work,
+            unit,
+        };
+        rows(vec![timed], backend, None, peak).remove(0)
+    }
 }
 
 /// Times `f` (which must finish its device work, e.g. by reading back a loss) call by call
 /// until `min_time` has passed (at least 5 calls, after one warm-up call). The median resists
 /// other load on the machine; the CPU share (process CPU time / (wall × the pool's threads))
 /// says how much of it there was.
-fn time(min_time: Duration, mut f: impl FnMut() -> Result<()>) -> Result<Measured> {
+pub fn time(min_time: Duration, mut f: impl FnMut() -> Result<()>) -> Result<Measured> {
     f()?;
     let stamp = Stamp::now();
     let start = Instant::now();

@@ -29,7 +29,7 @@ fn envs_lists_contexts_with_splits() {
 }
 
 /// `bench` states the CPU's measured peak and each GFLOP/s case's fraction of it and CPU
-/// share (quick sizes, the MLP cases, 1 ms per case: seconds).
+/// share (quick sizes, the MLP cases and the whole SAC update, 1 ms per case: seconds).
 #[test]
 fn bench_prints_the_peak_and_each_case_against_it() {
     let (code, out, err) = run(&[
@@ -39,6 +39,8 @@ fn bench_prints_the_peak_and_each_case_against_it() {
         "--quick",
         "--only",
         "mlp",
+        "--only",
+        "sac",
         "--min-time-ms",
         "1",
     ]);
@@ -52,12 +54,16 @@ fn bench_prints_the_peak_and_each_case_against_it() {
     ] {
         assert!(out.contains(want), "no `{want}` in\n{out}");
     }
-    let quick = out
-        .lines()
-        .find(|l| l.starts_with("MLP fwd+bwd (SAC critic, quick)"))
-        .unwrap_or_else(|| panic!("no quick critic row in\n{out}"));
-    let peak: f64 = quick.split_whitespace().last().unwrap().parse().unwrap();
-    assert!(peak.is_finite() && peak > 0.0, "{quick}");
+    for case in ["MLP fwd+bwd (SAC critic, quick)", "SAC update (quick)"] {
+        let row = out
+            .lines()
+            .find(|l| l.starts_with(case))
+            .unwrap_or_else(|| panic!("no `{case}` row in\n{out}"));
+        let peak: f64 = row.split_whitespace().last().unwrap().parse().unwrap();
+        assert!(peak.is_finite() && peak > 0.0, "{row}");
+    }
+    // --quick leaves the paper-size update out
+    assert!(!out.contains("SAC update (paper)"), "{out}");
 }
 
 #[test]

@@ -250,6 +250,23 @@ impl<B: Backend> Sac<B> {
         }
     }
 
+    /// The GEMM flops of one [`Sac::update`], counted from the shapes: with `F` a net's
+    /// forward flops on the batch and `F₁` its first layer's, the actor runs two forwards (s′
+    /// and s) and a backward with weight gradients and no input gradient at its first layer
+    /// (`4 F_A − F_A₁`); the twin critics (2M models) three forwards (the target at s′, at
+    /// the replayed a, at ã), a backward with weight gradients (`2 F_C − F_C₁`) and an input
+    /// gradient pass for the actor (`F_C`): `6 F_C − F_C₁`. The elementwise work (heads,
+    /// losses, AdamW, Polyak) is not counted.
+    pub fn update_flops(&self) -> f64 {
+        let bs = self.config.batch_size;
+        let count = |spec: &MlpSpec, forwards: f64| {
+            let layers = spec.layers(bs);
+            let f: f64 = layers.iter().map(|(d, _, _)| d.forward_flops()).sum();
+            forwards * f - layers[0].0.forward_flops()
+        };
+        count(&self.actor.spec, 4.0) + count(&self.critic.spec, 6.0)
+    }
+
     /// `log α` of every agent `(M,)` (a read of the device's values).
     pub fn log_alpha(&self, b: &B) -> crate::engine::Result<Vec<f32>> {
         b.read(&self.entropy.log_alpha)
@@ -451,5 +468,31 @@ mod tests {
         for (m, p) in ps.iter().enumerate() {
             assert_eq!(&unstack_params(&spec, 3, &st, m), p);
         }
+    }
+
+    /// The quick preset's HalfCheetah update (12 agents, [64, 64], batch 256), counted by
+    /// hand: actor 17 → 64 → 64 → 12, critic 23 → 64 → 64 → 1 over 24 models.
+    #[test]
+    fn update_flops_count_the_shapes() {
+        let config = SacConfig {
+            hidden: vec![64, 64],
+            batch_size: 256,
+            ..SacConfig::default()
+        };
+        let cpu = crate::engine::CpuBackend::new();
+        let seeds: Vec<u64> = (0..12).collect();
+        let sac = Sac::new(&cpu, config, 17, 6, &seeds).unwrap();
+        let fwd = |models: f64, layers: &[(f64, f64)]| -> (f64, f64) {
+            let per: Vec<f64> = layers
+                .iter()
+                .map(|(i, o)| 2.0 * 256.0 * i * o * models)
+                .collect();
+            (per.iter().sum(), per[0])
+        };
+        let (fa, fa1) = fwd(12.0, &[(17.0, 64.0), (64.0, 64.0), (64.0, 12.0)]);
+        let (fc, fc1) = fwd(24.0, &[(23.0, 64.0), (64.0, 64.0), (64.0, 1.0)]);
+        let want = 4.0 * fa - fa1 + 6.0 * fc - fc1;
+        assert_eq!(sac.update_flops(), want);
+        assert!((0.5e9..0.6e9).contains(&want), "{want}");
     }
 }
