@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The SAC update of this engine beside its PyTorch peers, in one sitting and on the same
+# The SAC update of this engine beside its PyTorch peers, back to back and on the same
 # threads: `contrairl-gpu bench --device cpu --only sac` (12 HalfCheetah agents, the quick and
 # the paper sizes, with the CPU's measured peak), then scripts/torch_sac_update.py (the same
 # update in PyTorch as one batched ensemble and as 12 per-agent loops, SB3's way), then one
