@@ -168,11 +168,13 @@ const OBS: usize = 5;
 const CONTEXTS: usize = 3;
 const PER: usize = 4;
 
+/// Small nets without the gradient penalty ([`penalised`] adds it).
 fn small_config() -> CAirlConfig {
     CAirlConfig {
         reward_hidden: vec![7, 6],
         hyper_hidden: vec![4],
         shaping_hidden: vec![6, 5],
+        lambda_gp: 0.0,
         ..CAirlConfig::default()
     }
 }
