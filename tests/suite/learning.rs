@@ -64,7 +64,12 @@ fn replay(obs_dim: usize, act_dim: usize, trajectories: &[Trajectory]) -> Replay
 /// the steps of the context's first demo trajectory (a source's is in the pool, a target's
 /// beyond its prefix is not) against fresh uniform-random episodes.
 fn aucs_after_one_epoch(method: Method) -> Vec<f64> {
-    let config = config("");
+    aucs_after_one_epoch_of(method, "")
+}
+
+/// [`aucs_after_one_epoch`] with `toml` over the defaults (e.g. one key of the method's section).
+fn aucs_after_one_epoch_of(method: Method, toml: &str) -> Vec<f64> {
+    let config = config(toml);
     let (table, pool) = pool(&config);
     let b = CpuBackend::new();
     let mut model = registry::build(method, &b, &config, &table, Some(&pool)).unwrap();
@@ -135,6 +140,22 @@ fn contrairl_learns_to_separate_in_one_epoch() {
 #[test]
 fn c_airl_learns_to_separate_in_one_epoch() {
     assert_separates(Method::CAirl, 0.5, 0.8);
+}
+
+/// Measured, not checked: C-AIRL's one-epoch AUCs under gradient penalties of several
+/// weights (`c_airl.lambda_gp`; docs/experiments/baseline-tuning.md). Run with
+/// `--include-ignored --nocapture`.
+#[test]
+#[ignore = "a measurement: prints C-AIRL's AUCs per gradient-penalty weight"]
+fn c_airl_separation_under_gradient_penalties() {
+    for lambda in [0.0, 1.0, 3.0, 10.0] {
+        let aucs = aucs_after_one_epoch_of(
+            Method::CAirl,
+            &format!("[c_airl]\nlambda_gp = {lambda:.1}\n"),
+        );
+        let m = aucs.iter().sum::<f64>() / aucs.len() as f64;
+        eprintln!("c-airl lambda_gp = {lambda}: rank AUC per context {aucs:.3?}, mean {m:.3}");
+    }
 }
 
 /// Measured: the paper table's budget (10 critic, VAE and reward steps at 3e-4) mean AUC
