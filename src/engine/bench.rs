@@ -293,6 +293,7 @@ fn encoder_case<B: Backend>(
         "N={n}, s={}, hidden {:?}→{}",
         spec.state_dim, spec.hidden, spec.latent
     );
+    let flops = encoder_flops(&spec, n);
     let mut enc = Encoder::new(b, spec, n, 1)?;
     let Measured {
         calls,
@@ -311,9 +312,23 @@ fn encoder_case<B: Backend>(
         secs,
         best,
         cpu_share,
-        work: n as f64 / 1e6,
-        unit: "Msamples/s",
+        work: flops / 1e9,
+        unit: "GFLOP/s",
     })
+}
+
+/// Flops of an encoder fwd+bwd on `n` rows: the gathered input layer's forward and weight
+/// gradient (`2 F_in`; it takes no input gradient), the trunk's forward, weight and input
+/// gradients (`3 F_T`); the descriptor MLP (a few rows) is not counted.
+fn encoder_flops(spec: &EncoderSpec, n: usize) -> f64 {
+    let f_in = 2.0 * (n * spec.state_dim * spec.hidden[0]) as f64;
+    let mut sizes = spec.hidden.clone();
+    sizes.push(spec.latent);
+    let f_trunk: f64 = sizes
+        .windows(2)
+        .map(|w| 2.0 * (n * w[0] * w[1]) as f64)
+        .sum();
+    2.0 * f_in + 3.0 * f_trunk
 }
 
 /// Flops of an MLP fwd+bwd without dx of the first layer.
