@@ -171,10 +171,7 @@ impl Measured {
         let timed = Timed {
             case,
             size,
-            calls: self.calls,
-            secs: self.secs,
-            best: self.best,
-            cpu_share: self.cpu_share,
+            measured: self,
             work,
             unit,
         };
@@ -212,10 +209,7 @@ pub fn time(min_time: Duration, mut f: impl FnMut() -> Result<()>) -> Result<Mea
 struct Timed {
     case: String,
     size: String,
-    calls: usize,
-    secs: f64,
-    best: f64,
-    cpu_share: Option<f64>,
+    measured: Measured,
     work: f64,
     unit: &'static str,
 }
@@ -246,12 +240,7 @@ fn pairwise_case<B: Backend>(b: &B, n: usize, dims: &[usize], min_time: Duration
         })
         .collect::<Result<_>>()?;
     let mut loss = b.zeros(dims.len())?;
-    let Measured {
-        calls,
-        secs,
-        best,
-        cpu_share,
-    } = time(min_time, || {
+    let measured = time(min_time, || {
         for (i, s) in spaces.iter_mut().enumerate() {
             let d = s.spec.dim;
             b.l2_normalize(n, d, &s.z, &mut s.u, &mut s.norms)?;
@@ -264,10 +253,7 @@ fn pairwise_case<B: Backend>(b: &B, n: usize, dims: &[usize], min_time: Duration
     Ok(Timed {
         case: format!("pairwise loss fwd+bwd d={}", ds.join("+")),
         size: format!("N={n}, {} pairs/space", n * (n - 1) / 2),
-        calls,
-        secs,
-        best,
-        cpu_share,
+        measured,
         work: (dims.len() * n * (n - 1) / 2) as f64 / 1e6,
         unit: "Mpairs/s",
     })
@@ -295,12 +281,7 @@ fn encoder_case<B: Backend>(
     );
     let flops = encoder_flops(&spec, n);
     let mut enc = Encoder::new(b, spec, n, 1)?;
-    let Measured {
-        calls,
-        secs,
-        best,
-        cpu_share,
-    } = time(min_time, || {
+    let measured = time(min_time, || {
         enc.forward(b, InContext::new(&d, &s, &ids))?;
         enc.backward(b, InContext::new(&d, &s, &ids), &dz)?;
         b.read(&enc.input.ctx.grads).map(|_| ())
@@ -308,10 +289,7 @@ fn encoder_case<B: Backend>(
     Ok(Timed {
         case: format!("encoder fwd+bwd ({name})"),
         size,
-        calls,
-        secs,
-        best,
-        cpu_share,
+        measured,
         work: flops / 1e9,
         unit: "GFLOP/s",
     })
@@ -356,12 +334,7 @@ fn mlp_case<B: Backend>(
     let size = format!("M={m}, B={batch}, {:?}", spec.sizes);
     let mut net = Mlp::new(b, spec, batch, 1)?;
     let mut probe = b.zeros(1)?;
-    let Measured {
-        calls,
-        secs,
-        best,
-        cpu_share,
-    } = time(min_time, || {
+    let measured = time(min_time, || {
         net.forward(b, &x)?;
         net.backward(b, &x, &dout, None)?;
         b.copy(&net.grads, 0, &mut probe, 0, 1)?;
@@ -370,10 +343,7 @@ fn mlp_case<B: Backend>(
     Ok(Timed {
         case: format!("MLP fwd+bwd ({name})"),
         size,
-        calls,
-        secs,
-        best,
-        cpu_share,
+        measured,
         work: flops / 1e9,
         unit: "GFLOP/s",
     })
@@ -411,12 +381,7 @@ fn gemm_reference(lib: GemmLib, spec: &MlpSpec, batch: usize, min_time: Duration
             }
         }
     };
-    let Measured {
-        calls,
-        secs,
-        best,
-        cpu_share,
-    } = time(min_time, || {
+    let measured = time(min_time, || {
         use rayon::prelude::*;
         if spec.models == 1 {
             one(&mut per_model[0]);
@@ -428,10 +393,7 @@ fn gemm_reference(lib: GemmLib, spec: &MlpSpec, batch: usize, min_time: Duration
     Ok(Timed {
         case: format!("{} GEMMs alone (same shapes)", lib.name()),
         size: format!("M={}, B={batch}, {:?}", spec.models, spec.sizes),
-        calls,
-        secs,
-        best,
-        cpu_share,
+        measured,
         work: mlp_flops(spec, batch) / 1e9,
         unit: "GFLOP/s",
     })
@@ -513,11 +475,12 @@ fn rows(
     timed
         .into_iter()
         .map(|t| {
-            let rate = t.work / t.secs;
+            let m = &t.measured;
+            let rate = t.work / m.secs;
             let of_peak = peak
                 .filter(|_| t.unit == "GFLOP/s")
                 .map(|p| rate / p.sustained());
-            let ms = t.secs * 1e3;
+            let ms = m.secs * 1e3;
             let speedup = match cpu {
                 None => Some(1.0),
                 Some(cpu) => cpu
@@ -529,13 +492,13 @@ fn rows(
                 case: t.case,
                 size: t.size,
                 backend: backend.to_string(),
-                calls: t.calls,
+                calls: m.calls,
                 ms_per_call: ms,
-                ms_best: t.best * 1e3,
+                ms_best: m.best * 1e3,
                 rate,
                 unit: t.unit,
                 speedup_vs_cpu: speedup,
-                cpu_share: t.cpu_share,
+                cpu_share: m.cpu_share,
                 of_peak,
             }
         })
