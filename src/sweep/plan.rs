@@ -6,6 +6,7 @@
 //! DIR/<run name>/                 one train run directory per grid point
 //! DIR/sweep/grid.toml             the grid, as last given
 //! DIR/sweep/plan.json             run names, coordinates and epochs (what `--status` reads)
+//! DIR/sweep/plan.lock             held while a sweep plans (two may start on DIR at once)
 //! DIR/sweep/configs/<name>.toml   the config file each run's `train --config` reads
 //! DIR/sweep/logs/<name>.log       each run's `train` output, appended across restarts
 //! DIR/sweep/failed/<name>         present while the run's last attempt failed: why
@@ -83,6 +84,9 @@ impl Sweep {
         std::fs::create_dir_all(meta.join("configs"))
             .and_then(|_| std::fs::create_dir_all(meta.join("logs")))
             .map_err(|e| anyhow::anyhow!("cannot create {}: {e}", meta.display()))?;
+        // two sweeps (disjoint --only) may start on one directory at once: each writes the
+        // same files through the same `.partial` names, so planning takes turns
+        let _planning = lock_planning(&meta)?;
         let text = std::fs::read(grid_path)
             .map_err(|e| anyhow::anyhow!("cannot read {}: {e}", grid.source))?;
         write_atomic(&meta.join("grid.toml"), &text)?;
@@ -310,6 +314,16 @@ fn check_existing(r: &PlannedRun, dir: &Path) -> anyhow::Result<()> {
         diffs.join(", ")
     );
     Ok(())
+}
+
+/// Holds `meta/plan.lock` exclusively until dropped, waiting for another process's turn.
+fn lock_planning(meta: &Path) -> anyhow::Result<std::fs::File> {
+    let path = meta.join("plan.lock");
+    let file = std::fs::File::create(&path)
+        .map_err(|e| anyhow::anyhow!("cannot create {}: {e}", path.display()))?;
+    file.lock()
+        .map_err(|e| anyhow::anyhow!("cannot lock {}: {e}", path.display()))?;
+    Ok(file)
 }
 
 /// The dotted keys in which two configs differ, `run.threads` and `run.epochs` aside.

@@ -353,6 +353,33 @@ fn bad_input_is_one_error_line() {
 }
 
 #[test]
+fn two_sweeps_planning_one_directory_at_once_both_succeed() {
+    // two sweeps with disjoint --only may start together on one directory; both write the
+    // whole plan, through the same temporary names
+    let dir = tempfile::tempdir().unwrap();
+    let g = grid(dir.path(), 1, "0, 1, 2, 3, 4, 5, 6, 7", "");
+    let out = dir.path().join("sweep");
+    for round in 0..6 {
+        let both: Vec<_> = ["seed-0,seed-1,seed-2,seed-3", "seed-4,seed-5,seed-6,seed-7"]
+            .iter()
+            .map(|only| {
+                Command::new(BIN)
+                    .args(["sweep", "--dry-run", "--grid", s(&g), "--out", s(&out)])
+                    .args(["--only", only])
+                    .stdout(Stdio::piped())
+                    .stderr(Stdio::piped())
+                    .spawn()
+                    .unwrap()
+            })
+            .collect();
+        for child in both {
+            let o = child.wait_with_output().unwrap();
+            assert!(o.status.success(), "round {round}: {}", text(&o));
+        }
+    }
+}
+
+#[test]
 fn only_runs_the_grid_points_it_names_and_the_rest_stay_planned() {
     let tmp = tempfile::tempdir().unwrap();
     let g = grid(tmp.path(), 1, "0, 1, 2", "");
