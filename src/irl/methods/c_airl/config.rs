@@ -8,12 +8,13 @@ pub use crate::irl::protocol::contexts::Descriptor;
 use crate::irl::protocol::instance_noise::noise_reading;
 
 /// C-AIRL hyperparameters; every key may be left out. The sizes, batch and weight decay are
-/// the paper's table; the budget (`updates_per_epoch`, `lr`), the policy's reward and the
-/// instance noise are the setting the in-distribution gate selected
+/// the paper's table; the budget (`updates_per_epoch`, `lr`), the policy's reward, the
+/// instance noise and the gradient penalty are the setting the in-distribution gate selected
 /// (`docs/experiments/baseline-tuning.md`): the table's 10 steps at 3e-4 per epoch reach 0.43
-/// of the oracle in distribution, 250 at 1e-3 with the shaped reward 0.74, and with instance
-/// noise 0.3 on the discriminator's states 0.84 (C-AIRL as first run:
-/// `experiments/baseline-tuning/c-airl-untuned.toml`).
+/// of the oracle in distribution, 250 at 1e-3 with the shaped reward 0.74, with instance
+/// noise 0.3 on the discriminator's states 0.84, and with a gradient penalty of weight 1 on g
+/// 0.92 over three seeds (C-AIRL as first run: `experiments/baseline-tuning/c-airl-untuned.toml`;
+/// without the penalty: `experiments/baseline-tuning/c-airl-no-penalty.toml`).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct CAirlConfig {
@@ -40,7 +41,9 @@ pub struct CAirlConfig {
     /// interpolates `ŝ = α s_E + (1 − α) s_L` of each context's expert and learner rows
     /// (Discriminator-Actor-Critic's regulariser of an off-policy adversarial imitation
     /// discriminator, λ = 10 there; no AIRL reference penalises, and the paper names none);
-    /// on g alone, not the shaping nets; 0 = none, the default.
+    /// on g alone, not the shaping nets; 0 = none. Default 1: the in-distribution gate's
+    /// best over three seeds that also passes the one-epoch learning check (λ = 10 gates
+    /// lower and fails the check; `docs/experiments/baseline-tuning.md`).
     pub lambda_gp: f32,
     /// How a context is described to the input layer (see [`Descriptor`]); the paper's
     /// reading, the default, is `factors` (C-AIRL "conditions on contextual factors" and every
@@ -68,7 +71,7 @@ impl Default for CAirlConfig {
             batch: 2048,
             lr: 1e-3,
             weight_decay: 1e-3,
-            lambda_gp: 0.0,
+            lambda_gp: 1.0,
             descriptor: Descriptor::Factors,
             reward: PolicyReward::Shaped,
             learner_window: 0,
