@@ -132,11 +132,11 @@ fn fma_loop_scalar(iters: usize) -> f32 {
     acc.iter().flatten().sum()
 }
 
-/// Lanes per FMA of `level` (the scalar loop counts its 8 multiply-adds per chain).
+/// Lanes per FMA of `level`: 16 for AVX-512, 8 for AVX2 + FMA and for the scalar loop's 8
+/// multiply-adds per chain.
 fn lanes(level: &str) -> usize {
     match level {
         "avx512f" => 16,
-        "avx2+fma" => 8,
         _ => 8,
     }
 }
