@@ -24,10 +24,12 @@ pub struct Args {
     /// Print where the sweep in this directory stands (any executor) and exit.
     #[arg(long, value_name = "DIR")]
     pub status: Option<PathBuf>,
-    /// Runs at a time (local executor). Default 1.
+    /// Runs at a time (local executor). Default: one per core, or the cores divided by
+    /// --threads; never more than the runs left to do (docs/performance.md: on small shapes
+    /// runs side by side get more epochs per hour than threads within a run).
     #[arg(long)]
     pub jobs: Option<usize>,
-    /// Threads per run. Default: the cores divided by --jobs (local), 1 (Slurm).
+    /// Threads per run. Default: the cores divided by the runs at a time (local), 1 (Slurm).
     #[arg(long)]
     pub threads: Option<usize>,
     /// Only the grid points whose run names match one of these comma-separated patterns
@@ -63,7 +65,7 @@ pub fn run(a: &Args) -> Result<bool> {
         a.out.as_ref().expect("clap"),
     );
     // every flag checked before anything is written
-    let local = local_options(a)?;
+    let local = local_request(a)?;
     let grid = Grid::read(grid_path)?;
     let runs = grid.expand()?;
     let names: Vec<&str> = runs.iter().map(|r| r.name.as_str()).collect();
@@ -80,7 +82,7 @@ pub fn run(a: &Args) -> Result<bool> {
     }
     if a.slurm {
         let opts = SlurmOptions {
-            threads: local.threads,
+            threads: local.threads.unwrap_or(1),
             sbatch_args: a
                 .slurm_args
                 .as_deref()
@@ -127,7 +129,16 @@ pub fn run(a: &Args) -> Result<bool> {
         }
         return Ok(true);
     }
-    let o = run_local(&sweep, &runs, local)?;
+    let mut to_run = 0;
+    for e in &sweep.entries {
+        if matches!(
+            sweep.state(e)?,
+            RunState::NotStarted | RunState::Partial { .. }
+        ) {
+            to_run += 1;
+        }
+    }
+    let o = run_local(&sweep, &runs, local.resolve(to_run))?;
     println!(
         "sweep {}: {} finished now, {} done before, {} busy elsewhere, {} failed",
         out.display(),
@@ -145,25 +156,48 @@ pub fn run(a: &Args) -> Result<bool> {
     Ok(o.failed.is_empty())
 }
 
+/// `--jobs` and `--threads` as given, checked against the cores before anything is written.
+struct LocalRequest {
+    jobs: Option<usize>,
+    threads: Option<usize>,
+    cores: usize,
+}
+
+impl LocalRequest {
+    /// Runs at a time and threads each for `to_run` runs left: every core busy, as many runs
+    /// at once as there are cores (or cores / --threads), fewer when fewer are left to do,
+    /// their threads then sharing the cores.
+    fn resolve(&self, to_run: usize) -> LocalOptions {
+        let jobs = self.jobs.unwrap_or_else(|| {
+            let per_core = self.cores / self.threads.unwrap_or(1);
+            per_core.min(to_run).max(1)
+        });
+        let threads = self.threads.unwrap_or((self.cores / jobs).max(1));
+        LocalOptions { jobs, threads }
+    }
+}
+
 /// `--jobs` and `--threads` for the local executor: never more threads than cores.
-fn local_options(a: &Args) -> Result<LocalOptions> {
+fn local_request(a: &Args) -> Result<LocalRequest> {
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
     anyhow::ensure!(
         !(a.slurm && a.jobs.is_some()),
         "--jobs is for the local executor; under --slurm every task runs where Slurm places it"
     );
-    let jobs = a.jobs.unwrap_or(1);
-    anyhow::ensure!(jobs >= 1, "--jobs must be at least 1");
-    let threads = a
-        .threads
-        .unwrap_or(if a.slurm { 1 } else { (cores / jobs).max(1) });
-    anyhow::ensure!(threads >= 1, "--threads must be at least 1");
+    anyhow::ensure!(a.jobs != Some(0), "--jobs must be at least 1");
+    anyhow::ensure!(a.threads != Some(0), "--threads must be at least 1");
     if !a.slurm {
+        let jobs = a.jobs.unwrap_or(1);
+        let threads = a.threads.unwrap_or(1);
         anyhow::ensure!(
             jobs * threads <= cores,
             "{jobs} runs at a time × {threads} threads = {} threads on {cores} cores: lower --jobs or --threads (oversubscribed runs only slow each other down)",
             jobs * threads
         );
     }
-    Ok(LocalOptions { jobs, threads })
+    Ok(LocalRequest {
+        jobs: a.jobs,
+        threads: a.threads,
+        cores,
+    })
 }

@@ -353,6 +353,34 @@ fn bad_input_is_one_error_line() {
 }
 
 #[test]
+fn by_default_runs_fill_the_cores_and_never_outnumber_the_runs_left() {
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let tmp = tempfile::tempdir().unwrap();
+    let g = grid(tmp.path(), 1, "0, 1, 2", "");
+    let out = tmp.path().join("out");
+    let layout = |o: &Output| {
+        let t = text(o);
+        assert!(o.status.success(), "{t}");
+        let line = t
+            .lines()
+            .find(|l| l.contains("at a time"))
+            .unwrap()
+            .to_string();
+        line.rsplit("; ").next().unwrap().to_string()
+    };
+    // one run left: it gets every core
+    let one = sweep(&["--grid", s(&g), "--out", s(&out), "--only", "seed-0"]);
+    assert_eq!(layout(&one), format!("1 at a time, {cores} threads each"));
+    // two left: one per core, up to two
+    let jobs = cores.min(2);
+    let two = sweep(&["--grid", s(&g), "--out", s(&out)]);
+    assert_eq!(
+        layout(&two),
+        format!("{jobs} at a time, {} threads each", cores / jobs)
+    );
+}
+
+#[test]
 fn two_sweeps_planning_one_directory_at_once_both_succeed() {
     // two sweeps with disjoint --only may start together on one directory; both write the
     // whole plan, through the same temporary names
