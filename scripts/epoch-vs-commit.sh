@@ -34,29 +34,7 @@ echo "== building HEAD ${CARGO_FLAGS:-}"
 cargo build --release --quiet ${CARGO_FLAGS:-}
 uptime
 # prints "<s per epoch> <cpu share or n/a>" of a run directory
-epoch_figures() {
-  python3 - "$1" <<'PY'
-import csv, json, os, sys
-run = sys.argv[1]
-wall = {}
-for line in open(run + "/metrics.jsonl"):
-    r = json.loads(line)
-    wall[r["epoch"]] = r["wall_s"]
-e = sorted(wall)
-per_epoch = (wall[e[-1]] - wall[e[0]]) / (len(e) - 1)
-share = "n/a"
-path = run + "/timings.csv"
-if os.path.exists(path):
-    cpu = avail = 0.0
-    for row in csv.reader(open(path)):
-        if len(row) == 5 and row[1] == "epoch" and row[0] != "epoch" and int(row[0]) > 1:
-            cpu += float(row[3])
-            avail += float(row[2]) * int(row[4])
-    if avail > 0:
-        share = f"{cpu / avail:.2f}"
-print(f"{per_epoch:.2f} {share}")
-PY
-}
+epoch_figures() { python3 scripts/epoch_figures.py "$1"; }
 results="$root/pairs-$env.txt"
 : > "$results"
 for pair in $(seq 1 "$pairs"); do

@@ -22,24 +22,7 @@ mkdir -p "$root"
 lscpu | grep -m1 'Model name' || true
 echo "cores: $(nproc)"
 uptime
-epoch_figures() {
-  python3 - "$1" <<'PY'
-import csv, json, sys
-run = sys.argv[1]
-wall = {}
-for line in open(run + "/metrics.jsonl"):
-    r = json.loads(line)
-    wall[r["epoch"]] = r["wall_s"]
-e = sorted(wall)
-per_epoch = (wall[e[-1]] - wall[e[0]]) / (len(e) - 1)
-cpu = avail = 0.0
-for row in csv.reader(open(run + "/timings.csv")):
-    if len(row) == 5 and row[1] == "epoch" and row[0] != "epoch" and int(row[0]) > 1:
-        cpu += float(row[3])
-        avail += float(row[2]) * int(row[4])
-print(f"{per_epoch:.2f} {cpu / avail:.2f}")
-PY
-}
+epoch_figures() { python3 scripts/epoch_figures.py "$1"; }
 printf '| jobs × threads | s per epoch (each run) | CPU share (each run) | epochs per hour |\n'
 printf '|---|---|---|---:|\n'
 for combo in "${combos[@]}"; do
