@@ -65,7 +65,7 @@ pub fn run(a: &Args) -> Result<bool> {
         a.out.as_ref().expect("clap"),
     );
     // every flag checked before anything is written
-    let local = local_request(a)?;
+    let local = local_options(a)?;
     let grid = Grid::read(grid_path)?;
     let runs = grid.expand()?;
     let names: Vec<&str> = runs.iter().map(|r| r.name.as_str()).collect();
@@ -129,16 +129,7 @@ pub fn run(a: &Args) -> Result<bool> {
         }
         return Ok(true);
     }
-    let mut to_run = 0;
-    for e in &sweep.entries {
-        if matches!(
-            sweep.state(e)?,
-            RunState::NotStarted | RunState::Partial { .. }
-        ) {
-            to_run += 1;
-        }
-    }
-    let o = run_local(&sweep, &runs, local.resolve(to_run))?;
+    let o = run_local(&sweep, &runs, local)?;
     println!(
         "sweep {}: {} finished now, {} done before, {} busy elsewhere, {} failed",
         out.display(),
@@ -156,29 +147,9 @@ pub fn run(a: &Args) -> Result<bool> {
     Ok(o.failed.is_empty())
 }
 
-/// `--jobs` and `--threads` as given, checked against the cores before anything is written.
-struct LocalRequest {
-    jobs: Option<usize>,
-    threads: Option<usize>,
-    cores: usize,
-}
-
-impl LocalRequest {
-    /// Runs at a time and threads each for `to_run` runs left: every core busy, as many runs
-    /// at once as there are cores (or cores / --threads), fewer when fewer are left to do,
-    /// their threads then sharing the cores.
-    fn resolve(&self, to_run: usize) -> LocalOptions {
-        let jobs = self.jobs.unwrap_or_else(|| {
-            let per_core = self.cores / self.threads.unwrap_or(1);
-            per_core.min(to_run).max(1)
-        });
-        let threads = self.threads.unwrap_or((self.cores / jobs).max(1));
-        LocalOptions { jobs, threads }
-    }
-}
-
-/// `--jobs` and `--threads` for the local executor: never more threads than cores.
-fn local_request(a: &Args) -> Result<LocalRequest> {
+/// `--jobs` and `--threads` as given, checked before anything is written: never more threads
+/// than cores.
+fn local_options(a: &Args) -> Result<LocalOptions> {
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
     anyhow::ensure!(
         !(a.slurm && a.jobs.is_some()),
@@ -195,7 +166,7 @@ fn local_request(a: &Args) -> Result<LocalRequest> {
             jobs * threads
         );
     }
-    Ok(LocalRequest {
+    Ok(LocalOptions {
         jobs: a.jobs,
         threads: a.threads,
         cores,

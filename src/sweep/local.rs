@@ -15,11 +15,27 @@ use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
 use super::grid::PlannedRun;
 use super::plan::{run_state, RunState, Sweep};
 
-/// How many runs at a time, and threads per run.
+/// How many runs at a time, and threads per run, as asked (`None`: the default of
+/// [`LocalOptions::layout`]), on `cores` cores.
 #[derive(Clone, Copy, Debug)]
 pub struct LocalOptions {
-    pub jobs: usize,
-    pub threads: usize,
+    pub jobs: Option<usize>,
+    pub threads: Option<usize>,
+    pub cores: usize,
+}
+
+impl LocalOptions {
+    /// Runs at a time and threads each for `queued` runs: every core busy, as many runs at
+    /// once as there are cores (or cores / threads), fewer when fewer are queued, their
+    /// threads then sharing the cores.
+    pub fn layout(&self, queued: usize) -> (usize, usize) {
+        let jobs = self.jobs.unwrap_or_else(|| {
+            let per_core = self.cores / self.threads.unwrap_or(1);
+            per_core.min(queued).max(1)
+        });
+        let threads = self.threads.unwrap_or((self.cores / jobs).max(1));
+        (jobs, threads)
+    }
 }
 
 /// What a local sweep did.
@@ -59,6 +75,7 @@ pub fn run_local(
             _ => queue.push_back(r.clone()),
         }
     }
+    let (jobs, threads) = opts.layout(queue.len());
     let ui = Ui::new(runs.len() as u64);
     ui.total.set_position(out.already_done.len() as u64);
     ui.say(&format!(
@@ -68,15 +85,15 @@ pub fn run_local(
         out.already_done.len(),
         queue.len(),
         out.busy.len(),
-        opts.jobs,
-        opts.threads
+        jobs,
+        threads
     ));
     for b in &out.busy {
         ui.say(&format!("  {b}: in use by another process, left alone"));
     }
     let mut active: Vec<Active> = Vec::new();
     while !queue.is_empty() || !active.is_empty() {
-        while active.len() < opts.jobs {
+        while active.len() < jobs {
             let Some(run) = queue.pop_front() else { break };
             // another process may have taken or finished it since the sweep began
             match run_state(&sweep.run_dir(&run.name), run.config.run.epochs)? {
@@ -96,7 +113,7 @@ pub fn run_local(
                 }
                 _ => {}
             }
-            match start(sweep, &exe, &run, opts.threads, &ui) {
+            match start(sweep, &exe, &run, threads, &ui) {
                 Ok(a) => active.push(a),
                 Err(e) => {
                     let why = format!("{e:#}");
