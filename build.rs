@@ -33,6 +33,7 @@ fn main() {
     println!("cargo:rerun-if-env-changed=MUJOCO_DIR");
     println!("cargo:rerun-if-env-changed=PYTHON");
     println!("cargo:rerun-if-changed=build.rs");
+    println!("cargo:rustc-env=CONTRAIRL_BUILD_COMMIT={}", build_commit());
 
     let mut notes = Vec::new();
     let install = find_mujoco(&mut notes).unwrap_or_else(|| {
@@ -59,6 +60,48 @@ fn main() {
         "cargo:rustc-env=CONTRAIRL_MUJOCO_HEADER_VERSION={}",
         install.version
     );
+}
+
+/// The commit this build is made from (`git rev-parse --short=10 HEAD`), `+changes` when the
+/// sources differ from it (tracked files under `src/`, `shaders/`, the manifests, this
+/// script), `unknown` outside a git checkout. Run directories record it (`provenance.jsonl`).
+/// The script reruns when HEAD moves or a source changes, so the stamp follows both.
+fn build_commit() -> String {
+    let git = |args: &[&str]| -> Option<String> {
+        let out = Command::new("git").args(args).output().ok()?;
+        out.status
+            .success()
+            .then(|| String::from_utf8_lossy(&out.stdout).trim().to_string())
+    };
+    let Some(commit) = git(&["rev-parse", "--short=10", "HEAD"]) else {
+        return "unknown".into();
+    };
+    // HEAD, the branch refs (a folder: cargo watches every file under it, the loose ref a
+    // commit writes included) and the packed refs: a commit or checkout moves one of them
+    for name in ["HEAD", "refs/heads", "packed-refs"] {
+        // a path that does not exist would rerun the script on every build
+        match git(&["rev-parse", "--git-path", name]) {
+            Some(path) if Path::new(&path).exists() => println!("cargo:rerun-if-changed={path}"),
+            _ => {}
+        }
+    }
+    let sources = ["src", "shaders", "Cargo.toml", "Cargo.lock"];
+    for s in sources {
+        println!("cargo:rerun-if-changed={s}");
+    }
+    let mut status = vec![
+        "status",
+        "--porcelain",
+        "--untracked-files=no",
+        "--",
+        "build.rs",
+    ];
+    status.extend(sources);
+    match git(&status) {
+        Some(changes) if changes.is_empty() => commit,
+        Some(_) => format!("{commit}+changes"),
+        None => format!("{commit}+unknown-changes"),
+    }
 }
 
 fn find_mujoco(notes: &mut Vec<String>) -> Option<MujocoInstall> {

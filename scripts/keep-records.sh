@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Copies the records of the finished runs of a sweep directory — run.toml, config.toml,
-# metrics.jsonl, summary.md, timings.csv, probe.jsonl; no checkpoints — to a folder kept in
+# metrics.jsonl, summary.md, timings.csv, probe.jsonl, provenance.jsonl; no checkpoints — to a folder kept in
 # the repository (docs/experiments/records/<sweep>/), where `contrairl-gpu report` reads them
 # like run directories. A run counts as finished when its metrics reach its configured
 # epochs. Runs already kept are overwritten with the same files.
@@ -19,7 +19,7 @@ for run in "$src"/*/; do
   [ -n "$configured" ] && [ "${done_epochs:-0}" = "$configured" ] || continue
   out="$dest/$(basename "$run")"
   mkdir -p "$out"
-  for f in run.toml config.toml metrics.jsonl summary.md timings.csv probe.jsonl; do
+  for f in run.toml config.toml metrics.jsonl summary.md timings.csv probe.jsonl provenance.jsonl; do
     [ -f "$run/$f" ] && cp "$run/$f" "$out/$f"
   done
   kept=$((kept + 1))

@@ -8,18 +8,37 @@ use clap::Parser;
 #[derive(Parser, Debug)]
 pub struct Args {
     /// Run directories, or directories holding run directories (searched at any depth).
-    #[arg(required = true, num_args = 1..)]
+    #[arg(required_unless_present = "fill", conflicts_with = "fill", num_args = 1..)]
     pub dirs: Vec<PathBuf>,
     /// Where the report goes: report.md, table.csv, runs.csv, contexts.csv, curves.csv, PNGs.
-    #[arg(long)]
-    pub out: PathBuf,
+    #[arg(long, required_unless_present = "fill", conflicts_with = "fill")]
+    pub out: Option<PathBuf>,
     /// Also report oracle runs (SAC on the ground-truth reward), left out by default.
-    #[arg(long)]
+    #[arg(long, conflicts_with = "fill")]
     pub include_oracle: bool,
+    /// Regenerate the tables of this markdown file in place instead: every block
+    /// `<!-- report: PATH … | KIND … -->` … `<!-- end report -->` gets the table of the runs
+    /// it names (docs/sweeps-and-reports.md, Tables in documents).
+    #[arg(long, value_name = "DOC")]
+    pub fill: Option<PathBuf>,
+    /// With --fill: change nothing, fail when a block differs from what its runs give.
+    #[arg(long, requires = "fill")]
+    pub check: bool,
 }
 
 pub fn run(a: &Args) -> anyhow::Result<()> {
-    let r = crate::report::write_report(&a.dirs, &a.out, a.include_oracle)?;
+    if let Some(doc) = &a.fill {
+        let n = crate::report::fill::fill(doc, a.check)?;
+        let verb = if a.check {
+            "match their runs"
+        } else {
+            "filled"
+        };
+        println!("{}: {n} report blocks {verb}", doc.display());
+        return Ok(());
+    }
+    let out = a.out.as_ref().expect("clap requires --out without --fill");
+    let r = crate::report::write_report(&a.dirs, out, a.include_oracle)?;
     println!(
         "{} runs in {} groups{} → {}",
         r.runs.len(),
@@ -29,7 +48,7 @@ pub fn run(a: &Args) -> anyhow::Result<()> {
         } else {
             String::new()
         },
-        a.out.join("report.md").display()
+        out.join("report.md").display()
     );
     for f in &r.files {
         println!("  {}", f.display());

@@ -311,6 +311,7 @@ mod tests {
             rows: vec![],
             oracle: None,
             scores: vec![],
+            provenance: vec![],
         }
     }
 

@@ -7,14 +7,17 @@
 //! - [`runs`], [`groups`], [`table`], [`curves`]: `contrairl-gpu report` — run directories
 //!   read, grouped over seeds, tabulated (markdown, CSV) and drawn as learning curves;
 //!   [`sensitivity`]: the score against label noise and target fraction;
-//!   [`write_report`] puts them together.
+//!   [`provenance`]: the builds and CPUs that made a table's runs;
+//!   [`write_report`] puts them together; [`fill`] regenerates a document's tables in place.
 //! - [`video`]: policy videos (GIF, MP4) with a reward strip under the frames (`render`).
 
 pub mod curves;
+pub mod fill;
 pub mod font;
 pub mod groups;
 pub mod heatmap;
 pub mod inspection;
+pub mod provenance;
 pub mod runs;
 pub mod scatter;
 pub mod sensitivity;
@@ -129,6 +132,11 @@ pub fn write_report(paths: &[PathBuf], out: &Path, include_oracle: bool) -> anyh
             );
         }
         md.push_str(&table::env_table(&runs, &groups, env));
+        let _ = writeln!(
+            md,
+            "\n{}",
+            provenance::line(runs.iter().filter(|r| r.spec.env == *env))
+        );
         for split in ["target", "source"] {
             let panels = curves::panels(&runs, &groups, env, split);
             curves::csv_lines(&panels, &groups, split, &mut curves_csv);

@@ -8,6 +8,7 @@ use std::path::{Path, PathBuf};
 use crate::irl::config::{RewardKind, TrainConfig};
 use crate::irl::eval::metrics::{read_rows, MetricsRow};
 use crate::irl::eval::scores::{context_scores, find_oracle, oracle_key, ContextScore, Oracle};
+use crate::irl::run::provenance::{self, Segment};
 use crate::irl::run::{read_run, RunSpec};
 
 /// One run directory, read.
@@ -26,6 +27,8 @@ pub struct RunRecord {
     pub oracle: Option<Oracle>,
     /// Per context, scores over the last `run.score_epochs` epochs evaluated.
     pub scores: Vec<ContextScore>,
+    /// The builds that ran it (`provenance.jsonl`; empty for runs made before it existed).
+    pub provenance: Vec<Segment>,
 }
 
 impl RunRecord {
@@ -145,6 +148,7 @@ pub fn load(dir: &Path) -> anyhow::Result<RunRecord> {
         rows,
         oracle,
         scores,
+        provenance: provenance::read(dir)?,
     })
 }
 

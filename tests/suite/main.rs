@@ -15,6 +15,7 @@ mod c_airl;
 mod checkpoint_memory;
 mod cli;
 mod demos;
+mod doc_tables;
 mod engine_devices;
 mod engine_gradcheck;
 mod engine_kernels;

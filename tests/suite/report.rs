@@ -10,7 +10,7 @@ use std::process::{Command, Output};
 use contrairl_gpu::engine::CpuBackend;
 use contrairl_gpu::irl::eval::metrics::read_rows;
 use contrairl_gpu::irl::method::Method;
-use contrairl_gpu::irl::run::{train_new, Quiet};
+use contrairl_gpu::irl::run::{provenance, train_new, Quiet};
 
 use crate::common::{config, png_pixels, spec, tiny, BIN};
 
@@ -202,6 +202,19 @@ fn report_groups_seeds_and_writes_tables_curves_and_maps() {
         assert!(md.contains(s), "`{s}` missing:\n{md}");
     }
     assert!(out_dir.join("heatmaps/a-s0/preference.png").is_file());
+    // every run recorded the build that made it: one provenance entry for the three
+    let provenance = format!(
+        "Provenance: commit {} ({} build), cpu (",
+        provenance::BUILD_COMMIT,
+        provenance::BUILD_PROFILE
+    );
+    let line = md
+        .lines()
+        .find(|l| l.starts_with(&provenance))
+        .unwrap_or_else(|| panic!("`{provenance}` missing:\n{md}"));
+    assert!(line.ends_with(" — 3 runs."), "{line}");
+    assert_eq!(provenance::read(&a0).unwrap().len(), 1);
+    fill_reproduces_the_table_and_catches_an_edited_figure(tmp.path(), &runs);
     // time by phase per group: G1's phases add up to its epoch
     let times = csv(&out_dir.join("timings.csv"));
     let g1: Vec<&Vec<String>> = times.iter().skip(1).filter(|r| r[0] == "G1").collect();
@@ -316,6 +329,58 @@ fn report_groups_seeds_and_writes_tables_curves_and_maps() {
         .find(|l| l.starts_with("| G1 | swimmer | ConTraIRL | preset |"))
         .unwrap();
     assert!(row.contains(" | n/a | "), "{row}");
+}
+
+/// `report --fill DOC`: a block naming `runs` gets their swimmer table; `--check` passes on
+/// the filled document, and fails once a figure in the block is edited by hand.
+fn fill_reproduces_the_table_and_catches_an_edited_figure(tmp: &Path, runs: &Path) {
+    let doc = tmp.join("results.md");
+    let marker = format!("<!-- report: {} | env swimmer -->", runs.display());
+    std::fs::write(
+        &doc,
+        format!("# Results\n\n{marker}\nstale\n<!-- end report -->\nprose\n"),
+    )
+    .unwrap();
+    let fill = |check: bool| {
+        let mut c = Command::new(BIN);
+        c.args(["report", "--fill"]).arg(&doc);
+        if check {
+            c.arg("--check");
+        }
+        c.output().unwrap()
+    };
+    let stale = fill(true);
+    assert!(!stale.status.success());
+    let err = String::from_utf8_lossy(&stale.stderr);
+    assert!(
+        err.contains("lines 3 differ") && err.contains("report --fill"),
+        "{err}"
+    );
+    let out = fill(false);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = std::fs::read_to_string(&doc).unwrap();
+    assert!(
+        text.starts_with(&format!("# Results\n\n{marker}\n| group | method |")),
+        "{text}"
+    );
+    assert!(
+        text.contains("| G1 | ConTraIRL | preset |")
+            && text.ends_with("<!-- end report -->\nprose\n"),
+        "{text}"
+    );
+    assert!(!text.contains("stale"), "{text}");
+    assert!(fill(true).status.success());
+    // a figure edited by hand: the first score cell of G1's row
+    let row = text.lines().find(|l| l.starts_with("| G1 |")).unwrap();
+    let cell = row.split(" | ").nth(4).unwrap();
+    let edited = text.replacen(row, &row.replacen(cell, "9.999", 1), 1);
+    assert_ne!(edited, text);
+    std::fs::write(&doc, edited).unwrap();
+    assert!(!fill(true).status.success());
 }
 
 #[test]

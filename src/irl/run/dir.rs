@@ -124,6 +124,7 @@ pub(super) fn remove_unfinished(dir: &Path, created: bool) -> std::io::Result<()
         "metrics.csv",
         "summary.md",
         "probe.jsonl",
+        super::provenance::PROVENANCE,
         LOCK_FILE,
     ] {
         match std::fs::remove_file(dir.join(f)) {

@@ -8,6 +8,8 @@
 //! <run>/metrics.jsonl|csv  one row per (epoch, context)
 //! <run>/tensorboard/       the same rows as TensorBoard scalars
 //! <run>/summary.md         target-context table of the last epoch (paper Table 1 style)
+//! <run>/timings.csv        wall and CPU seconds by phase per epoch
+//! <run>/provenance.jsonl   the build, device, threads and CPU of every start and resume
 //! <run>/lock               held by the process writing the run ([`crate::irl::run::lock`])
 //! <run>/checkpoints/state.safetensors   everything needed to resume (after each epoch)
 //! <run>/checkpoints/reward.safetensors  the method's reward model, state normaliser
@@ -26,6 +28,7 @@ mod dir;
 mod learner;
 pub mod lock;
 mod oracle;
+pub mod provenance;
 mod record;
 pub mod summary;
 pub mod td3;
@@ -306,6 +309,10 @@ impl<'a, B: Backend> State<'a, B> {
     /// Epochs `first..=epochs` of Algorithm 1; returns the final summary markdown.
     fn run(&mut self, first: usize, progress: &mut dyn Progress) -> anyhow::Result<String> {
         let start = Instant::now();
+        provenance::append(
+            &self.dir,
+            &provenance::Segment::now(first, &self.device, rayon::current_num_threads()),
+        )?;
         let (seed, epochs) = (self.config.run.seed, self.config.run.epochs);
         let k_policy = self.config.policy.updates_per_epoch;
         for epoch in first..=epochs {
