@@ -176,7 +176,7 @@ pub fn fma_gflops(level: &'static str, secs: f64) -> (f64, f64) {
     let mut iters = 1 << 12;
     loop {
         let t = best_secs(1, || {
-            std::hint::black_box(fma_loop(level, iters));
+            std::hint::black_box(fma_loop(level, std::hint::black_box(iters)));
         });
         if t >= secs / 4.0 || iters >= 1 << 30 {
             iters = ((iters as f64) * secs / t.max(1e-9)).clamp(1.0, 1e10) as usize;
@@ -185,14 +185,18 @@ pub fn fma_gflops(level: &'static str, secs: f64) -> (f64, f64) {
         iters *= 4;
     }
     let work = flops_per_iter * iters as f64 / 1e9;
+    // the loop is a pure function of its count: without the count through `black_box` in
+    // every call, the optimiser computes it once, before the clock starts, and times nothing
     let one = work
         / best_secs(3, || {
-            std::hint::black_box(fma_loop(level, iters));
+            std::hint::black_box(fma_loop(level, std::hint::black_box(iters)));
         });
     let threads = rayon::current_num_threads();
     let all = work * threads as f64
         / best_secs(3, || {
-            rayon::broadcast(|_| std::hint::black_box(fma_loop(level, iters)));
+            rayon::broadcast(|_| {
+                std::hint::black_box(fma_loop(level, std::hint::black_box(iters)))
+            });
         });
     (one, all)
 }
@@ -264,15 +268,20 @@ mod tests {
     }
 
     #[test]
-    fn the_probe_gives_positive_rates() {
+    fn the_probe_gives_rates_a_cpu_can_reach() {
         let p = probe(GemmLib::Faer, true);
-        for (what, v) in [
-            ("fma one", p.fma_one),
-            ("fma all", p.fma_all),
-            ("gemm one", p.gemm_one),
-            ("gemm all", p.gemm_all),
+        // one core does at most 2 FMA ports × 16 lanes × 2 flops per cycle: ≤ 384 GFLOP/s
+        // at 6 GHz; a rate above that timed nothing (the loop hoisted out of the clock)
+        let per_core_bound = 400.0;
+        let threads = rayon::current_num_threads() as f64;
+        for (what, v, cores) in [
+            ("fma one", p.fma_one, 1.0),
+            ("fma all", p.fma_all, threads),
+            ("gemm one", p.gemm_one, 1.0),
+            ("gemm all", p.gemm_all, threads),
         ] {
             assert!(v.is_finite() && v > 0.1, "{what}: {v}");
+            assert!(v < per_core_bound * cores, "{what}: {v} GFLOP/s on {cores} cores");
         }
         assert!(!p.cpu_model.is_empty());
         assert!(p.to_lines().contains("GEMM 1024×1024×1024"));
