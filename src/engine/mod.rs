@@ -48,6 +48,7 @@ pub mod shapes;
 pub mod tanh;
 pub mod testing;
 pub mod transfers;
+pub mod vmath;
 
 pub use backend::Backend;
 pub use cpu::{CpuBackend, GemmLib};

@@ -281,7 +281,10 @@ mod tests {
             ("gemm all", p.gemm_all, threads),
         ] {
             assert!(v.is_finite() && v > 0.1, "{what}: {v}");
-            assert!(v < per_core_bound * cores, "{what}: {v} GFLOP/s on {cores} cores");
+            assert!(
+                v < per_core_bound * cores,
+                "{what}: {v} GFLOP/s on {cores} cores"
+            );
         }
         assert!(!p.cpu_model.is_empty());
         assert!(p.to_lines().contains("GEMM 1024×1024×1024"));

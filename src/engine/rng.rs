@@ -3,8 +3,9 @@
 //! A draw is a pure function of `(seed, counter, index)`: the `pcg3d` hash of Jarzynski &
 //! Olano, "Hash Functions for GPU Rendering" (JCGT 2020), on three 32-bit words, so the GPU
 //! needs neither 64-bit integers nor state. The integer bits are identical on every backend;
-//! the normal draw goes through `ln`, `sqrt` and `cos`, which agree to a few ulps across
-//! platforms (tests use `TOL_RNG`). Same code in `shaders/rng.wgsl`.
+//! the normal draw goes through `ln`, `sqrt` and `cos` (on the CPU those of [`super::vmath`]),
+//! which agree to a few ulps across backends (tests use `TOL_RNG`). Same code in
+//! `shaders/rng.wgsl`.
 
 /// The `pcg3d` hash: three 32-bit words in, three well-mixed words out.
 #[inline(always)]
@@ -32,11 +33,12 @@ pub fn uniform_pair(seed: u32, counter: u32, index: u32) -> (f32, f32) {
     (((a >> 8) + 1) as f32 * scale, (b >> 8) as f32 * scale)
 }
 
-/// A standard normal draw by Box–Muller: `sqrt(−2 ln u1) · cos(2π u2)`.
+/// A standard normal draw by Box–Muller: `sqrt(−2 ln u1) · cos(2π u2)` (the branch-free `ln`
+/// and `cos` of [`super::vmath`], so that a loop of draws vectorises).
 #[inline(always)]
 pub fn normal(seed: u32, counter: u32, index: u32) -> f32 {
     let (u1, u2) = uniform_pair(seed, counter, index);
-    (-2.0 * u1.ln()).sqrt() * (std::f32::consts::TAU * u2).cos()
+    (-2.0 * super::vmath::ln(u1)).sqrt() * super::vmath::cos_2pi(u2)
 }
 
 #[cfg(test)]

@@ -56,6 +56,26 @@ impl Act {
         }
     }
 
+    /// `y = act(y + bias)` row by row, `ys: (rows, out)`, `bias: (out,)`: the bias and the
+    /// activation in one pass over a layer's GEMM output (the same bits as filling the rows
+    /// with the bias and accumulating the product onto them: one addition, either order).
+    pub fn add_bias_apply(self, ys: &mut [f32], bias: &[f32]) {
+        let rows = ys.chunks_exact_mut(bias.len());
+        match self {
+            Act::Identity => rows.for_each(|r| r.iter_mut().zip(bias).for_each(|(v, b)| *v += b)),
+            Act::Relu => rows.for_each(|r| {
+                r.iter_mut()
+                    .zip(bias)
+                    .for_each(|(v, b)| *v = (*v + b).max(0.0))
+            }),
+            Act::Tanh => rows.for_each(|r| {
+                r.iter_mut()
+                    .zip(bias)
+                    .for_each(|(v, b)| *v = super::tanh::tanh(*v + b))
+            }),
+        }
+    }
+
     /// `g *= act'(y)` over slices (see [`Act::grad_from_output`]), the activation chosen
     /// once outside the loop.
     pub fn scale_by_grad(self, g: &mut [f32], y: &[f32]) {

@@ -46,8 +46,8 @@ pub fn forward(
     let w_all = &params[at.w..at.w + d.w_len()];
     let b_all = &params[at.b..at.b + d.b_len()];
     let par = parallel_gemm(d.models);
-    // With several models each runs single-threaded: work in row blocks so the bias, the GEMM
-    // and the activation of a block happen while it is in cache.
+    // With several models each runs single-threaded: work in row blocks so the GEMM, the
+    // bias and the activation of a block happen while it is in cache.
     let rows_per_block = if d.models == 1 { nb } else { 128 };
     let one = |m: usize, ym: &mut [f32]| {
         let xm = block(x, m, nb * ni); // (B, in)
@@ -58,43 +58,28 @@ pub fn forward(
             .zip(xm.chunks(rows_per_block * ni))
         {
             let rows = yb.len() / no;
-            fill_rows(yb, bm);
             if no <= SKINNY_OUT {
                 skinny_forward(xb, wm, yb, ni, no);
             } else {
-                // y (rows, out) += x (rows, in) · W^T
-                gemm(lib, yb, (rows, no, ni), true, xb, false, wm, true, par);
+                // y (rows, out) = x (rows, in) · W^T
+                gemm(lib, yb, (rows, no, ni), false, xb, false, wm, true, par);
             }
-            act.apply_in_place(yb);
+            // the product (one FMA chain per 512-deep block of `in`) plus the bias is one f32
+            // addition: for `in` ≤ 512 the same bits as accumulating onto rows of the bias
+            act.add_bias_apply(yb, bm);
         }
     };
     per_model(d.models, y, nb * no, one);
 }
 
-/// Every row of `y: (rows, no)` set to `row: (no,)`, in a few long copies: the first row, then
-/// the filled part doubled (a copy per row costs a call each, and rows here are 8–256 floats).
-fn fill_rows(y: &mut [f32], row: &[f32]) {
-    let no = row.len();
-    if y.is_empty() {
-        return;
-    }
-    y[..no].copy_from_slice(row);
-    let mut filled = no;
-    while filled < y.len() {
-        let n = filled.min(y.len() - filled);
-        y.copy_within(..n, filled);
-        filled += n;
-    }
-}
-
-/// `y[b, o] += x[b, :] · w[o, :]` for a few outputs, rows in parallel.
+/// `y[b, o] = x[b, :] · w[o, :]` for a few outputs, rows in parallel.
 fn skinny_forward(x: &[f32], w: &[f32], y: &mut [f32], ni: usize, no: usize) {
     y.par_chunks_mut(no * 64)
         .zip(x.par_chunks(ni * 64))
         .for_each(|(yc, xc)| {
             for (yr, xr) in yc.chunks_exact_mut(no).zip(xc.chunks_exact(ni)) {
                 for (o, yo) in yr.iter_mut().enumerate() {
-                    *yo += dot(xr, &w[o * ni..(o + 1) * ni]);
+                    *yo = dot(xr, &w[o * ni..(o + 1) * ni]);
                 }
             }
         });
@@ -216,21 +201,5 @@ pub fn backward(
             }
         };
         per_model(d.models, dx, nb * ni, one);
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::fill_rows;
-
-    /// Every row equals the bias row, for row counts that are and are not powers of two.
-    #[test]
-    fn fill_rows_sets_every_row() {
-        for rows in [1usize, 2, 3, 7, 128, 129] {
-            let row = [1.5f32, -2.0, 0.25];
-            let mut y = vec![9.0f32; rows * row.len()];
-            fill_rows(&mut y, &row);
-            assert!(y.chunks_exact(3).all(|r| r == row), "{rows} rows");
-        }
     }
 }
