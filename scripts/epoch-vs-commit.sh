@@ -27,6 +27,9 @@ tree="$root/$old"
 if [ ! -d "$tree" ]; then
   git worktree add --detach "$tree" "$old" >/dev/null
 fi
+# the checkout lies under this workspace's root (whose `members` include "."): an empty
+# [workspace] table makes it a workspace of its own, or cargo refuses to build it
+grep -q '^\[workspace\]' "$tree/Cargo.toml" || printf '\n[workspace]\n' >> "$tree/Cargo.toml"
 echo "== building $old"
 (cd "$tree" && cargo build --release --quiet)
 echo "== building HEAD ${CARGO_FLAGS:-}"

@@ -70,6 +70,24 @@ pub trait Backend {
         y: &mut Self::Buf,
     ) -> Result<()>;
 
+    /// Every layer of an MLP's forward: layer `l` of `layers` reads `acts[l − 1]` (`x` for the
+    /// first) and writes `acts[l]`. By default [`Backend::linear_forward`] layer by layer; a
+    /// backend may run a model's whole stack at once (the CPU: one task per model).
+    fn mlp_forward(
+        &self,
+        layers: &[(LinearDims, ParamAt, Act)],
+        params: &Self::Buf,
+        x: &Self::Buf,
+        acts: &mut [Self::Buf],
+    ) -> Result<()> {
+        for (l, &(d, at, act)) in layers.iter().enumerate() {
+            let (done, rest) = acts.split_at_mut(l);
+            let input = if l == 0 { x } else { &done[l - 1] };
+            self.linear_forward(d, act, input, params, at, &mut rest[0])?;
+        }
+        Ok(())
+    }
+
     /// Backward of [`Backend::linear_forward`]. `dy: (M, B, out)` holds dL/dy on entry and is
     /// overwritten with dL/dz (`z` the pre-activation); `y` is the forward output. Writes
     /// (replaces) dL/dW, dL/db into `grads` at the same offsets `at` when given (`None` skips

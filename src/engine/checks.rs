@@ -5,7 +5,7 @@
 
 use super::error::{check_len, check_min_len, EngineError, Result};
 use super::shapes::{
-    check_linear_io, CrossSpec, GatherDims, LinearDims, PairwiseSpec, ParamAt, PolicyDims,
+    check_linear_io, Act, CrossSpec, GatherDims, LinearDims, PairwiseSpec, ParamAt, PolicyDims,
 };
 
 fn nonzero(kernel: &'static str, what: &str, dims: &[usize]) -> Result<()> {
@@ -318,6 +318,27 @@ pub fn copy(src: usize, src_at: usize, dst: usize, dst_at: usize, len: usize) ->
     check_min_len("copy", "dst", dst, dst_at + len, || {
         format!("{len} at {dst_at}")
     })
+}
+
+/// The layers of an MLP's forward: one output per layer, layer `l` reading `inputs[l]` (the
+/// input, then each earlier output) and writing `outputs[l]`.
+pub fn mlp_forward(
+    layers: &[(LinearDims, ParamAt, Act)],
+    inputs: &[usize],
+    params: usize,
+    outputs: &[usize],
+) -> Result<()> {
+    check_len(
+        "mlp_forward",
+        "acts (one per layer)",
+        outputs.len(),
+        layers.len(),
+        || format!("{} layers", layers.len()),
+    )?;
+    for (l, &(d, at, _)) in layers.iter().enumerate() {
+        linear_forward(&d, inputs[l], params, at, outputs[l])?;
+    }
+    Ok(())
 }
 
 /// `ids` are the group ids where the host holds them (the CPU backend): each must be below

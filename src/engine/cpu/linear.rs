@@ -42,34 +42,92 @@ pub fn forward(
     at: ParamAt,
     y: &mut [f32],
 ) {
-    let (nb, ni, no) = (d.batch, d.inp, d.out);
-    let w_all = &params[at.w..at.w + d.w_len()];
-    let b_all = &params[at.b..at.b + d.b_len()];
     let par = parallel_gemm(d.models);
-    // With several models each runs single-threaded: work in row blocks so the GEMM, the
-    // bias and the activation of a block happen while it is in cache.
-    let rows_per_block = if d.models == 1 { nb } else { 128 };
     let one = |m: usize, ym: &mut [f32]| {
-        let xm = block(x, m, nb * ni); // (B, in)
-        let wm = block(w_all, m, no * ni); // (out, in)
-        let bm = block(b_all, m, no); // (out,)
-        for (yb, xb) in ym
-            .chunks_mut(rows_per_block * no)
-            .zip(xm.chunks(rows_per_block * ni))
-        {
-            let rows = yb.len() / no;
-            if no <= SKINNY_OUT {
-                skinny_forward(xb, wm, yb, ni, no);
-            } else {
-                // y (rows, out) = x (rows, in) · W^T
-                gemm(lib, yb, (rows, no, ni), false, xb, false, wm, true, par);
-            }
-            // the product (one FMA chain per 512-deep block of `in`) plus the bias is one f32
-            // addition: for `in` ≤ 512 the same bits as accumulating onto rows of the bias
-            act.add_bias_apply(yb, bm);
-        }
+        let xm = block(x, m, d.batch * d.inp); // (B, in)
+        forward_model(lib, d, act, xm, params, at, m, par, ym);
     };
-    per_model(d.models, y, nb * no, one);
+    per_model(d.models, y, d.batch * d.out, one);
+}
+
+/// [`forward`] of model `m` alone: `xm: (B, in)` → `ym: (B, out)`, its GEMMs on the whole
+/// pool when `par`.
+#[allow(clippy::too_many_arguments)]
+fn forward_model(
+    lib: GemmLib,
+    d: LinearDims,
+    act: Act,
+    xm: &[f32],
+    params: &[f32],
+    at: ParamAt,
+    m: usize,
+    par: bool,
+    ym: &mut [f32],
+) {
+    let (nb, ni, no) = (d.batch, d.inp, d.out);
+    let wm = &params[at.w + m * no * ni..at.w + (m + 1) * no * ni]; // (out, in)
+    let bm = &params[at.b + m * no..at.b + (m + 1) * no]; // (out,)
+                                                          // With several models each runs single-threaded: work in row blocks so the GEMM, the
+                                                          // bias and the activation of a block happen while it is in cache.
+    let rows_per_block = if par { nb } else { 128 };
+    for (yb, xb) in ym
+        .chunks_mut(rows_per_block * no)
+        .zip(xm.chunks(rows_per_block * ni))
+    {
+        let rows = yb.len() / no;
+        if no <= SKINNY_OUT {
+            skinny_forward(xb, wm, yb, ni, no);
+        } else {
+            // y (rows, out) = x (rows, in) · W^T
+            gemm(lib, yb, (rows, no, ni), false, xb, false, wm, true, par);
+        }
+        // the product (one FMA chain per 512-deep block of `in`) plus the bias is one f32
+        // addition: for `in` ≤ 512 the same bits as accumulating onto rows of the bias
+        act.add_bias_apply(yb, bm);
+    }
+}
+
+/// Every layer of an MLP's forward, `x: (M, B, in)` → `acts[l]: (M, B, out_l)`: for several
+/// models one task per model runs its whole stack, layer after layer, while its activations
+/// are in cache (one hand-off to the pool per pass instead of one per layer); the same
+/// per-model work, so the same bits as [`forward`] layer by layer.
+pub fn mlp_forward(
+    lib: GemmLib,
+    layers: &[(LinearDims, ParamAt, Act)],
+    params: &[f32],
+    x: &[f32],
+    acts: &mut [Vec<f32>],
+) {
+    let models = layers[0].0.models;
+    if models == 1 {
+        for (l, &(d, at, act)) in layers.iter().enumerate() {
+            let (done, rest) = acts.split_at_mut(l);
+            let input = if l == 0 { x } else { &done[l - 1] };
+            forward(lib, d, act, input, params, at, &mut rest[0]);
+        }
+        return;
+    }
+    // per model, its block of every layer's output
+    let mut blocks: Vec<Vec<&mut [f32]>> = (0..models).map(|_| Vec::new()).collect();
+    for (buf, (d, _, _)) in acts.iter_mut().zip(layers) {
+        for (m, chunk) in buf.chunks_mut(d.batch * d.out).enumerate() {
+            blocks[m].push(chunk);
+        }
+    }
+    blocks
+        .into_par_iter()
+        .enumerate()
+        .for_each(|(m, mut outs)| {
+            for (l, &(d, at, act)) in layers.iter().enumerate() {
+                let (done, rest) = outs.split_at_mut(l);
+                let input: &[f32] = if l == 0 {
+                    block(x, m, d.batch * d.inp)
+                } else {
+                    done[l - 1]
+                };
+                forward_model(lib, d, act, input, params, at, m, false, rest[0]);
+            }
+        });
 }
 
 /// `y[b, o] = x[b, :] · w[o, :]` for a few outputs, rows in parallel.

@@ -141,6 +141,25 @@ impl Backend for CpuBackend {
         Ok(())
     }
 
+    fn mlp_forward(
+        &self,
+        layers: &[(LinearDims, ParamAt, Act)],
+        params: &Vec<f32>,
+        x: &Vec<f32>,
+        acts: &mut [Vec<f32>],
+    ) -> Result<()> {
+        let inputs: Vec<usize> = std::iter::once(x.len())
+            .chain(acts.iter().map(|a| a.len()))
+            .collect();
+        let outputs: Vec<usize> = acts.iter().map(|a| a.len()).collect();
+        checks::mlp_forward(layers, &inputs, params.len(), &outputs)?;
+        if layers.is_empty() {
+            return Ok(());
+        }
+        linear::mlp_forward(self.gemm, layers, params, x, acts);
+        Ok(())
+    }
+
     fn linear_backward(
         &self,
         d: LinearDims,

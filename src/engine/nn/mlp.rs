@@ -74,22 +74,6 @@ impl MlpSpec {
     }
 }
 
-/// Every layer of a forward pass, `x: (M, B, in)` → `acts[last]`.
-fn forward_layers<B: Backend>(
-    b: &B,
-    layers: &[(LinearDims, ParamAt, Act)],
-    params: &B::Buf,
-    x: &B::Buf,
-    acts: &mut [B::Buf],
-) -> Result<()> {
-    for (l, &(d, at, act)) in layers.iter().enumerate() {
-        let (done, rest) = acts.split_at_mut(l);
-        let input = if l == 0 { x } else { &done[l - 1] };
-        b.linear_forward(d, act, input, params, at, &mut rest[0])?;
-    }
-    Ok(())
-}
-
 /// An MLP with device-resident parameters, gradients and activations for a fixed batch.
 pub struct Mlp<B: Backend> {
     pub spec: MlpSpec,
@@ -135,7 +119,7 @@ impl<B: Backend> Mlp<B> {
 
     /// `x: (M, B, in)` → [`Mlp::output`] `(M, B, out)`.
     pub fn forward(&mut self, b: &B, x: &B::Buf) -> Result<()> {
-        forward_layers(b, &self.layers, &self.params, x, &mut self.acts)
+        b.mlp_forward(&self.layers, &self.params, x, &mut self.acts)
     }
 
     /// [`Mlp::forward`] with the parameters `params` of another net of the same spec (e.g.
@@ -148,7 +132,7 @@ impl<B: Backend> Mlp<B> {
             self.spec.param_count(),
             || format!("{:?}", self.spec),
         )?;
-        forward_layers(b, &self.layers, params, x, &mut self.acts)
+        b.mlp_forward(&self.layers, params, x, &mut self.acts)
     }
 
     /// The last forward's output `(M, B, out)`.
