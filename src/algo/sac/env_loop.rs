@@ -6,6 +6,7 @@
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
 
 use crate::algo::phase_times::PhaseTimes;
 use crate::data::checkpoint::{Borrowed, Checkpoint};
@@ -100,6 +101,8 @@ pub struct EnvLoop {
     pub batch: SampledBatch,
     /// Wall time of the loop by phase since the caller last took it (`timings.csv`).
     pub times: PhaseTimes,
+    /// Each agent's rows of the last [`EnvLoop::sample`], drawn in parallel.
+    parts: Vec<SampledBatch>,
 }
 
 impl EnvLoop {
@@ -139,6 +142,7 @@ impl EnvLoop {
             last_rewards: RewardLog::default(),
             batch: SampledBatch::default(),
             times: PhaseTimes::default(),
+            parts: vec![SampledBatch::default(); m],
             envs,
         })
     }
@@ -218,9 +222,19 @@ impl EnvLoop {
     pub fn sample(&mut self, batch_size: usize) {
         let start = Stamp::now();
         let (m, o, a) = (self.models(), self.envs.obs_dim(), self.envs.act_dim());
+        // each agent from its own buffer and RNG, agents in parallel (the same draws), then
+        // its rows after the agent before's
+        self.parts
+            .par_iter_mut()
+            .zip(&self.buffers)
+            .zip(self.rngs.par_iter_mut())
+            .for_each(|((part, buffer), rng)| {
+                part.clear(1, batch_size, o, a);
+                buffer.sample_into(rng, batch_size, part);
+            });
         self.batch.clear(m, batch_size, o, a);
-        for k in 0..m {
-            self.buffers[k].sample_into(&mut self.rngs[k], batch_size, &mut self.batch);
+        for part in &self.parts {
+            self.batch.append(part);
         }
         self.times.add("replay sample", start);
     }

@@ -46,6 +46,28 @@ impl ObsNorm {
         out
     }
 
+    /// `sqrt(σ² + 1e−8)` per dimension: the denominators of [`ObsNorm::normalize_into`],
+    /// computed once for the many rows of [`ObsNorm::normalize_rows`].
+    pub fn std(&self) -> Vec<f64> {
+        self.var.iter().map(|v| (v + 1e-8).sqrt()).collect()
+    }
+
+    /// Normalises the rows `x: (rows, dim)` into `out` with the denominators `std` of
+    /// [`ObsNorm::std`]: row by row the values of [`ObsNorm::normalize_into`] (the same f64
+    /// operations, the square roots taken once instead of once per row).
+    pub fn normalize_rows(&self, std: &[f64], x: &[f32], out: &mut [f32]) {
+        let dim = self.mean.len();
+        for (o, xr) in out.chunks_exact_mut(dim).zip(x.chunks_exact(dim)) {
+            if !self.enabled {
+                o.iter_mut().zip(xr).for_each(|(o, &xi)| *o = xi);
+                continue;
+            }
+            for (((o, &xi), &m), &sd) in o.iter_mut().zip(xr).zip(&self.mean).zip(std) {
+                *o = ((xi as f64 - m) / sd).clamp(-self.clip, self.clip) as f32;
+            }
+        }
+    }
+
     /// Normalises `x` into `out`.
     pub fn normalize_into(&self, x: impl Iterator<Item = f64>, out: &mut [f32]) {
         for (k, (o, xi)) in out.iter_mut().zip(x).enumerate() {
@@ -74,5 +96,25 @@ mod tests {
         let z = n.normalize(&[3.5]);
         assert!(z[0].abs() < 1e-3);
         assert_eq!(n.normalize(&[1e9])[0], 10.0);
+    }
+
+    /// Many rows at once give each row's [`ObsNorm::normalize_into`] bits, enabled or not.
+    #[test]
+    fn rows_at_once_are_the_rows_one_by_one() {
+        for enabled in [true, false] {
+            let mut n = ObsNorm::new(3, 5.0, enabled);
+            for i in 0..50 {
+                let t = i as f64;
+                n.update(&[t.sin() * 3.0, 0.01 * t, (t * 0.7).cos() - 2.0]);
+            }
+            let x: Vec<f32> = (0..30).map(|i| (i as f32 * 0.37).sin() * 9.0).collect();
+            let mut rows = vec![0.0f32; 30];
+            n.normalize_rows(&n.std(), &x, &mut rows);
+            for (r, xr) in rows.chunks_exact(3).zip(x.chunks_exact(3)) {
+                let mut one = [0.0f32; 3];
+                n.normalize_into(xr.iter().map(|&v| v as f64), &mut one);
+                assert_eq!(r, one, "enabled {enabled}");
+            }
+        }
     }
 }

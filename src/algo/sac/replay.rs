@@ -423,6 +423,18 @@ impl SampledBatch {
         self.slots.clear();
         self.ordinals.clear();
     }
+
+    /// Appends the rows of `other` (one agent's, of the same dims) after this batch's.
+    pub fn append(&mut self, other: &SampledBatch) {
+        self.obs.extend_from_slice(&other.obs);
+        self.actions.extend_from_slice(&other.actions);
+        self.next_obs.extend_from_slice(&other.next_obs);
+        self.env_reward.extend_from_slice(&other.env_reward);
+        self.terminated.extend_from_slice(&other.terminated);
+        self.next_phase.extend_from_slice(&other.next_phase);
+        self.slots.extend_from_slice(&other.slots);
+        self.ordinals.extend_from_slice(&other.ordinals);
+    }
 }
 
 #[cfg(test)]

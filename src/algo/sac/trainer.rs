@@ -6,6 +6,7 @@
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
+use rayon::prelude::*;
 
 use crate::engine::clock::Stamp;
 use crate::engine::nn::Mlp;
@@ -202,18 +203,18 @@ impl<B: Backend> SacTrainer<B> {
         let start = Stamp::now();
         let mut obs = vec![0.0f32; m * bs * o];
         let mut next = vec![0.0f32; m * bs * o];
-        for i in 0..m * bs {
-            let n = &self.obs_norm[i / bs];
-            let rows = i * o..(i + 1) * o;
-            n.normalize_into(
-                batch.obs[rows.clone()].iter().map(|&x| x as f64),
-                &mut obs[rows.clone()],
-            );
-            n.normalize_into(
-                batch.next_obs[rows.clone()].iter().map(|&x| x as f64),
-                &mut next[rows],
-            );
-        }
+        // agent k's rows with its own statistics, agents in parallel (the same bits)
+        let per_agent = bs * o;
+        let norms = &self.obs_norm;
+        obs.par_chunks_mut(per_agent)
+            .zip(next.par_chunks_mut(per_agent))
+            .enumerate()
+            .for_each(|(k, (ob, nx))| {
+                let (n, rows) = (&norms[k], k * per_agent..(k + 1) * per_agent);
+                let sd = n.std();
+                n.normalize_rows(&sd, &batch.obs[rows.clone()], ob);
+                n.normalize_rows(&sd, &batch.next_obs[rows], nx);
+            });
         times.add("replay sample", start);
         let start = Stamp::now();
         self.sac
