@@ -67,8 +67,9 @@ fn forward_model(
     let (nb, ni, no) = (d.batch, d.inp, d.out);
     let wm = &params[at.w + m * no * ni..at.w + (m + 1) * no * ni]; // (out, in)
     let bm = &params[at.b + m * no..at.b + (m + 1) * no]; // (out,)
-                                                          // With several models each runs single-threaded: work in row blocks so the GEMM, the
-                                                          // bias and the activation of a block happen while it is in cache.
+
+    // With several models each runs single-threaded: work in row blocks so the GEMM, the
+    // bias and the activation of a block happen while it is in cache.
     let rows_per_block = if par { nb } else { 128 };
     for (yb, xb) in ym
         .chunks_mut(rows_per_block * no)
@@ -259,5 +260,53 @@ pub fn backward(
             }
         };
         per_model(d.models, dx, nb * ni, one);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::engine::testing::uniform;
+
+    /// The whole stack per model gives the bits of the layers one after another, for several
+    /// models and for one, with a skinny head (the hand loop) and a wide hidden layer.
+    #[test]
+    fn mlp_forward_is_the_layers_one_by_one() {
+        for models in [3, 1] {
+            let sizes = [5, 16, 9, 2];
+            let acts = [Act::Relu, Act::Tanh, Act::Identity];
+            let batch = 130;
+            let mut off = 0;
+            let layers: Vec<(LinearDims, ParamAt, Act)> = (0..3)
+                .map(|l| {
+                    let d = LinearDims {
+                        models,
+                        batch,
+                        inp: sizes[l],
+                        out: sizes[l + 1],
+                    };
+                    let at = ParamAt {
+                        w: off,
+                        b: off + d.w_len(),
+                    };
+                    off += d.w_len() + d.b_len();
+                    (d, at, acts[l])
+                })
+                .collect();
+            let params = uniform(1, off, -0.7, 0.7);
+            let x = uniform(2, models * batch * sizes[0], -2.0, 2.0);
+            let mut fused: Vec<Vec<f32>> = layers
+                .iter()
+                .map(|(d, _, _)| vec![0.0; d.y_len()])
+                .collect();
+            mlp_forward(GemmLib::Faer, &layers, &params, &x, &mut fused);
+            let mut input = x.clone();
+            for (l, &(d, at, act)) in layers.iter().enumerate() {
+                let mut y = vec![0.0; d.y_len()];
+                forward(GemmLib::Faer, d, act, &input, &params, at, &mut y);
+                assert_eq!(y, fused[l], "models {models}, layer {l}");
+                input = y;
+            }
+        }
     }
 }
