@@ -96,18 +96,7 @@ impl MetricsRow {
 
 /// Reads `metrics.jsonl` (missing file = no rows); a malformed line is an error naming it.
 pub fn read_rows(path: &Path) -> anyhow::Result<Vec<MetricsRow>> {
-    if !path.exists() {
-        return Ok(Vec::new());
-    }
-    let text = std::fs::read_to_string(path)?;
-    text.lines()
-        .enumerate()
-        .filter(|(_, l)| !l.trim().is_empty())
-        .map(|(i, l)| {
-            serde_json::from_str(l)
-                .map_err(|e| anyhow::anyhow!("{}: line {}: {e}", path.display(), i + 1))
-        })
-        .collect()
+    crate::data::read_jsonl(path)
 }
 
 /// Writes all rows to `<dir>/metrics.jsonl` and `<dir>/metrics.csv` (each atomically); the

@@ -62,20 +62,7 @@ pub fn append(run: &Path, segment: &Segment) -> anyhow::Result<()> {
 
 /// The run's segments in order; empty for runs made before the file existed.
 pub fn read(run: &Path) -> anyhow::Result<Vec<Segment>> {
-    let path = run.join(PROVENANCE);
-    let text = match std::fs::read_to_string(&path) {
-        Ok(t) => t,
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(Vec::new()),
-        Err(e) => anyhow::bail!("cannot read {}: {e}", path.display()),
-    };
-    text.lines()
-        .enumerate()
-        .filter(|(_, l)| !l.trim().is_empty())
-        .map(|(i, l)| {
-            serde_json::from_str(l)
-                .map_err(|e| anyhow::anyhow!("{}, line {}: {e}", path.display(), i + 1))
-        })
-        .collect()
+    crate::data::read_jsonl(&run.join(PROVENANCE))
 }
 
 #[cfg(test)]
