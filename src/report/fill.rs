@@ -120,11 +120,7 @@ fn render(paths: &[PathBuf], kind: &Kind) -> anyhow::Result<String> {
     let (runs, _) = read_runs(paths, false)?;
     let (groups, _) = group(&runs);
     let has_env = |env: &str| -> anyhow::Result<()> {
-        let envs: Vec<&str> = {
-            let mut e: Vec<&str> = groups.iter().map(|g| g.env.as_str()).collect();
-            e.dedup();
-            e
-        };
+        let envs = super::groups::envs(&groups);
         anyhow::ensure!(
             envs.contains(&env),
             "no run of env `{env}` in these directories (their envs: {})",

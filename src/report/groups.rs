@@ -269,6 +269,13 @@ pub fn run_value(r: &RunRecord, split: &str, score: Score) -> Option<f64> {
     split_mean(&r.scores, split, score).map(|(m, _, _)| m)
 }
 
+/// The envs of `groups`, in their order (groups come env by env from [`group`]).
+pub fn envs(groups: &[Group]) -> Vec<&str> {
+    let mut e: Vec<&str> = groups.iter().map(|g| g.env.as_str()).collect();
+    e.dedup();
+    e
+}
+
 /// Mean ± std over the group's runs of their split means.
 pub fn group_stat(runs: &[RunRecord], g: &Group, split: &str, score: Score) -> Option<Stat> {
     let v: Vec<f64> = g

@@ -85,11 +85,7 @@ pub fn unfinished(runs: &[RunRecord], g: &Group) -> String {
 /// oracle-normalised score (mean ± std over seeds; the seeds that have it and the group in
 /// brackets).
 pub fn matrix(runs: &[RunRecord], groups: &[Group]) -> String {
-    let envs: Vec<&str> = {
-        let mut e: Vec<&str> = groups.iter().map(|g| g.env.as_str()).collect();
-        e.dedup();
-        e
-    };
+    let envs = super::groups::envs(groups);
     let mut rows: Vec<String> = Vec::new();
     let mut cells: BTreeMap<(String, &str), String> = BTreeMap::new();
     for g in groups {
