@@ -56,12 +56,12 @@ impl ObsNorm {
     /// [`ObsNorm::std`]: row by row the values of [`ObsNorm::normalize_into`] (the same f64
     /// operations, the square roots taken once instead of once per row).
     pub fn normalize_rows(&self, std: &[f64], x: &[f32], out: &mut [f32]) {
+        if !self.enabled {
+            out.copy_from_slice(x);
+            return;
+        }
         let dim = self.mean.len();
         for (o, xr) in out.chunks_exact_mut(dim).zip(x.chunks_exact(dim)) {
-            if !self.enabled {
-                o.iter_mut().zip(xr).for_each(|(o, &xi)| *o = xi);
-                continue;
-            }
             for (((o, &xi), &m), &sd) in o.iter_mut().zip(xr).zip(&self.mean).zip(std) {
                 *o = ((xi as f64 - m) / sd).clamp(-self.clip, self.clip) as f32;
             }

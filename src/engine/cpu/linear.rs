@@ -100,14 +100,6 @@ pub fn mlp_forward(
     acts: &mut [Vec<f32>],
 ) {
     let models = layers[0].0.models;
-    if models == 1 {
-        for (l, &(d, at, act)) in layers.iter().enumerate() {
-            let (done, rest) = acts.split_at_mut(l);
-            let input = if l == 0 { x } else { &done[l - 1] };
-            forward(lib, d, act, input, params, at, &mut rest[0]);
-        }
-        return;
-    }
     // per model, its block of every layer's output
     let mut blocks: Vec<Vec<&mut [f32]>> = (0..models).map(|_| Vec::new()).collect();
     for (buf, (d, _, _)) in acts.iter_mut().zip(layers) {
@@ -115,20 +107,24 @@ pub fn mlp_forward(
             blocks[m].push(chunk);
         }
     }
-    blocks
-        .into_par_iter()
-        .enumerate()
-        .for_each(|(m, mut outs)| {
-            for (l, &(d, at, act)) in layers.iter().enumerate() {
-                let (done, rest) = outs.split_at_mut(l);
-                let input: &[f32] = if l == 0 {
-                    block(x, m, d.batch * d.inp)
-                } else {
-                    done[l - 1]
-                };
-                forward_model(lib, d, act, input, params, at, m, false, rest[0]);
-            }
-        });
+    // one model: its GEMMs on the whole pool, from the calling thread (as [`per_model`])
+    let par = parallel_gemm(models);
+    let stack = |(m, mut outs): (usize, Vec<&mut [f32]>)| {
+        for (l, &(d, at, act)) in layers.iter().enumerate() {
+            let (done, rest) = outs.split_at_mut(l);
+            let input: &[f32] = if l == 0 {
+                block(x, m, d.batch * d.inp)
+            } else {
+                done[l - 1]
+            };
+            forward_model(lib, d, act, input, params, at, m, par, rest[0]);
+        }
+    };
+    if models == 1 {
+        blocks.into_iter().enumerate().for_each(stack);
+    } else {
+        blocks.into_par_iter().enumerate().for_each(stack);
+    }
 }
 
 /// `y[b, o] = x[b, :] · w[o, :]` for a few outputs, rows in parallel.

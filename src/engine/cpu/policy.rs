@@ -165,16 +165,13 @@ fn sample_with(
         let e = Elements::gather(d, head, c * t, rows, streams);
         let mut terms = vec![0.0f32; rows * a];
         let det = draw.deterministic;
-        #[cfg(target_arch = "x86_64")]
         if use_avx2 {
-            // SAFETY: the caller checked that this CPU has AVX2
-            unsafe { sample_elements_avx2(&e, draw.counter, det, acts, eps, &mut terms) };
+            // SAFETY: `use_avx2` holds only where `avx2()` found AVX2 (never off x86-64)
+            #[cfg(target_arch = "x86_64")]
+            unsafe {
+                sample_elements_avx2(&e, draw.counter, det, acts, eps, &mut terms)
+            };
         } else {
-            sample_elements(&e, draw.counter, det, acts, eps, &mut terms);
-        }
-        #[cfg(not(target_arch = "x86_64"))]
-        {
-            let _ = use_avx2;
             sample_elements(&e, draw.counter, det, acts, eps, &mut terms);
         }
         for (lp, row) in lps.iter_mut().zip(terms.chunks_exact(a)) {
@@ -280,16 +277,13 @@ fn backward_with(
             .collect();
         let (mut du, mut se) = (vec![0.0f32; n], vec![0.0f32; n]);
         let (acts, eps, da) = (&actions[at.clone()], &noise[at.clone()], &dactions[at]);
-        #[cfg(target_arch = "x86_64")]
         if use_avx2 {
-            // SAFETY: the caller checked that this CPU has AVX2
-            unsafe { backward_elements_avx2(&e, acts, eps, da, &glp, &mut du, &mut se) };
+            // SAFETY: `use_avx2` holds only where `avx2()` found AVX2 (never off x86-64)
+            #[cfg(target_arch = "x86_64")]
+            unsafe {
+                backward_elements_avx2(&e, acts, eps, da, &glp, &mut du, &mut se)
+            };
         } else {
-            backward_elements(&e, acts, eps, da, &glp, &mut du, &mut se);
-        }
-        #[cfg(not(target_arch = "x86_64"))]
-        {
-            let _ = use_avx2;
             backward_elements(&e, acts, eps, da, &glp, &mut du, &mut se);
         }
         for (i, dr) in dh.chunks_exact_mut(2 * a).enumerate() {
